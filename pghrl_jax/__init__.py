@@ -1,0 +1,9 @@
+"""pghrl_jax: physics-guided hierarchical rewards for learning to grasp, in JAX and MJX.
+
+Layers (data flows one way): ``mjcf/`` (models) -> ``pghrl_jax.envs`` (MJX physics, contacts,
+tasks) -> ``pghrl_jax.rewards`` (terms, gates, variants; uses ``pghrl_jax.grasp_quality``) ->
+``pghrl_jax.td3`` (networks, losses, replay, compiled train step) -> ``experiments`` (sweep,
+statistics, tables, plots).
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Environments: pure-JAX ``reset(rng) -> State`` and ``step(state, action) -> State``."""

@@ -1,0 +1,101 @@
+"""Typed configuration of the MICO grasping envs (one frozen dataclass, validated on creation)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+TASKS = ("lift", "relocate", "align")
+
+# Episode lengths in control steps (0.05 s each). Lift: 5 s is enough to approach (~1 s),
+# close (~0.8 s), lift and still be held for the strict criterion's last 1 s. Relocation and
+# alignment add carrying / turning time.
+DEFAULT_EPISODE_LENGTH = {"lift": 100, "relocate": 150, "align": 150}
+
+# Start pose: grasp point about 0.15 m above the middle of the cube region, hand pointing down
+# (found by IK on the model; tests check the grasp point lands there).
+READY_ARM_POSE = (4.5557, 4.0176, 1.9598, 5.928, 1.2759, 1.3233)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """All knobs of one MICO grasping env. Lengths in m, angles in rad, times in s."""
+
+    task: str = "lift"
+    episode_length: int | None = None  # None: DEFAULT_EPISODE_LENGTH[task]
+    ctrl_dt: float = 0.05  # paper Table I "sample time"
+    sim_dt: float = 0.005  # physics step; ctrl_dt / sim_dt substeps per control step
+    # Cube: side re-sampled every episode in cube_side * (1 + U(rel_range)) unless fixed.
+    cube_side: float = 0.065
+    cube_side_rel_range: tuple[float, float] = (-0.05, 0.05)
+    fixed_cube_side: float | None = None  # evaluation at one size (e.g. 0.065 * 0.95)
+    cube_mass: float = 0.1  # at cube_side; density kept constant across sizes
+    # Cube spawn region (world xy, centre +- half extent), yaw uniform in [0, 2 pi).
+    cube_region_center: tuple[float, float] = (0.0, -0.40)
+    cube_region_half: tuple[float, float] = (0.06, 0.06)
+    # Arm start pose: READY_ARM_POSE + U(-arm_start_noise, arm_start_noise) per joint.
+    arm_start_noise: float = 0.08
+    finger_start: float = 0.2  # Kinova's "open"
+    # Task targets.
+    lift_height: float = 0.05  # target height of the cube's bottom above the table (paper)
+    relocate_radius: tuple[float, float] = (0.12, 0.20)  # target xy offset from start
+    relocate_height: tuple[float, float] = (0.05, 0.12)  # target bottom height above table
+    align_delta_deg: tuple[float, float] = (90.0, 180.0)  # |target yaw - start yaw|
+    # Control: per step, joint targets move by at most speed limit * ctrl_dt and lead the
+    # measured angle by at most these bands (no wind-up; fingers may lead to squeeze).
+    arm_speed: tuple[float, ...] = (0.628, 0.628, 0.628, 0.838, 0.838, 0.838)
+    finger_speed: float = 1.0
+    arm_max_lead: float = 0.15
+    finger_max_lead: float = 0.45
+    # Robustness: a state with non-finite numbers or |qvel| above this is reset.
+    max_abs_qvel: float = 200.0
+    # Success thresholds (tasks.md).
+    lift_success_error: float = 0.05
+    lift_strict_error: float = 0.01
+    relocate_success_error: float = 0.10
+    relocate_strict_error: float = 0.02
+    align_success_deg: float = 10.0
+    align_strict_deg: float = 5.0
+    strict_hold_time: float = 1.0
+
+    def __post_init__(self):
+        if self.task not in TASKS:
+            raise ValueError(f"EnvConfig.task: unknown task {self.task!r}; choose one of {TASKS}")
+        if self.episode_length is not None and self.episode_length < 1:
+            raise ValueError(f"EnvConfig.episode_length must be >= 1, got {self.episode_length}")
+        for name in ("ctrl_dt", "sim_dt", "cube_side", "cube_mass", "finger_speed"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"EnvConfig.{name} must be > 0, got {getattr(self, name)}")
+        ratio = self.ctrl_dt / self.sim_dt
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(
+                f"EnvConfig.ctrl_dt ({self.ctrl_dt}) must be a multiple of sim_dt ({self.sim_dt})"
+            )
+        lo, hi = self.cube_side_rel_range
+        if not (-0.5 < lo <= hi < 0.5):
+            raise ValueError(
+                f"EnvConfig.cube_side_rel_range must satisfy -0.5 < lo <= hi < 0.5, got {(lo, hi)}"
+            )
+        if self.fixed_cube_side is not None and not (0.02 <= self.fixed_cube_side <= 0.09):
+            raise ValueError(
+                f"EnvConfig.fixed_cube_side must be in [0.02, 0.09] m (the hand's span), "
+                f"got {self.fixed_cube_side}"
+            )
+        if len(self.arm_speed) != 6:
+            raise ValueError(f"EnvConfig.arm_speed needs 6 values, got {len(self.arm_speed)}")
+        if any(h < 0 for h in self.cube_region_half):
+            raise ValueError(f"EnvConfig.cube_region_half must be >= 0, got {self.cube_region_half}")
+        if self.arm_start_noise < 0:
+            raise ValueError(f"EnvConfig.arm_start_noise must be >= 0, got {self.arm_start_noise}")
+
+    @property
+    def n_substeps(self) -> int:
+        return int(round(self.ctrl_dt / self.sim_dt))
+
+    @property
+    def horizon(self) -> int:
+        return self.episode_length or DEFAULT_EPISODE_LENGTH[self.task]
+
+    @property
+    def strict_hold_steps(self) -> int:
+        return int(math.ceil(self.strict_hold_time / self.ctrl_dt))

@@ -1,0 +1,117 @@
+"""Contact slots of the MICO scene, decoded from MJX data into a `ContactSummary`.
+
+MJX computes a fixed list of contact slots (one block per declared <pair>), in an order fixed at
+compile time. `ContactLayout` reads that order once from the model and then picks out, with
+static index arrays, the hand-object slots (for the grasp matrix), the finger-finger slots and
+the table slots. Forces are decoded from the pyramidal-cone constraint forces exactly as
+`mujoco.mjx._src.support.contact_force` does, but vectorised over the chosen slots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from pghrl_jax.types import ContactSummary
+
+HAND_GEOMS = (
+    "palm",
+    "finger_prox_1", "finger_prox_2", "finger_prox_3",
+    "finger_dist_1", "finger_dist_2", "finger_dist_3",
+)
+FINGER_GEOMS = HAND_GEOMS[1:]
+# A contact counts as real when its signed distance is below this (m): penetrating, or within
+# 1 mm, which the solver already treats as touching with MuJoCo's default solimp.
+ACTIVE_DISTANCE = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactLayout:
+    """Static slot indices, computed once from a compiled model."""
+
+    hand_object: np.ndarray  # slot ids, hand geom vs object
+    hand_object_geom: np.ndarray  # the hand geom (index into HAND_GEOMS) of each of those
+    hand_object_sign: np.ndarray  # +1 where MJX's normal already points hand -> object
+    finger_finger: np.ndarray
+    object_table: np.ndarray
+    hand_table: np.ndarray
+    efc_rows: np.ndarray  # (nslot, 4) pyramid rows of each slot (condim 3)
+    all_condim3: bool
+
+    @classmethod
+    def from_model(cls, m: mujoco.MjModel, mx: mjx.Model) -> "ContactLayout":
+        d = mjx.make_data(mx)
+        d = jax.jit(mjx.forward)(mx, d)
+        geom = np.asarray(d._impl.contact.geom)
+        dim = np.asarray(d._impl.contact.dim)
+        efc_address = np.asarray(d._impl.contact.efc_address)
+        gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+        obj, table = gid("object"), gid("table")
+        hand_ids = {gid(n): i for i, n in enumerate(HAND_GEOMS)}
+        finger_ids = {gid(n) for n in FINGER_GEOMS}
+        ho, ho_geom, ho_sign, ff, ot, ht = [], [], [], [], [], []
+        for slot, (g0, g1) in enumerate(geom):
+            pair = {int(g0), int(g1)}
+            if obj in pair and (pair - {obj}) & set(hand_ids):
+                hand = (pair - {obj}).pop()
+                ho.append(slot)
+                ho_geom.append(hand_ids[hand])
+                ho_sign.append(1.0 if int(g0) == hand else -1.0)
+            elif pair <= finger_ids and len(pair) == 2:
+                ff.append(slot)
+            elif pair == {obj, table}:
+                ot.append(slot)
+            elif table in pair and (pair - {table}) & set(hand_ids):
+                ht.append(slot)
+        if not ho or not ot:
+            raise ValueError("scene has no hand-object or object-table contact pairs")
+        rows = efc_address[:, None] + np.arange(4)[None]
+        return cls(
+            hand_object=np.array(ho), hand_object_geom=np.array(ho_geom),
+            hand_object_sign=np.array(ho_sign, dtype=np.float32),
+            finger_finger=np.array(ff, dtype=int), object_table=np.array(ot),
+            hand_table=np.array(ht, dtype=int), efc_rows=rows,
+            all_condim3=bool(np.all(dim == 3)),
+        )
+
+    def forces(self, d: mjx.Data) -> jax.Array:
+        """(nslot, 3) contact forces in each slot's contact frame (normal, t1, t2), N."""
+        c = d._impl.contact
+        pyr = d._impl.efc_force[self.efc_rows]  # (nslot, 4)
+        normal = pyr.sum(-1)
+        t1 = (pyr[:, 0] - pyr[:, 1]) * c.friction[:, 0]
+        t2 = (pyr[:, 2] - pyr[:, 3]) * c.friction[:, 1]
+        valid = jnp.asarray(self.efc_rows[:, 0] >= 0)
+        return jnp.stack([normal, t1, t2], -1) * valid[:, None]
+
+    def summarize(self, d: mjx.Data) -> tuple[ContactSummary, jax.Array]:
+        """The reward-facing summary, and per hand-geom contact flags (for observations)."""
+        c = d._impl.contact
+        touching = c.dist < ACTIVE_DISTANCE
+        force = self.forces(d)
+        ho = self.hand_object
+        sign = jnp.asarray(self.hand_object_sign)
+        # Flip normal and first tangent together (keeps the frame right-handed) so the normal
+        # points from the hand geom into the object in every slot.
+        row_sign = jnp.stack([sign, sign, jnp.ones_like(sign)], -1)
+        frame = c.frame[ho] * row_sign[:, :, None]
+        ho_force = force[ho] * jnp.stack([jnp.ones_like(sign), sign, jnp.ones_like(sign)], -1)
+        active = touching[ho]
+        summary = ContactSummary(
+            pos=c.pos[ho],
+            frame=frame,
+            force=ho_force,
+            active=active,
+            finger_finger=jnp.any(touching[self.finger_finger]) if len(self.finger_finger) else jnp.array(False),
+            object_table=jnp.any(touching[self.object_table]),
+            hand_table=jnp.any(touching[self.hand_table]) if len(self.hand_table) else jnp.array(False),
+        )
+        per_geom = jnp.zeros(len(HAND_GEOMS)).at[jnp.asarray(self.hand_object_geom)].max(
+            active.astype(jnp.float32)
+        )
+        return summary, per_geom

@@ -1,0 +1,387 @@
+"""MICO grasping envs in MJX: lift, relocate, align (tasks.md), one class, the task as config.
+
+The env owns physics, observations, task errors, success and termination. It does not know
+which reward variant runs: it builds `RewardInputs` from the physics, calls the reward function
+it was given, and stores the returned per-term breakdown in `State.metrics`.
+
+Every episode re-samples the cube side (per-env MJX model fields, with mass and inertia kept
+consistent), the cube pose, the target and the arm's start pose. The cube's side never enters
+the observation: the policy has to generalise across sizes.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from pghrl_jax import grasp_quality as gq
+from pghrl_jax.envs.base import Env, State
+from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
+from pghrl_jax.envs.contacts import HAND_GEOMS, ContactLayout
+from pghrl_jax.types import RewardInputs
+
+RewardFn = Callable[[RewardInputs], tuple[jax.Array, dict[str, jax.Array]]]
+
+ARM_JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
+FINGER_JOINTS = tuple(f"finger_joint_{i}" for i in range(1, 4))
+FINGER_CLOSED = 1.2  # Kinova's "close" angle (rad)
+
+
+def mjcf_dir() -> Path:
+    """The folder with the scene files (override with PGHRL_MJCF_DIR)."""
+    env = os.environ.get("PGHRL_MJCF_DIR")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "mjcf"
+
+
+def scene_path() -> Path:
+    return mjcf_dir() / "scene_cube.xml"
+
+
+def load_mj_model(sim_dt: float = 0.005) -> mujoco.MjModel:
+    path = scene_path()
+    if not path.exists():
+        raise FileNotFoundError(f"MJCF scene not found at {path} (set PGHRL_MJCF_DIR)")
+    m = mujoco.MjModel.from_xml_path(str(path))
+    m.opt.timestep = sim_dt
+    return m
+
+
+def _yaw_quat(yaw: jax.Array) -> jax.Array:
+    return jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
+
+
+def _wrap_angle(a: jax.Array) -> jax.Array:
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+class MicoGraspEnv(Env):
+    """One MICO arm, one cube, one task. Actions in [-1, 1]^9: 6 arm joint velocities and 3
+    finger velocities, as fractions of each joint's speed limit (>0 closes a finger)."""
+
+    def __init__(self, config: EnvConfig, reward_fn: RewardFn):
+        self.config = config
+        self.reward_fn = reward_fn
+        m = load_mj_model(config.sim_dt)
+        self.mj_model = m
+        self.mjx_model = mjx.put_model(m, impl="jax")
+        self.contacts = ContactLayout.from_model(m, self.mjx_model)
+        name = lambda t, n: mujoco.mj_name2id(m, t, n)
+        self._obj_body = name(mujoco.mjtObj.mjOBJ_BODY, "object")
+        self._obj_geom = name(mujoco.mjtObj.mjOBJ_GEOM, "object")
+        self._grasp_site = name(mujoco.mjtObj.mjOBJ_SITE, "grasp_point")
+        jid = [name(mujoco.mjtObj.mjOBJ_JOINT, j) for j in ARM_JOINTS + FINGER_JOINTS]
+        self._act_qadr = np.array([m.jnt_qposadr[j] for j in jid])
+        self._act_vadr = np.array([m.jnt_dofadr[j] for j in jid])
+        obj_joint = name(mujoco.mjtObj.mjOBJ_JOINT, "object_free")
+        self._obj_qadr = int(m.jnt_qposadr[obj_joint])
+        self._obj_vadr = int(m.jnt_dofadr[obj_joint])
+        # Actuator i drives joint jid[i]: check, since the control code relies on it.
+        for i, j in enumerate(jid):
+            if m.actuator_trnid[i, 0] != j:
+                raise ValueError(f"actuator {i} does not drive joint {ARM_JOINTS + FINGER_JOINTS}[{i}]")
+        self._ctrl_lo = jnp.asarray(m.actuator_ctrlrange[:, 0], jnp.float32)
+        self._ctrl_hi = jnp.asarray(m.actuator_ctrlrange[:, 1], jnp.float32)
+        speed = np.array(list(config.arm_speed) + [config.finger_speed] * 3, np.float32)
+        self._max_delta = jnp.asarray(speed * config.ctrl_dt)
+        self._max_lead = jnp.asarray(
+            [config.arm_max_lead] * 6 + [config.finger_max_lead] * 3, jnp.float32
+        )
+        self._ready = jnp.asarray(READY_ARM_POSE, jnp.float32)
+        # Nominal cube, for re-scaling mass and inertia (constant density).
+        self._side0 = config.cube_side
+        mass0 = config.cube_mass
+        self._mass0 = mass0
+        self._invweight0 = jnp.asarray(m.body_invweight0[self._obj_body], jnp.float32)
+        self._inertia0 = mass0 * self._side0**2 / 6.0
+        self._data0 = mjx.make_data(self.mjx_model)
+        self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
+        self._obs_size = int(self._observe_size())
+
+    # ----------------------------------------------------------------- interface
+    @property
+    def observation_size(self) -> int:
+        return self._obs_size
+
+    @property
+    def action_size(self) -> int:
+        return 9
+
+    @property
+    def episode_length(self) -> int:
+        return self.config.horizon
+
+    # ----------------------------------------------------------------- model per env
+    def model_for(self, cube_half: jax.Array) -> mjx.Model:
+        """The MJX model with this env's cube size, mass and inertia (all kept consistent)."""
+        mx = self.mjx_model
+        side = 2.0 * cube_half
+        scale = side / self._side0
+        mass = self._mass0 * scale**3
+        inertia = mass * side**2 / 6.0
+        g, b = self._obj_geom, self._obj_body
+        invw = self._invweight0 * jnp.array([self._mass0 / mass, self._inertia0 / inertia])
+        return mx.replace(
+            geom_size=mx.geom_size.at[g].set(jnp.full(3, cube_half)),
+            geom_rbound=mx.geom_rbound.at[g].set(cube_half * jnp.sqrt(3.0)),
+            body_mass=mx.body_mass.at[b].set(mass),
+            body_subtreemass=mx.body_subtreemass.at[b].set(mass),
+            body_inertia=mx.body_inertia.at[b].set(jnp.full(3, inertia)),
+            body_invweight0=mx.body_invweight0.at[b].set(invw),
+        )
+
+    # ----------------------------------------------------------------- reset
+    def sample_cube_half(self, rng: jax.Array) -> jax.Array:
+        c = self.config
+        if c.fixed_cube_side is not None:
+            return jnp.asarray(c.fixed_cube_side / 2, jnp.float32)
+        lo, hi = c.cube_side_rel_range
+        return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
+
+    def reset(self, rng: jax.Array) -> State:
+        c = self.config
+        rng, k_size, k_xy, k_yaw, k_arm, k_fing, k_tgt, k_tgt2 = jax.random.split(rng, 8)
+        half = self.sample_cube_half(k_size)
+        center = jnp.asarray(c.cube_region_center)
+        xy = center + jax.random.uniform(
+            k_xy, (2,), minval=-jnp.asarray(c.cube_region_half), maxval=jnp.asarray(c.cube_region_half)
+        )
+        yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2 * jnp.pi)
+        arm = self._ready + jax.random.uniform(
+            k_arm, (6,), minval=-c.arm_start_noise, maxval=c.arm_start_noise
+        )
+        fingers = c.finger_start + jax.random.uniform(k_fing, (3,), minval=0.0, maxval=0.05)
+        obj_pos = jnp.concatenate([xy, half[None]])
+        target_pos, target_yaw = self._sample_target(k_tgt, k_tgt2, obj_pos, half, yaw)
+        return self.reset_to(rng, half, obj_pos, yaw, arm, fingers, target_pos, target_yaw)
+
+    def reset_to(self, rng, cube_half, obj_pos, obj_yaw, arm, fingers, target_pos, target_yaw) -> State:
+        """An episode start from explicit values (scripted tests, demos); `reset` samples them."""
+        half, yaw = jnp.asarray(cube_half, jnp.float32), jnp.asarray(obj_yaw, jnp.float32)
+        obj_pos = jnp.asarray(obj_pos, jnp.float32)
+        target_pos = jnp.asarray(target_pos, jnp.float32)
+        target_yaw = jnp.asarray(target_yaw, jnp.float32)
+        qpos = self._qpos0.at[self._act_qadr].set(jnp.concatenate([arm, fingers]))
+        qpos = qpos.at[self._obj_qadr : self._obj_qadr + 3].set(obj_pos)
+        qpos = qpos.at[self._obj_qadr + 3 : self._obj_qadr + 7].set(_yaw_quat(yaw))
+        data = self._data0.replace(
+            qpos=qpos,
+            ctrl=qpos[self._act_qadr],
+            mocap_pos=self._data0.mocap_pos.at[0].set(target_pos),
+            mocap_quat=self._data0.mocap_quat.at[0].set(_yaw_quat(target_yaw)),
+        )
+        data = mjx.forward(self.model_for(half), data)
+        info = {
+            "rng": rng,
+            "step": jnp.zeros((), jnp.int32),
+            "truncated": jnp.zeros(()),
+            "invalid": jnp.zeros(()),
+            "cube_half": half,
+            "target_pos": target_pos,
+            "target_yaw": target_yaw,
+            "held_steps": jnp.zeros((), jnp.int32),
+            "lifted_ever": jnp.zeros(()),
+            "q_vew_sum": jnp.zeros(()),
+            "q_vew_count": jnp.zeros(()),
+        }
+        obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9))
+        _, reward_metrics = self.reward_fn(reward_inputs)
+        metrics = self._finish_metrics(metrics, info, reward_metrics, jnp.zeros(()), jnp.array(False))
+        # Same pytree as step's metrics (lax.scan needs it), zeroed: no transition happened yet.
+        metrics = {k: jnp.zeros_like(v) for k, v in metrics.items()}
+        return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
+
+    def _sample_target(self, k1, k2, obj_pos, half, yaw):
+        c = self.config
+        if c.task == "lift":
+            pos = obj_pos.at[2].set(half + c.lift_height)
+            return pos, yaw
+        if c.task == "relocate":
+            r = jax.random.uniform(k1, (), minval=c.relocate_radius[0], maxval=c.relocate_radius[1])
+            ang, height = jax.random.uniform(k2, (2,)) * jnp.array([2 * jnp.pi, 1.0])
+            h = c.relocate_height[0] + height * (c.relocate_height[1] - c.relocate_height[0])
+            xy = obj_pos[:2] + r * jnp.array([jnp.cos(ang), jnp.sin(ang)])
+            return jnp.concatenate([xy, (half + h)[None]]), yaw
+        # align: rotate by 90..180 deg either way, in place.
+        lo, hi = np.deg2rad(c.align_delta_deg)
+        delta = jax.random.uniform(k1, (), minval=lo, maxval=hi)
+        sign = jnp.where(jax.random.bernoulli(k2), 1.0, -1.0)
+        return obj_pos, _wrap_angle(yaw + sign * delta)
+
+    # ----------------------------------------------------------------- step
+    def step(self, state: State, action: jax.Array) -> State:
+        self.check_action(action)
+        c = self.config
+        action = jnp.where(jnp.isfinite(action), jnp.clip(action, -1.0, 1.0), 0.0)
+        data = state.data
+        q = data.qpos[self._act_qadr]
+        target = data.ctrl + action * self._max_delta
+        target = jnp.clip(target, q - self._max_lead, q + self._max_lead)
+        target = jnp.clip(target, self._ctrl_lo, self._ctrl_hi)
+        data = data.replace(ctrl=target)
+        model = self.model_for(state.info["cube_half"])
+        data = jax.lax.fori_loop(0, c.n_substeps, lambda _, d: mjx.step(model, d), data)
+
+        invalid = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
+        invalid = invalid | jnp.any(jnp.abs(data.qvel) > c.max_abs_qvel)
+
+        info = dict(state.info)
+        info["step"] = state.info["step"] + 1
+        obs, reward_inputs, metrics = self._evaluate(data, info, action)
+        reward, reward_metrics = self.reward_fn(reward_inputs)
+
+        obj_pos = data.xpos[self._obj_body]
+        out_of_bounds = (
+            (jnp.linalg.norm(obj_pos[:2] - jnp.asarray(c.cube_region_center)) > 0.6)
+            | (obj_pos[2] < -0.05)
+            | (obj_pos[2] > 1.0)
+        )
+        terminated = out_of_bounds | invalid
+        truncated = (info["step"] >= self.episode_length) & ~terminated
+        done = (terminated | truncated).astype(jnp.float32)
+
+        metrics = self._finish_metrics(metrics, info, reward_metrics, reward, out_of_bounds)
+        # Non-finite physics: finite placeholders everywhere, flagged for the trainer.
+        clean = lambda x: jnp.where(invalid, jnp.zeros_like(x), x)
+        obs = clean(obs)
+        reward = clean(jnp.asarray(reward, jnp.float32))
+        metrics = {k: clean(v) for k, v in metrics.items()}
+        metrics["nan_resets"] = invalid.astype(jnp.float32)
+        info["truncated"] = truncated.astype(jnp.float32)
+        info["invalid"] = invalid.astype(jnp.float32)
+        return State(data, obs, reward, done, metrics, info)
+
+    @staticmethod
+    def _finish_metrics(metrics, info, reward_metrics, reward, out_of_bounds):
+        """Move cross-step bookkeeping into ``info`` and add the reward's breakdown."""
+        metrics = dict(metrics)
+        for key in ("held_steps", "lifted_ever", "q_vew_sum", "q_vew_count"):
+            info[key] = metrics.pop("_" + key)
+        metrics.update({k: jnp.asarray(v, jnp.float32) for k, v in reward_metrics.items()})
+        metrics["reward"] = jnp.asarray(reward, jnp.float32)
+        metrics["out_of_bounds"] = jnp.asarray(out_of_bounds, jnp.float32)
+        metrics["nan_resets"] = jnp.zeros((), jnp.float32)
+        return metrics
+
+    # ----------------------------------------------------------------- observe
+    def _observe_size(self) -> int:
+        state = jax.eval_shape(self.reset, jax.random.PRNGKey(0))
+        return state.obs.shape[-1]
+
+    def _evaluate(self, data: mjx.Data, info: dict, action: jax.Array):
+        """Observation, reward inputs and task metrics of one physics state."""
+        c = self.config
+        half = info["cube_half"]
+        obj_pos = data.xpos[self._obj_body]
+        obj_rot = data.xmat[self._obj_body]
+        obj_vel = data.qvel[self._obj_vadr : self._obj_vadr + 3]
+        grasp_pt = data.site_xpos[self._grasp_site]
+        q = data.qpos[self._act_qadr]
+        qd = data.qvel[self._act_vadr]
+        fingers = q[6:9]
+
+        summary, per_geom_touch = self.contacts.summarize(data)
+        quality = gq.grasp_quality(summary.pos, summary.frame, summary.active, obj_pos, half)
+
+        # Lowest point of the (possibly tilted) box above the table.
+        bottom = obj_pos[2] - half * jnp.sum(jnp.abs(obj_rot[2, :]))
+        on_table = summary.object_table
+        hand_touch = jnp.any(summary.active)
+        lifted = (bottom > 0.01) & ~on_table
+        held = hand_touch & ~on_table & (bottom > 0.005)
+        held_steps = jnp.where(held, info["held_steps"] + 1, 0)
+        lifted_ever = jnp.maximum(info["lifted_ever"], (bottom > 0.02).astype(jnp.float32))
+        dropped = (lifted_ever > 0) & on_table
+
+        dist = jnp.linalg.norm(obj_pos - grasp_pt)
+        height_error = jnp.abs(bottom - c.lift_height)
+        position_error = jnp.linalg.norm(obj_pos - info["target_pos"])
+        yaw = jnp.arctan2(obj_rot[1, 0], obj_rot[0, 0])
+        yaw_error = jnp.abs(_wrap_angle(yaw - info["target_yaw"]))
+        yaw_error_deg = jnp.rad2deg(yaw_error)
+        hold_ok = held_steps >= c.strict_hold_steps
+        if c.task == "lift":
+            task_error, task_error_metric, scale = height_error, height_error, c.lift_height
+            success = (height_error < c.lift_success_error) & ~on_table
+            strict = (height_error < c.lift_strict_error) & hold_ok
+        elif c.task == "relocate":
+            task_error, task_error_metric, scale = position_error, position_error, c.relocate_radius[1] + 0.1
+            success = position_error < c.relocate_success_error
+            strict = position_error < c.relocate_strict_error
+        else:
+            task_error, task_error_metric, scale = yaw_error, yaw_error_deg, jnp.pi
+            success = yaw_error_deg < c.align_success_deg
+            strict = yaw_error_deg < c.align_strict_deg
+
+        q_vew = quality.q_vew
+        grasping = (dist < 0.05) & quality.graspable & (q_vew > 0)
+        q_vew_sum = info["q_vew_sum"] + jnp.where(grasping, q_vew, 0.0)
+        q_vew_count = info["q_vew_count"] + grasping.astype(jnp.float32)
+
+        reward_inputs = RewardInputs(
+            dist_obj_hand=dist,
+            finger_angles=fingers,
+            finger_open=jnp.asarray(c.finger_start, jnp.float32),
+            finger_closed=jnp.asarray(FINGER_CLOSED, jnp.float32),
+            finger_action=action[6:9],
+            contacts=summary,
+            object_center=obj_pos,
+            object_half_side=half,
+            task_error=task_error,
+            task_error_scale=jnp.asarray(scale, jnp.float32),
+            lifted=lifted,
+        )
+
+        rel_yaw = _wrap_angle(info["target_yaw"] - yaw)
+        t_frac = info["step"].astype(jnp.float32) / self.episode_length
+        obs = jnp.concatenate([
+            q[:6] - self._ready,
+            fingers,
+            0.1 * qd,
+            grasp_pt,
+            obj_pos,
+            obj_pos - grasp_pt,
+            obj_rot[:, :2].reshape(-1),
+            obj_vel,
+            info["target_pos"],
+            info["target_pos"] - obj_pos,
+            jnp.array([jnp.sin(rel_yaw), jnp.cos(rel_yaw)]),
+            per_geom_touch,
+            t_frac[None],
+        ]).astype(jnp.float32)
+
+        f = lambda x: jnp.asarray(x, jnp.float32)
+        metrics = {
+            "success": f(success),
+            "success_strict": f(strict),
+            "task_error": f(task_error_metric),
+            "height_error": f(height_error),
+            "position_error": f(position_error),
+            "yaw_error_deg": f(yaw_error_deg),
+            "dist_obj_hand": f(dist),
+            "q_vew": f(q_vew),
+            # Mean Q_vew over the episode's grasping steps so far (0 with grasp_steps = 0).
+            "q_vew_grasp_mean": q_vew_sum / jnp.maximum(q_vew_count, 1.0),
+            "grasp_steps": q_vew_count,
+            "graspable": f(quality.graspable),
+            "n_contacts": f(quality.n_contacts),
+            "lifted": f(lifted),
+            "held": f(held),
+            "dropped": f(dropped),
+            "object_table": f(on_table),
+            "finger_finger": f(summary.finger_finger),
+            "hand_table": f(summary.hand_table),
+            "object_height": f(bottom),
+            "cube_side": f(2 * half),
+            "_held_steps": held_steps,
+            "_lifted_ever": lifted_ever,
+            "_q_vew_sum": q_vew_sum,
+            "_q_vew_count": q_vew_count,
+        }
+        return obs, reward_inputs, metrics

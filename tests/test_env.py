@@ -1,0 +1,263 @@
+"""MICO model and MJX envs: kinematics, a scripted grasp, MJX vs CPU MuJoCo, resets, NaNs, errors.
+
+Compiled functions are shared through module-scoped fixtures: one jit of the single-env step and
+one of the batched auto-reset step (each costs ~15-30 s to compile on 2 CPU cores).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from pghrl_jax.envs.base import State
+from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
+from pghrl_jax.envs.kinematics import solve_hand_down
+from pghrl_jax.envs.mico import MicoGraspEnv, load_mj_model
+from pghrl_jax.envs.registry import make_env
+from pghrl_jax.envs.wrappers import BatchedAutoReset
+
+
+def simple_reward(inputs):
+    """A reward that depends only on env outputs, so env tests do not depend on reward code."""
+    r = -inputs.dist_obj_hand
+    return r, {"reward/dist": r}
+
+
+# --------------------------------------------------------------------------- kinematics
+def dh_forward_kinematics(q):
+    """Kinova's DH table for the MICO 6-DOF (mico_m1n6s300.md), written independently."""
+    aa = np.pi / 6
+    k = np.sin(aa) / np.sin(2 * aa)
+    d1, d2, d3, d4, d5, d6, e2 = 0.2755, 0.29, 0.1233, 0.0741, 0.0741, 0.160, 0.0070
+    a = [0, d2, 0, 0, 0, 0]
+    d = [d1, 0, -e2, -(d3 + k * d4), -(k * d4 + k * d5), -(k * d5 + d6)]
+    alpha = [np.pi / 2, np.pi, np.pi / 2, 2 * aa, 2 * aa, np.pi]
+    sign = [-1, 1, 1, 1, 1, 1]
+    offset = [0, -np.pi / 2, np.pi / 2, 0, -np.pi, np.pi / 2]
+    t = np.eye(4)
+    for i in range(6):
+        th = sign[i] * q[i] + offset[i]
+        ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(alpha[i]), np.sin(alpha[i])
+        t = t @ np.array([[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st],
+                          [0, sa, ca, d[i]], [0, 0, 0, 1]])
+    return t
+
+
+def test_model_loads_with_expected_names():
+    m = load_mj_model()
+    for j in [f"joint_{i}" for i in range(1, 7)] + [f"finger_joint_{i}" for i in range(1, 4)]:
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) >= 0, j
+    for s in ("base", "end_effector", "grasp_point"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) >= 0, s
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object") >= 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object") >= 0
+    mx = mjx.put_model(m, impl="jax")
+    d = mjx.make_data(mx)
+    assert d._impl.contact.dist.shape == (29,)  # the declared pairs, nothing else
+    assert abs(m.body_subtreemass[1] - 4.58) < 0.1  # arm + hand, as in the fact sheet
+
+
+def test_end_effector_matches_kinova_dh():
+    m = load_mj_model()
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    lo = np.array([-6.28, 0.88, 0.62, -6.28, -6.28, -6.28])
+    hi = np.array([6.28, 5.40, 5.66, 6.28, 6.28, 6.28])
+    for _ in range(50):
+        q = rng.uniform(lo, hi)
+        d.qpos[:6] = q
+        mujoco.mj_kinematics(m, d)
+        ref = dh_forward_kinematics(q)
+        site = d.site("end_effector")
+        assert np.linalg.norm(site.xpos - ref[:3, 3]) < 2e-3
+        rel = site.xmat.reshape(3, 3).T @ ref[:3, :3]
+        assert np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)) < np.deg2rad(1.0)
+
+
+# --------------------------------------------------------------------------- scripted grasp
+@pytest.fixture(scope="module")
+def long_env():
+    env = MicoGraspEnv(EnvConfig(episode_length=400), simple_reward)
+    return env, jax.jit(env.reset_to), jax.jit(env.step)
+
+
+def _toward(env, state, q_goal, finger):
+    q = np.asarray(state.data.qpos[:6])
+    a = np.clip((q_goal - q) / np.asarray(env._max_delta[:6]), -1, 1)
+    return jnp.asarray(np.concatenate([a, [finger] * 3]), jnp.float32)
+
+
+@pytest.fixture(scope="module")
+def scripted_grasp(long_env):
+    """Hand lowered around a cube, fingers closed, cube lifted 0.08 m, then held 2 s."""
+    env, reset_to, step = long_env
+    m = env.mj_model
+    half, xy = 0.0325, np.array([0.02, -0.41])
+    q_grasp = solve_hand_down(m, np.array([*xy, half + 0.003]), np.array(READY_ARM_POSE))
+    q_lift = solve_hand_down(m, np.array([*xy, half + 0.09]), q_grasp)
+    s = reset_to(jax.random.PRNGKey(0), half, np.array([*xy, half]), 0.3, q_grasp,
+                 np.full(3, 0.2), np.array([*xy, half + 0.05]), 0.0)
+    trace = {"closed": None, "ctrl": []}
+    for _ in range(25):
+        a = _toward(env, s, q_grasp, 1.0)
+        trace["ctrl"].append(a)
+        s = step(s, a)
+    trace["closed"] = s
+    for _ in range(40):
+        s = step(s, _toward(env, s, q_lift, 1.0))
+    trace["lifted"] = s
+    for _ in range(40):  # 2 s at 0.05 s per step
+        s = step(s, _toward(env, s, q_lift, 1.0))
+    trace["held"] = s
+    return trace
+
+
+def test_scripted_grasp_lifts_and_holds_cube(scripted_grasp):
+    closed, lifted, held = scripted_grasp["closed"], scripted_grasp["lifted"], scripted_grasp["held"]
+    assert float(closed.metrics["n_contacts"]) >= 3
+    assert float(closed.metrics["graspable"]) == 1.0
+    h_lift = float(lifted.metrics["object_height"])
+    assert h_lift > 0.05, h_lift
+    h_held = float(held.metrics["object_height"])
+    assert float(held.metrics["held"]) == 1.0
+    assert h_lift - h_held < 0.01, (h_lift, h_held)  # slips less than 1 cm in 2 s
+    assert float(held.metrics["success"]) == 1.0  # bottom 0.05 +- 0.05 m, off the table
+    assert float(held.metrics["success_strict"]) in (0.0, 1.0)
+    assert float(held.info["invalid"]) == 0.0
+
+
+def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
+    env, _, _ = long_env
+    s = scripted_grasp["lifted"]
+    m = env.mj_model
+    # The same per-env cube as the MJX state.
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    m.geom_size[g] = float(s.info["cube_half"])
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(s.data.qpos)
+    d.qvel[:] = np.asarray(s.data.qvel)
+    d.ctrl[:] = np.asarray(s.data.ctrl)
+    d.mocap_pos[:] = np.asarray(s.data.mocap_pos)
+    d.qacc_warmstart[:] = np.asarray(s.data.qacc_warmstart)
+    mujoco.mj_forward(m, d)
+    dx = jax.jit(mjx.forward)(env.model_for(s.info["cube_half"]), s.data)
+    summary, _ = env.contacts.summarize(dx)
+    obj = g
+    cpu = {}
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if obj in (c.geom1, c.geom2) and c.dist < 1e-3:
+            other = c.geom2 if c.geom1 == obj else c.geom1
+            f = np.zeros(6)
+            mujoco.mj_contactForce(m, d, i, f)
+            cpu.setdefault(int(other), []).append((c.pos.copy(), f[0]))
+    active = np.asarray(summary.active)
+    pos = np.asarray(summary.pos)
+    fn = np.asarray(summary.force[:, 0])
+    slots = env.contacts.hand_object
+    geoms = np.asarray(dx._impl.contact.geom)[slots]
+    mjx_by_geom = {}
+    for k in np.flatnonzero(active):
+        other = int(geoms[k][0] if geoms[k][1] == obj else geoms[k][1])
+        mjx_by_geom.setdefault(other, []).append((pos[k], fn[k]))
+    assert set(mjx_by_geom) == set(cpu), (set(mjx_by_geom), set(cpu))
+    total_mjx = sum(f for v in mjx_by_geom.values() for _, f in v)
+    total_cpu = sum(f for v in cpu.values() for _, f in v)
+    assert total_mjx > 1.0
+    assert abs(total_mjx - total_cpu) < 0.1 * total_cpu + 0.2, (total_mjx, total_cpu)
+    # MJX's capsule-box collider places its (up to 2) points differently from CPU MuJoCo's,
+    # so compare where each hand geom touches: the mean contact point per geom.
+    for geom_id, contacts in mjx_by_geom.items():
+        c_mjx = np.mean([p for p, _ in contacts], axis=0)
+        c_cpu = np.mean([q for q, _ in cpu[geom_id]], axis=0)
+        assert np.linalg.norm(c_mjx - c_cpu) < 1e-2, (geom_id, c_mjx, c_cpu)
+
+
+# --------------------------------------------------------------------------- batched resets
+@pytest.fixture(scope="module")
+def batched():
+    env = MicoGraspEnv(EnvConfig(episode_length=3), simple_reward)
+    benv = BatchedAutoReset(env, 6)
+    return benv, jax.jit(benv.reset), jax.jit(benv.step)
+
+
+def test_reset_resamples_every_episode(batched):
+    benv, reset, step = batched
+    s0 = reset(jax.random.PRNGKey(1))
+    sides = np.asarray(s0.info["cube_half"])
+    assert np.unique(np.round(sides, 6)).size == sides.size
+    assert np.all((sides > 0.065 / 2 * 0.949) & (sides < 0.065 / 2 * 1.051))
+    s = s0
+    zeros = jnp.zeros((6, 9))
+    for _ in range(3):
+        s = step(s, zeros)
+    assert np.all(np.asarray(s.done) == 1.0)
+    assert np.all(np.asarray(s.info["truncated"]) == 1.0)
+    assert np.all(np.asarray(s.info["step"]) == 0)  # fresh episodes
+    new_sides = np.asarray(s.info["cube_half"])
+    assert not np.allclose(new_sides, sides)  # re-sampled, not a cached first state
+    new_pos = np.asarray(s.data.qpos[:, 9:12])
+    assert not np.allclose(new_pos, np.asarray(s0.data.qpos[:, 9:12]))
+    # The final observation of the finished episode is kept for bootstrapping.
+    assert not np.allclose(np.asarray(s.info["final_obs"]), np.asarray(s.obs))
+
+
+def test_nan_in_one_env_is_counted_and_reset(batched):
+    benv, reset, step = batched
+    s = reset(jax.random.PRNGKey(2))
+    bad = s.replace(data=s.data.replace(qvel=s.data.qvel.at[2, 0].set(jnp.nan)))
+    out = step(bad, jnp.zeros((6, 9)))
+    ref = step(s, jnp.zeros((6, 9)))
+    invalid = np.asarray(out.info["invalid"])
+    assert invalid.tolist() == [0, 0, 1, 0, 0, 0]
+    assert np.asarray(out.metrics["nan_resets"]).sum() == 1
+    assert np.asarray(out.done)[2] == 1.0
+    for leaf in jax.tree_util.tree_leaves((out.obs, out.reward, out.metrics, out.data.qpos, out.data.qvel)):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    keep = [0, 1, 3, 4, 5]
+    np.testing.assert_allclose(np.asarray(out.obs)[keep], np.asarray(ref.obs)[keep], rtol=1e-5, atol=1e-6)
+
+
+def test_fixed_cube_side_sets_consistent_model(batched):
+    benv, _, _ = batched
+    env = benv.env
+    half = jnp.asarray(0.065 * 1.05 / 2)
+    mx = env.model_for(half)
+    g, b = env._obj_geom, env._obj_body
+    np.testing.assert_allclose(np.asarray(mx.geom_size[g]), [half] * 3, rtol=1e-6)
+    np.testing.assert_allclose(float(mx.body_mass[b]), 0.1 * 1.05**3, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(mx.body_inertia[b]), [0.1 * 1.05**3 * (2 * half) ** 2 / 6] * 3, rtol=1e-5)
+    fixed = MicoGraspEnv.__new__(MicoGraspEnv)
+    fixed.config = EnvConfig(fixed_cube_side=0.06)
+    assert float(MicoGraspEnv.sample_cube_half(fixed, jax.random.PRNGKey(0))) == pytest.approx(0.03)
+
+
+# --------------------------------------------------------------------------- errors
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [({"task": "juggle"}, "task"), ({"cube_side": -0.01}, "cube_side"),
+     ({"episode_length": 0}, "episode_length"), ({"sim_dt": 0.003}, "ctrl_dt"),
+     ({"fixed_cube_side": 0.5}, "fixed_cube_side"), ({"cube_side_rel_range": (0.1, -0.1)}, "cube_side_rel_range")],
+)
+def test_bad_config_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        EnvConfig(**kwargs)
+
+
+def test_bad_action_shape_and_unknown_names(batched):
+    benv, reset, _ = batched
+    s = reset(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match="action has shape"):
+        benv.step(s, jnp.zeros((6, 7)))
+    single = jax.tree_util.tree_map(lambda x: x[0], s)
+    with pytest.raises(ValueError, match="expects"):
+        benv.env.step(State(single.data, single.obs, single.reward, single.done, single.metrics,
+                            {k: v for k, v in single.info.items() if k != "final_obs"}), jnp.zeros(4))
+    with pytest.raises(ValueError, match="unknown task"):
+        make_env("juggle")
+    with pytest.raises(ValueError, match="unknown EnvConfig field"):
+        make_env("lift", cube_sidee=0.05)

@@ -1,0 +1,346 @@
+"""Statistics against scipy and by hand, report files from synthetic cells, plots as non-empty PNGs.
+
+No jax: experiments.stats / report / plots work on plain numpy data.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from experiments import plots, report, stats
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+# --------------------------------------------------------------------------------------------------
+# Synthetic data in the sweep's shapes
+# --------------------------------------------------------------------------------------------------
+
+# success probability per variant at the training size (roughly the paper's Table II)
+_P_SUCCESS = {"pghrl": 0.63, "linear": 0.22, "task_only": 0.30, "pghrl_soft": 0.55}
+
+
+def synthetic_eval(rng, variant, task, n_episodes, size_shift=0.0):
+    p = float(np.clip(_P_SUCCESS[variant] - 1.5 * abs(size_shift) + rng.normal(0, 0.05), 0.01, 0.99))
+    success = (rng.random(n_episodes) < p).astype(float)
+    scale = 20.0 if task == "align" else 0.05
+    task_error = np.abs(rng.normal(0, scale, n_episodes)) + (1 - success) * scale
+    q_vew = rng.gamma(4.0, 6.0 if variant.startswith("pghrl") else 2.5, n_episodes)
+    q_vew[rng.random(n_episodes) < 0.2] = np.nan  # never grasped
+    return {
+        "success": success,
+        "success_strict": success * (rng.random(n_episodes) < 0.5),
+        "task_error": task_error,
+        "height_error": np.abs(rng.normal(0, 0.03, n_episodes)),
+        "dist_obj_hand": np.abs(rng.normal(0.1, 0.04, n_episodes)),
+        "q_vew": q_vew,
+        "dropped": (rng.random(n_episodes) < 0.1).astype(float),
+        "episode_return": rng.normal(100 * p, 10, n_episodes),
+    }
+
+
+def synthetic_history(rng, variant, n_rows=40, steps_per_row=25_000):
+    p_final = _P_SUCCESS[variant] + 0.3
+    speed = 1.0 / (12 if variant.startswith("pghrl") else 20)
+    rows, wall = [], 0.0
+    for i in range(1, n_rows + 1):
+        wall += steps_per_row / rng.uniform(4000, 6000)
+        progress = 1 - math.exp(-speed * i)
+        row = {"env_steps": i * steps_per_row, "wall_s": wall, "train/episode_return": 150 * progress + rng.normal(0, 5)}
+        if i % 2 == 0:  # evaluation only every other row
+            row["eval/success"] = float(np.clip(p_final * progress + rng.normal(0, 0.04), 0, 1))
+        rows.append(row)
+    return rows
+
+
+def synthetic_cells(tasks=("lift", "relocate", "align"), variants=("pghrl", "linear", "task_only", "pghrl_soft"), seeds=(0, 1, 2), n_episodes=60, seed=0):
+    rng = np.random.default_rng(seed)
+    cells = []
+    for task in tasks:
+        sizes = {"-15%": -0.15, "-5%": -0.05, "0%": 0.0, "+5%": 0.05, "+15%": 0.15} if task == "lift" else {"0%": 0.0}
+        for variant in variants:
+            if task == "align" and variant == "linear":
+                continue  # as in the paper
+            for s in seeds:
+                cells.append({
+                    "task": task, "variant": variant, "seed": s,
+                    "eval": {label: synthetic_eval(rng, variant, task, n_episodes, shift) for label, shift in sizes.items()},
+                    "history": synthetic_history(rng, variant),
+                })
+    return cells
+
+
+def synthetic_trace(rng, n_steps=80):
+    steps = np.arange(n_steps)
+    lam = (steps >= 21).astype(float)
+    mu = (steps >= 25).astype(float)
+    nu = (steps >= 29).astype(float)
+    stage = np.where(steps < 21, 1, np.where(steps < 33, 2, 3))
+    dist = np.maximum(0.3 * np.exp(-steps / 8), 0.02)
+    q = np.where(nu > 0, 20 + 5 * np.sin(steps / 6) + rng.normal(0, 1, n_steps), np.nan)
+    terms = {
+        "p_target": -dist,
+        "p_preshape": np.where(steps < 10, -0.05, 0.0),
+        "r_dist": lam * 0.3,
+        "r_graspable": mu * 0.1,
+        "r_vew": nu * np.nan_to_num(q) / 40,
+        "r_obj_height": (stage == 3) * np.minimum((steps - 33) / 20, 1.0),
+    }
+    trace = {f"reward_w/{k}": v for k, v in terms.items()}
+    trace.update({"reward": sum(terms.values()), "gate/lambda": lam, "gate/mu": mu, "gate/nu": nu, "stage": stage, "q_vew": q})
+    return trace
+
+
+# --------------------------------------------------------------------------------------------------
+# stats
+# --------------------------------------------------------------------------------------------------
+
+
+def test_anova_matches_scipy_and_drops_nans():
+    rng = np.random.default_rng(1)
+    a, b, c = rng.normal(0, 1, 40), rng.normal(0.5, 1, 35), rng.normal(1, 2, 30)
+    expected = sps.f_oneway(a, b)
+    assert stats.anova_p(a, b) == pytest.approx(expected.pvalue, rel=1e-12)
+    f, p = stats.anova(a, b, c)
+    exp3 = sps.f_oneway(a, b, c)
+    assert (f, p) == (pytest.approx(exp3.statistic, rel=1e-12), pytest.approx(exp3.pvalue, rel=1e-12))
+    # NaNs are dropped, not propagated
+    a_nan = np.concatenate([a, [np.nan, np.nan]])
+    assert stats.anova_p(a_nan, b) == pytest.approx(expected.pvalue, rel=1e-12)
+    # two groups: ANOVA is the pooled-variance t-test
+    assert stats.anova_p(a, b) == pytest.approx(sps.ttest_ind(a, b).pvalue, rel=1e-9)
+
+
+def test_anova_degenerate_cases_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert math.isnan(stats.anova_p([1.0, 2.0], [np.nan, np.nan]))  # one group empty
+        assert math.isnan(stats.anova_p([1.0], [2.0]))  # no within-group dof
+        assert stats.anova([3.0, 3.0], [3.0, 3.0, 3.0]) == (0.0, 1.0)  # identical constants
+        assert stats.anova([1.0, 1.0], [2.0, 2.0]) == (math.inf, 0.0)  # constants that differ
+
+
+def test_n1_chi_square_by_hand():
+    # 2x2 table: a = 63/100 successes, b = 20/100.
+    #   rows r1 = r2 = 100, columns c1 = 83 successes, c2 = 117 failures, N = 200
+    #   ad - bc = 63*80 - 37*20 = 5040 - 740 = 4300
+    #   Pearson chi2 = N (ad-bc)^2 / (r1 r2 c1 c2) = 200 * 4300^2 / (100*100*83*117) = 3_698_000_000 / 97_110_000
+    #   N-1 chi2     = 199 * 4300^2 / (100*100*83*117)                             = 3_679_510_000 / 97_110_000
+    chi2_expected = 3_679_510_000 / 97_110_000  # = 37.8901...
+    chi2, p = stats.n1_chi_square(63, 100, 20, 100)
+    assert chi2 == pytest.approx(chi2_expected, rel=1e-12)
+    assert chi2 == pytest.approx(37.89012460, rel=1e-8)
+    # 1 dof: p = erfc(sqrt(chi2 / 2))
+    assert p == pytest.approx(math.erfc(math.sqrt(chi2_expected / 2)), rel=1e-9)
+    # (N-1)/N times scipy's Pearson chi-square without Yates correction
+    pearson = sps.chi2_contingency([[63, 37], [20, 80]], correction=False)[0]
+    assert chi2 == pytest.approx(199 / 200 * pearson, rel=1e-12)
+    # symmetric in the groups, and unequal group sizes work
+    assert stats.n1_chi_square(20, 100, 63, 100)[0] == pytest.approx(chi2)
+    c2, _ = stats.n1_chi_square(5, 12, 9, 30)
+    n, ad_bc = 42, 5 * 21 - 7 * 9
+    assert c2 == pytest.approx((n - 1) * ad_bc**2 / (12 * 30 * 14 * 28), rel=1e-12)
+
+
+def test_n1_chi_square_degenerate():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert stats.n1_chi_square(10, 10, 7, 7) == (0.0, 1.0)  # all success in both
+        assert stats.n1_chi_square(0, 10, 0, 50) == (0.0, 1.0)  # all fail in both
+        assert stats.n1_chi_square(3, 10, 3, 10)[1] == pytest.approx(1.0)  # equal proportions
+        chi2, p = stats.n1_chi_square(0, 0, 5, 10)  # empty group
+        assert math.isnan(chi2) and math.isnan(p)
+    with pytest.raises(ValueError):
+        stats.n1_chi_square(11, 10, 5, 10)
+
+
+def test_episode_and_seed_stats():
+    e = stats.episode_stats([1.0, 2.0, np.nan, 3.0])
+    assert e == {"mean": 2.0, "std": pytest.approx(1.0), "n": 3, "n_nan": 1}
+    assert math.isnan(stats.episode_stats([np.nan])["mean"])
+    assert math.isnan(stats.episode_stats([5.0])["std"])
+    s = stats.seed_stats([[0.0, 1.0], [1.0, 1.0, 1.0, 1.0], [np.nan, np.nan]])
+    # seed means 0.5 and 1.0 (all-NaN seed left out): mean 0.75, std across seeds = |1-0.5|/sqrt(2)
+    assert s["mean"] == pytest.approx(0.75)
+    assert s["std_seeds"] == pytest.approx(0.5 / math.sqrt(2))
+    assert s["pooled_mean"] == pytest.approx(5 / 6)
+    assert s["std_episodes"] == pytest.approx(np.std([0, 1, 1, 1, 1, 1], ddof=1))
+    assert (s["n_seeds"], s["n_seeds_total"], s["n_episodes"], s["n_nan"]) == (2, 3, 6, 2)
+    assert math.isnan(stats.seed_stats([[1.0, 2.0]])["std_seeds"])
+    assert stats.success_counts([[1, 0, 1], [1, np.nan]]) == (3, 4)
+
+
+def test_first_crossing_and_not_reached():
+    history = [
+        {"env_steps": 100, "wall_s": 1.0, "eval/success": 0.2},
+        {"env_steps": 200, "wall_s": 2.0},  # no evaluation on this row
+        {"env_steps": 300, "wall_s": 3.5, "eval/success": 0.55},
+        {"env_steps": 400, "wall_s": 5.0, "eval/success": 0.95},
+    ]
+    assert stats.first_crossing(history, 0.5) == {"env_steps": 300.0, "wall_s": 3.5}
+    assert stats.first_crossing(history, 0.9) == {"env_steps": 400.0, "wall_s": 5.0}
+    assert stats.first_crossing(history, 0.99) == {"env_steps": None, "wall_s": None}
+    never = [{"env_steps": 100, "wall_s": 1.0, "eval/success": 0.1}]
+    slower = [{"env_steps": 500, "wall_s": 9.0, "eval/success": 0.6}]
+    m = stats.mean_first_crossing([history, never, slower], 0.5)
+    assert m["env_steps"]["mean"] == pytest.approx(400.0)
+    assert m["env_steps"]["n_reached"] == 2 and m["env_steps"]["n_seeds"] == 3
+    assert m["wall_s"]["per_seed"] == [3.5, None, 9.0]
+    none = stats.mean_first_crossing([never], 0.5)
+    assert none["env_steps"]["mean"] is None and none["env_steps"]["n_reached"] == 0
+
+
+def test_curve_mean_std_interpolates_within_each_seed():
+    h1 = [{"env_steps": 0, "r": 0.0}, {"env_steps": 10, "r": 10.0}]
+    h2 = [{"env_steps": 0, "r": 2.0}, {"env_steps": 5, "r": 2.0}]
+    x, mean, std, n = stats.curve_mean_std([h1, h2], "env_steps", "r", n_points=11)
+    assert x[0] == 0 and x[-1] == 10
+    assert mean[0] == pytest.approx(1.0) and std[0] == pytest.approx(math.sqrt(2))
+    assert n[-1] == 1 and mean[-1] == pytest.approx(10.0) and math.isnan(std[-1])
+
+
+# --------------------------------------------------------------------------------------------------
+# report
+# --------------------------------------------------------------------------------------------------
+
+
+def test_report_full_sweep(tmp_path):
+    cells = synthetic_cells()
+    config = {"train": {"num_envs": 1024, "total_env_steps": 1_000_000}, "eval": {"episodes": 60}, "seeds": [0, 1, 2]}
+    md_path, json_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS, config=config)
+    md = _read(md_path)
+    data = json.loads(_read(json_path))
+    assert "NaN" not in _read(json_path)  # strict JSON: NaN written as null
+    assert data["tasks_present"] == ["lift", "relocate", "align"]
+    lift = data["tasks"]["lift"]
+    assert lift["sizes"] == ["-15%", "-5%", "0%", "+5%", "+15%"]
+    # pooled counts and the chi-square in the JSON agree with a direct computation
+    pg = [c for c in cells if c["task"] == "lift" and c["variant"] == "pghrl"]
+    ln = [c for c in cells if c["task"] == "lift" and c["variant"] == "linear"]
+    sa = int(sum(c["eval"]["0%"]["success"].sum() for c in pg))
+    sb = int(sum(c["eval"]["0%"]["success"].sum() for c in ln))
+    assert lift["success"]["0%"]["pghrl"]["successes"] == sa
+    chi2, p = stats.n1_chi_square(sa, 180, sb, 180)
+    assert lift["chi_square"]["0%"]["linear"]["p"] == pytest.approx(p)
+    assert lift["chi_square"]["0%"]["linear"]["chi2"] == pytest.approx(chi2)
+    # ANOVA on pooled episodes, NaN Q_vew dropped
+    q_a = np.concatenate([c["eval"]["0%"]["q_vew"] for c in pg])
+    q_b = np.concatenate([c["eval"]["0%"]["q_vew"] for c in ln])
+    expected = sps.f_oneway(q_a[np.isfinite(q_a)], q_b[np.isfinite(q_b)]).pvalue
+    assert lift["anova"]["q_vew"]["linear"]["p_episodes"] == pytest.approx(expected, rel=1e-9)
+    # the best run is the seed with the highest training-size success
+    rates = {c["seed"]: c["eval"]["0%"]["success"].mean() for c in pg}
+    assert lift["best_run"]["pghrl"]["seed"] == max(rates, key=lambda s: (rates[s], -s))
+    # alignment has no Linear Summed cells: no column, no crash
+    assert "linear" not in data["tasks"]["align"]["variants"]
+    # headline: computed winner, in the markdown
+    winner = data["tasks"]["lift"]["headline"]["winner"]
+    assert winner == max(lift["success"]["0%"], key=lambda v: lift["success"]["0%"][v]["pooled_pct"])
+    assert report.VARIANT_LABELS[winner] in md.split("## How to read this")[0]
+    for table in ("Table II", "Table III", "Table IV", "Table V", "Table VI", "Learning efficiency", "How to read this", "Run configuration"):
+        assert table in md
+    assert "`train.num_envs`" in md
+    # markdown tables are well formed: every row of a table has the header's column count
+    _check_markdown_tables(md)
+
+
+def _read(path):
+    return Path(path).read_text(encoding="utf-8")
+
+
+def _check_markdown_tables(md):
+    lines = md.splitlines()
+    i = 0
+    while i < len(lines):
+        if lines[i].startswith("|") and i + 1 < len(lines) and lines[i + 1].startswith("|---"):
+            n_cols = lines[i].count(" | ") + 1
+            assert lines[i + 1].count("---") == n_cols, lines[i]
+            j = i + 2
+            while j < len(lines) and lines[j].startswith("|"):
+                assert lines[j].replace("\\|", "").count(" | ") + 1 == n_cols, (lines[i], lines[j])
+                j += 1
+            i = j
+        else:
+            i += 1
+
+
+def test_report_smoke_run_with_missing_variants(tmp_path):
+    # a smoke run: lift only, one variant, one seed, only the training size, history without eval rows
+    rng = np.random.default_rng(3)
+    cells = [{"task": "lift", "variant": "pghrl", "seed": 0, "eval": {"0%": synthetic_eval(rng, "pghrl", "lift", 8)},
+              "history": [{"env_steps": 1000, "wall_s": 3.0, "train/episode_return": 1.0}]}]
+    md_path, json_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)
+    data = json.loads(_read(json_path))
+    md = _read(md_path)
+    assert data["tasks_present"] == ["lift"]
+    assert "only PG-H-RL was run" in md
+    assert "not reached (0/1)" in md
+    _check_markdown_tables(md)
+
+    # two variants without pghrl, mapping form, and a q_vew that is all NaN in one variant
+    cells_map = {}
+    for variant in ("linear", "task_only"):
+        for s in (0, 1):
+            ev = synthetic_eval(rng, variant, "relocate", 20)
+            if variant == "task_only":
+                ev["q_vew"][:] = np.nan
+            cells_map[("relocate", variant, s)] = {"eval": ev}  # no size level: read as "0%"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        md_path, json_path = report.write_summary(tmp_path / "b", cells_map, paper_numbers={})
+    data = json.loads(_read(json_path))
+    reloc = data["tasks"]["relocate"]
+    assert reloc["reference"] == "linear" and reloc["baselines"] == ["task_only"]
+    assert reloc["metrics"]["q_vew"]["task_only"]["n_episodes"] == 0
+    assert reloc["anova"]["q_vew"]["task_only"]["p_episodes"] is None  # NaN in, null in the JSON, "–" in the table
+    _check_markdown_tables(_read(md_path))
+
+
+def test_headline_significance_is_computed():
+    n = 200
+    strong = [{"task": "lift", "variant": v, "seed": s, "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}}}
+              for v, k in (("pghrl", 150), ("linear", 40)) for s in (0, 1)]
+    h = report.build_summary(strong)["headline"][0]
+    assert h["winner"] == "pghrl" and h["significant_vs_all"]
+    assert "significantly better" in h["statement"] and "than every other variant" in h["statement"]
+    assert h["paper_claim_reproduced"] is True
+    weak = [{"task": "lift", "variant": v, "seed": 0, "eval": {"0%": {"success": (np.arange(20) < k).astype(float)}}}
+            for v, k in (("pghrl", 10), ("task_only", 11))]
+    h = report.build_summary(weak)["headline"][0]
+    assert h["winner"] == "task_only" and not h["significant_vs_all"]
+    assert "**not reproduced**" in h["statement"] and "**not significant**" in h["statement"]
+    assert h["paper_claim_reproduced"] is False
+
+
+# --------------------------------------------------------------------------------------------------
+# plots
+# --------------------------------------------------------------------------------------------------
+
+
+def _assert_png(path):
+    with open(path, "rb") as f:
+        head = f.read(8)
+    assert head == PNG_MAGIC
+    assert os.path.getsize(path) > 5_000
+
+
+def test_plots_write_pngs(tmp_path):
+    rng = np.random.default_rng(4)
+    cells = synthetic_cells(tasks=("lift", "align"), seeds=(0, 1), n_episodes=30)
+    traces = {"lift": synthetic_trace(rng), "align": {"pghrl": synthetic_trace(rng), "task_only": synthetic_trace(rng)}}
+    paths = plots.make_all_plots(tmp_path, cells, traces)
+    assert len(paths) == 3 * 2 + 2 + 1
+    for p in paths:
+        _assert_png(p)
+    # single functions on edge-case data
+    _assert_png(plots.plot_learning_curves({"pghrl": [[{"env_steps": 1, "wall_s": 1.0, "train/episode_return": 0.0}]]}, tmp_path / "one.png"))
+    _assert_png(plots.plot_outcome_comparison({"pghrl": {"q_vew": np.full(5, np.nan)}}, tmp_path / "nan.png", metrics=("q_vew",)))
+    _assert_png(plots.plot_reward_evolution({"reward": np.zeros(5)}, tmp_path / "bare.png"))
