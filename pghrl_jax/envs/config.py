@@ -29,6 +29,9 @@ class EnvConfig:
     cube_side: float = 0.065
     cube_side_rel_range: tuple[float, float] = (-0.05, 0.05)
     fixed_cube_side: float | None = None  # evaluation at one size (e.g. 0.065 * 0.95)
+    # Evaluation at several sizes with one compiled env: each episode draws one of these sides
+    # uniformly (metrics["cube_side"] tells which). Overrides the range; ignored if fixed.
+    cube_side_choices: tuple[float, ...] | None = None
     cube_mass: float = 0.1  # at cube_side; density kept constant across sizes
     # Cube spawn region (world xy, centre +- half extent), yaw uniform in [0, 2 pi).
     cube_region_center: tuple[float, float] = (0.0, -0.40)
@@ -81,6 +84,12 @@ class EnvConfig:
                 f"EnvConfig.fixed_cube_side must be in [0.02, 0.09] m (the hand's span), "
                 f"got {self.fixed_cube_side}"
             )
+        if self.cube_side_choices is not None:
+            if len(self.cube_side_choices) == 0 or not all(0.02 <= c <= 0.09 for c in self.cube_side_choices):
+                raise ValueError(
+                    f"EnvConfig.cube_side_choices must be a non-empty tuple of sides in [0.02, 0.09] m, "
+                    f"got {self.cube_side_choices}"
+                )
         if len(self.arm_speed) != 6:
             raise ValueError(f"EnvConfig.arm_speed needs 6 values, got {len(self.arm_speed)}")
         if any(h < 0 for h in self.cube_region_half):

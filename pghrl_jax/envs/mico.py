@@ -141,6 +141,9 @@ class MicoGraspEnv(Env):
         c = self.config
         if c.fixed_cube_side is not None:
             return jnp.asarray(c.fixed_cube_side / 2, jnp.float32)
+        if c.cube_side_choices is not None:
+            choices = jnp.asarray(c.cube_side_choices, jnp.float32)
+            return choices[jax.random.randint(rng, (), 0, len(c.cube_side_choices))] / 2
         lo, hi = c.cube_side_rel_range
         return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
 

@@ -1,0 +1,126 @@
+"""Env throughput: the MICO `lift` env (reward included) vs a bare `mjx.step` scan vs CPU MuJoCo.
+
+For each batch size: control steps/s and physics steps/s of `BatchedAutoReset(lift env)` with
+random actions, beside `jit(scan(vmap(mjx.step)))` of the same model at the same batch (their
+ratio is the wrapper's overhead: observations, contacts, grasp quality, reward, auto-reset), and
+beside CPU MuJoCo's `mujoco.rollout` on all cores of the same machine.
+
+    python -m benchmarks.bench_env                      # CPU defaults
+    python -m benchmarks.bench_env --batches 1024,4096,16384 --steps 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from benchmarks.common import environment_record, print_table, time_fn, write_json
+from pghrl_jax.envs.registry import make_env
+from pghrl_jax.envs.wrappers import BatchedAutoReset
+
+
+def bench_env(env, batch: int, steps: int, repeats: int) -> float:
+    benv = BatchedAutoReset(env, batch)
+    state = jax.jit(benv.reset)(jax.random.PRNGKey(0))
+
+    @jax.jit
+    def rollout(state, key):
+        def body(carry, k):
+            s = carry
+            a = jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)
+            return benv.step(s, a), ()
+        state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return state
+
+    return time_fn(rollout, state, jax.random.PRNGKey(1), repeats=repeats)
+
+
+def bench_bare(env, batch: int, physics_steps: int, repeats: int) -> float:
+    mx = env.mjx_model
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    data = states.data
+
+    @jax.jit
+    def rollout(d):
+        def body(d, _):
+            return jax.vmap(lambda x: mjx.step(mx, x))(d), ()
+        d, _ = jax.lax.scan(body, d, None, length=physics_steps)
+        return d
+
+    return time_fn(rollout, data, repeats=repeats)
+
+
+def bench_cpu_mujoco(env, batch: int, physics_steps: int, nthread: int) -> float:
+    from mujoco import rollout
+
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    init = []
+    for i in range(batch):
+        d.qpos[:] = np.asarray(states.data.qpos[i])
+        d.qvel[:] = 0
+        d.ctrl[:] = np.asarray(states.data.ctrl[i])
+        s = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, s, spec)
+        init.append(s)
+    init = np.stack(init)
+    ctrl = np.repeat(np.asarray(states.data.ctrl)[:, None, :], physics_steps, axis=1)
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    rollout.rollout(m, datas, init, ctrl[:, :2], initial_warmstart=None)  # warm the pool
+    t0 = time.perf_counter()
+    rollout.rollout(m, datas, init, ctrl)
+    return time.perf_counter() - t0
+
+
+def main(argv=None):
+    on_gpu = jax.devices()[0].platform == "gpu"
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="lift")
+    p.add_argument("--variant", default="pghrl")
+    p.add_argument("--batches", default="1024,4096,16384" if on_gpu else "1,16,64,128")
+    p.add_argument("--steps", type=int, default=20, help="control steps per timed rollout")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--cpu-threads", type=int, default=os.cpu_count())
+    p.add_argument("--no-cpu-mujoco", action="store_true")
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+
+    env = make_env(args.task, args.variant)
+    sub = env.config.n_substeps
+    record = environment_record()
+    rows = []
+    for batch in [int(b) for b in args.batches.split(",")]:
+        t_env = bench_env(env, batch, args.steps, args.repeats)
+        t_bare = bench_bare(env, batch, args.steps * sub, args.repeats)
+        row = {
+            "batch": batch,
+            "env_ctrl_sps": batch * args.steps / t_env,
+            "env_phys_sps": batch * args.steps * sub / t_env,
+            "bare_phys_sps": batch * args.steps * sub / t_bare,
+        }
+        row["overhead_x"] = row["bare_phys_sps"] / row["env_phys_sps"]
+        if not args.no_cpu_mujoco:
+            t_cpu = bench_cpu_mujoco(env, batch, args.steps * sub, args.cpu_threads)
+            row["cpu_mujoco_phys_sps"] = batch * args.steps * sub / t_cpu
+        rows.append(row)
+        print_table([row], list(row))
+    print(f"\n{args.task} env, {sub} physics substeps per control step, device {record['device']}")
+    print_table(rows, list(rows[0]))
+    out = args.out or f"benchmarks/results/env_{record['platform']}.json"
+    write_json(out, {"benchmark": "env_throughput", "env": record, "task": args.task,
+                     "variant": args.variant, "substeps": sub, "control_steps": args.steps,
+                     "cpu_threads": args.cpu_threads, "rows": rows})
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# On a CPU machine with internet: fetch the Python 3.12 wheels the GPU machine lacks into .whl/
+# (ignored by git, carried to the device with `carry: [".whl"]`). The GPU image already has
+# jax 0.11.2 (CUDA), flax, optax, orbax-checkpoint, chex, etils, numpy, scipy.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+grep -qx "/.whl/" .git/info/exclude 2>/dev/null || echo "/.whl/" >> .git/info/exclude
+mkdir -p .whl
+PLAT=(--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64
+      --platform manylinux2014_x86_64 --platform manylinux_2_34_x86_64 --platform manylinux_2_35_x86_64
+      --platform manylinux_2_31_x86_64 --platform manylinux_2_24_x86_64)
+for pkg in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-studio==4.0.1 mujoco-mjx==3.17.0 glfw pyopengl trimesh tqdm absl-py; do
+  python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${PLAT[@]}" -d .whl "$pkg"
+done
+ls -la .whl

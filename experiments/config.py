@@ -1,0 +1,220 @@
+"""The sweep's configuration: one frozen dataclass, its presets, and command-line overrides.
+
+The resolved config (with the TD3 and env configs it implies) is printed at the start of every
+run and saved as `config.json` in the results folder, so every number can be traced to it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+from typing import Any
+
+from pghrl_jax.envs.config import TASKS, EnvConfig
+from pghrl_jax.rewards import VARIANTS
+from pghrl_jax.td3.config import PRESETS as TD3_PRESETS
+from pghrl_jax.td3.config import TD3Config, td3_preset
+
+TRAINING_SIDE = 0.065
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """What to train and evaluate. Budgets are env steps per seed (all envs together)."""
+
+    preset: str = "smoke"
+    out: str = "runs/smoke"
+    tasks: tuple[str, ...] = ("lift",)
+    variants: tuple[str, ...] = ("pghrl", "linear", "task_only")
+    seeds: int = 2  # trained together in one program (vmapped)
+    first_seed: int = 0
+    td3_preset: str = "smoke"
+    td3_overrides: tuple[tuple[str, Any], ...] = ()
+    num_envs: int = 16
+    env_steps: int = 4096  # lift, per seed
+    finetune_env_steps: int = 4096  # relocate / align, per seed, started from the lift policy
+    episode_length: int | None = None  # None: the task's default (tasks.md)
+    eval_every_env_steps: int = 1024
+    eval_episodes: int = 16  # per seed, training distribution, during training
+    final_eval_episodes: int = 32  # per seed and size
+    # Relative cube sizes for the final evaluation (Table II: -5 %, 0, +5 %; beyond: unseen).
+    eval_sizes: tuple[float, ...] = (-0.05, 0.0, 0.05)
+    lift_extra_eval_sizes: tuple[float, ...] = ()
+    checkpoint_every_env_steps: int | None = None
+    render: bool = True
+    progress: bool = True
+
+    def __post_init__(self):
+        for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides"):
+            v = getattr(self, name)
+            if isinstance(v, list):
+                object.__setattr__(self, name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
+        bad = [t for t in self.tasks if t not in TASKS]
+        if bad or not self.tasks:
+            raise ValueError(f"--tasks: unknown task(s) {bad}; choose from {list(TASKS)}")
+        bad = [v for v in self.variants if v not in VARIANTS]
+        if bad or not self.variants:
+            raise ValueError(f"--variants: unknown variant(s) {bad}; choose from {sorted(VARIANTS)}")
+        if self.td3_preset not in TD3_PRESETS:
+            raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(TD3_PRESETS)}")
+        for name in ("seeds", "num_envs", "env_steps", "finetune_env_steps", "eval_every_env_steps",
+                     "eval_episodes", "final_eval_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.first_seed < 0:
+            raise ValueError(f"--first-seed must be >= 0, got {self.first_seed}")
+        for s in self.eval_sizes + self.lift_extra_eval_sizes:
+            if not -0.5 < s < 0.5:
+                raise ValueError(f"eval sizes are relative to {TRAINING_SIDE} m and must be in (-0.5, 0.5), got {s}")
+        if (("relocate" in self.tasks) or ("align" in self.tasks)) and "lift" not in self.tasks:
+            raise ValueError("relocate and align start from the lift policy: include lift in --tasks")
+        self.td3()  # validate overrides now, before any work
+        self.env_config("lift")
+
+    def td3(self) -> TD3Config:
+        over = dict(self.td3_overrides)
+        if self.checkpoint_every_env_steps is not None:
+            over.setdefault("checkpoint_every_env_steps", self.checkpoint_every_env_steps)
+        over.setdefault("log_every_env_steps", self.eval_every_env_steps)
+        return td3_preset(self.td3_preset, **over)
+
+    def env_config(self, task: str, **overrides) -> EnvConfig:
+        return EnvConfig(task=task, episode_length=self.episode_length, **overrides)
+
+    def sizes_for(self, task: str) -> tuple[float, ...]:
+        extra = self.lift_extra_eval_sizes if task == "lift" else ()
+        return tuple(sorted(set(self.eval_sizes + extra)))
+
+    def budget(self, task: str) -> int:
+        return self.env_steps if task == "lift" else self.finetune_env_steps
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["td3_overrides"] = dict(self.td3_overrides)
+        return d
+
+
+def size_label(rel: float) -> str:
+    """'-5%', '0%', '+5%': the labels the report reads (the training size is '0%')."""
+    pct = round(rel * 100)
+    return "0%" if pct == 0 else f"{pct:+d}%"
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # CPU, minutes: the whole pipeline end to end on lift with tiny budgets. Numbers from it say
+    # nothing about the methods.
+    "smoke": dict(),
+    # The paper's study: TD3 Table I hyper-parameters, lift with per-size evaluation, then
+    # relocation and alignment fine-tuned from the lift policy. One env, as in the paper.
+    "paper": dict(
+        out="runs/paper", tasks=("lift", "relocate", "align"), seeds=5, td3_preset="paper",
+        num_envs=1, env_steps=1_000_000, finetune_env_steps=1_000_000, eval_every_env_steps=20_000,
+        eval_episodes=20, final_eval_episodes=100, lift_extra_eval_sizes=(-0.15, 0.15),
+        checkpoint_every_env_steps=100_000,
+    ),
+    # One GPU: thousands of envs, the parallel TD3 preset; each task's cell fits a 10-minute
+    # command (resumed from checkpoints across commands if needed).
+    "gpu": dict(
+        out="runs/gpu", tasks=("lift", "relocate", "align"), seeds=5, td3_preset="parallel",
+        num_envs=2048, env_steps=6_000_000, finetune_env_steps=4_000_000,
+        eval_every_env_steps=500_000, eval_episodes=64, final_eval_episodes=200,
+        lift_extra_eval_sizes=(-0.15, 0.15), checkpoint_every_env_steps=1_000_000,
+    ),
+}
+
+
+def _parse_list(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def _parse_floats(text: str) -> tuple[float, ...]:
+    return tuple(float(x) for x in _parse_list(text))
+
+
+def _parse_int(text: str) -> int:
+    value = float(text)  # accepts 2e7
+    if value != int(value):
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text}")
+    return int(value)
+
+
+def _parse_override(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--td3 expects FIELD=VALUE, got {text!r}")
+    key, value = text.split("=", 1)
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    if isinstance(parsed, list):
+        parsed = tuple(parsed)
+    return key.strip(), parsed
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.sweep",
+        description="Train every reward variant on every task over several seeds, evaluate per cube "
+        "size, and write a results folder (summary.md, summary.json, plots) a person can read.",
+    )
+    p.add_argument("--preset", default="smoke", help=f"one of {sorted(PRESETS)} (default smoke)")
+    p.add_argument("--out", help="results folder (re-running into it resumes)")
+    p.add_argument("--tasks", type=_parse_list, help=f"comma list from {list(TASKS)}")
+    p.add_argument("--variants", type=_parse_list, help=f"comma list from {sorted(VARIANTS)}")
+    p.add_argument("--seeds", type=_parse_int, help="number of seeds (trained together)")
+    p.add_argument("--first-seed", type=_parse_int)
+    p.add_argument("--td3-preset", help=f"one of {sorted(TD3_PRESETS)}")
+    p.add_argument("--td3", type=_parse_override, action="append", metavar="FIELD=VALUE",
+                   help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512")
+    p.add_argument("--num-envs", type=_parse_int)
+    p.add_argument("--env-steps", type=_parse_int, help="lift budget per seed (env steps)")
+    p.add_argument("--finetune-env-steps", type=_parse_int, help="relocate/align budget per seed")
+    p.add_argument("--episode-length", type=_parse_int)
+    p.add_argument("--eval-every-env-steps", type=_parse_int)
+    p.add_argument("--eval-episodes", type=_parse_int)
+    p.add_argument("--final-eval-episodes", type=_parse_int)
+    p.add_argument("--eval-sizes", type=_parse_floats, help="relative sizes, e.g. -0.05,0,0.05")
+    p.add_argument("--lift-extra-eval-sizes", type=_parse_floats)
+    p.add_argument("--checkpoint-every-env-steps", type=_parse_int)
+    p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def resolve(argv=None) -> SweepConfig:
+    """Preset, then command-line overrides; errors name the problem and the choices."""
+    args = build_parser().parse_args(argv)
+    if args.preset not in PRESETS:
+        raise ValueError(f"--preset: unknown preset {args.preset!r}; choose from {sorted(PRESETS)}")
+    values = dict(PRESETS[args.preset], preset=args.preset)
+    values.setdefault("out", f"runs/{args.preset}")
+    for field in ("out", "tasks", "variants", "seeds", "first_seed", "td3_preset", "num_envs",
+                  "env_steps", "finetune_env_steps", "episode_length", "eval_every_env_steps",
+                  "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
+                  "checkpoint_every_env_steps"):
+        v = getattr(args, field)
+        if v is not None:
+            values[field] = v
+    if args.td3:
+        values["td3_overrides"] = tuple(dict(values.get("td3_overrides", ())) .items()) + tuple(args.td3)
+    if args.no_render:
+        values["render"] = False
+    if args.no_progress:
+        values["progress"] = False
+    config = SweepConfig(**values)
+    _check_writable(config.out)
+    return config
+
+
+def _check_writable(path: str) -> None:
+    target = os.path.abspath(path)
+    probe = target
+    while not os.path.exists(probe):
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    if not os.path.isdir(probe) or not os.access(probe, os.W_OK):
+        raise ValueError(f"--out: cannot write to {path!r} ({probe} is not a writable folder)")

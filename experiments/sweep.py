@@ -1,0 +1,320 @@
+"""`python -m experiments.sweep`: the paper's study end to end.
+
+Trains every reward variant on every task over several seeds (the seeds of one task x variant
+are vmapped into one compiled program), evaluates the final policies at fixed cube sizes, and
+writes a results folder a person can read without code:
+
+    <out>/config.json                       resolved config, versions, device
+    <out>/<task>/<variant>/metrics.jsonl    learning curve rows, one per seed and log interval
+    <out>/<task>/<variant>/checkpoints/     orbax checkpoints (resume, fine-tuning)
+    <out>/<task>/<variant>/eval.json        per seed, per size: per-episode metrics
+    <out>/<task>/<variant>/trace.json       per-step reward terms and gates of one episode per seed
+    <out>/summary.md, summary.json, *.png   tables beside the paper's, plots
+
+Re-running the same command into the same folder skips finished cells and resumes unfinished
+ones from their last checkpoint; Ctrl-C leaves a resumable folder.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments.config import TRAINING_SIDE, SweepConfig, resolve, size_label
+
+# Per-episode metrics kept for the report (env metric name -> report name).
+EVAL_METRICS = {
+    "success": "success",
+    "success_strict": "success_strict",
+    "task_error": "task_error",
+    "height_error": "height_error",
+    "dist_obj_hand": "dist_obj_hand",
+    "q_vew_grasp_mean": "q_vew",
+    "dropped": "dropped",
+    "episode_return": "episode_return",
+    "position_error": "position_error",
+    "yaw_error_deg": "yaw_error_deg",
+}
+TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success")
+IGNORED_IN_CONFIG_MATCH = ("progress", "render")
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def run_record(config: SweepConfig) -> dict:
+    import jax
+
+    from benchmarks.common import environment_record
+    from pghrl_jax.rewards import RewardConfig
+
+    return {
+        "sweep": config.to_dict(),
+        "td3": config.td3().to_dict(),
+        "env": {t: _jsonable(config.env_config(t).__dict__) for t in config.tasks},
+        "reward": _jsonable(RewardConfig().__dict__) if hasattr(RewardConfig(), "__dict__") else str(RewardConfig()),
+        "machine": environment_record(),
+        "jax_devices": [str(d) for d in jax.devices()],
+    }
+
+
+def _jsonable(d):
+    return json.loads(json.dumps(d, default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
+
+
+def check_or_write_config(out: Path, record: dict) -> None:
+    path = out / "config.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        a = {k: v for k, v in old.get("sweep", {}).items() if k not in IGNORED_IN_CONFIG_MATCH}
+        b = {k: v for k, v in _jsonable(record["sweep"]).items() if k not in IGNORED_IN_CONFIG_MATCH}
+        if a != b:
+            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            raise ValueError(
+                f"{out} holds a sweep with a different config (fields {diff}); "
+                "use another --out or the same options to resume"
+            )
+        record = dict(record, resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"), first_started=old.get("first_started"))
+    else:
+        record = dict(record, first_started=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    path.write_text(json.dumps(record, indent=2))
+
+
+def describe(config: SweepConfig) -> str:
+    lines = [
+        f"pghrl_jax sweep, preset {config.preset!r}: writing to {Path(config.out).resolve()}",
+        f"  tasks {list(config.tasks)} x variants {list(config.variants)} x {config.seeds} seeds "
+        f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}, trained together)",
+        f"  budget per seed: lift {config.env_steps:,} env steps; relocate/align {config.finetune_env_steps:,} "
+        f"(fine-tuned from lift); {config.num_envs} envs; TD3 preset {config.td3_preset!r}",
+        f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
+        + ", ".join(size_label(s) for s in config.sizes_for("lift")) + " (lift)",
+    ]
+    return "\n".join(lines)
+
+
+def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
+    import jax
+
+    from pghrl_jax import td3
+    from pghrl_jax.envs.registry import make_env
+
+    cell = out / task / variant
+    done_path = cell / "done.json"
+    if done_path.exists():
+        log(f"[{task}/{variant}] finished earlier: skipped")
+        return
+    cell.mkdir(parents=True, exist_ok=True)
+    td3_config = config.td3()
+    env = make_env(task, variant, episode_length=config.episode_length)
+    init_from = None
+    if task != "lift":
+        init_from = str(out / "lift" / variant / "checkpoints")
+        if not (out / "lift" / variant / "done.json").exists():
+            raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
+    ckpt_dir = cell / "checkpoints"
+    resuming = ckpt_dir.exists() and any(ckpt_dir.iterdir())
+    log(f"[{task}/{variant}] {'resuming' if resuming else 'training'}: {config.budget(task):,} env steps per seed"
+        + (f", starting from {init_from}" if init_from and not resuming else ""))
+    t0 = time.time()
+    result = td3.train(
+        env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task),
+        seed=config.first_seed, num_seeds=config.seeds, eval_env=env,
+        eval_every_env_steps=config.eval_every_env_steps, eval_episodes=config.eval_episodes,
+        checkpoint_dir=str(ckpt_dir), resume=True, init_from=None if resuming else init_from,
+        metrics_path=str(cell / "metrics.jsonl"), progress=config.progress,
+    )
+    train_seconds = time.time() - t0
+
+    sizes = config.sizes_for(task)
+    sides = tuple(round(TRAINING_SIDE * (1 + s), 6) for s in sizes)
+    eval_env = make_env(task, variant, episode_length=config.episode_length, cube_side_choices=sides)
+    res = td3.evaluate(
+        eval_env, result.policy_params, result.normalizer,
+        num_episodes=config.final_eval_episodes * len(sizes), rng=jax.random.PRNGKey(20261213),
+        config=td3_config, return_trajectory=True,
+    )
+    res = jax.device_get(res)
+    side_per_ep = np.asarray(res["cube_side/per_episode"])  # (seeds, episodes)
+    evals, traces = {}, {}
+    for i, seed in enumerate(result.seeds):
+        per_size = {}
+        for rel, side in zip(sizes, sides):
+            mask = np.isclose(side_per_ep[i], side, atol=1e-5)
+            entry = {}
+            for src, dst in EVAL_METRICS.items():
+                key = f"{src}/per_episode"
+                if key in res:
+                    v = np.asarray(res[key][i], dtype=float)[mask]
+                    if src == "q_vew_grasp_mean":  # NaN where the episode never grasped
+                        steps = np.asarray(res["grasp_steps/per_episode"][i], dtype=float)[mask]
+                        v = np.where(steps > 0, v, np.nan)
+                    entry[dst] = [None if not np.isfinite(x) else float(x) for x in v]
+            per_size[size_label(rel)] = entry
+        evals[str(seed)] = per_size
+        traces[str(seed)] = {
+            k[len("trajectory/"):]: np.asarray(v[i], dtype=float).tolist()
+            for k, v in res.items()
+            if k.startswith("trajectory/") and k[len("trajectory/"):].startswith(TRACE_KEYS_PREFIX)
+        }
+    save_policy(cell / "policy.msgpack", result.policy_params, result.normalizer)
+    (cell / "eval.json").write_text(json.dumps(evals))
+    (cell / "trace.json").write_text(json.dumps(traces))
+    success0 = [np.nanmean([x for x in evals[s]["0%"]["success"] if x is not None] or [np.nan]) for s in evals]
+    done = {"env_steps": result.env_steps, "train_seconds": train_seconds,
+            "compile_seconds": result.compile_seconds, "seeds": list(result.seeds),
+            "success_at_training_size": success0}
+    done_path.write_text(json.dumps(done, indent=2))
+    log(f"[{task}/{variant}] done in {train_seconds:.0f} s; success at 0% per seed: "
+        + ", ".join(f"{x:.2f}" for x in success0))
+
+
+def save_policy(path: Path, actor_params, normalizer) -> None:
+    """Final actors and normalisers of all seeds (leading seed axis), for rendering and reuse."""
+    import jax
+    from flax import serialization
+
+    path.write_bytes(serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})))
+
+
+def load_policy(path: Path, template_actor, template_normalizer, seed_index: int):
+    """One seed's actor params and normaliser from `save_policy`'s file."""
+    import jax
+    from flax import serialization
+
+    tree = serialization.from_bytes({"actor": template_actor, "normalizer": template_normalizer}, path.read_bytes())
+    pick = lambda x: jax.tree_util.tree_map(lambda a: a[seed_index], x)
+    return pick(tree["actor"]), pick(tree["normalizer"])
+
+
+def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
+    cells, traces = [], {}
+    for task in config.tasks:
+        for variant in config.variants:
+            cell = out / task / variant
+            if not (cell / "done.json").exists():
+                continue
+            evals = json.loads((cell / "eval.json").read_text())
+            trace = json.loads((cell / "trace.json").read_text())
+            rows = [json.loads(l) for l in (cell / "metrics.jsonl").read_text().splitlines() if l.strip()]
+            for seed, per_size in evals.items():
+                history = [
+                    {**r, "wall_s": r.get("wall_seconds")} for r in rows if str(r.get("seed")) == seed
+                ]
+                cells.append({
+                    "task": task, "variant": variant, "seed": int(seed),
+                    "eval": {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
+                                    for k, v in m.items()} for size, m in per_size.items()},
+                    "history": history,
+                })
+            # Trace of the best seed (highest training-size success) per task and variant.
+            best = max(evals, key=lambda s: np.nanmean(
+                [np.nan if x is None else x for x in evals[s]["0%"]["success"]] or [0]))
+            traces.setdefault(task, {})[variant] = {k: np.asarray(v, dtype=float) for k, v in trace[best].items()}
+    return cells, traces
+
+
+def write_results(config: SweepConfig, out: Path) -> None:
+    from experiments import report
+
+    cells, traces = load_cells(config, out)
+    if not cells:
+        log("no finished cells yet: nothing to summarise")
+        return
+    figures = []
+    try:
+        from experiments import plots
+
+        figures = plots.make_all_plots(str(out), cells, traces=traces, control_period_s=0.05)
+        figures = [str(Path(f).relative_to(out)) if Path(f).is_absolute() else f for f in figures]
+    except ImportError as exc:
+        log(f"plots skipped: matplotlib is not importable ({exc}); run `python -m experiments.sweep "
+            f"--out {out} ...` again on a machine with matplotlib to draw them")
+    if config.render:
+        figures += render_best(config, out, cells)
+    record = json.loads((out / "config.json").read_text())
+    md, js = report.write_summary(str(out), cells, config=record, figures=figures)
+    log(f"wrote {md} and {js}")
+
+
+def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
+    from experiments.render import RenderUnavailable, render_filmstrip
+    from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.td3.evaluate import make_policy
+    from pghrl_jax.td3.networks import make_networks
+
+    figures = []
+    for task in config.tasks:
+        scored = [(np.nanmean(c["eval"]["0%"]["success"]), c["variant"], c["seed"])
+                  for c in cells if c["task"] == task and "0%" in c["eval"]]
+        if not scored:
+            continue
+        _, variant, seed = max(scored, key=lambda t: (np.nan_to_num(t[0]), t[1] == "pghrl"))
+        path = out / f"filmstrip_{task}.png"
+        try:
+            env = make_env(task, variant, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE)
+            networks = make_networks(config.td3(), env.observation_size, env.action_size)
+            policy = make_policy(networks, config.td3())
+            seeds = json.loads((out / task / variant / "done.json").read_text())["seeds"]
+            template = _seed_stacked_template(networks, env, len(seeds))
+            params, normalizer = load_policy(out / task / variant / "policy.msgpack", *template, seeds.index(seed))
+            policy = _single_obs_policy(policy)
+            render_filmstrip(env, policy, params, normalizer, path, seed=seed)
+            figures.append(path.name)
+            log(f"rendered {path.name} ({task}, best run: {variant} seed {seed})")
+        except RenderUnavailable as exc:
+            log(f"filmstrip skipped for {task}: {exc}")
+    return figures
+
+
+def _seed_stacked_template(networks, env, num_seeds: int):
+    import jax
+    import jax.numpy as jnp
+
+    from pghrl_jax.td3.normalizer import normalizer_init
+
+    actor = networks.init(jax.random.PRNGKey(0))[0]
+    norm = normalizer_init(env.observation_size)
+    stack = lambda t: jax.tree_util.tree_map(lambda x: jnp.stack([x] * num_seeds), t)
+    return stack(actor), stack(norm)
+
+
+def _single_obs_policy(policy):
+    return policy
+
+
+def main(argv=None) -> int:
+    try:
+        config = resolve(argv)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(config.out)
+    log(describe(config))
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        check_or_write_config(out, run_record(config))
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    log(json.dumps({"sweep": config.to_dict(), "td3": config.td3().to_dict()}, indent=1, default=str))
+    try:
+        for task in ("lift", "relocate", "align"):
+            if task not in config.tasks:
+                continue
+            for variant in config.variants:
+                run_cell(config, task, variant, out)
+    except KeyboardInterrupt:
+        log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
+        return 130
+    write_results(config, out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""Reward terms, gates and variants: pure functions of ``pghrl_jax.types.RewardInputs``.
+
+The env calls ``make_reward_fn(variant_name, config)(inputs) -> (reward, metrics)``; grasp quality
+is computed once per call. Modules: ``config`` (constants), ``terms`` (components and their
+normalisations), ``gates`` (the hierarchy, eqs. 5-7, and the stage), ``variants`` (variants as data,
+one evaluator).
+"""
+
+from pghrl_jax.rewards.config import DEFAULT_TERM_SCALES, RewardConfig
+from pghrl_jax.rewards.gates import GATE_NAMES, compute_gates, stage
+from pghrl_jax.rewards.terms import TERM_NAMES, compute_terms
+from pghrl_jax.rewards.variants import (
+    VARIANTS,
+    GateSpec,
+    RewardFn,
+    RewardVariant,
+    compute_reward,
+    gate_value,
+    get_variant,
+    make_reward_fn,
+)
+
+__all__ = [
+    "DEFAULT_TERM_SCALES",
+    "GATE_NAMES",
+    "TERM_NAMES",
+    "VARIANTS",
+    "GateSpec",
+    "RewardConfig",
+    "RewardFn",
+    "RewardVariant",
+    "compute_gates",
+    "compute_reward",
+    "compute_terms",
+    "gate_value",
+    "get_variant",
+    "make_reward_fn",
+    "stage",
+]

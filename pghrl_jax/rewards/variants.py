@@ -1,0 +1,240 @@
+"""Reward variants as data, evaluated by one function.
+
+A ``RewardVariant`` lists ``(term, weight, gate)`` triples. The reward is
+
+    sum over the variant's terms of  scale(term) * weight * gate_value * raw_term
+
+with ``scale`` from ``RewardConfig.term_scales`` (shared by every variant), ``raw_term`` from
+``terms.compute_terms`` and ``gate_value`` from ``gates.compute_gates``: a gate is ``None``
+(always 1), a gate name, or a weighted combination ``((gate_name, weight), ...)`` (soft
+hierarchies). Adding a variant is adding a value to ``VARIANTS``.
+
+Shipped variants (paper section IV.B):
+
+- ``pghrl``: the paper's logical hierarchy: r_dist under lambda, r_graspable under mu, r_vew under
+  nu, the finger-closing penalty in the approach stage (not_lambda), finger-contact penalty,
+  p_target and r_task always.
+- ``linear``: the same terms, weights and scales, no gates ("Linear Summed"). The finger-closing
+  penalty and r_dist carry their own distance conditions (see ``terms.py``), so they equal pghrl's;
+  the variants differ where contacts exist while the hand is beyond d_grasp.
+- ``task_only``: p_target + r_task (eq. 10).
+- ``pghrl_soft``: weighted connections: each unmet higher condition halves a grasp term's credit
+  instead of zeroing it, and lambda is replaced by the partial credit lambda_soft (1 within
+  d_grasp, linear to 0 at d_grasp + soft_width): r_graspable * (1 + lambda_soft) / 2 and
+  r_vew * (1 + lambda_soft) / 2 * (1 + [N(G) != 0]) / 2, written as weighted sums of gates.
+
+r_task is ungated (``None``) in every variant and computed identically: its only condition, the
+object being lifted, is part of the term (``RewardConfig.task_needs_lift``), not of the hierarchy.
+Gating it by nu as well would make the return collapse whenever a contact flickers mid-lift and
+would leave task_only with a different task term.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Union
+
+import jax
+import jax.numpy as jnp
+
+from pghrl_jax.grasp_quality import grasp_quality
+from pghrl_jax.rewards.config import RewardConfig
+from pghrl_jax.rewards.gates import GATE_NAMES, compute_gates, stage
+from pghrl_jax.rewards.terms import TERM_NAMES, compute_terms
+from pghrl_jax.types import RewardInputs
+
+F32 = jnp.float32
+
+#: ``None`` (always), a gate name, or ``((gate_name, weight), ...)`` summed.
+GateSpec = Union[None, str, tuple[tuple[str, float], ...]]
+RewardFn = Callable[[RewardInputs], tuple[jax.Array, dict[str, jax.Array]]]
+
+
+def _check_gate(spec: GateSpec, where: str) -> GateSpec:
+    if spec is None:
+        return None
+    if isinstance(spec, str):
+        if spec not in GATE_NAMES:
+            raise ValueError(f"{where}: unknown gate {spec!r}; choose one of {GATE_NAMES}")
+        return spec
+    parts = tuple(tuple(p) for p in spec)
+    if not parts:
+        raise ValueError(f"{where}: empty gate combination")
+    for part in parts:
+        if len(part) != 2 or part[0] not in GATE_NAMES:
+            raise ValueError(
+                f"{where}: gate combination entries are (gate_name, weight) with gate_name in "
+                f"{GATE_NAMES}; got {part!r}"
+            )
+    return tuple((name, float(w)) for name, w in parts)
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardVariant:
+    """A reward structure: which terms, with which structural weight, under which gate."""
+
+    name: str
+    terms: tuple[tuple[str, float, GateSpec], ...]
+    description: str = ""
+
+    def __post_init__(self):
+        checked, seen = [], set()
+        for entry in self.terms:
+            if len(entry) != 3:
+                raise ValueError(
+                    f"variant {self.name!r}: terms are (term, weight, gate); got {entry!r}"
+                )
+            term, weight, gate = entry
+            if term not in TERM_NAMES:
+                raise ValueError(
+                    f"variant {self.name!r}: unknown term {term!r}; choose one of {TERM_NAMES}"
+                )
+            if term in seen:
+                raise ValueError(f"variant {self.name!r}: term {term!r} listed twice")
+            seen.add(term)
+            checked.append((term, float(weight), _check_gate(gate, f"variant {self.name!r}")))
+        object.__setattr__(self, "terms", tuple(checked))
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        return tuple(t for t, _, _ in self.terms)
+
+
+def gate_value(spec: GateSpec, gates: dict[str, jax.Array]) -> jax.Array:
+    """Evaluate a gate spec against computed gates."""
+    if spec is None:
+        return gates["always"]
+    if isinstance(spec, str):
+        return gates[spec]
+    return sum(w * gates[name] for name, w in spec)
+
+
+_PGHRL_TERMS = (
+    ("p_target", 1.0, None),
+    ("p_finger_close", 1.0, "not_lambda"),
+    ("p_finger_contact", 1.0, None),
+    ("r_dist", 1.0, "lambda"),
+    ("r_graspable", 1.0, "mu"),
+    ("r_vew", 1.0, "nu"),
+    ("r_task", 1.0, None),
+)
+
+VARIANTS: dict[str, RewardVariant] = {
+    v.name: v
+    for v in (
+        RewardVariant(
+            "pghrl",
+            _PGHRL_TERMS,
+            "paper's logical hierarchy: r_dist|lambda, r_graspable|mu, r_vew|nu (eqs. 5-7)",
+        ),
+        RewardVariant(
+            "linear",
+            tuple((t, w, None) for t, w, _ in _PGHRL_TERMS),
+            "Linear Summed baseline: pghrl's terms without gates",
+        ),
+        RewardVariant(
+            "task_only",
+            (("p_target", 1.0, None), ("r_task", 1.0, None)),
+            "Task Only baseline: p_target + r_task (eq. 10)",
+        ),
+        RewardVariant(
+            "pghrl_soft",
+            (
+                ("p_target", 1.0, None),
+                ("p_finger_close", 1.0, "not_lambda"),
+                ("p_finger_contact", 1.0, None),
+                ("r_dist", 1.0, None),
+                ("r_graspable", 1.0, (("always", 0.5), ("lambda_soft", 0.5))),
+                (
+                    "r_vew",
+                    1.0,
+                    (
+                        ("always", 0.25),
+                        ("lambda_soft", 0.25),
+                        ("graspable", 0.25),
+                        ("mu_soft", 0.25),
+                    ),
+                ),
+                ("r_task", 1.0, None),
+            ),
+            "weighted-connection hierarchy: each unmet higher condition halves the credit",
+        ),
+    )
+}
+
+
+def get_variant(name: str) -> RewardVariant:
+    """The registered variant ``name``; ValueError listing the choices otherwise."""
+    try:
+        return VARIANTS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown reward variant {name!r}; choose one of: {', '.join(sorted(VARIANTS))}"
+        ) from None
+
+
+def compute_reward(
+    variant: RewardVariant | str, inputs: RewardInputs, config: RewardConfig | None = None
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Reward of one env step and its breakdown (float32 scalars; vmap for batches).
+
+    ``variant`` is a ``RewardVariant`` or a registered name.
+
+    Metrics: ``reward/<term>`` (raw) and ``reward_w/<term>`` (contribution to the reward, 0 for
+    terms the variant does not use) for every term, ``gate/<gate>`` for every gate,
+    ``reward/total``, ``stage``, and the grasp measures ``q_vew``, ``graspable``, ``n_contacts``,
+    ``grasp_rank``, ``isotropy``. The keys are the same for every variant, so runs compare.
+    """
+    variant = get_variant(variant) if isinstance(variant, str) else variant
+    config = RewardConfig() if config is None else config
+    contacts = inputs.contacts
+    quality = grasp_quality(
+        contacts.pos,
+        contacts.frame,
+        contacts.active,
+        inputs.object_center,
+        inputs.object_half_side,
+        rank_rtol=config.rank_rtol,
+    )
+    terms = compute_terms(inputs, quality, config)
+    gates = compute_gates(inputs, quality, config)
+    used = {t: (w, g) for t, w, g in variant.terms}
+    metrics: dict[str, jax.Array] = {}
+    reward = jnp.zeros((), F32)
+    for name in TERM_NAMES:
+        raw = jnp.asarray(terms[name], F32)
+        if name in used:
+            weight, gate = used[name]
+            contribution = (config.scale(name) * weight) * gate_value(gate, gates) * raw
+        else:
+            contribution = jnp.zeros((), F32)
+        reward = reward + contribution
+        metrics[f"reward/{name}"] = raw
+        metrics[f"reward_w/{name}"] = jnp.asarray(contribution, F32)
+    for name in GATE_NAMES:
+        metrics[f"gate/{name}"] = jnp.asarray(gates[name], F32)
+    metrics["reward/total"] = reward
+    metrics["stage"] = stage(gates)
+    metrics["q_vew"] = jnp.asarray(quality.q_vew, F32)
+    metrics["graspable"] = jnp.asarray(quality.graspable, F32)
+    metrics["n_contacts"] = jnp.asarray(quality.n_contacts, F32)
+    metrics["grasp_rank"] = jnp.asarray(quality.rank, F32)
+    metrics["isotropy"] = jnp.asarray(quality.isotropy, F32)
+    return reward, metrics
+
+
+def make_reward_fn(variant_name: str, config: RewardConfig | None = None) -> RewardFn:
+    """The env's reward: ``fn(inputs) -> (reward, metrics)`` for a registered variant.
+
+    The name is checked now (ValueError listing the choices), not at the first traced step.
+    """
+    variant = get_variant(variant_name)
+    config = RewardConfig() if config is None else config
+    for term in variant.term_names:
+        config.scale(term)  # every used term has a scale
+
+    def reward_fn(inputs: RewardInputs) -> tuple[jax.Array, dict[str, jax.Array]]:
+        return compute_reward(variant, inputs, config)
+
+    return reward_fn
