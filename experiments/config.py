@@ -36,7 +36,11 @@ class SweepConfig:
     env_steps: int = 4096  # lift, per seed
     finetune_env_steps: int = 4096  # relocate / align, per seed, started from the lift policy
     episode_length: int | None = None  # None: the task's default (tasks.md)
+    # Deterministic evaluation during training (learning curves); 0 turns it off, and the
+    # curves then show the training episodes' own success (with exploration noise), saved as
+    # "train/success" and labelled so in the summary. Saves one compile per cell on the GPU.
     eval_every_env_steps: int = 1024
+    log_every_env_steps: int = 1024
     eval_episodes: int = 16  # per seed, training distribution, during training
     final_eval_episodes: int = 32  # per seed and size
     # Relative cube sizes for the final evaluation (Table II: -5 %, 0, +5 %; beyond: unseen).
@@ -45,6 +49,9 @@ class SweepConfig:
     checkpoint_every_env_steps: int | None = None
     render: bool = True
     progress: bool = True
+    # Wall-clock cap per cell's training call (the GPU's 10-minute commands); None: no cap.
+    # A capped cell records the env steps it reached; re-running resumes it.
+    max_train_seconds: float | None = None
 
     def __post_init__(self):
         for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides"):
@@ -59,7 +66,9 @@ class SweepConfig:
             raise ValueError(f"--variants: unknown variant(s) {bad}; choose from {sorted(VARIANTS)}")
         if self.td3_preset not in TD3_PRESETS:
             raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(TD3_PRESETS)}")
-        for name in ("seeds", "num_envs", "env_steps", "finetune_env_steps", "eval_every_env_steps",
+        if self.eval_every_env_steps < 0:
+            raise ValueError(f"--eval-every-env-steps must be >= 0 (0: off), got {self.eval_every_env_steps}")
+        for name in ("seeds", "num_envs", "env_steps", "finetune_env_steps", "log_every_env_steps",
                      "eval_episodes", "final_eval_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
@@ -77,15 +86,16 @@ class SweepConfig:
         over = dict(self.td3_overrides)
         if self.checkpoint_every_env_steps is not None:
             over.setdefault("checkpoint_every_env_steps", self.checkpoint_every_env_steps)
-        over.setdefault("log_every_env_steps", self.eval_every_env_steps)
+        over.setdefault("log_every_env_steps", self.log_every_env_steps)
         return td3_preset(self.td3_preset, **over)
 
     def env_config(self, task: str, **overrides) -> EnvConfig:
         return EnvConfig(task=task, episode_length=self.episode_length, **overrides)
 
     def sizes_for(self, task: str) -> tuple[float, ...]:
-        extra = self.lift_extra_eval_sizes if task == "lift" else ()
-        return tuple(sorted(set(self.eval_sizes + extra)))
+        if task != "lift":  # the paper tests size generalisation on lift only
+            return (0.0,)
+        return tuple(sorted(set(self.eval_sizes + self.lift_extra_eval_sizes)))
 
     def budget(self, task: str) -> int:
         return self.env_steps if task == "lift" else self.finetune_env_steps
@@ -111,6 +121,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": dict(
         out="runs/paper", tasks=("lift", "relocate", "align"), seeds=5, td3_preset="paper",
         num_envs=1, env_steps=1_000_000, finetune_env_steps=1_000_000, eval_every_env_steps=20_000,
+        log_every_env_steps=5_000,
         eval_episodes=20, final_eval_episodes=100, lift_extra_eval_sizes=(-0.15, 0.15),
         checkpoint_every_env_steps=100_000,
     ),
@@ -119,7 +130,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "gpu": dict(
         out="runs/gpu", tasks=("lift", "relocate", "align"), seeds=5, td3_preset="parallel",
         num_envs=2048, env_steps=6_000_000, finetune_env_steps=4_000_000,
-        eval_every_env_steps=500_000, eval_episodes=64, final_eval_episodes=200,
+        eval_every_env_steps=0, log_every_env_steps=262_144, eval_episodes=64, final_eval_episodes=200,
         lift_extra_eval_sizes=(-0.15, 0.15), checkpoint_every_env_steps=1_000_000,
     ),
 }
@@ -172,12 +183,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-steps", type=_parse_int, help="lift budget per seed (env steps)")
     p.add_argument("--finetune-env-steps", type=_parse_int, help="relocate/align budget per seed")
     p.add_argument("--episode-length", type=_parse_int)
-    p.add_argument("--eval-every-env-steps", type=_parse_int)
+    p.add_argument("--eval-every-env-steps", type=_parse_int, help="0: no evaluation during training")
+    p.add_argument("--log-every-env-steps", type=_parse_int)
     p.add_argument("--eval-episodes", type=_parse_int)
     p.add_argument("--final-eval-episodes", type=_parse_int)
     p.add_argument("--eval-sizes", type=_parse_floats, help="relative sizes, e.g. -0.05,0,0.05")
     p.add_argument("--lift-extra-eval-sizes", type=_parse_floats)
     p.add_argument("--checkpoint-every-env-steps", type=_parse_int)
+    p.add_argument("--max-train-seconds", type=float, help="wall-clock cap per cell's training")
     p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -191,9 +204,9 @@ def resolve(argv=None) -> SweepConfig:
     values = dict(PRESETS[args.preset], preset=args.preset)
     values.setdefault("out", f"runs/{args.preset}")
     for field in ("out", "tasks", "variants", "seeds", "first_seed", "td3_preset", "num_envs",
-                  "env_steps", "finetune_env_steps", "episode_length", "eval_every_env_steps",
+                  "env_steps", "finetune_env_steps", "episode_length", "eval_every_env_steps", "log_every_env_steps",
                   "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
-                  "checkpoint_every_env_steps"):
+                  "checkpoint_every_env_steps", "max_train_seconds"):
         v = getattr(args, field)
         if v is not None:
             values[field] = v

@@ -20,7 +20,10 @@ from __future__ import annotations
 import json
 import sys
 import time
+import os
 from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
 
 import numpy as np
 
@@ -40,7 +43,7 @@ EVAL_METRICS = {
     "yaw_error_deg": "yaw_error_deg",
 }
 TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success")
-IGNORED_IN_CONFIG_MATCH = ("progress", "render")
+IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out")
 
 
 def log(msg: str) -> None:
@@ -107,8 +110,12 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     cell = out / task / variant
     done_path = cell / "done.json"
     if done_path.exists():
-        log(f"[{task}/{variant}] finished earlier: skipped")
-        return
+        done = json.loads(done_path.read_text())
+        if not done.get("capped") or config.max_train_seconds is not None:
+            log(f"[{task}/{variant}] finished earlier: skipped")
+            return
+        log(f"[{task}/{variant}] was stopped at {done['env_steps']:,} env steps by the time cap: resuming")
+        done_path.unlink()
     cell.mkdir(parents=True, exist_ok=True)
     td3_config = config.td3()
     env = make_env(task, variant, episode_length=config.episode_length)
@@ -125,9 +132,10 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     result = td3.train(
         env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task),
         seed=config.first_seed, num_seeds=config.seeds, eval_env=env,
-        eval_every_env_steps=config.eval_every_env_steps, eval_episodes=config.eval_episodes,
+        eval_every_env_steps=config.eval_every_env_steps or None, eval_episodes=config.eval_episodes,
         checkpoint_dir=str(ckpt_dir), resume=True, init_from=None if resuming else init_from,
         metrics_path=str(cell / "metrics.jsonl"), progress=config.progress,
+        max_wall_seconds=config.max_train_seconds,
     )
     train_seconds = time.time() - t0
 
@@ -166,7 +174,8 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     (cell / "eval.json").write_text(json.dumps(evals))
     (cell / "trace.json").write_text(json.dumps(traces))
     success0 = [np.nanmean([x for x in evals[s]["0%"]["success"] if x is not None] or [np.nan]) for s in evals]
-    done = {"env_steps": result.env_steps, "train_seconds": train_seconds,
+    done = {"env_steps": result.env_steps, "budget_env_steps": config.budget(task),
+            "capped": result.env_steps < config.budget(task), "train_seconds": train_seconds,
             "compile_seconds": result.compile_seconds, "seeds": list(result.seeds),
             "success_at_training_size": success0}
     done_path.write_text(json.dumps(done, indent=2))
@@ -206,6 +215,12 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                 history = [
                     {**r, "wall_s": r.get("wall_seconds")} for r in rows if str(r.get("seed")) == seed
                 ]
+                if not any("eval/success" in r for r in history):
+                    # No deterministic evaluation during training: curves use the training
+                    # episodes' success (exploration noise on); config.json says so.
+                    for r in history:
+                        if r.get("train/success") is not None:
+                            r["eval/success"] = r["train/success"]
                 cells.append({
                     "task": task, "variant": variant, "seed": int(seed),
                     "eval": {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)

@@ -19,7 +19,7 @@
   - Position servos track a joint target that the env moves by at most the joint's speed limit
     per control step (joint-velocity control); forcerange is the joint's effort limit.
     Large armature stands in for the reflected inertia of the harmonic drives and keeps the
-    light fingers (10 g) stable at a 5 ms physics step.
+    light fingers (10 g) stable at a 10 ms physics step.
 -->
 <mujoco model="mico_m1n6s300">
   <compiler angle="radian" eulerseq="XYZ" autolimits="true"/>

@@ -17,7 +17,7 @@
 <mujoco model="mico_cube_scene">
   <include file="mico_m1n6s300.xml"/>
 
-  <option timestep="0.005" iterations="4" ls_iterations="8" solver="Newton" cone="pyramidal" integrator="implicitfast"/>
+  <option timestep="0.01" iterations="4" ls_iterations="8" solver="Newton" cone="pyramidal" integrator="implicitfast"/>
   <size memory="8M"/>
 
   <visual>

@@ -24,7 +24,8 @@ class EnvConfig:
     task: str = "lift"
     episode_length: int | None = None  # None: DEFAULT_EPISODE_LENGTH[task]
     ctrl_dt: float = 0.05  # paper Table I "sample time"
-    sim_dt: float = 0.005  # physics step; ctrl_dt / sim_dt substeps per control step
+    sim_dt: float = 0.01  # physics step: 5 substeps per control step (as Playground's LEAP hand);
+    # the scripted grasp holds the cube equally well at 0.005 and 0.01 (tests/test_env.py)
     # Cube: side re-sampled every episode in cube_side * (1 + U(rel_range)) unless fixed.
     cube_side: float = 0.065
     cube_side_rel_range: tuple[float, float] = (-0.05, 0.05)

@@ -44,7 +44,7 @@ def scene_path() -> Path:
     return mjcf_dir() / "scene_cube.xml"
 
 
-def load_mj_model(sim_dt: float = 0.005) -> mujoco.MjModel:
+def load_mj_model(sim_dt: float = 0.01) -> mujoco.MjModel:
     path = scene_path()
     if not path.exists():
         raise FileNotFoundError(f"MJCF scene not found at {path} (set PGHRL_MJCF_DIR)")
@@ -179,7 +179,12 @@ class MicoGraspEnv(Env):
             mocap_pos=self._data0.mocap_pos.at[0].set(target_pos),
             mocap_quat=self._data0.mocap_quat.at[0].set(_yaw_quat(target_yaw)),
         )
-        data = mjx.forward(self.model_for(half), data)
+        # Kinematics only: the observation needs poses, not dynamics, and the first mjx.step
+        # recomputes collisions and forces. Compiling and running a full mjx.forward here would
+        # cost as much again as a control step's substeps, since the auto-reset runs every step.
+        # Contact slots of the fresh data are marked as separated (nothing touches at a start).
+        data = mjx.kinematics(self.model_for(half), data)
+        data = data.tree_replace({"_impl.contact.dist": jnp.ones_like(data._impl.contact.dist)})
         info = {
             "rng": rng,
             "step": jnp.zeros((), jnp.int32),

@@ -1,0 +1,163 @@
+"""Checkpoints of the whole training state with Orbax, crash-safe.
+
+Layout of ``checkpoint_dir``::
+
+    td3_config.json          the TD3Config (compared on resume)
+    run.json                 num_envs, seeds, devices, env sizes (compared on resume)
+    <env_steps>/             one Orbax step per checkpoint, at most ``keep`` of them
+        counters/ agent/ collect/ [replay/] meta/
+
+Orbax writes each step into a temporary directory and renames it only once complete, so a
+process killed mid-save (kill -9 included) leaves the previous complete step as the latest;
+leftover temporaries are deleted when the store is opened again (by this module, one after
+the other: Orbax 0.12.13's own ``cleanup_tmp_directories`` removes nested temporaries
+concurrently and can fail with FileNotFoundError). Saves are synchronous: the trainer donates
+its state buffers to the next epoch, so nothing may still be reading them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+from pghrl_jax.td3.config import TD3Config
+from pghrl_jax.td3.errors import TrainingDiverged
+
+CONFIG_FILE = "td3_config.json"
+RUN_FILE = "run.json"
+STATE_ITEMS = ("counters", "agent", "collect")
+REPLAY_ITEM = "replay"
+META_ITEM = "meta"
+ORBAX_TMP_MARKER = ".orbax-checkpoint-tmp"  # in the names of steps Orbax has not finalised
+
+
+def all_finite(tree) -> jax.Array:
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
+              if jnp.issubdtype(x.dtype, jnp.inexact)]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
+
+
+def _write_json_atomically(path: str, value: Any) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(value, f, indent=2, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_config(directory: str, config: TD3Config) -> None:
+    os.makedirs(directory, exist_ok=True)
+    _write_json_atomically(os.path.join(directory, CONFIG_FILE), config.to_dict())
+
+
+def read_config(directory: str) -> TD3Config:
+    path = os.path.join(directory, CONFIG_FILE)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path} not found: {directory} is not a TD3 checkpoint directory")
+    with open(path) as f:
+        return TD3Config.from_dict(json.load(f))
+
+
+def write_run_info(directory: str, info: dict[str, Any]) -> None:
+    os.makedirs(directory, exist_ok=True)
+    _write_json_atomically(os.path.join(directory, RUN_FILE), info)
+
+
+def read_run_info(directory: str) -> dict[str, Any]:
+    path = os.path.join(directory, RUN_FILE)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path} not found: {directory} is not a TD3 checkpoint directory")
+    with open(path) as f:
+        return json.load(f)
+
+
+def remove_incomplete_steps(directory: str) -> list[str]:
+    """Delete step directories a killed save left unfinalised; returns their names."""
+    if not os.path.isdir(directory):
+        return []
+    removed = sorted(n for n in os.listdir(directory) if ORBAX_TMP_MARKER in n)
+    for name in removed:
+        shutil.rmtree(os.path.join(directory, name), ignore_errors=False)
+    return removed
+
+
+def _pack(tree) -> dict[str, Any]:
+    """Non-empty leaves by flat index: Orbax refuses zero-size arrays, which MJX data holds
+    (e.g. ``act`` for a model without actuator state)."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    return {f"{i:05d}": leaf for i, leaf in enumerate(leaves) if getattr(leaf, "size", 1) != 0}
+
+
+def _unpack(abstract, restored: dict[str, Any]):
+    leaves, treedef = jax.tree_util.tree_flatten(abstract)
+    out = []
+    for i, leaf in enumerate(leaves):
+        key = f"{i:05d}"
+        if key in restored:
+            out.append(restored[key])
+        else:
+            sharding = getattr(leaf, "sharding", None)
+            empty = jnp.zeros(leaf.shape, leaf.dtype)
+            out.append(jax.device_put(empty, sharding) if sharding is not None else empty)
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+class CheckpointStore:
+    """An Orbax CheckpointManager keyed by env steps (per seed)."""
+
+    def __init__(self, directory: str, *, keep: int):
+        self.directory = os.path.abspath(directory)
+        remove_incomplete_steps(self.directory)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep,
+            create=True,
+            enable_async_checkpointing=False,
+            cleanup_tmp_directories=False,
+        )
+        self._manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def latest_step(self) -> int | None:
+        return self._manager.latest_step()
+
+    def all_steps(self) -> list[int]:
+        return list(self._manager.all_steps())
+
+    def save(self, step: int, state, *, save_replay: bool, meta: dict[str, Any]) -> None:
+        """Save ``state`` (a TrainingState); refuses non-finite parameters so the last good
+        checkpoint is never replaced by a diverged one."""
+        if not bool(all_finite(state.agent)):
+            raise TrainingDiverged(
+                f"refusing to checkpoint non-finite parameters at env step {step}; "
+                f"last good checkpoint: {self.latest_step()} in {self.directory}"
+            )
+        items = {name: ocp.args.StandardSave(_pack(getattr(state, name))) for name in STATE_ITEMS}
+        if save_replay:
+            items[REPLAY_ITEM] = ocp.args.StandardSave(_pack(state.replay))
+        items[META_ITEM] = ocp.args.JsonSave(meta)
+        self._manager.save(step, args=ocp.args.Composite(**items), force=True)
+        self._manager.wait_until_finished()
+
+    def restore(self, step: int, abstract: dict[str, Any]) -> dict[str, Any]:
+        """Restore the named items; ``abstract`` maps item name -> pytree of ShapeDtypeStructs
+        (with shardings), plus ``meta`` -> None to read the JSON metadata."""
+        args = {}
+        for name, target in abstract.items():
+            if name == META_ITEM:
+                args[name] = ocp.args.JsonRestore()
+            else:
+                args[name] = ocp.args.StandardRestore(_pack(target))
+        restored = self._manager.restore(step, args=ocp.args.Composite(**args))
+        return {
+            name: restored[name] if name == META_ITEM else _unpack(target, restored[name])
+            for name, target in abstract.items()
+        }
+
+    def close(self) -> None:
+        self._manager.close()

@@ -1,0 +1,194 @@
+"""Every TD3 hyper-parameter in one frozen, validated dataclass, plus named presets.
+
+A config is a value: it is hashed to cache compiled programs, saved as JSON beside
+checkpoints and compared on resume, so it holds only plain numbers, strings, bools and tuples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Any
+
+
+@dataclasses.dataclass(frozen=True)
+class TD3Config:
+    """TD3 (Fujimoto et al. 2018) with the knobs FastTD3 adds for thousands of parallel envs.
+
+    Units: every ``*_env_steps`` count is per seed and summed over that seed's envs, so one
+    training step (all ``num_envs`` envs act once) advances it by ``num_envs``.
+    """
+
+    # TD3 core (Table I of the paper for the ``paper`` preset).
+    gamma: float = 0.99
+    tau: float = 0.005  # Polyak factor of the target networks: target <- tau*online + (1-tau)*target
+    actor_learning_rate: float = 1e-3
+    critic_learning_rate: float = 1e-3
+    batch_size: int = 256  # transitions per gradient update, summed over devices
+    buffer_size: int = 1_000_000  # replay capacity per seed, summed over devices
+    policy_delay: int = 2  # actor and targets update on every policy_delay-th critic update
+    exploration_noise_min: float = 0.1  # Gaussian action-noise std; per env, re-drawn uniformly
+    exploration_noise_max: float = 0.1  # in [min, max] at every episode start (FastTD3)
+    target_noise: float = 0.2  # target policy smoothing std
+    target_noise_clip: float = 0.5
+    updates_per_step: int = 1  # gradient updates after every training step
+    learning_starts: int = 10_000  # env steps of uniform random actions before any update
+    num_critics: int = 2  # clipped double-Q takes the min over all of them
+
+    # Optimisation extras (off in ``paper``).
+    reward_scale: float = 1.0
+    max_grad_norm: float | None = None  # global-norm gradient clipping; None disables
+    weight_decay: float = 0.0  # > 0 switches Adam to AdamW
+
+    # Networks.
+    actor_hidden_sizes: tuple[int, ...] = (256, 256)
+    critic_hidden_sizes: tuple[int, ...] = (256, 256)
+    layer_norm: bool = False  # LayerNorm after every hidden Dense (actor and critics)
+
+    # Observation normalisation (running mean/std over every observation the envs emit).
+    normalize_observations: bool = False
+    normalizer_clip: float = 10.0  # normalised observations are clipped to +-this
+
+    # Bookkeeping.
+    log_every_env_steps: int = 10_000  # one compiled epoch; metrics, eval and checkpoints at its end
+    checkpoint_every_env_steps: int | None = None  # None: only at the end of training
+    keep_checkpoints: int = 2
+    save_replay: bool = False  # include the replay buffer in checkpoints (needed for bit-exact resume)
+    success_metric: str = "success"  # eval metric shown in the progress bar
+
+    def __post_init__(self) -> None:
+        # JSON and callers may hand lists; store tuples so the config stays hashable.
+        for name in ("actor_hidden_sizes", "critic_hidden_sizes"):
+            value = getattr(self, name)
+            if isinstance(value, list):
+                object.__setattr__(self, name, tuple(value))
+        _validate(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TD3Config:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown TD3Config field(s) {unknown}; known fields: {sorted(known)}")
+        return cls(**values)
+
+    @classmethod
+    def from_json(cls, text: str) -> TD3Config:
+        return cls.from_dict(json.loads(text))
+
+
+def _jsonable(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _validate(c: TD3Config) -> None:
+    def fail(field: str, requirement: str) -> None:
+        raise ValueError(f"TD3Config.{field} = {getattr(c, field)!r}: {requirement}")
+
+    def is_int(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    def is_real(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    for field in ("gamma", "tau", "actor_learning_rate", "critic_learning_rate",
+                  "exploration_noise_min", "exploration_noise_max", "target_noise",
+                  "target_noise_clip", "reward_scale", "weight_decay", "normalizer_clip"):
+        if not is_real(getattr(c, field)):
+            fail(field, "must be a finite number")
+    for field in ("batch_size", "buffer_size", "policy_delay", "updates_per_step",
+                  "learning_starts", "num_critics", "log_every_env_steps", "keep_checkpoints"):
+        if not is_int(getattr(c, field)):
+            fail(field, "must be an int")
+    for field in ("layer_norm", "normalize_observations", "save_replay"):
+        if not isinstance(getattr(c, field), bool):
+            fail(field, "must be a bool")
+
+    if not 0.0 <= c.gamma < 1.0:
+        fail("gamma", "must be in [0, 1)")
+    if not 0.0 < c.tau <= 1.0:
+        fail("tau", "must be in (0, 1]")
+    for field in ("actor_learning_rate", "critic_learning_rate", "reward_scale", "normalizer_clip"):
+        if getattr(c, field) <= 0:
+            fail(field, "must be > 0")
+    for field in ("batch_size", "buffer_size", "policy_delay", "updates_per_step",
+                  "log_every_env_steps", "keep_checkpoints"):
+        if getattr(c, field) < 1:
+            fail(field, "must be >= 1")
+    if c.learning_starts < 0:
+        fail("learning_starts", "must be >= 0")
+    if c.num_critics < 2:
+        fail("num_critics", "must be >= 2 (clipped double-Q needs at least two critics)")
+    for field in ("exploration_noise_min", "target_noise", "target_noise_clip", "weight_decay"):
+        if getattr(c, field) < 0:
+            fail(field, "must be >= 0")
+    if c.exploration_noise_max < c.exploration_noise_min:
+        fail("exploration_noise_max", f"must be >= exploration_noise_min ({c.exploration_noise_min})")
+    if c.batch_size > c.buffer_size:
+        fail("batch_size", f"must be <= buffer_size ({c.buffer_size})")
+    if c.max_grad_norm is not None and not (is_real(c.max_grad_norm) and c.max_grad_norm > 0):
+        fail("max_grad_norm", "must be None or a finite number > 0")
+    if c.checkpoint_every_env_steps is not None and not (
+        is_int(c.checkpoint_every_env_steps) and c.checkpoint_every_env_steps >= 1
+    ):
+        fail("checkpoint_every_env_steps", "must be None or an int >= 1")
+    for field in ("actor_hidden_sizes", "critic_hidden_sizes"):
+        sizes = getattr(c, field)
+        if not (isinstance(sizes, tuple) and len(sizes) >= 1 and all(is_int(s) and s >= 1 for s in sizes)):
+            fail(field, "must be a non-empty tuple of ints >= 1")
+    if not (isinstance(c.success_metric, str) and c.success_metric):
+        fail("success_metric", "must be a non-empty string")
+
+
+PRESETS: dict[str, TD3Config] = {
+    # Table I of the paper: one env, one update per env step. Network sizes and the
+    # 10k-step random warm-up are Fujimoto et al. (2018)'s, not from the paper's table.
+    "paper": TD3Config(),
+    # Thousands of envs on one GPU, after FastTD3 (Seo et al. 2025): large batches, several
+    # updates per step, per-env noise scales, observation normalisation, wider nets with
+    # LayerNorm, faster target tracking because each update sees much more fresh data.
+    "parallel": TD3Config(
+        actor_learning_rate=3e-4,
+        critic_learning_rate=3e-4,
+        batch_size=8192,
+        buffer_size=2_000_000,
+        tau=0.05,
+        exploration_noise_min=0.05,
+        exploration_noise_max=0.4,
+        updates_per_step=4,
+        learning_starts=65_536,
+        actor_hidden_sizes=(512, 256, 128),
+        critic_hidden_sizes=(1024, 512, 256),
+        layer_norm=True,
+        normalize_observations=True,
+        max_grad_norm=10.0,
+        log_every_env_steps=1_048_576,
+    ),
+    # Tiny, for CPU tests and demos.
+    "smoke": TD3Config(
+        batch_size=64,
+        buffer_size=20_000,
+        learning_starts=256,
+        actor_hidden_sizes=(32, 32),
+        critic_hidden_sizes=(32, 32),
+        log_every_env_steps=512,
+    ),
+}
+
+
+def td3_preset(name: str, **overrides: Any) -> TD3Config:
+    """A preset with some fields replaced; unknown presets or fields raise a ValueError."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown TD3 preset {name!r}; presets: {sorted(PRESETS)}")
+    known = {f.name for f in dataclasses.fields(TD3Config)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown TD3Config field(s) {unknown}; known fields: {sorted(known)}")
+    return dataclasses.replace(PRESETS[name], **overrides)

@@ -1,0 +1,149 @@
+"""Deterministic-policy evaluation on fresh episodes, for every seed at once.
+
+``num_episodes`` envs are reset with their own keys and stepped exactly ``env.episode_length``
+times without auto-reset; an env that finishes early is frozen (its state stops advancing), so
+each metric reported is the env's value at the step its episode ended.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from pghrl_jax.envs.base import Env
+from pghrl_jax.td3.config import TD3Config
+from pghrl_jax.td3.networks import TD3Networks, make_networks
+from pghrl_jax.td3.normalizer import NormalizerState, normalize
+
+TRAJECTORY_PREFIX = "trajectory/"
+PER_EPISODE_SUFFIX = "/per_episode"
+
+
+def make_policy(networks: TD3Networks, config: TD3Config):
+    """(actor_params, normalizer, obs) -> deterministic action."""
+
+    def policy(actor_params, normalizer: NormalizerState, obs: jax.Array) -> jax.Array:
+        if config.normalize_observations:
+            obs = normalize(normalizer, obs, config.normalizer_clip)
+        return networks.act(actor_params, obs)
+
+    return policy
+
+
+def evaluate_one_agent(
+    env: Env,
+    policy,
+    actor_params,
+    normalizer: NormalizerState,
+    rng: jax.Array,
+    *,
+    num_episodes: int,
+    with_trajectory: bool = False,
+) -> dict[str, jax.Array]:
+    """One agent's evaluation; jit/vmap-able. Keys: each metric and ``episode_return``,
+    ``episode_length``, ``episode_invalid`` as means over valid episodes plus
+    ``<key>/per_episode`` arrays; with ``with_trajectory``, ``trajectory/<key>`` per step of
+    episode 0 (metrics, ``reward``, ``alive``)."""
+    state = jax.vmap(env.reset)(jax.random.split(rng, num_episodes))
+    if "invalid" not in state.info:
+        raise KeyError(f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)")
+    zeros = jnp.zeros((num_episodes,), jnp.float32)
+    carry = (state, jnp.ones((num_episodes,), jnp.float32), zeros, zeros, state.metrics, zeros)
+
+    def step(carry, _):
+        state, alive, ep_return, ep_length, final_metrics, ep_invalid = carry
+        action = policy(actor_params, normalizer, state.obs)
+        nstate = jax.vmap(env.step)(state, action)
+        live = alive > 0.5
+
+        def keep_live(new, old):
+            return jax.tree_util.tree_map(
+                lambda n, o: jnp.where(jnp.reshape(live, live.shape + (1,) * (n.ndim - 1)), n, o),
+                new, old,
+            )
+
+        ep_return = ep_return + alive * nstate.reward
+        ep_length = ep_length + alive
+        final_metrics = keep_live(nstate.metrics, final_metrics)
+        ep_invalid = jnp.where(live, nstate.info["invalid"], ep_invalid)
+        next_alive = alive * (1.0 - nstate.done)
+        state = keep_live(nstate, state)
+        trace = {}
+        if with_trajectory:
+            trace = {k: v[0] for k, v in nstate.metrics.items()}
+            trace["reward"] = nstate.reward[0]
+            trace["alive"] = alive[0]
+        return (state, next_alive, ep_return, ep_length, final_metrics, ep_invalid), trace
+
+    (_, _, ep_return, ep_length, final_metrics, ep_invalid), trace = jax.lax.scan(
+        step, carry, None, length=env.episode_length
+    )
+    per_episode = dict(final_metrics)
+    per_episode["episode_return"] = ep_return
+    per_episode["episode_length"] = ep_length
+    valid = 1.0 - ep_invalid
+    num_valid = jnp.sum(valid)
+    out: dict[str, jax.Array] = {}
+    for key, values in per_episode.items():
+        values = values.astype(jnp.float32)
+        # Invalid episodes hold placeholders; means are over valid episodes (NaN if none).
+        out[key] = jnp.sum(jnp.where(valid > 0, values, 0.0)) / jnp.where(num_valid > 0, num_valid, jnp.nan)
+        out[key + PER_EPISODE_SUFFIX] = values
+    out["episode_invalid"] = jnp.mean(ep_invalid)
+    out["episode_invalid" + PER_EPISODE_SUFFIX] = ep_invalid
+    for key, values in trace.items():
+        out[TRAJECTORY_PREFIX + key] = values
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_evaluate(env: Env, config: TD3Config, num_episodes: int, with_trajectory: bool):
+    networks = make_networks(config, env.observation_size, env.action_size)
+    policy = make_policy(networks, config)
+    one = functools.partial(
+        evaluate_one_agent, env, policy, num_episodes=num_episodes, with_trajectory=with_trajectory
+    )
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+
+
+def evaluate(
+    env: Env,
+    policy_params,
+    normalizer_state: NormalizerState,
+    *,
+    num_episodes: int,
+    rng: jax.Array,
+    config: TD3Config,
+    return_trajectory: bool = False,
+) -> dict[str, jax.Array]:
+    """Evaluate every seed's deterministic policy on the same ``num_episodes`` fresh episodes.
+
+    ``policy_params`` and ``normalizer_state`` carry a leading seed axis (as in ``TrainResult``).
+    All seeds see the same initial states (common random numbers), so differences between
+    seeds or variants are not noise from different episodes. Returns arrays with a leading seed
+    axis: ``<metric>`` (S,), ``<metric>/per_episode`` (S, num_episodes), and with
+    ``return_trajectory`` ``trajectory/<metric>`` (S, episode_length) for episode 0.
+    """
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    _check_seed_axis(env, config, policy_params)
+    fn = _compiled_evaluate(env, config, int(num_episodes), bool(return_trajectory))
+    return fn(policy_params, normalizer_state, rng)
+
+
+def _check_seed_axis(env: Env, config: TD3Config, policy_params) -> None:
+    networks = make_networks(config, env.observation_size, env.action_size)
+    expected = jax.eval_shape(lambda k: networks.init(k)[0], jax.random.PRNGKey(0))
+    exp_shapes = [x.shape for x in jax.tree_util.tree_leaves(expected)]
+    got_shapes = [tuple(x.shape) for x in jax.tree_util.tree_leaves(policy_params)]
+    ok = len(exp_shapes) == len(got_shapes) and all(
+        len(g) == len(e) + 1 and g[1:] == e for g, e in zip(got_shapes, exp_shapes)
+    )
+    if not ok or len({g[0] for g in got_shapes}) != 1:
+        raise ValueError(
+            "policy_params do not match the actor of this config with a leading seed axis: expected "
+            f"(num_seeds, *shape) for shapes {exp_shapes}, got {got_shapes} "
+            "(stack a single agent with jax.tree_util.tree_map(lambda x: x[None], params))"
+        )

@@ -1,0 +1,64 @@
+"""Running observation mean/std (Chan et al.'s parallel merge), pure and device-aware.
+
+With ``axis_name`` the batch statistics are summed over that mapped axis first, so every
+device holds the same normaliser after an update, as if it had seen all devices' batches.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+# Added to the variance: a constant feature (std 0) is divided by 1e-4, then clipped.
+VARIANCE_EPSILON = 1e-8
+
+
+@struct.dataclass
+class NormalizerState:
+    count: jax.Array  # float32 (): observations seen
+    mean: jax.Array  # (obs_size,)
+    m2: jax.Array  # (obs_size,): sum of squared deviations from the mean
+
+    @property
+    def variance(self) -> jax.Array:
+        return jnp.where(self.count > 0, self.m2 / jnp.maximum(self.count, 1.0), 1.0)
+
+
+def normalizer_init(size: int) -> NormalizerState:
+    return NormalizerState(
+        count=jnp.zeros((), jnp.float32),
+        mean=jnp.zeros((size,), jnp.float32),
+        m2=jnp.zeros((size,), jnp.float32),
+    )
+
+
+def normalizer_update(
+    state: NormalizerState,
+    batch: jax.Array,
+    mask: jax.Array | None = None,
+    axis_name: str | None = None,
+) -> NormalizerState:
+    """Fold a batch (..., obs_size) into the running statistics; rows with mask 0 are ignored."""
+    x = batch.reshape(-1, batch.shape[-1]).astype(jnp.float32)
+    w = jnp.ones(x.shape[:1], jnp.float32) if mask is None else mask.reshape(-1).astype(jnp.float32)
+    x = jnp.where(w[:, None] > 0, x, 0.0)  # a masked NaN row must not poison the sums
+
+    def total(v):
+        return v if axis_name is None else jax.lax.psum(v, axis_name)
+
+    n_b = total(jnp.sum(w))
+    mean_b = total(jnp.sum(w[:, None] * x, axis=0)) / jnp.maximum(n_b, 1.0)
+    m2_b = total(jnp.sum(w[:, None] * (x - mean_b) ** 2, axis=0))
+
+    n = state.count + n_b
+    delta = mean_b - state.mean
+    safe_n = jnp.maximum(n, 1.0)
+    mean = state.mean + delta * (n_b / safe_n)
+    m2 = state.m2 + m2_b + delta**2 * (state.count * n_b / safe_n)
+    return NormalizerState(count=n, mean=mean, m2=m2)
+
+
+def normalize(state: NormalizerState, x: jax.Array, clip: float) -> jax.Array:
+    std = jnp.sqrt(state.variance + VARIANCE_EPSILON)
+    return jnp.clip((x - state.mean) / std, -clip, clip)

@@ -1,0 +1,93 @@
+"""`python -m experiments.sweep` end to end on CPU (a reduced smoke run), its resume, its errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from experiments import sweep
+from experiments.config import resolve
+
+ARGS = ["--tasks", "lift", "--variants", "pghrl,task_only", "--seeds", "2", "--num-envs", "8",
+        "--env-steps", "512", "--eval-every-env-steps", "0", "--log-every-env-steps", "256",
+        "--eval-episodes", "2", "--final-eval-episodes", "3", "--episode-length", "40",
+        "--td3", "learning_starts=128", "--td3", "batch_size=32", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "run"
+    code = sweep.main(ARGS + ["--out", str(out)])
+    return out, code
+
+
+def _finite_numbers(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _finite_numbers(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _finite_numbers(v)
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield obj
+
+
+def test_smoke_sweep_writes_a_readable_folder(smoke_run):
+    out, code = smoke_run
+    assert code == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["sweep"]["variants"] == ["pghrl", "task_only"]
+    assert config["td3"]["batch_size"] == 32
+    for variant in ("pghrl", "task_only"):
+        cell = out / "lift" / variant
+        for name in ("metrics.jsonl", "eval.json", "trace.json", "done.json", "policy.msgpack"):
+            assert (cell / name).exists(), (variant, name)
+        rows = [json.loads(l) for l in (cell / "metrics.jsonl").read_text().splitlines()]
+        assert {r["seed"] for r in rows} == {0, 1}
+        assert all(r["env_steps"] > 0 for r in rows)
+        evals = json.loads((cell / "eval.json").read_text())
+        assert set(evals) == {"0", "1"}
+        n = sum(len(m["success"]) for m in evals["0"].values())
+        assert n == 9  # 3 episodes x 3 sizes
+        assert all(x in (0.0, 1.0) for m in evals["0"].values() for x in m["success"])
+    summary = json.loads((out / "summary.json").read_text())
+    numbers = list(_finite_numbers(summary))
+    assert numbers and all(math.isfinite(x) for x in numbers)
+    md = (out / "summary.md").read_text()
+    assert "PG-H-RL" in md and "Task Only" in md
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert "learning_curves_lift.png" in pngs and "reward_evolution_lift.png" in pngs
+    assert all((out / p).stat().st_size > 1000 for p in pngs)
+
+
+def test_rerun_skips_finished_cells(smoke_run, capsys):
+    out, _ = smoke_run
+    before = (out / "lift" / "pghrl" / "metrics.jsonl").read_text()
+    assert sweep.main(ARGS + ["--out", str(out), "--no-render"]) == 0
+    text = capsys.readouterr().out
+    assert text.count("finished earlier: skipped") == 2
+    assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--tasks", "juggle"], "unknown task"),
+    (["--variants", "magic"], "unknown variant"),
+    (["--preset", "huge"], "unknown preset"),
+    (["--env-steps", "-5"], "env-steps"),
+    (["--tasks", "relocate"], "include lift"),
+    (["--out", "{file}/x"], "cannot write"),
+])
+def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    argv = [a.replace("{file}", str(blocker)) for a in argv]
+    assert sweep.main(argv) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_config_resolves_presets_and_overrides():
+    c = resolve(["--preset", "gpu", "--seeds", "7", "--env-steps", "2e7", "--td3", "batch_size=1024"])
+    assert c.seeds == 7 and c.env_steps == 20_000_000 and c.td3().batch_size == 1024
+    assert c.td3().normalize_observations  # the parallel preset

@@ -1,0 +1,529 @@
+"""TD3 learner tests on the point-mass task (CPU, one device).
+
+Compiled programs are cached per (env instance, config, num_envs, devices), so tests share
+module-level env instances and configs to compile each program once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pghrl_jax.envs.base import Env, State
+from pghrl_jax.envs.point_mass import PointMassConfig, PointMassReach
+from pghrl_jax.td3 import TD3Config, TrainingDiverged, evaluate, td3_preset, train
+from pghrl_jax.td3 import checkpoint as ckpt
+from pghrl_jax.td3.losses import td3_target
+from pghrl_jax.td3.normalizer import normalizer_init, normalizer_update
+from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
+from pghrl_jax.td3.train import get_program, polyak_update
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+ENV = PointMassReach()
+# Small and fast: shared by the resume, seed, fine-tune, metrics and evaluate tests.
+FAST = td3_preset("smoke", log_every_env_steps=256, save_replay=True)
+FAST_ENVS = 4
+
+# Tuned on 2 CPU cores: 4 of 4 seeds reach eval success >= 0.99 at 32k env steps (about 15 s).
+LEARN = td3_preset(
+    "smoke",
+    updates_per_step=2,
+    batch_size=128,
+    learning_starts=1000,
+    actor_hidden_sizes=(64, 64),
+    critic_hidden_sizes=(64, 64),
+    log_every_env_steps=8000,
+)
+
+
+def leaves_equal(a, b) -> bool:
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))
+
+
+def max_abs_diff(a, b) -> float:
+    return max(
+        float(np.max(np.abs(np.asarray(x, np.float64) - np.asarray(y, np.float64))))
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b))
+    )
+
+
+def assert_trees_close(a, b, rtol: float) -> None:
+    """Leaf by leaf: max |a - b| <= rtol * max |b| + 1e-6 (integer leaves must be equal)."""
+    paths = jax.tree_util.tree_flatten_with_path(b)[0]
+    for (path, y), x in zip(paths, jax.tree_util.tree_leaves(a)):
+        x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+        assert x.shape == y.shape, jax.tree_util.keystr(path)
+        err = np.max(np.abs(x - y)) if x.size else 0.0
+        assert err <= rtol * (np.max(np.abs(y)) if y.size else 0.0) + 1e-6, (jax.tree_util.keystr(path), err)
+
+
+def seed_slice(tree, i):
+    """Seed ``i`` of a tree whose every leaf has a leading seed axis, keeping the axis."""
+    return jax.tree_util.tree_map(lambda x: x[i : i + 1], tree)
+
+
+# ----- config ------------------------------------------------------------------------------
+
+
+def test_presets_match_paper_table():
+    c = td3_preset("paper")
+    assert (c.gamma, c.batch_size, c.buffer_size, c.tau) == (0.99, 256, 1_000_000, 0.005)
+    assert (c.actor_learning_rate, c.critic_learning_rate, c.policy_delay) == (1e-3, 1e-3, 2)
+    assert (c.exploration_noise_min, c.exploration_noise_max) == (0.1, 0.1)
+    assert (c.target_noise, c.target_noise_clip, c.updates_per_step) == (0.2, 0.5, 1)
+    p = td3_preset("parallel")
+    assert p.batch_size >= 4096 and p.updates_per_step > 1 and p.normalize_observations
+    assert p.exploration_noise_max > p.exploration_noise_min
+    assert TD3Config.from_json(p.to_json()) == p
+
+
+@pytest.mark.parametrize(
+    "overrides, field",
+    [
+        ({"gamma": 1.0}, "gamma"),
+        ({"tau": 0.0}, "tau"),
+        ({"batch_size": 0}, "batch_size"),
+        ({"batch_size": 2.5}, "batch_size"),
+        ({"policy_delay": 0}, "policy_delay"),
+        ({"num_critics": 1}, "num_critics"),
+        ({"exploration_noise_min": 0.5, "exploration_noise_max": 0.1}, "exploration_noise_max"),
+        ({"actor_hidden_sizes": ()}, "actor_hidden_sizes"),
+        ({"layer_norm": 1}, "layer_norm"),
+        ({"actor_learning_rate": float("nan")}, "actor_learning_rate"),
+        ({"batch_size": 512, "buffer_size": 256}, "batch_size"),
+        ({"max_grad_norm": -1.0}, "max_grad_norm"),
+    ],
+)
+def test_config_errors_name_the_field(overrides, field):
+    with pytest.raises(ValueError, match=rf"TD3Config\.{field} "):
+        td3_preset("smoke", **overrides)
+
+
+def test_unknown_preset_and_field_errors():
+    with pytest.raises(ValueError, match=r"presets: \['paper', 'parallel', 'smoke'\]"):
+        td3_preset("fast")
+    with pytest.raises(ValueError, match="unknown TD3Config field"):
+        td3_preset("paper", learning_rate=1e-3)
+
+
+# ----- replay, normaliser, losses ----------------------------------------------------------
+
+
+def test_replay_insert_drops_invalid_and_wraps():
+    buf = replay_init(5, transition_spec(1, 1))
+
+    def batch(values):
+        v = jnp.asarray(values, jnp.float32)
+        return Transition(obs=v[:, None], action=v[:, None], reward=v, next_obs=v[:, None], discount=v)
+
+    buf = replay_insert(buf, batch([1, 2, 3]), jnp.array([True, False, True]))
+    assert int(buf.size) == 2 and int(buf.position) == 2
+    np.testing.assert_array_equal(buf.data.reward[:2], [1, 3])
+    buf = replay_insert(buf, batch([4, 5, 6, 7]), jnp.array([True, True, True, True]))
+    assert int(buf.size) == 5 and int(buf.position) == 1
+    np.testing.assert_array_equal(buf.data.reward, [7, 3, 4, 5, 6])
+    sample = replay_sample(buf, jax.random.PRNGKey(0), 1000)
+    assert set(np.unique(sample.reward)) == {3.0, 4.0, 5.0, 6.0, 7.0}
+
+
+def test_normalizer_matches_numpy_with_mask():
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, (n, 4)).astype(np.float32) for n in (7, 1, 30)]
+    masks = [rng.random(len(b)) > 0.3 for b in batches]
+    state = normalizer_init(4)
+    for b, m in zip(batches, masks):
+        b = b.copy()
+        b[~m] = np.nan  # masked rows must not matter, even when non-finite
+        state = normalizer_update(state, jnp.asarray(b), jnp.asarray(m))
+    kept = np.concatenate([b[m] for b, m in zip(batches, masks)])
+    assert float(state.count) == len(kept)
+    np.testing.assert_allclose(state.mean, kept.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(state.variance, kept.var(0), rtol=1e-4)
+
+
+@pytest.fixture(scope="module")
+def fast_program():
+    return get_program(ENV, FAST, FAST_ENVS, tuple(jax.local_devices()))
+
+
+@pytest.fixture(scope="module")
+def one_agent(fast_program):
+    state = fast_program.init([0])
+    return jax.tree_util.tree_map(lambda x: x[0], state.agent)
+
+
+def random_batch(n: int, obs_size: int = 6, action_size: int = 2, seed: int = 1) -> Transition:
+    k = jax.random.split(jax.random.PRNGKey(seed), 5)
+    return Transition(
+        obs=jax.random.normal(k[0], (n, obs_size)),
+        action=jax.random.uniform(k[1], (n, action_size), minval=-1, maxval=1),
+        reward=jax.random.normal(k[2], (n,)),
+        next_obs=jax.random.normal(k[3], (n, obs_size)),
+        discount=(jax.random.uniform(k[4], (n,)) > 0.2).astype(jnp.float32),
+    )
+
+
+def test_clipped_double_q_target(fast_program, one_agent):
+    nets = fast_program.networks
+    b = random_batch(32)
+    target = td3_target(
+        nets, one_agent.target_actor_params, one_agent.target_critic_params, b.reward, b.discount,
+        b.next_obs, jax.random.PRNGKey(0), gamma=0.9, target_noise=0.0, target_noise_clip=0.5,
+    )
+    next_action = nets.act(one_agent.target_actor_params, b.next_obs)
+    q = nets.q_values(one_agent.target_critic_params, b.next_obs, next_action)
+    assert q.shape == (2, 32) and not np.allclose(q[0], q[1])  # critics initialised differently
+    expected = b.reward + 0.9 * b.discount * np.minimum(q[0], q[1])
+    np.testing.assert_allclose(target, expected, rtol=1e-6, atol=1e-6)
+    # Smoothing noise is clipped: with a huge std every perturbed action lands on +-clip or +-1.
+    noisy = td3_target(
+        nets, one_agent.target_actor_params, one_agent.target_critic_params, b.reward, b.discount,
+        b.next_obs, jax.random.PRNGKey(0), gamma=0.9, target_noise=100.0, target_noise_clip=0.05,
+    )
+    assert np.all(np.isfinite(noisy)) and not np.allclose(noisy, target)
+
+
+def test_delayed_actor_and_exact_polyak(fast_program, one_agent):
+    update = fast_program.update_fn()
+    batch = random_batch(FAST.batch_size)
+    key = jax.random.PRNGKey(3)
+    after, metrics = update(one_agent, batch, key, False)
+    assert leaves_equal(after.actor_params, one_agent.actor_params)
+    assert leaves_equal(after.actor_opt_state, one_agent.actor_opt_state)
+    assert leaves_equal(after.target_actor_params, one_agent.target_actor_params)
+    assert leaves_equal(after.target_critic_params, one_agent.target_critic_params)
+    assert not leaves_equal(after.critic_params, one_agent.critic_params)
+    assert float(metrics["actor_updated"]) == 0.0
+
+    after2, metrics2 = update(after, batch, key, True)
+    assert float(metrics2["actor_updated"]) == 1.0
+    assert not leaves_equal(after2.actor_params, after.actor_params)
+    tau = FAST.tau
+    for target, old, online in (
+        (after2.target_actor_params, after.target_actor_params, after2.actor_params),
+        (after2.target_critic_params, after.target_critic_params, after2.critic_params),
+    ):
+        expected = jax.tree_util.tree_map(
+            lambda t, o: np.float32(1 - tau) * np.asarray(t) + np.float32(tau) * np.asarray(o), old, online
+        )
+        # Exact up to float32 rounding (XLA may fuse the multiply-add): within a few ulp.
+        assert max_abs_diff(target, expected) < 1e-7
+        assert max_abs_diff(polyak_update(old, online, tau), target) < 1e-7
+
+
+def test_policy_delay_counts_in_training(fast_history):
+    for record in fast_history:
+        assert record["actor_updates"] == record["critic_updates"] // FAST.policy_delay
+
+
+def _dynamics(obs, action, c=PointMassConfig()):
+    pos, vel = obs[..., :2], obs[..., 2:4]
+    vel = (1 - c.damping) * vel + c.max_acceleration * c.dt * np.clip(action, -1, 1)
+    return np.clip(pos + c.dt * vel, -c.arena, c.arena), vel
+
+
+def test_time_outs_bootstrap_with_final_obs_and_terminations_do_not():
+    """Short episodes that either time out (step 3) or terminate on coming within 0.5 of the goal."""
+    c = PointMassConfig(episode_length=3, terminate_on_success=True, success_threshold=0.5)
+    cfg = td3_preset("smoke", learning_starts=10_000, buffer_size=1024)
+    program = get_program(PointMassReach(c), cfg, 16, tuple(jax.local_devices()))
+    state = program.init([0])
+    state, _ = program.compile_epoch(state, 6)(state)
+    data = jax.tree_util.tree_map(lambda x: np.asarray(x[0]), state.replay.data)
+    n = int(state.replay.size[0, 0])
+    assert n == 96
+    obs, next_obs, discount = data.obs[:n], data.next_obs[:n], data.discount[:n]
+    pos, vel = _dynamics(obs, data.action[:n], c)
+    # Every stored next obs is the state the transition reached, also at time-outs and terminations.
+    np.testing.assert_allclose(next_obs[:, :2], pos, atol=1e-6)
+    np.testing.assert_allclose(next_obs[:, 2:4], vel, atol=1e-6)
+    np.testing.assert_array_equal(next_obs[:, 4:], obs[:, 4:])
+    reached = np.linalg.norm(pos - obs[:, 4:], axis=-1) < c.success_threshold
+    assert 0 < reached.sum() < n
+    np.testing.assert_array_equal(discount, np.where(reached, 0.0, 1.0))  # time-outs bootstrap
+    # Episode bookkeeping: an env's next transition starts from a fresh episode after each end.
+    env_step = np.zeros(16, int)
+    for t in range(6):
+        rows = slice(16 * t, 16 * (t + 1))
+        env_step += 1
+        ended = reached[rows] | (env_step == 3)
+        if t < 5:
+            following = slice(16 * (t + 1), 16 * (t + 2))
+            cont = ~ended
+            np.testing.assert_array_equal(next_obs[rows][cont], obs[following][cont])
+            assert np.all(np.any(next_obs[rows][ended] != obs[following][ended], axis=-1))
+        env_step[ended] = 0
+
+
+# ----- training ----------------------------------------------------------------------------
+
+
+def test_point_mass_learns_to_reach():
+    start = time.perf_counter()
+    result = train(
+        ENV, LEARN, num_envs=8, total_env_steps=32_000, seed=0, num_seeds=2,
+        eval_every_env_steps=32_000, eval_episodes=128,
+    )
+    elapsed = time.perf_counter() - start
+    success = np.asarray(result.final_eval["success"])
+    print(f"point mass: success per seed {success}, {elapsed:.1f} s")
+    assert elapsed < 120
+    assert np.all(success > 0.8), success
+    assert np.all(np.asarray(result.final_eval["final_distance"]) < 0.1)
+    first, last = result.history[0], result.history[-2]
+    assert last["train/episode_return"] > first["train/episode_return"]
+
+
+@pytest.fixture(scope="module")
+def fast_run(tmp_path_factory):
+    """2048 env steps straight through, with metrics, eval and a checkpoint."""
+    d = tmp_path_factory.mktemp("fast_run")
+    calls = []
+    result = train(
+        ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, seed=0,
+        eval_every_env_steps=1024, eval_episodes=8, checkpoint_dir=str(d / "ckpt"),
+        metrics_path=str(d / "metrics.jsonl"), progress_fn=lambda s, m: calls.append((s, m)),
+    )
+    return result, d, calls
+
+
+@pytest.fixture(scope="module")
+def fast_history(fast_run):
+    return fast_run[0].history
+
+
+def test_resume_is_bit_for_bit(fast_run, tmp_path):
+    straight, _, _ = fast_run
+    d = str(tmp_path / "ckpt")
+    train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d,
+          eval_every_env_steps=1024, eval_episodes=8)
+    assert ckpt.CheckpointStore(d, keep=2).latest_step() == 1024
+    resumed = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=d, resume=True,
+                    eval_every_env_steps=1024, eval_episodes=8)
+    assert resumed.history[0]["env_steps"] == 1280
+    assert leaves_equal(resumed.state, straight.state)
+    for key in ("success", "episode_return"):
+        np.testing.assert_array_equal(resumed.final_eval[key], straight.final_eval[key])
+
+
+def test_resume_without_saved_replay_refills_before_updating(tmp_path):
+    d = str(tmp_path / "ckpt")
+    cfg = dataclasses.replace(FAST, save_replay=False)  # host-only field: same compiled program
+    first = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=512, checkpoint_dir=d)
+    assert int(first.state.counters.update_steps) == 65  # warm-up of 64 steps, then 1 update a step
+    assert not (tmp_path / "ckpt" / "512" / "replay").exists()
+    resumed = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d, resume=True)
+    # A fresh buffer: 64 steps of policy-driven refill, then updates again.
+    assert int(resumed.state.replay.size[0, 0]) == 512
+    assert int(resumed.state.counters.update_steps) == 130
+    assert resumed.history[0]["critic_updates"] == 1
+
+
+def test_resume_refuses_other_config_and_unasked_overwrite(fast_run):
+    _, d, _ = fast_run
+    with pytest.raises(FileExistsError, match="resume=True"):
+        train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=str(d / "ckpt"))
+    with pytest.raises(ValueError, match="tau"):
+        train(ENV, dataclasses.replace(FAST, tau=0.01), num_envs=FAST_ENVS, total_env_steps=4096,
+              checkpoint_dir=str(d / "ckpt"), resume=True)
+
+
+def test_checkpoint_layout_and_keep_two(fast_run):
+    _, d, _ = fast_run
+    root = d / "ckpt"
+    assert TD3Config.from_dict(json.loads((root / "td3_config.json").read_text())) == FAST
+    run = json.loads((root / "run.json").read_text())
+    assert run["num_envs"] == FAST_ENVS and run["seeds"] == [0]
+    store = ckpt.CheckpointStore(str(root), keep=2)
+    assert store.all_steps() == [2048]  # checkpoint_every None: only at the end
+    store.close()
+
+
+def test_unfinalised_step_is_ignored_and_removed(fast_run, tmp_path):
+    """What a kill -9 mid-save leaves (a step directory Orbax never renamed) is not a checkpoint."""
+    import shutil
+
+    root = tmp_path / "ckpt"
+    shutil.copytree(fast_run[1] / "ckpt", root)
+    shutil.copytree(root / "2048", root / "2304.orbax-checkpoint-tmp")
+    shutil.copytree(root / "2048" / "agent", root / "2304.orbax-checkpoint-tmp" / "agent.orbax-checkpoint-tmp")
+    store = ckpt.CheckpointStore(str(root), keep=2)
+    assert store.latest_step() == 2048
+    assert sorted(p.name for p in root.iterdir()) == ["2048", "run.json", "td3_config.json"]
+
+
+def test_vmapped_seeds_match_separate_runs(fast_run):
+    together = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, seed=0, num_seeds=2)
+    alone_1 = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, seed=1)
+    for i, alone in enumerate((fast_run[0], alone_1)):
+        # float32 reassociation in batched matmuls drifts by ~1e-6 per update; Adam carries it on.
+        for part in ("agent", "collect"):
+            assert_trees_close(seed_slice(getattr(together.state, part), i), getattr(alone.state, part), 2e-3)
+        assert_trees_close(seed_slice(together.policy_params, i), alone.policy_params, 1e-4)
+    assert together.seeds == (0, 1)
+
+
+def test_metrics_jsonl_and_progress_fn(fast_run):
+    result, d, calls = fast_run
+    lines = [json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
+    assert lines == result.history and len(lines) == 8
+    for key in ("env_steps", "seed", "wall_seconds", "sps", "gradient_steps", "critic_loss",
+                "actor_loss", "train/episode_return", "train/success", "invalid_transitions"):
+        assert key in lines[-1], key
+    assert "eval/success" in lines[3] and "eval/success" not in lines[2]
+    assert [s for s, _ in calls] == [256 * (i + 1) for i in range(8)]
+    assert calls[-1][1]["critic_loss"] == pytest.approx(lines[-1]["critic_loss"])
+
+
+def test_evaluate_outputs_and_trajectory(fast_run):
+    result = fast_run[0]
+    out = evaluate(ENV, result.policy_params, result.normalizer, num_episodes=5,
+                   rng=jax.random.PRNGKey(0), config=FAST, return_trajectory=True)
+    assert out["success"].shape == (1,) and out["success/per_episode"].shape == (1, 5)
+    assert out["episode_return/per_episode"].shape == (1, 5)
+    np.testing.assert_allclose(out["episode_length/per_episode"], 50)
+    assert out["trajectory/final_distance"].shape == (1, 50)
+    np.testing.assert_allclose(out["trajectory/reward"].sum(-1), out["episode_return/per_episode"][:, 0], rtol=1e-5)
+    np.testing.assert_allclose(out["trajectory/final_distance"][:, -1], out["final_distance/per_episode"][:, 0])
+    with pytest.raises(ValueError, match="leading seed axis"):
+        evaluate(ENV, jax.tree_util.tree_map(lambda x: x[0], result.policy_params), result.normalizer,
+                 num_episodes=2, rng=jax.random.PRNGKey(0), config=FAST)
+
+
+def test_evaluate_freezes_finished_episodes(fast_run):
+    result = fast_run[0]
+    done_at_once = PointMassReach(PointMassConfig(terminate_on_success=True, success_threshold=10.0))
+    out = evaluate(done_at_once, result.policy_params, result.normalizer, num_episodes=4,
+                   rng=jax.random.PRNGKey(0), config=FAST, return_trajectory=True)
+    np.testing.assert_array_equal(out["episode_length/per_episode"], 1)
+    np.testing.assert_array_equal(out["success/per_episode"], 1)
+    np.testing.assert_allclose(out["episode_return/per_episode"][0, 0], out["trajectory/reward"][0, 0])
+    np.testing.assert_array_equal(out["trajectory/alive"][0, 1:], 0)
+
+
+def test_finetune_loads_params_with_fresh_buffer(fast_run):
+    source = fast_run[0].state.agent
+    # 256 env steps refill the fresh buffer; the last of them runs the first update, a critic-only
+    # one (policy delay), so actor and targets must still be exactly the loaded ones, per seed.
+    tuned = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=256, seed=5, num_seeds=2,
+                  init_from=str(fast_run[1] / "ckpt"))
+    agent = tuned.state.agent
+    for i in range(2):
+        for name in ("actor_params", "target_actor_params", "target_critic_params"):
+            assert leaves_equal(seed_slice(getattr(agent, name), i), getattr(source, name)), name
+        assert not leaves_equal(seed_slice(agent.critic_params, i), source.critic_params)
+    assert int(tuned.state.replay.size[0, 0]) == 256 and int(tuned.state.counters.update_steps) == 1
+    assert int(tuned.state.counters.random_action_train_steps) == 0
+    with pytest.raises(ValueError, match="actor_hidden_sizes"):
+        train(ENV, dataclasses.replace(FAST, actor_hidden_sizes=(16,)), num_envs=FAST_ENVS,
+              total_env_steps=8, init_from=str(fast_run[1] / "ckpt"))
+
+
+# ----- NaN handling ------------------------------------------------------------------------
+
+
+def test_invalid_transitions_are_dropped_and_counted():
+    flaky = PointMassReach(PointMassConfig(nan_probability=0.05))
+    cfg = td3_preset("smoke", learning_starts=64, log_every_env_steps=1024)
+    result = train(flaky, cfg, num_envs=FAST_ENVS, total_env_steps=2048)
+    invalid = sum(r["invalid_transitions"] for r in result.history)
+    assert 40 < invalid < 180  # about 5 % of 2048
+    replay = result.state.replay
+    size = int(replay.size[0, 0])
+    assert size == 2048 - invalid
+    data = jax.tree_util.tree_map(lambda x: np.asarray(x[0, :size]), replay.data)
+    assert all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(data))
+    # Placeholders (all-zero next obs) never enter the buffer.
+    assert not np.any(np.all(data.next_obs == 0.0, axis=-1))
+    assert all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(result.policy_params))
+    assert result.history[-1]["train/nan_resets"] == 0.0  # stats cover valid episodes only
+
+
+class NaNReward(Env):
+    """Point mass whose reward is NaN without flagging invalid: an env bug the guard must catch."""
+
+    def __init__(self):
+        self.inner = PointMassReach()
+
+    observation_size = property(lambda self: self.inner.observation_size)
+    action_size = property(lambda self: self.inner.action_size)
+    episode_length = property(lambda self: self.inner.episode_length)
+
+    def reset(self, rng) -> State:
+        return self.inner.reset(rng)
+
+    def step(self, state, action) -> State:
+        nstate = self.inner.step(state, action)
+        return nstate.replace(reward=nstate.reward * jnp.nan)
+
+
+def test_nan_params_raise_and_keep_last_good_checkpoint(tmp_path):
+    # Updates start at env step 260 (learning_starts), after the checkpoint at 256: the first
+    # update reads NaN rewards, so the run must stop naming env step 260.
+    d = str(tmp_path / "ckpt")
+    cfg = dataclasses.replace(FAST, learning_starts=260, checkpoint_every_env_steps=256)
+    env = NaNReward()
+    with pytest.raises(TrainingDiverged, match=r"after env step 260 .*last good checkpoint: env step 256"):
+        train(env, cfg, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=d)
+    store = ckpt.CheckpointStore(d, keep=2)
+    assert store.all_steps() == [256]
+    program = get_program(env, cfg, FAST_ENVS, tuple(jax.local_devices()))
+    agent = store.restore(256, {"agent": program.abstract_state(1).agent})["agent"]
+    assert bool(ckpt.all_finite(agent))
+    # The store itself refuses to write non-finite parameters.
+    bad = program.init([0])
+    nan_params = jax.tree_util.tree_map(lambda x: x * jnp.nan, bad.agent.actor_params)
+    with pytest.raises(TrainingDiverged, match="refusing to checkpoint"):
+        store.save(512, bad.replace(agent=bad.agent.replace(actor_params=nan_params)), save_replay=False, meta={})
+    assert store.latest_step() == 256
+
+
+KILL_SCRIPT = textwrap.dedent(
+    """
+    import sys
+    from pghrl_jax.envs.point_mass import PointMassReach
+    from pghrl_jax.td3 import td3_preset, train
+    cfg = td3_preset("smoke", log_every_env_steps=256, save_replay=True, checkpoint_every_env_steps=256)
+    train(PointMassReach(), cfg, num_envs=4, total_env_steps=10**7, checkpoint_dir=sys.argv[1], resume=True)
+    """
+)
+
+
+def test_kill_9_mid_training_resumes_from_last_complete_checkpoint(tmp_path):
+    """A process that saves (with its replay buffer) after every 256 env steps, so that it spends
+    most of its time saving, is SIGKILLed; the directory still resumes from a complete step."""
+    d = tmp_path / "ckpt"
+    env = dict(os.environ, PYTHONPATH=REPO, JAX_PLATFORMS="cpu")
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(d)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 90
+    while time.time() < deadline and proc.poll() is None:
+        steps = [p for p in d.iterdir() if p.name.isdigit()] if d.exists() else []
+        if len(steps) >= 2:
+            break
+        time.sleep(0.05)
+    time.sleep(0.37)  # land somewhere inside the save loop
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, proc.stdout.read().decode()[-2000:]
+    cfg = dataclasses.replace(FAST, checkpoint_every_env_steps=256)
+    store = ckpt.CheckpointStore(str(d), keep=2)
+    latest = store.latest_step()
+    store.close()
+    assert latest is not None and latest >= 256
+    result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=latest + 256, checkpoint_dir=str(d), resume=True)
+    assert result.env_steps == latest + 256 and result.history[0]["env_steps"] == latest + 256
+    assert not [p.name for p in d.iterdir() if "tmp" in p.name]
