@@ -33,16 +33,16 @@ class SweepConfig:
     td3_preset: str = "smoke"
     td3_overrides: tuple[tuple[str, Any], ...] = ()
     num_envs: int = 16
-    env_steps: int = 4096  # lift, per seed
-    finetune_env_steps: int = 4096  # relocate / align, per seed, started from the lift policy
+    env_steps: int = 2048  # lift, per seed
+    finetune_env_steps: int = 2048  # relocate / align, per seed, started from the lift policy
     episode_length: int | None = None  # None: the task's default (tasks.md)
     # Deterministic evaluation during training (learning curves); 0 turns it off, and the
     # curves then show the training episodes' own success (with exploration noise), saved as
     # "train/success" and labelled so in the summary. Saves one compile per cell on the GPU.
-    eval_every_env_steps: int = 1024
-    log_every_env_steps: int = 1024
+    eval_every_env_steps: int = 0
+    log_every_env_steps: int = 512
     eval_episodes: int = 16  # per seed, training distribution, during training
-    final_eval_episodes: int = 32  # per seed and size
+    final_eval_episodes: int = 16  # per seed and size (sizes drawn at random per episode)
     # Relative cube sizes for the final evaluation (Table II: -5 %, 0, +5 %; beyond: unseen).
     eval_sizes: tuple[float, ...] = (-0.05, 0.0, 0.05)
     lift_extra_eval_sizes: tuple[float, ...] = ()

@@ -11,6 +11,7 @@ the observation: the policy has to generalise across sizes.
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 from typing import Callable
@@ -53,6 +54,14 @@ def load_mj_model(sim_dt: float = 0.01) -> mujoco.MjModel:
     return m
 
 
+@functools.lru_cache(maxsize=8)
+def _contact_layout(path: str, sim_dt: float) -> ContactLayout:
+    """The slot layout depends only on the scene file; computing it jits an mjx.forward
+    (~20 s on a CPU), so every env of one process shares it."""
+    m = load_mj_model(sim_dt)
+    return ContactLayout.from_model(m, mjx.put_model(m, impl="jax"))
+
+
 def _yaw_quat(yaw: jax.Array) -> jax.Array:
     return jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
 
@@ -71,7 +80,7 @@ class MicoGraspEnv(Env):
         m = load_mj_model(config.sim_dt)
         self.mj_model = m
         self.mjx_model = mjx.put_model(m, impl="jax")
-        self.contacts = ContactLayout.from_model(m, self.mjx_model)
+        self.contacts = _contact_layout(str(scene_path()), config.sim_dt)
         name = lambda t, n: mujoco.mj_name2id(m, t, n)
         self._obj_body = name(mujoco.mjtObj.mjOBJ_BODY, "object")
         self._obj_geom = name(mujoco.mjtObj.mjOBJ_GEOM, "object")
@@ -228,6 +237,17 @@ class MicoGraspEnv(Env):
         c = self.config
         action = jnp.where(jnp.isfinite(action), jnp.clip(action, -1.0, 1.0), 0.0)
         data = state.data
+        # Never run physics on non-finite numbers (an env flagged invalid that is stepped again,
+        # as in evaluation without auto-reset): MJX's iterative collision and solver loops are
+        # not guaranteed to terminate quickly on NaN. Such an env stays flagged invalid.
+        bad_in = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+                   & jnp.all(jnp.isfinite(data.ctrl)))
+        data = data.replace(
+            qpos=jnp.where(bad_in, self._qpos0, data.qpos),
+            qvel=jnp.where(bad_in, 0.0, data.qvel),
+            ctrl=jnp.where(bad_in, self._qpos0[self._act_qadr], data.ctrl),
+            qacc_warmstart=jnp.where(bad_in, 0.0, data.qacc_warmstart),
+        )
         q = data.qpos[self._act_qadr]
         target = data.ctrl + action * self._max_delta
         target = jnp.clip(target, q - self._max_lead, q + self._max_lead)
@@ -237,7 +257,7 @@ class MicoGraspEnv(Env):
         data = jax.lax.fori_loop(0, c.n_substeps, lambda _, d: mjx.step(model, d), data)
 
         invalid = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
-        invalid = invalid | jnp.any(jnp.abs(data.qvel) > c.max_abs_qvel)
+        invalid = invalid | jnp.any(jnp.abs(data.qvel) > c.max_abs_qvel) | bad_in
 
         info = dict(state.info)
         info["step"] = state.info["step"] + 1
