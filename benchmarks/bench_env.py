@@ -98,6 +98,7 @@ def main(argv=None):
     sub = env.config.n_substeps
     record = environment_record()
     rows = []
+    out = args.out or f"benchmarks/results/env_{record['platform']}.json"
     for batch in [int(b) for b in args.batches.split(",")]:
         t_env = bench_env(env, batch, args.steps, args.repeats)
         t_bare = bench_bare(env, batch, args.steps * sub, args.repeats)
@@ -113,12 +114,12 @@ def main(argv=None):
             row["cpu_mujoco_phys_sps"] = batch * args.steps * sub / t_cpu
         rows.append(row)
         print_table([row], list(row))
+        # Written after every batch size, so a run cut short keeps what it measured.
+        write_json(out, {"benchmark": "env_throughput", "env": record, "task": args.task,
+                         "variant": args.variant, "substeps": sub, "control_steps": args.steps,
+                         "repeats": args.repeats, "cpu_threads": args.cpu_threads, "rows": rows})
     print(f"\n{args.task} env, {sub} physics substeps per control step, device {record['device']}")
     print_table(rows, list(rows[0]))
-    out = args.out or f"benchmarks/results/env_{record['platform']}.json"
-    write_json(out, {"benchmark": "env_throughput", "env": record, "task": args.task,
-                     "variant": args.variant, "substeps": sub, "control_steps": args.steps,
-                     "cpu_threads": args.cpu_threads, "rows": rows})
     print(f"wrote {out}")
 
 
