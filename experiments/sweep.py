@@ -17,10 +17,11 @@ ones from their last checkpoint; Ctrl-C leaves a resumable folder.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
 import sys
 import time
-import os
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
@@ -60,7 +61,7 @@ def run_record(config: SweepConfig) -> dict:
         "sweep": config.to_dict(),
         "td3": config.td3().to_dict(),
         "env": {t: _jsonable(config.env_config(t).__dict__) for t in config.tasks},
-        "reward": _jsonable(RewardConfig().__dict__) if hasattr(RewardConfig(), "__dict__") else str(RewardConfig()),
+        "reward": _jsonable(dataclasses.asdict(RewardConfig())),
         "machine": environment_record(),
         "jax_devices": [str(d) for d in jax.devices()],
     }
@@ -278,7 +279,6 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             seeds = json.loads((out / task / variant / "done.json").read_text())["seeds"]
             template = _seed_stacked_template(networks, env, len(seeds))
             params, normalizer = load_policy(out / task / variant / "policy.msgpack", *template, seeds.index(seed))
-            policy = _single_obs_policy(policy)
             render_filmstrip(env, policy, params, normalizer, path, seed=seed)
             figures.append(path.name)
             log(f"rendered {path.name} ({task}, best run: {variant} seed {seed})")
@@ -297,10 +297,6 @@ def _seed_stacked_template(networks, env, num_seeds: int):
     norm = normalizer_init(env.observation_size)
     stack = lambda t: jax.tree_util.tree_map(lambda x: jnp.stack([x] * num_seeds), t)
     return stack(actor), stack(norm)
-
-
-def _single_obs_policy(policy):
-    return policy
 
 
 def main(argv=None) -> int:
