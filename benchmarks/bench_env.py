@@ -21,16 +21,16 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from benchmarks.common import environment_record, print_table, time_fn, write_json
+from benchmarks.common import compile_concurrently, environment_record, print_table, time_fn, write_json
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 
 
-def bench_env(env, batch: int, steps: int, repeats: int) -> float:
+def env_rollout(env, batch: int, steps: int):
+    """`steps` control steps of the auto-reset env with random actions: (jitted fn, its args)."""
     benv = BatchedAutoReset(env, batch)
     state = jax.jit(benv.reset)(jax.random.PRNGKey(0))
 
-    @jax.jit
     def rollout(state, key):
         def body(carry, k):
             s = carry
@@ -39,22 +39,21 @@ def bench_env(env, batch: int, steps: int, repeats: int) -> float:
         state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
         return state
 
-    return time_fn(rollout, state, jax.random.PRNGKey(1), repeats=repeats)
+    return jax.jit(rollout), (state, jax.random.PRNGKey(1))
 
 
-def bench_bare(env, batch: int, physics_steps: int, repeats: int) -> float:
+def bare_rollout(env, batch: int, physics_steps: int):
+    """`physics_steps` of a bare vmapped `mjx.step` scan from the env's start states."""
     mx = env.mjx_model
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
-    data = states.data
 
-    @jax.jit
     def rollout(d):
         def body(d, _):
             return jax.vmap(lambda x: mjx.step(mx, x))(d), ()
         d, _ = jax.lax.scan(body, d, None, length=physics_steps)
         return d
 
-    return time_fn(rollout, data, repeats=repeats)
+    return jax.jit(rollout), (states.data,)
 
 
 def bench_cpu_mujoco(env, batch: int, physics_steps: int, nthread: int) -> float:
@@ -99,9 +98,18 @@ def main(argv=None):
     record = environment_record()
     rows = []
     out = args.out or f"benchmarks/results/env_{record['platform']}.json"
-    for batch in [int(b) for b in args.batches.split(",")]:
-        t_env = bench_env(env, batch, args.steps, args.repeats)
-        t_bare = bench_bare(env, batch, args.steps * sub, args.repeats)
+    batches = [int(b) for b in args.batches.split(",")]
+    # Compile every program first (concurrently), then time them one at a time.
+    programs = [env_rollout(env, b, args.steps) for b in batches]
+    programs += [bare_rollout(env, b, args.steps * sub) for b in batches]
+    t0 = time.perf_counter()
+    compiled = compile_concurrently([lambda f=f, a=a: f.lower(*a).compile() for f, a in programs])
+    print(f"compiled {len(programs)} programs in {time.perf_counter() - t0:.0f} s "
+          f"(each: {', '.join(f'{s:.0f}' for _, s in compiled)} s)", flush=True)
+    for i, batch in enumerate(batches):
+        (f_env, s_env), (f_bare, s_bare) = compiled[i], compiled[len(batches) + i]
+        t_env = time_fn(f_env, *programs[i][1], repeats=args.repeats)
+        t_bare = time_fn(f_bare, *programs[len(batches) + i][1], repeats=args.repeats)
         row = {
             "batch": batch,
             "env_ctrl_sps": batch * args.steps / t_env,
@@ -109,6 +117,7 @@ def main(argv=None):
             "bare_phys_sps": batch * args.steps * sub / t_bare,
         }
         row["overhead_x"] = row["bare_phys_sps"] / row["env_phys_sps"]
+        row["env_compile_s"], row["bare_compile_s"] = s_env, s_bare
         if not args.no_cpu_mujoco:
             t_cpu = bench_cpu_mujoco(env, batch, args.steps * sub, args.cpu_threads)
             row["cpu_mujoco_phys_sps"] = batch * args.steps * sub / t_cpu

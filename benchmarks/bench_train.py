@@ -21,7 +21,7 @@ import time
 import jax
 import numpy as np
 
-from benchmarks.common import environment_record, print_table, write_json
+from benchmarks.common import compile_concurrently, environment_record, print_table, write_json
 from pghrl_jax.td3 import td3_preset
 from pghrl_jax.td3.train import get_program
 
@@ -41,14 +41,21 @@ def make_env_by_name(name: str):
     return make_env(name)
 
 
-def bench_one(env, preset: str, num_envs: int, num_seeds: int, steps: int, repeats: int) -> dict:
-    config = td3_preset(preset, learning_starts=0)
+def prepare(env, preset: str, num_envs: int, num_seeds: int, steps: int, overrides: dict):
+    """Build and compile one training epoch; returns what `bench_one` times."""
+    config = td3_preset(preset, learning_starts=0, **overrides)
     devices = tuple(jax.local_devices())
     program = get_program(env, config, num_envs, devices)
     state = program.init(list(range(num_seeds)))
     t0 = time.perf_counter()
     epoch = program.compile_epoch(state, steps)
     compile_s = time.perf_counter() - t0
+    return config, state, epoch, compile_s
+
+
+def bench_one(prepared, preset: str, num_envs: int, num_seeds: int, steps: int, repeats: int) -> dict:
+    config, state, epoch, compile_s = prepared
+    devices = tuple(jax.local_devices())
     state, metrics = epoch(state)  # warm-up
     jax.block_until_ready(metrics)
     times = []
@@ -69,6 +76,7 @@ def bench_one(env, preset: str, num_envs: int, num_seeds: int, steps: int, repea
         "buffer_size": config.buffer_size,
         "actor_hidden_sizes": list(config.actor_hidden_sizes),
         "critic_hidden_sizes": list(config.critic_hidden_sizes),
+        "matmul_precision": config.matmul_precision,
         "steps_timed": steps,
         "repeats": repeats,
         "compile_s": compile_s,
@@ -91,22 +99,33 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200 if cpu else 500, help="timed training steps (paper)")
     parser.add_argument("--parallel-steps", type=int, default=1 if cpu else 50, help="timed training steps (parallel)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--compare-precision", action="store_true",
+                        help="add a 1-seed row of each preset at matmul_precision=highest where the "
+                        "preset uses another (the speed TF32 buys)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
 
     env = make_env_by_name(args.env)
-    rows = []
+    cells = []  # (preset, num_envs, num_seeds, steps, overrides)
     for preset in args.presets.split(","):
         num_envs = args.paper_envs if preset == "paper" else args.parallel_envs
         steps = args.steps if preset == "paper" else args.parallel_steps
         for num_seeds in (int(s) for s in args.seeds.split(",")):
-            row = bench_one(env, preset, num_envs, num_seeds, steps, args.repeats)
-            rows.append(row)
-            print_table([row], ["preset", "num_seeds", "num_envs", "batch_size", "step_ms",
-                                "env_steps_per_s", "grad_steps_per_s", "compile_s"])
+            cells.append((preset, num_envs, num_seeds, steps, {}))
+        if args.compare_precision and td3_preset(preset).matmul_precision != "highest":
+            cells.append((preset, num_envs, 1, steps, {"matmul_precision": "highest"}))
+    t0 = time.perf_counter()
+    prepared = compile_concurrently([lambda c=c: prepare(env, c[0], c[1], c[2], c[3], c[4]) for c in cells])
+    print(f"compiled {len(cells)} training epochs in {time.perf_counter() - t0:.0f} s", flush=True)
+    rows = []
+    columns = ["preset", "matmul_precision", "num_seeds", "num_envs", "batch_size", "updates_per_step",
+               "step_ms", "env_steps_per_s", "env_steps_per_s_per_seed", "grad_steps_per_s", "compile_s"]
+    for (preset, num_envs, num_seeds, steps, _), (prep, _) in zip(cells, prepared):
+        row = bench_one(prep, preset, num_envs, num_seeds, steps, args.repeats)
+        rows.append(row)
+        print_table([row], columns)
     print()
-    print_table(rows, ["preset", "num_seeds", "num_envs", "batch_size", "updates_per_step", "step_ms",
-                       "env_steps_per_s", "env_steps_per_s_per_seed", "grad_steps_per_s", "compile_s"])
+    print_table(rows, columns)
     record = environment_record()
     out = args.out or f"benchmarks/results/train_{record['platform']}.json"
     path = write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows})

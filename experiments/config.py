@@ -52,6 +52,11 @@ class SweepConfig:
     # Wall-clock cap per cell's training call (the GPU's 10-minute commands); None: no cap.
     # A capped cell records the env steps it reached; re-running resumes it.
     max_train_seconds: float | None = None
+    # Only (re)write summary.md/json and the plots from the cells already in --out; train nothing.
+    report_only: bool = False
+    # Train and evaluate only, no summary (several processes training into one folder; one
+    # --report-only run summarises them afterwards).
+    report: bool = True
 
     def __post_init__(self):
         for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides"):
@@ -77,8 +82,6 @@ class SweepConfig:
         for s in self.eval_sizes + self.lift_extra_eval_sizes:
             if not -0.5 < s < 0.5:
                 raise ValueError(f"eval sizes are relative to {TRAINING_SIDE} m and must be in (-0.5, 0.5), got {s}")
-        if (("relocate" in self.tasks) or ("align" in self.tasks)) and "lift" not in self.tasks:
-            raise ValueError("relocate and align start from the lift policy: include lift in --tasks")
         self.td3()  # validate overrides now, before any work
         self.env_config("lift")
 
@@ -193,6 +196,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-train-seconds", type=float, help="wall-clock cap per cell's training")
     p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-report", action="store_true",
+                   help="train and evaluate, but leave summary and plots to a later --report-only run")
+    p.add_argument("--report-only", action="store_true",
+                   help="train nothing: rewrite summary.md/json and plots from the cells in --out")
     return p
 
 
@@ -216,6 +223,10 @@ def resolve(argv=None) -> SweepConfig:
         values["render"] = False
     if args.no_progress:
         values["progress"] = False
+    if args.report_only:
+        values["report_only"] = True
+    if args.no_report:
+        values["report"] = False
     config = SweepConfig(**values)
     _check_writable(config.out)
     return config

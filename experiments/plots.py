@@ -165,7 +165,8 @@ def plot_learning_curves(
                 # started) logging, since the mean then jumps as seeds drop in or out.
                 ax.plot(x / x_div, np.where(full, scale * mean, np.nan), color=color, linewidth=1.8)
                 if not full.all():
-                    partial = ~full | np.convolve(~full, [1, 1, 1], mode="same").astype(bool)
+                    partial = ~full  # and each such point's neighbours, so the dotted line joins up
+                    partial = partial | np.r_[partial[1:], False] | np.r_[False, partial[:-1]]
                     ax.plot(x / x_div, np.where(partial, scale * mean, np.nan), color=color, linewidth=1.0, linestyle=":")
                     partial_seen = True
                 band = np.isfinite(std)

@@ -29,6 +29,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 import numpy as np
 
 from experiments.config import TRAINING_SIDE, SweepConfig, resolve, size_label
+from pghrl_jax.rewards import VARIANTS
 
 # Per-episode metrics kept for the report (env metric name -> report name).
 EVAL_METRICS = {
@@ -44,7 +45,7 @@ EVAL_METRICS = {
     "yaw_error_deg": "yaw_error_deg",
 }
 TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success")
-IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out")
+IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report")
 
 
 def log(msg: str) -> None:
@@ -112,7 +113,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     done_path = cell / "done.json"
     if done_path.exists():
         done = json.loads(done_path.read_text())
-        if not done.get("capped") or config.max_train_seconds is not None:
+        if not done.get("capped"):
             log(f"[{task}/{variant}] finished earlier: skipped")
             return
         log(f"[{task}/{variant}] was stopped at {done['env_steps']:,} env steps by the time cap: resuming")
@@ -299,6 +300,28 @@ def _seed_stacked_template(networks, env, num_seeds: int):
     return stack(actor), stack(norm)
 
 
+def saved_config(out: Path, render: bool) -> SweepConfig:
+    """The sweep config saved in ``out``, with tasks and variants set to the finished cells found
+    there (several processes may have trained different variants into one folder)."""
+    saved = json.loads((out / "config.json").read_text())["sweep"]
+    saved["td3_overrides"] = tuple(saved.get("td3_overrides", {}).items())
+    found = [(t, v) for t in ("lift", "relocate", "align") for v in VARIANTS
+             if (out / t / v / "done.json").exists()]
+    saved["tasks"] = tuple(dict.fromkeys(t for t, _ in found)) or ("lift",)
+    saved["variants"] = tuple(dict.fromkeys(v for _, v in found)) or ("pghrl",)
+    known = {f.name for f in dataclasses.fields(SweepConfig)}
+    values = {k: v for k, v in saved.items() if k in known}
+    values.update(render=render, progress=False, report_only=True, report=True)
+    return SweepConfig(**values)
+
+
+def missing_lift_cells(config: SweepConfig, out: Path) -> list[str]:
+    """Variants whose relocate/align cells would have no lift policy to start from."""
+    if "lift" in config.tasks or not ({"relocate", "align"} & set(config.tasks)):
+        return []
+    return [v for v in config.variants if not (out / "lift" / v / "done.json").exists()]
+
+
 def main(argv=None) -> int:
     try:
         config = resolve(argv)
@@ -306,6 +329,20 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = Path(config.out)
+    if config.report_only:
+        if not (out / "config.json").exists():
+            print(f"error: --report-only: {out} holds no sweep (no config.json)", file=sys.stderr)
+            return 2
+        config = saved_config(out, render=config.render)
+        log(f"pghrl_jax sweep: summarising the finished cells in {out.resolve()} (--report-only): "
+            f"tasks {list(config.tasks)}, variants {list(config.variants)}")
+        write_results(config, out)
+        return 0
+    missing = missing_lift_cells(config, out)
+    if missing:
+        print(f"error: relocate and align start from the lift policy: include lift in --tasks, or train "
+              f"lift into {out} first (no finished lift cell for {missing})", file=sys.stderr)
+        return 2
     log(describe(config))
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -323,7 +360,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
         return 130
-    write_results(config, out)
+    if config.report:
+        write_results(config, out)
+    else:
+        log(f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`")
     return 0
 
 

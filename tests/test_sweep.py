@@ -71,18 +71,32 @@ def test_rerun_skips_finished_cells(smoke_run, capsys):
     assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
 
 
+def test_report_only_rewrites_the_summary_without_training(smoke_run, capsys):
+    out, _ = smoke_run
+    before = (out / "lift" / "pghrl" / "metrics.jsonl").read_text()
+    (out / "summary.md").unlink()
+    assert sweep.main(["--report-only", "--out", str(out), "--no-render"]) == 0
+    text = capsys.readouterr().out
+    assert "] training" not in text and "resuming" not in text
+    assert "variants ['pghrl', 'task_only']" in text
+    md = (out / "summary.md").read_text()
+    assert "PG-H-RL" in md and "Task Only" in md
+    assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--tasks", "juggle"], "unknown task"),
     (["--variants", "magic"], "unknown variant"),
     (["--preset", "huge"], "unknown preset"),
     (["--env-steps", "-5"], "env-steps"),
-    (["--tasks", "relocate"], "include lift"),
+    (["--tasks", "relocate", "--out", "{tmp}/empty"], "include lift"),
+    (["--report-only", "--out", "{tmp}/empty"], "holds no sweep"),
     (["--out", "{file}/x"], "cannot write"),
 ])
 def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
-    argv = [a.replace("{file}", str(blocker)) for a in argv]
+    argv = [a.replace("{file}", str(blocker)).replace("{tmp}", str(tmp_path)) for a in argv]
     assert sweep.main(argv) == 2
     assert needle in capsys.readouterr().err
 

@@ -12,6 +12,9 @@ import math
 from typing import Any
 
 
+MATMUL_PRECISIONS = ("default", "high", "highest")
+
+
 @dataclasses.dataclass(frozen=True)
 class TD3Config:
     """TD3 (Fujimoto et al. 2018) with the knobs FastTD3 adds for thousands of parallel envs.
@@ -45,6 +48,10 @@ class TD3Config:
     actor_hidden_sizes: tuple[int, ...] = (256, 256)
     critic_hidden_sizes: tuple[int, ...] = (256, 256)
     layer_norm: bool = False  # LayerNorm after every hidden Dense (actor and critics)
+    # Matmul precision of the networks only (physics keeps JAX_DEFAULT_MATMUL_PRECISION, which
+    # must be "highest" for MJX on GPUs). "default" lets GPUs use TF32 (FastTD3 trains in
+    # bf16); on CPUs all three are exact float32.
+    matmul_precision: str = "highest"
 
     # Observation normalisation (running mean/std over every observation the envs emit).
     normalize_observations: bool = False
@@ -143,6 +150,8 @@ def _validate(c: TD3Config) -> None:
         sizes = getattr(c, field)
         if not (isinstance(sizes, tuple) and len(sizes) >= 1 and all(is_int(s) and s >= 1 for s in sizes)):
             fail(field, "must be a non-empty tuple of ints >= 1")
+    if c.matmul_precision not in MATMUL_PRECISIONS:
+        fail("matmul_precision", f"must be one of {MATMUL_PRECISIONS}")
     if not (isinstance(c.success_metric, str) and c.success_metric):
         fail("success_metric", "must be a non-empty string")
 
@@ -167,6 +176,7 @@ PRESETS: dict[str, TD3Config] = {
         actor_hidden_sizes=(512, 256, 128),
         critic_hidden_sizes=(1024, 512, 256),
         layer_norm=True,
+        matmul_precision="default",  # TF32 on GPUs: benchmarks/results/train_gpu.json
         normalize_observations=True,
         max_grad_norm=10.0,
         log_every_env_steps=1_048_576,

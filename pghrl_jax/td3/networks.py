@@ -20,15 +20,17 @@ class MLP(nn.Module):
     hidden_sizes: Sequence[int]
     output_size: int
     layer_norm: bool = False
+    precision: str = "highest"
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
+        precision = jax.lax.Precision[self.precision.upper()]
         for size in self.hidden_sizes:
-            x = nn.Dense(size)(x)
+            x = nn.Dense(size, precision=precision)(x)
             if self.layer_norm:
                 x = nn.LayerNorm()(x)
             x = nn.relu(x)
-        return nn.Dense(self.output_size)(x)
+        return nn.Dense(self.output_size, precision=precision)(x)
 
 
 class Actor(nn.Module):
@@ -37,20 +39,22 @@ class Actor(nn.Module):
     action_size: int
     hidden_sizes: Sequence[int]
     layer_norm: bool = False
+    precision: str = "highest"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(MLP(self.hidden_sizes, self.action_size, self.layer_norm)(obs))
+        return jnp.tanh(MLP(self.hidden_sizes, self.action_size, self.layer_norm, self.precision)(obs))
 
 
 class QNetwork(nn.Module):
     hidden_sizes: Sequence[int]
     layer_norm: bool = False
+    precision: str = "highest"
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         x = jnp.concatenate([obs, action], axis=-1)
-        return MLP(self.hidden_sizes, 1, self.layer_norm)(x)[..., 0]
+        return MLP(self.hidden_sizes, 1, self.layer_norm, self.precision)(x)[..., 0]
 
 
 class CriticEnsemble(nn.Module):
@@ -59,6 +63,7 @@ class CriticEnsemble(nn.Module):
     num_critics: int
     hidden_sizes: Sequence[int]
     layer_norm: bool = False
+    precision: str = "highest"
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -70,7 +75,7 @@ class CriticEnsemble(nn.Module):
             out_axes=0,
             axis_size=self.num_critics,
         )
-        return ensemble(self.hidden_sizes, self.layer_norm)(obs, action)
+        return ensemble(self.hidden_sizes, self.layer_norm, self.precision)(obs, action)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,8 +103,9 @@ class TD3Networks:
 
 def make_networks(config: TD3Config, observation_size: int, action_size: int) -> TD3Networks:
     return TD3Networks(
-        actor=Actor(action_size, tuple(config.actor_hidden_sizes), config.layer_norm),
-        critic=CriticEnsemble(config.num_critics, tuple(config.critic_hidden_sizes), config.layer_norm),
+        actor=Actor(action_size, tuple(config.actor_hidden_sizes), config.layer_norm, config.matmul_precision),
+        critic=CriticEnsemble(config.num_critics, tuple(config.critic_hidden_sizes), config.layer_norm,
+                              config.matmul_precision),
         observation_size=observation_size,
         action_size=action_size,
     )

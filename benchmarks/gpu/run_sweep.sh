@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# One GPU command (<= 10 min) of the sweep's `gpu` preset: one process per task x variant, all
+# training into one folder (runs/gpu) on the one GPU at once (their compiles overlap on the
+# host's cores), each capped in wall time; finished and capped cells are packed (without
+# checkpoints) into $OUT. Summaries and plots are made afterwards on any machine:
+#   python -m experiments.sweep --report-only --out <unpacked runs/gpu>
+# usage (device tool, carry .whl):
+#   bash benchmarks/gpu/run_sweep.sh TASKS TRAIN_SECONDS [HARD_TIMEOUT] [extra sweep args...]
+#   e.g. bash benchmarks/gpu/run_sweep.sh lift 330            (then, on the same warm machine)
+#        bash benchmarks/gpu/run_sweep.sh relocate,align 330  (fine-tunes runs/gpu/lift)
+# Re-running the same command resumes capped cells from their checkpoints (same machine only:
+# checkpoints stay on it).
+set -u
+TASKS=${1:?TASKS, e.g. lift or relocate,align}
+TRAIN_SECONDS=${2:?TRAIN_SECONDS}
+HARD=${3:-$((TRAIN_SECONDS + 230))}
+shift 3 2>/dev/null || shift $#
+VARIANTS=${VARIANTS:-pghrl,linear,task_only}
+SEEDS=${SEEDS:-5}
+source benchmarks/gpu/setup.sh || exit 1
+export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
+OUTDIR=${OUT:-/tmp/out}
+mkdir -p "$OUTDIR" runs/gpu
+pids=()
+for task in ${TASKS//,/ }; do
+  for v in ${VARIANTS//,/ }; do
+    timeout "$HARD" python3 -m experiments.sweep --preset gpu --out runs/gpu --tasks "$task" \
+      --variants "$v" --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render \
+      --no-progress --no-report "$@" > "$OUTDIR/sweep_${task}_$v.log" 2>&1 &
+    pids+=($!)
+  done
+done
+for p in "${pids[@]}"; do wait "$p"; echo "process $p exited $?"; done
+nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
+tar czf "$OUTDIR/runs_gpu_${TASKS//,/_}.tgz" --exclude=checkpoints runs/gpu
+ls -la "$OUTDIR"
+for f in "$OUTDIR"/sweep_*.log; do echo "== $f"; grep -v "Failed to import" "$f" | grep -E "^\[|error|Error|done|exited" | tail -n 6; done
