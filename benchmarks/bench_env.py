@@ -62,17 +62,18 @@ def bench_cpu_mujoco(env, batch: int, physics_steps: int, nthread: int) -> float
     m = env.mj_model
     d = mujoco.MjData(m)
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    qpos, ctrl0 = jax.device_get((states.data.qpos, states.data.ctrl))  # one transfer, not 2 per env
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     init = []
     for i in range(batch):
-        d.qpos[:] = np.asarray(states.data.qpos[i])
+        d.qpos[:] = qpos[i]
         d.qvel[:] = 0
-        d.ctrl[:] = np.asarray(states.data.ctrl[i])
+        d.ctrl[:] = ctrl0[i]
         s = np.empty(mujoco.mj_stateSize(m, spec))
         mujoco.mj_getState(m, d, s, spec)
         init.append(s)
     init = np.stack(init)
-    ctrl = np.repeat(np.asarray(states.data.ctrl)[:, None, :], physics_steps, axis=1)
+    ctrl = np.repeat(ctrl0[:, None, :], physics_steps, axis=1)
     datas = [mujoco.MjData(m) for _ in range(nthread)]
     rollout.rollout(m, datas, init, ctrl[:, :2], initial_warmstart=None)  # warm the pool
     t0 = time.perf_counter()

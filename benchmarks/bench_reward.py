@@ -53,6 +53,7 @@ def random_inputs(key, slots: int) -> RewardInputs:
     active = jax.random.permutation(k[4], jnp.arange(slots)) < n_active
     center = jnp.array([0.4, 0.0, HALF])
     f32 = lambda x: jnp.asarray(x, jnp.float32)
+    quality = grasp_quality(pos + center, frame, active, center, f32(HALF))
     return RewardInputs(
         dist_obj_hand=jax.random.uniform(k[5], (), minval=0.0, maxval=0.3),
         finger_angles=jax.random.uniform(k[6], (3,), minval=0.0, maxval=1.3),
@@ -73,6 +74,7 @@ def random_inputs(key, slots: int) -> RewardInputs:
         task_error=jax.random.uniform(k[5], (), minval=0.0, maxval=0.06),
         task_error_scale=f32(0.05),
         lifted=n_active >= 3,
+        quality=quality,
     )
 
 
@@ -84,6 +86,12 @@ def make_benchmarks(variant: str, friction: float):
         q = grasp_quality(c.pos, c.frame, c.active, x.object_center, x.object_half_side)
         return q.q_vew, q.rank
 
+    def full_reward(x: RewardInputs):
+        """What the env pays per step: grasp quality (once) and the variant's reward."""
+        c = x.contacts
+        q = grasp_quality(c.pos, c.frame, c.active, x.object_center, x.object_half_side)
+        return reward_fn(x.replace(quality=q))
+
     def ferrari(x: RewardInputs):
         c = x.contacts
         return ferrari_canny_epsilon(
@@ -93,7 +101,7 @@ def make_benchmarks(variant: str, friction: float):
     return {
         "grasp_quality": jax.jit(jax.vmap(quality)),
         "ferrari_canny": jax.jit(jax.vmap(ferrari)),
-        f"reward_{variant}": jax.jit(jax.vmap(reward_fn)),
+        f"reward_{variant}": jax.jit(jax.vmap(full_reward)),
     }
 
 

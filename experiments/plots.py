@@ -131,6 +131,7 @@ def plot_learning_curves(
     title: str | None = None,
     return_key: str = "train/episode_return",
     success_key: str = "eval/success",
+    success_label: str = "evaluation success [%]",
 ) -> str:
     """Mean total reward and success rate vs env steps and vs wall-clock time (paper Fig. 5).
 
@@ -176,7 +177,7 @@ def plot_learning_curves(
         if plotted:
             handles.append(Patch(facecolor=color, alpha=0.7, label=f"{_label(variant)} ({_n_seeds(len(histories))})"))
     axes[0, 0].set_ylabel("mean total reward per episode")
-    axes[1, 0].set_ylabel("evaluation success [%]")
+    axes[1, 0].set_ylabel(success_label)
     axes[1, 0].set_xlabel("environment steps")
     axes[1, 1].set_xlabel(f"wall-clock time [{wall_unit}]")
     for ax in axes[1]:
@@ -495,6 +496,7 @@ def make_all_plots(
     traces: Mapping[str, Any] | None = None,
     paper_numbers: Mapping[str, Any] | None = None,
     control_period_s: float = 0.05,
+    success_label: str = "evaluation success [%]",
 ) -> list[str]:
     """All figures for a sweep's cells (see :mod:`experiments.report` for ``cells``) into ``out_dir``.
 
@@ -513,7 +515,8 @@ def make_all_plots(
         histories = {v: h for v, h in histories.items() if h}
         if histories:
             paths.append(plot_learning_curves(histories, os.path.join(out_dir, f"learning_curves_{task}.png"),
-                                              title=f"Learning curves — {task_name} (mean ± 1 std across seeds)"))
+                                              title=f"Learning curves — {task_name} (mean ± 1 std across seeds)",
+                                              success_label=success_label))
         outcomes = {}
         for v, cs in by_variant.items():
             per_metric: dict[str, list] = {}

@@ -217,6 +217,7 @@ def normalize_cells(cells: Iterable[Mapping[str, Any]] | Mapping[tuple, Mapping[
                 "seed": int(cell["seed"]),
                 "eval": eval_arrays,
                 "history": list(cell.get("history") or []),
+                "training": dict(cell.get("training") or {}),
             }
         )
     return out
@@ -330,6 +331,47 @@ def _learning_efficiency(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     wall = [stats.curve_points(h, "env_steps", "wall_s")[1] for h in histories]
     out["total_env_steps"] = stats.seed_stats([np.array([x[-1]]) for x in env_steps if x.size])
     out["total_wall_s"] = stats.seed_stats([np.array([w[-1]]) for w in wall if w.size])
+    return out
+
+
+def _value_at(history: Sequence[Mapping[str, Any]], x: float, key: str) -> float | None:
+    """The last logged ``key`` at or before ``x`` env steps (None if nothing was logged by then)."""
+    xs, ys = stats.curve_points(history, "env_steps", key)
+    keep = xs <= x
+    return float(ys[keep][-1]) if keep.any() else None
+
+
+def _matched_budget(by_variant: Mapping[str, Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
+    """Curve success of every variant at the largest env-step count that every seed of every
+    variant reached: the fair comparison when runs were stopped at different budgets."""
+    ends = []
+    for cs in by_variant.values():
+        for c in cs:
+            xs, _ = stats.curve_points(c["history"], "env_steps", EVAL_SUCCESS_KEY)
+            if xs.size:
+                ends.append(xs[-1])
+    if not ends:
+        return {}
+    common = float(min(ends))
+    out: dict[str, Any] = {"env_steps": common, "variants": {}}
+    for v, cs in by_variant.items():
+        vals = [_value_at(c["history"], common, EVAL_SUCCESS_KEY) for c in cs]
+        vals = [np.array([100.0 * x]) for x in vals if x is not None]
+        out["variants"][v] = stats.seed_stats(vals)
+    return out
+
+
+def _training_runs(cs: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """What each cell's training call did (from the sweep's done.json), shared by its seeds."""
+    runs = [c["training"] for c in cs if c.get("training")]
+    if not runs:
+        return None
+    r = runs[0]
+    out = {k: r.get(k) for k in ("env_steps", "budget_env_steps", "capped", "train_seconds", "compile_seconds")}
+    sps = [row.get("sps_all_seeds") for row in cs[0]["history"] if row.get("sps_all_seeds")]
+    out["median_env_steps_per_s_all_seeds"] = float(np.median(sps)) if sps else None
+    grads = [row.get("gradient_steps") for row in cs[0]["history"] if row.get("gradient_steps") is not None]
+    out["gradient_steps_per_seed"] = max(grads) if grads else None
     return out
 
 
@@ -493,6 +535,8 @@ def build_summary(
 
         t["best_run"] = {v: _best_run(cs) for v, cs in by_variant.items()}
         t["learning_efficiency"] = {v: _learning_efficiency(cs) for v, cs in by_variant.items()}
+        t["matched_budget"] = _matched_budget(by_variant)
+        t["training_runs"] = {v: _training_runs(cs) for v, cs in by_variant.items()}
 
         train_success = t["success"].get(TRAINING_SIZE, {})
         seed_success = {v: e["seed_means"] for v, e in train_success.items()}
@@ -767,7 +811,7 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
             for th in SUCCESS_THRESHOLDS:
                 pct = int(round(th * 100))
                 header += [f"env steps to {pct} %", f"wall s to {pct} %"]
-            header += ["final eval success [%]", "final train return", "env steps run", "wall s run"]
+            header += ["final curve success [%]", "final train return", "env steps run", "wall s run"]
             rows = []
             for v, e in eff.items():
                 if not e["n_seeds_with_history"]:
@@ -788,8 +832,31 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 r.append(_fmt_big(e["total_env_steps"]["mean"]))
                 r.append(_fmt_big(e["total_wall_s"]["mean"]))
                 rows.append(r)
-            lines += ["### Learning efficiency (Fig. 5)", "", "`mean ± std over the seeds that reached it (reached/seeds)`; final values: mean ± std across seeds.", ""]
+            sweep_cfg = (summary.get("config") or {}).get("sweep", {})
+            source = ("deterministic evaluation during training" if sweep_cfg.get("eval_every_env_steps")
+                      else "the training episodes' own success (exploration noise on; no evaluation during training)")
+            lines += ["### Learning efficiency (Fig. 5)", "",
+                      f"Curves: {source}. `mean ± std over the seeds that reached it (reached/seeds)`; "
+                      "final values: mean ± std across seeds; wall seconds include compilation.", ""]
             lines += _table(header, rows)
+            mb = t.get("matched_budget") or {}
+            if mb.get("variants") and len(mb["variants"]) > 1:
+                lines += ["", f"Curve success at the same budget, {_fmt_big(mb['env_steps'])} env steps per seed "
+                          "(the most that every seed of every variant reached):", ""]
+                lines += _table(["variant", "success [%] at matched env steps"],
+                                [[_label(v), _fmt_seed_cell(e, 3, with_episode_std=False)] for v, e in mb["variants"].items()])
+        runs = {v: r for v, r in (t.get("training_runs") or {}).items() if r}
+        if runs:
+            lines += ["", "### Training runs", "",
+                      "One compiled program per variant trains all its seeds together; env steps are per seed. "
+                      "Runs that shared a GPU with other processes show lower env steps/s.", ""]
+            rows = []
+            for v, r in runs.items():
+                rows.append([_label(v), _fmt_big(r["env_steps"]), _fmt_big(r["budget_env_steps"]),
+                             "yes" if r["capped"] else "no", _fmt_big(r["train_seconds"]), _fmt_big(r["compile_seconds"]),
+                             _fmt_big(r["median_env_steps_per_s_all_seeds"]), _fmt_big(r["gradient_steps_per_seed"])])
+            lines += _table(["variant", "env steps run", "budget", "stopped by time cap", "train wall s",
+                             "compile s", "env steps/s (all seeds, median)", "gradient steps per seed"], rows)
 
     if figures:
         lines += ["## Figures", ""]

@@ -87,7 +87,14 @@ def check_or_write_config(out: Path, record: dict) -> None:
         record = dict(record, resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"), first_started=old.get("first_started"))
     else:
         record = dict(record, first_started=time.strftime("%Y-%m-%dT%H:%M:%S"))
-    path.write_text(json.dumps(record, indent=2))
+    write_atomically(path, json.dumps(record, indent=2))
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Readers (other processes training into the same folder) never see a half-written file."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def describe(config: SweepConfig) -> str:
@@ -225,6 +232,7 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                             r["eval/success"] = r["train/success"]
                 cells.append({
                     "task": task, "variant": variant, "seed": int(seed),
+                    "training": json.loads((cell / "done.json").read_text()),
                     "eval": {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
                                     for k, v in m.items()} for size, m in per_size.items()},
                     "history": history,
@@ -247,14 +255,18 @@ def write_results(config: SweepConfig, out: Path) -> None:
     try:
         from experiments import plots
 
-        figures = plots.make_all_plots(str(out), cells, traces=traces, control_period_s=0.05)
-        figures = [str(Path(f).relative_to(out)) if Path(f).is_absolute() else f for f in figures]
+        label = ("evaluation success [%]" if config.eval_every_env_steps
+                 else "training-episode success [%] (exploration on)")
+        figures = plots.make_all_plots(str(out), cells, traces=traces, control_period_s=0.05, success_label=label)
+        figures = [os.path.relpath(f, out) for f in figures]  # summary.md links relative to itself
     except ImportError as exc:
         log(f"plots skipped: matplotlib is not importable ({exc}); run `python -m experiments.sweep "
             f"--out {out} ...` again on a machine with matplotlib to draw them")
     if config.render:
         figures += render_best(config, out, cells)
     record = json.loads((out / "config.json").read_text())
+    # Several processes may have trained into this folder: show what the summary covers.
+    record["sweep"] = dict(record.get("sweep", {}), tasks=list(config.tasks), variants=list(config.variants))
     md, js = report.write_summary(str(out), cells, config=record, figures=figures)
     log(f"wrote {md} and {js}")
 

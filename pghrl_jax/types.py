@@ -9,6 +9,8 @@ from __future__ import annotations
 import jax
 from flax import struct
 
+from pghrl_jax.grasp_quality import GraspQuality
+
 
 @struct.dataclass
 class ContactSummary:
@@ -41,3 +43,6 @@ class RewardInputs:
     task_error: jax.Array  # () task error: m (lift height, relocate position) or rad (align yaw)
     task_error_scale: jax.Array  # () error at which the task term reaches zero (m or rad)
     lifted: jax.Array  # () bool: object bottom above the table by a clear margin
+    # grasp_quality(contacts ...), computed once per step by the env (which reports it as task
+    # metrics too); rewards read it instead of recomputing the SVD.
+    quality: GraspQuality

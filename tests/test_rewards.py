@@ -65,6 +65,7 @@ def make_inputs(
         frame[i] = np.stack(rows)
         active[i] = True
     f32 = lambda x: jnp.asarray(x, jnp.float32)
+    quality = grasp_quality(jnp.asarray(pos), jnp.asarray(frame), jnp.asarray(active), f32(CENTER), f32(HALF))
     return RewardInputs(
         dist_obj_hand=f32(dist),
         finger_angles=f32(finger_angles),
@@ -85,6 +86,7 @@ def make_inputs(
         task_error=f32(task_error),
         task_error_scale=f32(task_error_scale),
         lifted=jnp.asarray(lifted),
+        quality=quality,
     )
 
 
@@ -132,7 +134,7 @@ def test_term_values(reward_fns):
         _, m = evaluate(reward_fns, "linear", layout=layout)
         assert m["reward/r_vew"] == pytest.approx(expect_vew[layout], rel=1e-5), layout
         assert m["reward/r_graspable"] == pytest.approx(expect_graspable[layout]), layout
-        assert m["n_contacts"] == len(LAYOUTS[layout])
+        assert make_inputs(layout=layout).quality.n_contacts == len(LAYOUTS[layout])
 
 
 def test_task_term(reward_fns):
@@ -343,5 +345,5 @@ def test_vmap_batch_and_dtypes(reward_fns):
             assert float(rewards[i]) == pytest.approx(single, abs=1e-6)
     expected = {f"reward/{t}" for t in TERM_NAMES} | {f"reward_w/{t}" for t in TERM_NAMES}
     expected |= {f"gate/{g}" for g in GATE_NAMES}
-    expected |= {"reward/total", "stage", "q_vew", "graspable", "n_contacts"}
+    expected |= {"reward/total", "stage"}
     assert expected <= keys

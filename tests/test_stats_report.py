@@ -198,6 +198,22 @@ def test_first_crossing_and_not_reached():
     assert none["env_steps"]["mean"] is None and none["env_steps"]["n_reached"] == 0
 
 
+def test_matched_budget_compares_at_the_shortest_run():
+    def history(steps, success):
+        return [{"env_steps": x, "wall_s": x / 100, "eval/success": y} for x, y in zip(steps, success)]
+    by_variant = {
+        # a long run (its value at 300 is 0.5, not its final 0.9) and a short one ending at 300
+        "a": [{"history": history([100, 200, 300, 400], [0.1, 0.2, 0.5, 0.9])},
+              {"history": history([100, 200, 300], [0.0, 0.3, 0.7])}],
+        "b": [{"history": history([100, 250, 350], [0.0, 0.4, 1.0])}],
+    }
+    mb = report._matched_budget(by_variant)
+    assert mb["env_steps"] == 300.0
+    assert mb["variants"]["a"]["mean"] == pytest.approx(60.0)  # seeds at 50 % and 70 %
+    assert mb["variants"]["b"]["mean"] == pytest.approx(40.0)  # last value logged by 300 steps
+    assert report._matched_budget({"a": [{"history": []}]}) == {}
+
+
 def test_curve_mean_std_interpolates_within_each_seed():
     h1 = [{"env_steps": 0, "r": 0.0}, {"env_steps": 10, "r": 10.0}]
     h2 = [{"env_steps": 0, "r": 2.0}, {"env_steps": 5, "r": 2.0}]

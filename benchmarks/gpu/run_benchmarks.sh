@@ -1,23 +1,32 @@
 #!/usr/bin/env bash
-# One GPU command (about 7 min): env throughput, reward cost and training SPS of the MICO lift
-# env, each benchmark alone on the GPU (programs compile concurrently, then run one at a time).
-#   usage (device tool, carry .whl):  bash benchmarks/gpu/run_benchmarks.sh
-# JSON lands in $OUT; copy it to benchmarks/results/ on the CPU machine.
+# GPU benchmarks of the MICO lift env, each alone on the GPU (programs compile concurrently on the
+# host's cores, then run one at a time). Two parts, each one <= 10-minute command:
+#   bash benchmarks/gpu/run_benchmarks.sh env     # env throughput (1k-32k envs) + reward cost, ~6 min
+#   bash benchmarks/gpu/run_benchmarks.sh train   # training SPS: parallel 1 / 5 seeds, TF32 vs fp32, paper
+# (device tool, carry .whl). JSON lands in $OUT; copy it to benchmarks/results/ on the CPU machine.
+# Measured on an H200 (2026-12-13): compiling the 8 env-benchmark programs takes ~140 s; one MICO
+# training program ~70-110 s (several at once take longer each).
 set -u
+PART=${1:?which part: env or train}
 source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
 mkdir -p "$OUTDIR"
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-quiet() { grep -v "Failed to import .*warp"; }
-echo "== env throughput $(date +%T)"
-timeout 270 python3 -m benchmarks.bench_env --batches 1024,4096,16384,32768 --steps 20 --repeats 3 \
-  --out "$OUTDIR/env_gpu.json" 2>&1 | quiet
-echo "== reward cost $(date +%T)"
-timeout 60 python3 -m benchmarks.bench_reward --batches 1024,4096,16384,32768 --slots 16 \
-  --env-step-json "$OUTDIR/env_gpu.json" --out "$OUTDIR/reward_gpu.json" 2>&1 | quiet
-echo "== training SPS $(date +%T)"
-timeout 230 python3 -m benchmarks.bench_train --env lift --presets parallel,paper --seeds 1,5 \
-  --parallel-envs 2048 --parallel-steps 10 --steps 200 --compare-precision \
-  --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet
+quiet() { grep -v -e "Failed to import .*warp" -e "Delay kernel timed out"; }
+case "$PART" in
+  env)
+    echo "== env throughput $(date +%T)"
+    timeout 420 python3 -m benchmarks.bench_env --batches 1024,4096,16384,32768 --steps 20 --repeats 3 \
+      --out "$OUTDIR/env_gpu.json" 2>&1 | quiet
+    echo "== reward cost $(date +%T)"
+    timeout 90 python3 -m benchmarks.bench_reward --batches 1024,4096,16384,32768 --slots 16 \
+      --env-step-json "$OUTDIR/env_gpu.json" --out "$OUTDIR/reward_gpu.json" 2>&1 | quiet ;;
+  train)
+    echo "== training SPS $(date +%T)"
+    timeout 540 python3 -m benchmarks.bench_train --env lift --presets parallel,paper --seeds 1,5 \
+      --parallel-envs 2048 --parallel-steps 10 --steps 200 --compare-precision \
+      --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet ;;
+  *) echo "unknown part $PART (env or train)"; exit 2 ;;
+esac
 echo "== done $(date +%T)"
 ls -la "$OUTDIR"

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from pghrl_jax.grasp_quality import DEFAULT_RANK_RTOL
+
 TASKS = ("lift", "relocate", "align")
 
 # Episode lengths in control steps (0.05 s each). Lift: 5 s is enough to approach (~1 s),
@@ -51,6 +53,8 @@ class EnvConfig:
     finger_speed: float = 1.0
     arm_max_lead: float = 0.15
     finger_max_lead: float = 0.45
+    # rank(G) tolerance relative to sigma_max (grasp_quality.md: N(G) and Q_vew's rank test).
+    grasp_rank_rtol: float = DEFAULT_RANK_RTOL
     # Robustness: a state with non-finite numbers or |qvel| above this is reset.
     max_abs_qvel: float = 200.0
     # Success thresholds (tasks.md).

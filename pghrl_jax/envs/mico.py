@@ -315,7 +315,8 @@ class MicoGraspEnv(Env):
         fingers = q[6:9]
 
         summary, per_geom_touch = self.contacts.summarize(data)
-        quality = gq.grasp_quality(summary.pos, summary.frame, summary.active, obj_pos, half)
+        quality = gq.grasp_quality(summary.pos, summary.frame, summary.active, obj_pos, half,
+                                   rank_rtol=c.grasp_rank_rtol)
 
         # Lowest point of the (possibly tilted) box above the table.
         bottom = obj_pos[2] - half * jnp.sum(jnp.abs(obj_rot[2, :]))
@@ -364,6 +365,7 @@ class MicoGraspEnv(Env):
             task_error=task_error,
             task_error_scale=jnp.asarray(scale, jnp.float32),
             lifted=lifted,
+            quality=quality,
         )
 
         rel_yaw = _wrap_angle(info["target_yaw"] - yaw)
@@ -399,6 +401,8 @@ class MicoGraspEnv(Env):
             "grasp_steps": q_vew_count,
             "graspable": f(quality.graspable),
             "n_contacts": f(quality.n_contacts),
+            "grasp_rank": f(quality.rank),
+            "isotropy": f(quality.isotropy),
             "lifted": f(lifted),
             "held": f(held),
             "dropped": f(dropped),

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 
-from pghrl_jax.grasp_quality import DEFAULT_RANK_RTOL
-
 #: Per-term scale (multiplies the raw term in every variant that uses the term). The task term is
 #: the largest so that lifting always pays more than holding the cube on the table (the grasp
 #: terms together give at most about 2.1 per step).
@@ -34,7 +32,6 @@ class RewardConfig:
     dist_floor: float = 1e-4  # dist is floored here inside 0.1 / dist (no division by zero)
     graspable_bonus: float = 0.1  # eq. 1
     q_vew_ref: float = 10.0  # r_vew = Q / (Q + Q_ref): 0.5 at a 2-against-1 cube grasp (Q ~ 10)
-    rank_rtol: float = DEFAULT_RANK_RTOL  # rank(G) tolerance relative to sigma_max
     task_needs_lift: bool = True  # r_task pays only while the object is lifted (all variants)
     soft_width: float = 0.02  # m, lambda_soft falls from 1 at d_grasp to 0 at d_grasp + this
     term_scales: tuple[tuple[str, float], ...] = DEFAULT_TERM_SCALES

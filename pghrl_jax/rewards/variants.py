@@ -38,7 +38,6 @@ from typing import Union
 import jax
 import jax.numpy as jnp
 
-from pghrl_jax.grasp_quality import grasp_quality
 from pghrl_jax.rewards.config import RewardConfig
 from pghrl_jax.rewards.gates import GATE_NAMES, compute_gates, stage
 from pghrl_jax.rewards.terms import TERM_NAMES, compute_terms
@@ -183,20 +182,12 @@ def compute_reward(
 
     Metrics: ``reward/<term>`` (raw) and ``reward_w/<term>`` (contribution to the reward, 0 for
     terms the variant does not use) for every term, ``gate/<gate>`` for every gate,
-    ``reward/total``, ``stage``, and the grasp measures ``q_vew``, ``graspable``, ``n_contacts``,
-    ``grasp_rank``, ``isotropy``. The keys are the same for every variant, so runs compare.
+    ``reward/total`` and ``stage``. The keys are the same for every variant, so runs compare. The
+    grasp measures (``inputs.quality``) are the env's to report: it computed them.
     """
     variant = get_variant(variant) if isinstance(variant, str) else variant
     config = RewardConfig() if config is None else config
-    contacts = inputs.contacts
-    quality = grasp_quality(
-        contacts.pos,
-        contacts.frame,
-        contacts.active,
-        inputs.object_center,
-        inputs.object_half_side,
-        rank_rtol=config.rank_rtol,
-    )
+    quality = inputs.quality
     terms = compute_terms(inputs, quality, config)
     gates = compute_gates(inputs, quality, config)
     used = {t: (w, g) for t, w, g in variant.terms}
@@ -216,11 +207,6 @@ def compute_reward(
         metrics[f"gate/{name}"] = jnp.asarray(gates[name], F32)
     metrics["reward/total"] = reward
     metrics["stage"] = stage(gates)
-    metrics["q_vew"] = jnp.asarray(quality.q_vew, F32)
-    metrics["graspable"] = jnp.asarray(quality.graspable, F32)
-    metrics["n_contacts"] = jnp.asarray(quality.n_contacts, F32)
-    metrics["grasp_rank"] = jnp.asarray(quality.rank, F32)
-    metrics["isotropy"] = jnp.asarray(quality.isotropy, F32)
     return reward, metrics
 
 
