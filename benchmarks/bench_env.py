@@ -127,7 +127,8 @@ def main(argv=None):
         # Written after every batch size, so a run cut short keeps what it measured.
         write_json(out, {"benchmark": "env_throughput", "env": record, "task": args.task,
                          "variant": args.variant, "substeps": sub, "control_steps": args.steps,
-                         "repeats": args.repeats, "cpu_threads": args.cpu_threads, "rows": rows})
+                         "repeats": args.repeats, "cpu_threads": args.cpu_threads, "rows": rows,
+                         "compile_note": "compile seconds measured while all programs compiled at once"})
     print(f"\n{args.task} env, {sub} physics substeps per control step, device {record['device']}")
     print_table(rows, list(rows[0]))
     print(f"wrote {out}")

@@ -128,7 +128,8 @@ def main() -> None:
     print_table(rows, columns)
     record = environment_record()
     out = args.out or f"benchmarks/results/train_{record['platform']}.json"
-    path = write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows})
+    path = write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows,
+                            "compile_note": "compile_s measured while all rows' programs compiled at once"})
     print(f"wrote {path}")
 
 

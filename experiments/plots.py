@@ -196,6 +196,42 @@ def plot_learning_curves(
     return _save(fig, out_path)
 
 
+def plot_seed_curves(
+    histories_by_variant: Mapping[str, Sequence[Sequence[Mapping[str, Any]]]],
+    out_path: str | os.PathLike,
+    title: str | None = None,
+    return_key: str = "train/episode_return",
+    success_key: str = "eval/success",
+    success_label: str = "evaluation success [%]",
+) -> str:
+    """Every seed's own curve, one column per variant (reward on top, success below).
+
+    A mean ± std hides bimodal outcomes (some seeds solve the task, others sit on a plateau);
+    this figure shows them.
+    """
+    variants = _ordered(list(histories_by_variant))
+    fig = _new_figure(4.2 * max(len(variants), 1), 6.5)
+    axes = fig.subplots(2, max(len(variants), 1), sharex=True, sharey="row", squeeze=False)
+    for j, variant in enumerate(variants):
+        color = _color(variant, j)
+        histories = [h for h in histories_by_variant[variant] if h]
+        for row, (key, scale) in enumerate(((return_key, 1.0), (success_key, 100.0))):
+            ax = axes[row, j]
+            for h in histories:
+                x, y = stats.curve_points(h, "env_steps", key)
+                if x.size:
+                    ax.plot(x, scale * y, color=color, alpha=0.6, linewidth=1.2)
+            _style(ax)
+        axes[0, j].set_title(f"{_label(variant)} ({_n_seeds(len(histories))})", fontsize=11)
+        axes[1, j].set_xlabel("environment steps")
+        axes[1, j].xaxis.set_major_formatter(FuncFormatter(_steps_label))
+        axes[1, j].set_ylim(-3, 103)
+    axes[0, 0].set_ylabel("total reward per episode")
+    axes[1, 0].set_ylabel(success_label)
+    fig.suptitle(title or "Learning curves per seed", fontsize=13)
+    return _save(fig, out_path)
+
+
 # --------------------------------------------------------------------------------------------------
 # Fig. 4: reward evolution of one episode
 # --------------------------------------------------------------------------------------------------
@@ -517,6 +553,9 @@ def make_all_plots(
             paths.append(plot_learning_curves(histories, os.path.join(out_dir, f"learning_curves_{task}.png"),
                                               title=f"Learning curves — {task_name} (mean ± 1 std across seeds)",
                                               success_label=success_label))
+            paths.append(plot_seed_curves(histories, os.path.join(out_dir, f"learning_curves_per_seed_{task}.png"),
+                                          title=f"Learning curves per seed — {task_name}",
+                                          success_label=success_label))
         outcomes = {}
         for v, cs in by_variant.items():
             per_metric: dict[str, list] = {}

@@ -53,7 +53,8 @@ Choices (the paper leaves them open)
 * Best run (Table VI): per task and variant, the seed with the highest training-size success (ties:
   lower mean task error, then lower seed). Selecting and reporting on the same episodes flatters the
   best run; it is a ceiling, not an expected outcome.
-* Learning efficiency: the first logged evaluation with success >= 50 % / 90 %, in env steps and wall
+* Learning efficiency: the first logged point of the success curve (deterministic evaluation, or the
+  training episodes' success when the sweep ran none) at >= 50 % / 90 %, in env steps and wall
   seconds, averaged over the seeds that reached it (with the count that did).
 """
 
@@ -361,13 +362,38 @@ def _matched_budget(by_variant: Mapping[str, Sequence[Mapping[str, Any]]]) -> di
     return out
 
 
+#: Training-episode metrics shown per seed when the history has them (diagnose plateaus).
+SEED_DIAGNOSTICS = (("train/lifted", "lifted"), ("train/graspable", "graspable"),
+                    ("train/hand_table", "hand on table"), ("train/dist_obj_hand", "hand-object dist [m]"))
+
+
+def _last_values(cs_history: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    last = {}
+    for key in (EVAL_SUCCESS_KEY, TRAIN_RETURN_KEY) + tuple(k for k, _ in SEED_DIAGNOSTICS):
+        _, y = stats.curve_points(cs_history, "env_steps", key)
+        last[key] = float(y[-1]) if y.size else None
+    return last
+
+
+def _seed_outcomes(cs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per seed: final curve values (training episodes) and the final evaluation's success."""
+    rows = []
+    for c in sorted(cs, key=lambda c: c["seed"]):
+        ev = c["eval"].get(TRAINING_SIZE, {}).get("success")
+        final = _last_values(c["history"])
+        rows.append({"seed": c["seed"], "eval_success_pct": 100.0 * float(np.nanmean(ev)) if ev is not None and np.isfinite(ev).any() else None,
+                     **final})
+    return rows
+
+
 def _training_runs(cs: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
     """What each cell's training call did (from the sweep's done.json), shared by its seeds."""
     runs = [c["training"] for c in cs if c.get("training")]
     if not runs:
         return None
     r = runs[0]
-    out = {k: r.get(k) for k in ("env_steps", "budget_env_steps", "capped", "train_seconds", "compile_seconds")}
+    out = {k: r.get(k) for k in ("env_steps", "budget_env_steps", "capped", "train_seconds", "compile_seconds",
+                                 "training_calls", "started_from_lift")}
     sps = [row.get("sps_all_seeds") for row in cs[0]["history"] if row.get("sps_all_seeds")]
     out["median_env_steps_per_s_all_seeds"] = float(np.median(sps)) if sps else None
     grads = [row.get("gradient_steps") for row in cs[0]["history"] if row.get("gradient_steps") is not None]
@@ -537,6 +563,7 @@ def build_summary(
         t["learning_efficiency"] = {v: _learning_efficiency(cs) for v, cs in by_variant.items()}
         t["matched_budget"] = _matched_budget(by_variant)
         t["training_runs"] = {v: _training_runs(cs) for v, cs in by_variant.items()}
+        t["seed_outcomes"] = {v: _seed_outcomes(cs) for v, cs in by_variant.items()}
 
         train_success = t["success"].get(TRAINING_SIZE, {})
         seed_success = {v: e["seed_means"] for v, e in train_success.items()}
@@ -669,9 +696,10 @@ HOW_TO_READ = """\
   Comparisons are the paper's: {ref} against each other variant.
 * **Best run** (Table VI) is the seed with the highest training-size success, reported on the same
   episodes it was selected on: a ceiling, not an expected result. Its `[std]` is over episodes.
-* **Learning efficiency**: first logged evaluation whose success reaches the level, averaged over
-  the seeds that reached it (`r/n` reached); `not reached` when none did. Resolution is the
-  evaluation interval.
+* **Learning efficiency**: first logged point of the success curve that reaches the level (the
+  curve is deterministic evaluation, or the training episodes' success where the sweep ran no
+  evaluation during training; the section says which), averaged over the seeds that reached it
+  (`r/n` reached); `not reached` when none did. Resolution is the logging interval.
 * **Paper** columns are the numbers printed in the paper (MuJoCo HAPTIX, MATLAB TD3, one MICO),
   for orientation; the simulator, the trainer and the episode counts differ, so only the ordering
   and rough size of the gaps are comparable. `–` = no data.
@@ -693,6 +721,9 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
     lines += [HOW_TO_READ.format(alpha=alpha, ref=", ".join(_label(r) for r in ref_names) or "the reference variant"), ""]
     lines += ["## Run configuration", ""] + _config_lines(summary.get("config") or {})
 
+    sweep_cfg = (summary.get("config") or {}).get("sweep", {})
+    source = ("the training episodes' own success (exploration noise on; no evaluation during training)"
+              if sweep_cfg.get("eval_every_env_steps") == 0 else "deterministic evaluation during training")
     for task, t in summary["tasks"].items():
         variants, reference, baselines = t["variants"], t["reference"], t["baselines"]
         tp = paper.get(task, {}) if isinstance(paper, Mapping) else {}
@@ -832,12 +863,10 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 r.append(_fmt_big(e["total_env_steps"]["mean"]))
                 r.append(_fmt_big(e["total_wall_s"]["mean"]))
                 rows.append(r)
-            sweep_cfg = (summary.get("config") or {}).get("sweep", {})
-            source = ("deterministic evaluation during training" if sweep_cfg.get("eval_every_env_steps")
-                      else "the training episodes' own success (exploration noise on; no evaluation during training)")
             lines += ["### Learning efficiency (Fig. 5)", "",
                       f"Curves: {source}. `mean ± std over the seeds that reached it (reached/seeds)`; "
-                      "final values: mean ± std across seeds; wall seconds include compilation.", ""]
+                      "final values: mean ± std across seeds; wall seconds include compilation and depend "
+                      "on what else shared the machine (see Training runs): compare env steps first.", ""]
             lines += _table(header, rows)
             mb = t.get("matched_budget") or {}
             if mb.get("variants") and len(mb["variants"]) > 1:
@@ -845,6 +874,23 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                           "(the most that every seed of every variant reached):", ""]
                 lines += _table(["variant", "success [%] at matched env steps"],
                                 [[_label(v), _fmt_seed_cell(e, 3, with_episode_std=False)] for v, e in mb["variants"].items()])
+        seed_rows = t.get("seed_outcomes") or {}
+        if any(seed_rows.values()):
+            shown = [(k, name) for k, name in SEED_DIAGNOSTICS
+                     if any(r.get(k) is not None for rs in seed_rows.values() for r in rs)]
+            lines += ["", "### Per seed", "",
+                      "Final evaluation success at the training size; the last point of the success curve "
+                      f"({source}); and the training episodes' values at their last step (means over the "
+                      "last logged epoch's episodes; flags as fractions of episodes): bimodal outcomes and "
+                      "plateaus show here.", ""]
+            rows = []
+            for v, rs in seed_rows.items():
+                for r in rs:
+                    rows.append([_label(v), str(r["seed"]), _fmt(r["eval_success_pct"], 3),
+                                 _fmt(None if r.get(EVAL_SUCCESS_KEY) is None else 100 * r[EVAL_SUCCESS_KEY], 3),
+                                 _fmt(r.get(TRAIN_RETURN_KEY), 4)] + [_fmt(r.get(k), 3) for k, _ in shown])
+            lines += _table(["variant", "seed", "final eval success [%]", "final curve success [%]", "final train return"]
+                            + [name for _, name in shown], rows)
         runs = {v: r for v, r in (t.get("training_runs") or {}).items() if r}
         if runs:
             lines += ["", "### Training runs", "",
@@ -857,6 +903,18 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                              _fmt_big(r["median_env_steps_per_s_all_seeds"]), _fmt_big(r["gradient_steps_per_seed"])])
             lines += _table(["variant", "env steps run", "budget", "stopped by time cap", "train wall s",
                              "compile s", "env steps/s (all seeds, median)", "gradient steps per seed"], rows)
+            notes = []
+            for v, r in runs.items():
+                if (r.get("training_calls") or 1) > 1:
+                    notes.append(f"{_label(v)} was trained in {r['training_calls']} calls (resumed from checkpoints "
+                                 "without the replay buffer); seconds are summed over them.")
+                lift = r.get("started_from_lift")
+                if lift:
+                    capped = " (stopped by the time cap)" if lift.get("capped") else ""
+                    notes.append(f"{_label(v)} started from its lift policy at {_fmt_big(lift.get('env_steps'))} "
+                                 f"env steps{capped}.")
+            if notes:
+                lines += [""] + [f"* {n}" for n in notes]
 
     if figures:
         lines += ["## Figures", ""]

@@ -85,6 +85,8 @@ def check_or_write_config(out: Path, record: dict) -> None:
                 "use another --out or the same options to resume"
             )
         record = dict(record, resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"), first_started=old.get("first_started"))
+        # Processes training other tasks into this folder recorded their tasks' env configs.
+        record["env"] = {**old.get("env", {}), **record.get("env", {})}
     else:
         record = dict(record, first_started=time.strftime("%Y-%m-%dT%H:%M:%S"))
     write_atomically(path, json.dumps(record, indent=2))
@@ -118,21 +120,25 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
 
     cell = out / task / variant
     done_path = cell / "done.json"
+    previous = None  # a capped cell keeps its done.json (and stays reportable) until replaced
     if done_path.exists():
-        done = json.loads(done_path.read_text())
-        if not done.get("capped"):
+        previous = json.loads(done_path.read_text())
+        if not previous.get("capped"):
             log(f"[{task}/{variant}] finished earlier: skipped")
             return
-        log(f"[{task}/{variant}] was stopped at {done['env_steps']:,} env steps by the time cap: resuming")
-        done_path.unlink()
+        log(f"[{task}/{variant}] was stopped at {previous['env_steps']:,} env steps by the time cap: resuming")
     cell.mkdir(parents=True, exist_ok=True)
     td3_config = config.td3()
     env = make_env(task, variant, episode_length=config.episode_length)
-    init_from = None
+    init_from, lift_done = None, None
     if task != "lift":
         init_from = str(out / "lift" / variant / "checkpoints")
         if not (out / "lift" / variant / "done.json").exists():
             raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
+        lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
+        if lift_done.get("capped") and previous is None:
+            log(f"[{task}/{variant}] note: lift/{variant} was stopped by the time cap at "
+                f"{lift_done['env_steps']:,} of {lift_done['budget_env_steps']:,} env steps; fine-tuning from there")
     ckpt_dir = cell / "checkpoints"
     resuming = ckpt_dir.exists() and any(ckpt_dir.iterdir())
     log(f"[{task}/{variant}] {'resuming' if resuming else 'training'}: {config.budget(task):,} env steps per seed"
@@ -180,14 +186,21 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             if k.startswith("trajectory/") and k[len("trajectory/"):].startswith(TRACE_KEYS_PREFIX)
         }
     save_policy(cell / "policy.msgpack", result.policy_params, result.normalizer)
-    (cell / "eval.json").write_text(json.dumps(evals))
-    (cell / "trace.json").write_text(json.dumps(traces))
+    write_atomically(cell / "eval.json", json.dumps(evals))
+    write_atomically(cell / "trace.json", json.dumps(traces))
     success0 = [np.nanmean([x for x in evals[s]["0%"]["success"] if x is not None] or [np.nan]) for s in evals]
+    earlier = previous or {}
     done = {"env_steps": result.env_steps, "budget_env_steps": config.budget(task),
-            "capped": result.env_steps < config.budget(task), "train_seconds": train_seconds,
-            "compile_seconds": result.compile_seconds, "seeds": list(result.seeds),
-            "success_at_training_size": success0}
-    done_path.write_text(json.dumps(done, indent=2))
+            "capped": result.env_steps < config.budget(task),
+            # Summed over the training calls this cell took (resumes lose the replay buffer).
+            "train_seconds": earlier.get("train_seconds", 0.0) + train_seconds,
+            "compile_seconds": earlier.get("compile_seconds", 0.0) + result.compile_seconds,
+            "training_calls": earlier.get("training_calls", 1 if previous else 0) + 1,
+            "seeds": list(result.seeds), "success_at_training_size": success0}
+    if lift_done is not None:
+        done["started_from_lift"] = earlier.get("started_from_lift") or {
+            k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}
+    write_atomically(done_path, json.dumps(done, indent=2))
     log(f"[{task}/{variant}] done in {train_seconds:.0f} s; success at 0% per seed: "
         + ", ".join(f"{x:.2f}" for x in success0))
 
@@ -313,18 +326,24 @@ def _seed_stacked_template(networks, env, num_seeds: int):
 
 
 def saved_config(out: Path, render: bool) -> SweepConfig:
-    """The sweep config saved in ``out``, with tasks and variants set to the finished cells found
-    there (several processes may have trained different variants into one folder)."""
+    """The sweep config saved in ``out``, covering every finished cell found there."""
     saved = json.loads((out / "config.json").read_text())["sweep"]
     saved["td3_overrides"] = tuple(saved.get("td3_overrides", {}).items())
-    found = [(t, v) for t in ("lift", "relocate", "align") for v in VARIANTS
-             if (out / t / v / "done.json").exists()]
-    saved["tasks"] = tuple(dict.fromkeys(t for t, _ in found)) or ("lift",)
-    saved["variants"] = tuple(dict.fromkeys(v for _, v in found)) or ("pghrl",)
     known = {f.name for f in dataclasses.fields(SweepConfig)}
     values = {k: v for k, v in saved.items() if k in known}
     values.update(render=render, progress=False, report_only=True, report=True)
-    return SweepConfig(**values)
+    return with_found_cells(SweepConfig(**values), out)
+
+
+def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
+    """``config`` with tasks and variants set to the finished cells in ``out`` (several processes
+    may have trained different tasks or variants into one folder; a summary covers them all)."""
+    found = [(t, v) for t in ("lift", "relocate", "align") for v in VARIANTS
+             if (out / t / v / "done.json").exists()]
+    if not found:
+        return config
+    return dataclasses.replace(config, tasks=tuple(dict.fromkeys(t for t, _ in found)),
+                               variants=tuple(dict.fromkeys(v for _, v in found)))
 
 
 def missing_lift_cells(config: SweepConfig, out: Path) -> list[str]:
@@ -373,7 +392,7 @@ def main(argv=None) -> int:
         log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
         return 130
     if config.report:
-        write_results(config, out)
+        write_results(with_found_cells(config, out), out)
     else:
         log(f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`")
     return 0

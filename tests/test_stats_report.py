@@ -353,10 +353,12 @@ def test_plots_write_pngs(tmp_path):
     cells = synthetic_cells(tasks=("lift", "align"), seeds=(0, 1), n_episodes=30)
     traces = {"lift": synthetic_trace(rng), "align": {"pghrl": synthetic_trace(rng), "task_only": synthetic_trace(rng)}}
     paths = plots.make_all_plots(tmp_path, cells, traces)
-    assert len(paths) == 3 * 2 + 2 + 1
+    assert len(paths) == 4 * 2 + 2 + 1  # curves, per-seed curves, outcomes, sizes per task; traces
+    assert any(p.endswith("learning_curves_per_seed_lift.png") for p in paths)
     for p in paths:
         _assert_png(p)
     # single functions on edge-case data
     _assert_png(plots.plot_learning_curves({"pghrl": [[{"env_steps": 1, "wall_s": 1.0, "train/episode_return": 0.0}]]}, tmp_path / "one.png"))
+    _assert_png(plots.plot_seed_curves({"pghrl": [[{"env_steps": 1, "train/episode_return": 0.0}], []]}, tmp_path / "seed.png"))
     _assert_png(plots.plot_outcome_comparison({"pghrl": {"q_vew": np.full(5, np.nan)}}, tmp_path / "nan.png", metrics=("q_vew",)))
     _assert_png(plots.plot_reward_evolution({"reward": np.zeros(5)}, tmp_path / "bare.png"))

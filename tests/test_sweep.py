@@ -84,6 +84,55 @@ def test_report_only_rewrites_the_summary_without_training(smoke_run, capsys):
     assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
 
 
+def test_sweep_throughput_reads_the_folder(smoke_run, tmp_path):
+    from benchmarks import sweep_throughput
+
+    out, _ = smoke_run
+    path = tmp_path / "throughput.json"
+    sweep_throughput.main([str(out), "--note", "test", "--out", str(path)])
+    rows = {r["variant"]: r for r in json.loads(path.read_text())["rows"]}
+    assert set(rows) == {"pghrl", "task_only"}
+    for r in rows.values():
+        assert r["seeds"] == 2 and r["env_steps_per_seed"] >= 512
+        assert r["env_steps_per_s_all_seeds"] > 0
+
+
+def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path, capsys):
+    # Same envs and TD3 config as smoke_run: its compiled lift programs are reused.
+    out = tmp_path / "capped"
+
+    def args(tasks):
+        a = list(ARGS)
+        a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = tasks, "task_only"
+        return a + ["--out", str(out), "--no-render"]
+
+    # A time cap of 0 s stops each cell after its first epoch (256 of 512 env steps).
+    assert sweep.main(args("lift,relocate") + ["--max-train-seconds", "0"]) == 0
+    lift = json.loads((out / "lift" / "task_only" / "done.json").read_text())
+    relocate = json.loads((out / "relocate" / "task_only" / "done.json").read_text())
+    assert lift["capped"] and lift["env_steps"] < lift["budget_env_steps"] and lift["training_calls"] == 1
+    assert relocate["started_from_lift"] == {"env_steps": lift["env_steps"], "budget_env_steps": 512, "capped": True}
+    assert "was stopped by the time cap" in capsys.readouterr().out
+    # Without the cap the capped lift cell resumes; its done.json sums both calls.
+    assert sweep.main(args("lift")) == 0
+    resumed = json.loads((out / "lift" / "task_only" / "done.json").read_text())
+    assert not resumed["capped"] and resumed["env_steps"] >= 512 and resumed["training_calls"] == 2
+    assert resumed["train_seconds"] > lift["train_seconds"]
+    rows = [json.loads(l) for l in (out / "lift" / "task_only" / "metrics.jsonl").read_text().splitlines()]
+    steps = [(r["seed"], r["env_steps"]) for r in rows]
+    assert len(steps) == len(set(steps))  # no curve row logged twice
+
+
+def test_drop_rows_after(tmp_path):
+    from pghrl_jax.td3.train import _drop_rows_after
+
+    path = tmp_path / "m.jsonl"
+    path.write_text("".join(json.dumps({"env_steps": s, "seed": 0}) + "\n" for s in (256, 512, 768)))
+    _drop_rows_after(str(path), 512)
+    assert [json.loads(l)["env_steps"] for l in path.read_text().splitlines()] == [256, 512]
+    _drop_rows_after(str(tmp_path / "missing.jsonl"), 0)  # no file: nothing to do
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--tasks", "juggle"], "unknown task"),
     (["--variants", "magic"], "unknown variant"),

@@ -6,7 +6,7 @@
 # (device tool, carry .whl). JSON lands in $OUT; copy it to benchmarks/results/ on the CPU machine.
 # Measured on an H200 (2026-12-13): compiling the 8 env-benchmark programs takes ~140 s; one MICO
 # training program ~70-110 s (several at once take longer each).
-set -u
+set -u -o pipefail
 PART=${1:?which part: env or train}
 source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
@@ -17,15 +17,16 @@ case "$PART" in
   env)
     echo "== env throughput $(date +%T)"
     timeout 420 python3 -m benchmarks.bench_env --batches 1024,4096,16384,32768 --steps 20 --repeats 3 \
-      --out "$OUTDIR/env_gpu.json" 2>&1 | quiet
+      --out "$OUTDIR/env_gpu.json" 2>&1 | quiet || echo "bench_env exited $? (124: time limit)"
     echo "== reward cost $(date +%T)"
     timeout 90 python3 -m benchmarks.bench_reward --batches 1024,4096,16384,32768 --slots 16 \
-      --env-step-json "$OUTDIR/env_gpu.json" --out "$OUTDIR/reward_gpu.json" 2>&1 | quiet ;;
+      $( [ -f "$OUTDIR/env_gpu.json" ] && echo --env-step-json "$OUTDIR/env_gpu.json" ) \
+      --out "$OUTDIR/reward_gpu.json" 2>&1 | quiet || echo "bench_reward exited $?" ;;
   train)
     echo "== training SPS $(date +%T)"
     timeout 540 python3 -m benchmarks.bench_train --env lift --presets parallel,paper --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 --steps 200 --compare-precision \
-      --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet ;;
+      --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet || echo "bench_train exited $? (124: time limit)" ;;
   *) echo "unknown part $PART (env or train)"; exit 2 ;;
 esac
 echo "== done $(date +%T)"

@@ -6,6 +6,7 @@
 #   python -m experiments.sweep --report-only --out <unpacked runs/gpu>
 # usage (device tool, carry .whl):
 #   bash benchmarks/gpu/run_sweep.sh TASKS TRAIN_SECONDS [HARD_TIMEOUT] [extra sweep args...]
+#   (whole seconds; give HARD_TIMEOUT whenever extra sweep args follow)
 #   e.g. bash benchmarks/gpu/run_sweep.sh lift 330            (then, on the same warm machine)
 #        bash benchmarks/gpu/run_sweep.sh relocate,align 330  (fine-tunes runs/gpu/lift)
 # Re-running the same command resumes capped cells from their checkpoints (same machine only:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 from pghrl_jax.envs.base import Env
 from pghrl_jax.envs.config import TASKS, EnvConfig
@@ -11,7 +12,11 @@ ENV_NAMES = TASKS + ("point_mass",)
 
 
 def make_env(task: str, variant: str = "pghrl", reward_config=None, **env_overrides) -> Env:
-    """A single (unbatched) env. `env_overrides` are `EnvConfig` fields (validated there)."""
+    """A single (unbatched) env. `env_overrides` are `EnvConfig` fields (validated there).
+
+    Envs are immutable, so equal arguments return the same MICO env object: compiled training
+    and evaluation programs (cached per env) are then shared, e.g. by a sweep's cells and the
+    tests of one process."""
     if task == "point_mass":
         from pghrl_jax.envs.point_mass import PointMassReach
 
@@ -22,8 +27,14 @@ def make_env(task: str, variant: str = "pghrl", reward_config=None, **env_overri
     unknown = sorted(set(env_overrides) - fields)
     if unknown:
         raise ValueError(f"unknown EnvConfig field(s) {unknown}; valid fields: {sorted(fields)}")
+    overrides = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in env_overrides.items()))
+    return _mico_env(task, variant, reward_config, overrides)
+
+
+@functools.lru_cache(maxsize=16)
+def _mico_env(task: str, variant: str, reward_config, overrides: tuple) -> Env:
     from pghrl_jax.envs.mico import MicoGraspEnv
     from pghrl_jax.rewards import make_reward_fn
 
-    config = EnvConfig(task=task, **env_overrides)
+    config = EnvConfig(task=task, **dict(overrides))
     return MicoGraspEnv(config, make_reward_fn(variant, reward_config))

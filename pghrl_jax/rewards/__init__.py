@@ -1,7 +1,7 @@
 """Reward terms, gates and variants: pure functions of ``pghrl_jax.types.RewardInputs``.
 
-The env calls ``make_reward_fn(variant_name, config)(inputs) -> (reward, metrics)``; grasp quality
-is computed once per call. Modules: ``config`` (constants), ``terms`` (components and their
+The env calls ``make_reward_fn(variant_name, config)(inputs) -> (reward, metrics)``; the grasp
+quality in ``inputs.quality`` is the env's, computed once per step. Modules: ``config`` (constants), ``terms`` (components and their
 normalisations), ``gates`` (the hierarchy, eqs. 5-7, and the stage), ``variants`` (variants as data,
 one evaluator).
 """

@@ -28,6 +28,7 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import time
 from typing import Any, Callable, Sequence
 
@@ -522,6 +523,21 @@ def _cached_program(env: Env, config: TD3Config, num_envs: int, devices: tuple) 
 # ----- the host loop ----------------------------------------------------------------------
 
 
+def _drop_rows_after(metrics_path: str, env_steps: int) -> None:
+    """Forget curve rows logged after the state training continues from (a run killed after its
+    last checkpoint logged them; the resumed run logs those env steps again)."""
+    if not os.path.exists(metrics_path):
+        return
+    with open(metrics_path) as f:
+        lines = [l for l in f if l.strip()]
+    keep = [l for l in lines if json.loads(l).get("env_steps", 0) <= env_steps]
+    if len(keep) != len(lines):
+        tmp = f"{metrics_path}.tmp"
+        with open(tmp, "w") as f:
+            f.writelines(keep)
+        os.replace(tmp, metrics_path)
+
+
 def _crossed(previous: int, current: int, every: int | None) -> bool:
     return every is not None and current // every > previous // every
 
@@ -713,6 +729,8 @@ def train(
     last_eval_results = None
     last_eval_at = None
     bar = _progress_bar(progress, total_train_steps * num_envs, train_steps * num_envs)
+    if metrics_path is not None:
+        _drop_rows_after(metrics_path, train_steps * num_envs)
     metrics_file = open(metrics_path, "a") if metrics_path is not None else None
     try:
         while train_steps < total_train_steps:
