@@ -75,6 +75,7 @@ def random_inputs(key, slots: int) -> RewardInputs:
         task_error_scale=f32(0.05),
         lifted=n_active >= 3,
         quality=quality,
+        prev_potential=f32(0.0),
     )
 
 

@@ -46,3 +46,6 @@ class RewardInputs:
     # grasp_quality(contacts ...), computed once per step by the env (which reports it as task
     # metrics too); rewards read it instead of recomputing the SVD.
     quality: GraspQuality
+    # The reward's potential at the previous step (its metrics["potential"], handed back by the
+    # env; at an episode start the start state's own). 0 for variants without potential terms.
+    prev_potential: jax.Array

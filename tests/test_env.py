@@ -24,7 +24,8 @@ from pghrl_jax.envs.wrappers import BatchedAutoReset
 def simple_reward(inputs):
     """A reward that depends only on env outputs, so env tests do not depend on reward code."""
     r = -inputs.dist_obj_hand
-    return r, {"reward/dist": r}
+    # A potential (for shaping variants) the env must hand back as the next step's prev_potential.
+    return r, {"reward/dist": r, "potential": 10.0 * r, "seen_prev_potential": inputs.prev_potential}
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -128,6 +129,20 @@ def test_scripted_grasp_lifts_and_holds_cube(scripted_grasp):
     assert float(held.metrics["success"]) == 1.0  # bottom 0.05 +- 0.05 m, off the table
     assert float(held.metrics["success_strict"]) in (0.0, 1.0)
     assert float(held.info["invalid"]) == 0.0
+
+
+def test_env_hands_the_reward_potential_back(long_env):
+    env, reset_to, step = long_env
+    s0 = reset_to(jax.random.PRNGKey(1), 0.0325, np.array([0.0, -0.4, 0.0325]), 0.0, np.array(READY_ARM_POSE),
+                  np.full(3, 0.2), np.array([0.0, -0.4, 0.0825]), 0.0)
+    # the start state's own potential, not 0: no one-off shaping bonus at the first step
+    dist0 = float(jnp.linalg.norm(s0.data.xpos[env._obj_body] - s0.data.site_xpos[env._grasp_site]))
+    assert float(s0.info["reward_potential"]) == pytest.approx(-10.0 * dist0, rel=1e-5)
+    s1 = step(s0, jnp.zeros(9))
+    s2 = step(s1, jnp.full(9, 0.5))
+    assert float(s1.metrics["seen_prev_potential"]) == pytest.approx(float(s0.info["reward_potential"]))
+    assert float(s2.metrics["seen_prev_potential"]) == pytest.approx(float(s1.metrics["potential"]))
+    assert float(s2.info["reward_potential"]) == pytest.approx(float(s2.metrics["potential"]))
 
 
 def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):

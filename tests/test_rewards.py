@@ -55,6 +55,7 @@ def make_inputs(
     task_error=0.05,
     task_error_scale=0.05,
     finger_action=(0.0, 0.0, 0.0),
+    prev_potential=0.0,
 ) -> RewardInputs:
     """One env step's inputs; stale inactive slots hold NaN, as an env might leave them."""
     pos = np.full((SLOTS, 3), np.nan, np.float32)
@@ -87,6 +88,7 @@ def make_inputs(
         task_error_scale=f32(task_error_scale),
         lifted=jnp.asarray(lifted),
         quality=quality,
+        prev_potential=f32(prev_potential),
     )
 
 
@@ -209,7 +211,7 @@ def test_soft_gates(reward_fns):
 
 
 def contributions(m):
-    return {t: m[f"reward_w/{t}"] for t in TERM_NAMES}
+    return {**{t: m[f"reward_w/{t}"] for t in TERM_NAMES}, "shaping": m["reward_w/shaping"]}
 
 
 def test_hierarchy_zeroes_lower_terms(reward_fns):
@@ -284,6 +286,31 @@ def test_soft_hierarchy_partial_credit(reward_fns):
         soft, _ = evaluate(reward_fns, "pghrl_soft", dist=0.02, layout=layout)
         hard, _ = evaluate(reward_fns, "pghrl", dist=0.02, layout=layout)
         assert soft == pytest.approx(hard, abs=1e-6), layout
+
+
+def test_potential_based_shaping(reward_fns):
+    shaped_terms = ("r_dist", "r_graspable", "r_vew")
+    gamma = CONFIG.shaping_gamma
+    for kwargs in ({"dist": 0.02, "layout": "three"}, {"dist": 0.3, "layout": "none", "finger_finger": True},
+                   {"dist": 0.01, "layout": "two", "lifted": True, "task_error": 0.01}):
+        total_h, hier = evaluate(reward_fns, "pghrl", **kwargs)
+        phi = sum(hier[f"reward_w/{t}"] for t in shaped_terms)  # pghrl pays these directly
+        for prev in (0.0, 0.7):
+            total_s, m = evaluate(reward_fns, "pghrl_pbrs", prev_potential=prev, **kwargs)
+            assert m["potential"] == pytest.approx(phi, abs=1e-6)
+            assert m["reward_w/shaping"] == pytest.approx(gamma * phi - prev, abs=1e-6)
+            assert all(m[f"reward_w/{t}"] == 0.0 for t in shaped_terms)
+            assert total_s == pytest.approx(total_h - phi + gamma * phi - prev, abs=1e-5)
+        # holding the same state pays (gamma - 1) * Phi <= 0: no plateau to sit on
+        _, still = evaluate(reward_fns, "pghrl_pbrs", prev_potential=phi, **kwargs)
+        assert still["reward_w/shaping"] == pytest.approx((gamma - 1.0) * phi, abs=1e-6)
+        assert still["reward_w/shaping"] <= 1e-7
+    # variants without potential terms ignore prev_potential and report a zero potential
+    a, m = evaluate(reward_fns, "pghrl", dist=0.02, layout="three", prev_potential=5.0)
+    b, _ = evaluate(reward_fns, "pghrl", dist=0.02, layout="three")
+    assert a == b and m["potential"] == 0.0 and m["reward_w/shaping"] == 0.0
+    with pytest.raises(ValueError, match="potential terms"):
+        RewardVariant("bad", (("r_vew", 1.0, "nu"),), potential_terms=("r_dist",))
 
 
 def test_task_term_identical_in_every_variant():

@@ -2,7 +2,9 @@
 
 The env owns physics, observations, task errors, success and termination. It does not know
 which reward variant runs: it builds `RewardInputs` from the physics, calls the reward function
-it was given, and stores the returned per-term breakdown in `State.metrics`.
+it was given, and stores the returned per-term breakdown in `State.metrics`. A reward that
+returns `metrics["potential"]` (potential-based shaping) gets it back as the next step's
+`RewardInputs.prev_potential`; at an episode start that is the start state's own potential.
 
 Every episode re-samples the cube side (per-env MJX model fields, with mass and inertia kept
 consistent), the cube pose, the target and the arm's start pose. The cube's side never enters
@@ -206,9 +208,12 @@ class MicoGraspEnv(Env):
             "lifted_ever": jnp.zeros(()),
             "q_vew_sum": jnp.zeros(()),
             "q_vew_count": jnp.zeros(()),
+            "reward_potential": jnp.zeros(()),
         }
         obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9))
         _, reward_metrics = self.reward_fn(reward_inputs)
+        # Phi(s_0) for shaping variants; a reward without a potential has none (0).
+        info["reward_potential"] = jnp.asarray(reward_metrics.get("potential", 0.0), jnp.float32)
         metrics = self._finish_metrics(metrics, info, reward_metrics, jnp.zeros(()), jnp.array(False))
         # Same pytree as step's metrics (lax.scan needs it), zeroed: no transition happened yet.
         metrics = {k: jnp.zeros_like(v) for k, v in metrics.items()}
@@ -263,6 +268,7 @@ class MicoGraspEnv(Env):
         info["step"] = state.info["step"] + 1
         obs, reward_inputs, metrics = self._evaluate(data, info, action)
         reward, reward_metrics = self.reward_fn(reward_inputs)
+        info["reward_potential"] = jnp.asarray(reward_metrics.get("potential", 0.0), jnp.float32)
 
         obj_pos = data.xpos[self._obj_body]
         out_of_bounds = (
@@ -366,6 +372,7 @@ class MicoGraspEnv(Env):
             task_error_scale=jnp.asarray(scale, jnp.float32),
             lifted=lifted,
             quality=quality,
+            prev_potential=info["reward_potential"],
         )
 
         rel_yaw = _wrap_angle(info["target_yaw"] - yaw)

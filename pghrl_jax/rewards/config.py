@@ -34,6 +34,8 @@ class RewardConfig:
     q_vew_ref: float = 10.0  # r_vew = Q / (Q + Q_ref): 0.5 at a 2-against-1 cube grasp (Q ~ 10)
     task_needs_lift: bool = True  # r_task pays only while the object is lifted (all variants)
     soft_width: float = 0.02  # m, lambda_soft falls from 1 at d_grasp to 0 at d_grasp + this
+    # Discount of potential-based shaping (variants with potential_terms); TD3's gamma.
+    shaping_gamma: float = 0.99
     term_scales: tuple[tuple[str, float], ...] = DEFAULT_TERM_SCALES
 
     def __post_init__(self):

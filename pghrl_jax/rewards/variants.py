@@ -23,6 +23,15 @@ Shipped variants (paper section IV.B):
   d_grasp, linear to 0 at d_grasp + soft_width): r_graspable * (1 + lambda_soft) / 2 and
   r_vew * (1 + lambda_soft) / 2 * (1 + [N(G) != 0]) / 2, written as weighted sums of gates.
 
+- ``pghrl_pbrs`` (ours, not in the paper): pghrl's terms and gates, but the gated approach and
+  grasp terms (r_dist|lambda, r_graspable|mu, r_vew|nu) form a potential Phi and are paid as
+  ``gamma * Phi(s') - Phi(s)`` (potential-based shaping, Ng et al. 1999), which leaves the optimal
+  policy of the remaining terms unchanged. Why: on the GPU lift sweep (results/gpu_lift) pghrl
+  and linear seeds stalled on a plateau worth ~1.8 per step (hand pressed on the table around the
+  cube, all three conditions met, never lifting); with shaping, holding any state earns
+  ``(gamma - 1) * Phi``, so only progress pays. Episode terminations keep Phi(s') (no terminal
+  zeroing): a bias of at most gamma^T * max Phi at a failure.
+
 r_task is ungated (``None``) in every variant and computed identically: its only condition, the
 object being lifted, is part of the term (``RewardConfig.task_needs_lift``), not of the hierarchy.
 Gating it by nu as well would make the return collapse whenever a contact flickers mid-lift and
@@ -76,6 +85,10 @@ class RewardVariant:
     name: str
     terms: tuple[tuple[str, float, GateSpec], ...]
     description: str = ""
+    # Terms paid as potential-based shaping (Ng et al. 1999) instead of directly: their gated sum
+    # is a potential Phi(s) and the reward gets gamma * Phi(s') - Phi(s). Holding a high-Phi state
+    # then earns nothing, so shaping cannot create a plateau that competes with the task.
+    potential_terms: tuple[str, ...] = ()
 
     def __post_init__(self):
         checked, seen = [], set()
@@ -94,6 +107,11 @@ class RewardVariant:
             seen.add(term)
             checked.append((term, float(weight), _check_gate(gate, f"variant {self.name!r}")))
         object.__setattr__(self, "terms", tuple(checked))
+        potential = tuple(self.potential_terms)
+        missing = [t for t in potential if t not in seen]
+        if missing:
+            raise ValueError(f"variant {self.name!r}: potential terms {missing} are not among its terms")
+        object.__setattr__(self, "potential_terms", potential)
 
     @property
     def term_names(self) -> tuple[str, ...]:
@@ -159,6 +177,12 @@ VARIANTS: dict[str, RewardVariant] = {
             ),
             "weighted-connection hierarchy: each unmet higher condition halves the credit",
         ),
+        RewardVariant(
+            "pghrl_pbrs",
+            _PGHRL_TERMS,
+            "pghrl with its gated approach and grasp terms paid as potential-based shaping",
+            potential_terms=("r_dist", "r_graspable", "r_vew"),
+        ),
     )
 }
 
@@ -193,6 +217,7 @@ def compute_reward(
     used = {t: (w, g) for t, w, g in variant.terms}
     metrics: dict[str, jax.Array] = {}
     reward = jnp.zeros((), F32)
+    potential = jnp.zeros((), F32)
     for name in TERM_NAMES:
         raw = jnp.asarray(terms[name], F32)
         if name in used:
@@ -200,9 +225,18 @@ def compute_reward(
             contribution = (config.scale(name) * weight) * gate_value(gate, gates) * raw
         else:
             contribution = jnp.zeros((), F32)
+        if name in variant.potential_terms:
+            potential = potential + contribution
+            contribution = jnp.zeros((), F32)  # paid through the shaping term below
         reward = reward + contribution
         metrics[f"reward/{name}"] = raw
         metrics[f"reward_w/{name}"] = jnp.asarray(contribution, F32)
+    shaping = jnp.zeros((), F32)
+    if variant.potential_terms:
+        shaping = config.shaping_gamma * potential - jnp.asarray(inputs.prev_potential, F32)
+    reward = reward + shaping
+    metrics["reward_w/shaping"] = shaping
+    metrics["potential"] = potential  # the env hands it back as the next step's prev_potential
     for name in GATE_NAMES:
         metrics[f"gate/{name}"] = jnp.asarray(gates[name], F32)
     metrics["reward/total"] = reward
