@@ -29,6 +29,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 import numpy as np
 
 from experiments.config import TRAINING_SIDE, SweepConfig, resolve, size_label
+from pghrl_jax.envs.config import TASKS
 from pghrl_jax.rewards import VARIANTS
 
 # Per-episode metrics kept for the report (env metric name -> report name).
@@ -233,6 +234,7 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
             evals = json.loads((cell / "eval.json").read_text())
             trace = json.loads((cell / "trace.json").read_text())
             rows = [json.loads(l) for l in (cell / "metrics.jsonl").read_text().splitlines() if l.strip()]
+            training = json.loads((cell / "done.json").read_text())
             for seed, per_size in evals.items():
                 history = [
                     {**r, "wall_s": r.get("wall_seconds")} for r in rows if str(r.get("seed")) == seed
@@ -245,7 +247,7 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                             r["eval/success"] = r["train/success"]
                 cells.append({
                     "task": task, "variant": variant, "seed": int(seed),
-                    "training": json.loads((cell / "done.json").read_text()),
+                    "training": training,
                     "eval": {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
                                     for k, v in m.items()} for size, m in per_size.items()},
                     "history": history,
@@ -338,7 +340,7 @@ def saved_config(out: Path, render: bool) -> SweepConfig:
 def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
     """``config`` with tasks and variants set to the finished cells in ``out`` (several processes
     may have trained different tasks or variants into one folder; a summary covers them all)."""
-    found = [(t, v) for t in ("lift", "relocate", "align") for v in VARIANTS
+    found = [(t, v) for t in TASKS for v in VARIANTS
              if (out / t / v / "done.json").exists()]
     if not found:
         return config

@@ -68,6 +68,12 @@ def _yaw_quat(yaw: jax.Array) -> jax.Array:
     return jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
 
 
+def _potential(reward_metrics: dict) -> jax.Array:
+    """The reward's shaping potential, handed back as the next step's prev_potential (a reward
+    without potential-based shaping has none: 0)."""
+    return jnp.asarray(reward_metrics.get("potential", 0.0), jnp.float32)
+
+
 def _wrap_angle(a: jax.Array) -> jax.Array:
     return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
@@ -212,8 +218,7 @@ class MicoGraspEnv(Env):
         }
         obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9))
         _, reward_metrics = self.reward_fn(reward_inputs)
-        # Phi(s_0) for shaping variants; a reward without a potential has none (0).
-        info["reward_potential"] = jnp.asarray(reward_metrics.get("potential", 0.0), jnp.float32)
+        info["reward_potential"] = _potential(reward_metrics)  # Phi(s_0): no one-off first-step bonus
         metrics = self._finish_metrics(metrics, info, reward_metrics, jnp.zeros(()), jnp.array(False))
         # Same pytree as step's metrics (lax.scan needs it), zeroed: no transition happened yet.
         metrics = {k: jnp.zeros_like(v) for k, v in metrics.items()}
@@ -268,7 +273,7 @@ class MicoGraspEnv(Env):
         info["step"] = state.info["step"] + 1
         obs, reward_inputs, metrics = self._evaluate(data, info, action)
         reward, reward_metrics = self.reward_fn(reward_inputs)
-        info["reward_potential"] = jnp.asarray(reward_metrics.get("potential", 0.0), jnp.float32)
+        info["reward_potential"] = _potential(reward_metrics)
 
         obj_pos = data.xpos[self._obj_body]
         out_of_bounds = (

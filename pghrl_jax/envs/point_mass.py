@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from pghrl_jax.envs.base import Env, State
+from pghrl_jax.fields import check_known_fields
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,10 +52,7 @@ class PointMassReach(Env):
     """``PointMassReach(config)`` or ``PointMassReach(**PointMassConfig fields)``."""
 
     def __init__(self, config: PointMassConfig | None = None, **overrides):
-        fields = {f.name for f in dataclasses.fields(PointMassConfig)}
-        unknown = sorted(set(overrides) - fields)
-        if unknown:
-            raise ValueError(f"unknown PointMassConfig field(s) {unknown}; valid fields: {sorted(fields)}")
+        check_known_fields(PointMassConfig, overrides)
         self.config = dataclasses.replace(config or PointMassConfig(), **overrides)
 
     @property

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 from pghrl_jax.envs.base import Env
 from pghrl_jax.envs.config import TASKS, EnvConfig
+from pghrl_jax.fields import check_known_fields
 
 ENV_NAMES = TASKS + ("point_mass",)
 
@@ -23,10 +23,7 @@ def make_env(task: str, variant: str = "pghrl", reward_config=None, **env_overri
         return PointMassReach(**env_overrides)
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; choose one of {ENV_NAMES}")
-    fields = {f.name for f in dataclasses.fields(EnvConfig)}
-    unknown = sorted(set(env_overrides) - fields)
-    if unknown:
-        raise ValueError(f"unknown EnvConfig field(s) {unknown}; valid fields: {sorted(fields)}")
+    check_known_fields(EnvConfig, env_overrides)
     overrides = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in env_overrides.items()))
     return _mico_env(task, variant, reward_config, overrides)
 

@@ -11,6 +11,8 @@ import json
 import math
 from typing import Any
 
+from pghrl_jax.fields import check_known_fields
+
 
 MATMUL_PRECISIONS = ("default", "high", "highest")
 
@@ -80,10 +82,7 @@ class TD3Config:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TD3Config:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"unknown TD3Config field(s) {unknown}; known fields: {sorted(known)}")
+        check_known_fields(cls, values)
         return cls(**values)
 
     @classmethod
@@ -197,8 +196,5 @@ def td3_preset(name: str, **overrides: Any) -> TD3Config:
     """A preset with some fields replaced; unknown presets or fields raise a ValueError."""
     if name not in PRESETS:
         raise ValueError(f"unknown TD3 preset {name!r}; presets: {sorted(PRESETS)}")
-    known = {f.name for f in dataclasses.fields(TD3Config)}
-    unknown = sorted(set(overrides) - known)
-    if unknown:
-        raise ValueError(f"unknown TD3Config field(s) {unknown}; known fields: {sorted(known)}")
+    check_known_fields(TD3Config, overrides)
     return dataclasses.replace(PRESETS[name], **overrides)
