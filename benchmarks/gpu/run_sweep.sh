@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # One GPU command (<= 10 min) of the sweep's `gpu` preset: one process per task x variant, all
 # training into one folder (runs/gpu) on the one GPU at once (their compiles overlap on the
-# host's cores), each capped in wall time; finished and capped cells are packed (without
-# checkpoints) into $OUT. Summaries and plots are made afterwards on any machine:
-#   python -m experiments.sweep --report-only --out <unpacked runs/gpu>
+# host's cores), each capped in wall time; finished and capped cells and the processes' logs are
+# packed (without checkpoints) into $OUT as runs_gpu_<tasks>.tgz.partaa, ...ab (15 MB pieces: the
+# device tool brings back files of at most 16 MB, 8 files). On the CPU machine:
+#   cat runs_gpu_<tasks>.tgz.part* | tar xzf -      # -> runs/gpu (logs in runs/gpu/logs)
+#   python -m experiments.sweep --report-only --out runs/gpu
 # usage (device tool, carry .whl):
 #   bash benchmarks/gpu/run_sweep.sh TASKS TRAIN_SECONDS [HARD_TIMEOUT] [extra sweep args...]
 #   (whole seconds; give HARD_TIMEOUT whenever extra sweep args follow)
@@ -21,18 +23,26 @@ SEEDS=${SEEDS:-5}
 source benchmarks/gpu/setup.sh || exit 1
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
 OUTDIR=${OUT:-/tmp/out}
-mkdir -p "$OUTDIR" runs/gpu
+LOGDIR=runs/gpu/logs
+mkdir -p "$OUTDIR" "$LOGDIR"
+# GPU memory and utilisation every 20 s while the processes run (how many fit on one card).
+nvidia-smi --query-gpu=timestamp,memory.used,utilization.gpu --format=csv,noheader -l 20 > "$LOGDIR/gpu_usage.csv" &
+smi=$!
 pids=()
 for task in ${TASKS//,/ }; do
   for v in ${VARIANTS//,/ }; do
     timeout "$HARD" python3 -m experiments.sweep --preset gpu --out runs/gpu --tasks "$task" \
       --variants "$v" --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render \
-      --no-progress --no-report "$@" > "$OUTDIR/sweep_${task}_$v.log" 2>&1 &
+      --no-progress --no-report "$@" > "$LOGDIR/sweep_${task}_$v.log" 2>&1 &
     pids+=($!)
   done
 done
 for p in "${pids[@]}"; do wait "$p"; echo "process $p exited $?"; done
-nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
-tar czf "$OUTDIR/runs_gpu_${TASKS//,/_}.tgz" --exclude=checkpoints runs/gpu
+kill "$smi" 2>/dev/null
+echo "GPU memory used at most: $(cut -d, -f2 "$LOGDIR/gpu_usage.csv" | sort -n | tail -n 1)"
+# Only this call's tasks (lift cells already brought back by an earlier call stay out).
+parts=(runs/gpu/config.json "$LOGDIR")
+for task in ${TASKS//,/ }; do parts+=("runs/gpu/$task"); done
+tar czf - --exclude=checkpoints "${parts[@]}" | split -b 15M - "$OUTDIR/runs_gpu_${TASKS//,/_}.tgz.part"
 ls -la "$OUTDIR"
-for f in "$OUTDIR"/sweep_*.log; do echo "== $f"; grep -v "Failed to import" "$f" | grep -E "^\[|error|Error|done|exited" | tail -n 6; done
+for f in "$LOGDIR"/sweep_*.log; do echo "== $f"; grep -v "Failed to import" "$f" | grep -E "^\[|error|Error|done|exited" | tail -n 6; done
