@@ -912,8 +912,10 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 lift = r.get("started_from_lift")
                 if lift:
                     capped = " (stopped by the time cap)" if lift.get("capped") else ""
+                    source = (" (actors only, from its policy file: fresh critics)" if lift.get("from") == "policy file"
+                              else "")
                     notes.append(f"{_label(v)} started from its lift policy at {_fmt_big(lift.get('env_steps'))} "
-                                 f"env steps{capped}.")
+                                 f"env steps{capped}{source}.")
             if notes:
                 lines += [""] + [f"* {n}" for n in notes]
 

@@ -118,6 +118,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
 
     from pghrl_jax import td3
     from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.td3.checkpoint import save_policy
 
     cell = out / task / variant
     done_path = cell / "done.json"
@@ -131,19 +132,21 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     cell.mkdir(parents=True, exist_ok=True)
     td3_config = config.td3()
     env = make_env(task, variant, episode_length=config.episode_length)
-    init_from, lift_done = None, None
+    init_from, lift_done, start_kind = None, None, None
     if task != "lift":
-        init_from = str(out / "lift" / variant / "checkpoints")
         if not (out / "lift" / variant / "done.json").exists():
             raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
         lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
+        init_from, start_kind = lift_start(out, variant)
         if lift_done.get("capped") and previous is None:
             log(f"[{task}/{variant}] note: lift/{variant} was stopped by the time cap at "
                 f"{lift_done['env_steps']:,} of {lift_done['budget_env_steps']:,} env steps; fine-tuning from there")
     ckpt_dir = cell / "checkpoints"
     resuming = ckpt_dir.exists() and any(ckpt_dir.iterdir())
     log(f"[{task}/{variant}] {'resuming' if resuming else 'training'}: {config.budget(task):,} env steps per seed"
-        + (f", starting from {init_from}" if init_from and not resuming else ""))
+        + (f", starting from {init_from}" if init_from and not resuming else "")
+        + (f" (actors only: fresh critics learn alone for {td3_config.critic_warmup_env_steps:,} env steps)"
+           if start_kind == "policy file" and not resuming else ""))
     t0 = time.time()
     result = td3.train(
         env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task),
@@ -186,7 +189,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             for k, v in res.items()
             if k.startswith("trajectory/") and k[len("trajectory/"):].startswith(TRACE_KEYS_PREFIX)
         }
-    save_policy(cell / "policy.msgpack", result.policy_params, result.normalizer)
+    save_policy(str(cell / "policy.msgpack"), result.policy_params, result.normalizer)
     write_atomically(cell / "eval.json", json.dumps(evals))
     write_atomically(cell / "trace.json", json.dumps(traces))
     success0 = [np.nanmean([x for x in evals[s]["0%"]["success"] if x is not None] or [np.nan]) for s in evals]
@@ -200,28 +203,36 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             "seeds": list(result.seeds), "success_at_training_size": success0}
     if lift_done is not None:
         done["started_from_lift"] = earlier.get("started_from_lift") or {
-            k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}
+            **{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}
     write_atomically(done_path, json.dumps(done, indent=2))
     log(f"[{task}/{variant}] done in {train_seconds:.0f} s; success at 0% per seed: "
         + ", ".join(f"{x:.2f}" for x in success0))
 
 
-def save_policy(path: Path, actor_params, normalizer) -> None:
-    """Final actors and normalisers of all seeds (leading seed axis), for rendering and reuse."""
-    import jax
-    from flax import serialization
-
-    path.write_bytes(serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})))
-
-
 def load_policy(path: Path, template_actor, template_normalizer, seed_index: int):
-    """One seed's actor params and normaliser from `save_policy`'s file."""
+    """One seed's actor params and normaliser from a cell's policy file."""
     import jax
-    from flax import serialization
 
-    tree = serialization.from_bytes({"actor": template_actor, "normalizer": template_normalizer}, path.read_bytes())
+    from pghrl_jax.td3.checkpoint import load_policy as load_all
+
+    actor, normalizer = load_all(str(path), template_actor, template_normalizer)
     pick = lambda x: jax.tree_util.tree_map(lambda a: a[seed_index], x)
-    return pick(tree["actor"]), pick(tree["normalizer"])
+    return pick(actor), pick(normalizer)
+
+
+def lift_start(out: Path, variant: str) -> tuple[str, str]:
+    """Where relocate/align start: the lift cell's checkpoint (actors, critics, targets) when it
+    is on this machine, else its policy file (actors and normalisers; fresh critics warm up
+    first): checkpoints are too big to bring back from a GPU machine, policy files are
+    committed with the results."""
+    lift = out / "lift" / variant
+    ckpt_dir = lift / "checkpoints"
+    # Orbax names a step's folder by its number only once the step is complete.
+    if ckpt_dir.is_dir() and any(d.is_dir() and d.name.isdigit() for d in ckpt_dir.iterdir()):
+        return str(ckpt_dir), "checkpoint"
+    if (lift / "policy.msgpack").exists():
+        return str(lift / "policy.msgpack"), "policy file"
+    raise RuntimeError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
 
 
 def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:

@@ -111,7 +111,8 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
     lift = json.loads((out / "lift" / "task_only" / "done.json").read_text())
     relocate = json.loads((out / "relocate" / "task_only" / "done.json").read_text())
     assert lift["capped"] and lift["env_steps"] < lift["budget_env_steps"] and lift["training_calls"] == 1
-    assert relocate["started_from_lift"] == {"env_steps": lift["env_steps"], "budget_env_steps": 512, "capped": True}
+    assert relocate["started_from_lift"] == {"env_steps": lift["env_steps"], "budget_env_steps": 512, "capped": True,
+                                             "from": "checkpoint"}
     assert "was stopped by the time cap" in capsys.readouterr().out
     # Without the cap the capped lift cell resumes; its done.json sums both calls.
     assert sweep.main(args("lift")) == 0
@@ -121,6 +122,28 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
     rows = [json.loads(l) for l in (out / "lift" / "task_only" / "metrics.jsonl").read_text().splitlines()]
     steps = [(r["seed"], r["env_steps"]) for r in rows]
     assert len(steps) == len(set(steps))  # no curve row logged twice
+
+
+def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tmp_path, capsys):
+    # A results folder brought back from a GPU holds policy files, not checkpoints: relocate
+    # starts from the lift actors (same envs and TD3 config as above: compiled programs reused).
+    import shutil
+
+    out = tmp_path / "from_results"
+    shutil.copytree(smoke_run[0] / "lift" / "task_only", out / "lift" / "task_only",
+                    ignore=shutil.ignore_patterns("checkpoints"))
+    a = list(ARGS)
+    a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = "relocate", "task_only"
+    a += ["--out", str(out), "--no-render", "--td3", "critic_warmup_env_steps=64", "--finetune-env-steps", "256"]
+    assert sweep.main(a) == 0
+    text = capsys.readouterr().out
+    assert "policy.msgpack (actors only: fresh critics learn alone for 64 env steps)" in text
+    done = json.loads((out / "relocate" / "task_only" / "done.json").read_text())
+    assert done["started_from_lift"]["from"] == "policy file" and done["env_steps"] >= 256
+    (out / "lift" / "task_only" / "policy.msgpack").unlink()
+    shutil.rmtree(out / "relocate")
+    with pytest.raises(RuntimeError, match="neither a checkpoint nor a policy file"):
+        sweep.main(a)
 
 
 def test_drop_rows_after(tmp_path):

@@ -432,6 +432,50 @@ def test_finetune_loads_params_with_fresh_buffer(fast_run):
               total_env_steps=8, init_from=str(fast_run[1] / "ckpt"))
 
 
+def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_path):
+    source = fast_run[0].state.agent
+    path = str(tmp_path / "policy.msgpack")
+    ckpt.save_policy(path, source.actor_params, source.normalizer)
+    # Updates start at training step 63 (0-based; 256 env steps of 4 envs fill the buffer); the
+    # actor then stays frozen for 65 more steps (260 env steps): steps 0..127, all 512 env steps
+    # of this run, move only the critics and their targets.
+    cfg = dataclasses.replace(FAST, critic_warmup_env_steps=260)
+    frozen = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=512, seed=3, num_seeds=2, init_from=path)
+    agent = frozen.state.agent
+    assert int(frozen.state.counters.actor_frozen_train_steps) == 128
+    assert int(frozen.state.counters.update_steps) > 32 and int(frozen.state.counters.random_action_train_steps) == 0
+    for i in range(2):
+        assert leaves_equal(seed_slice(agent.actor_params, i), source.actor_params)
+        assert leaves_equal(seed_slice(agent.target_actor_params, i), source.actor_params)
+        # Fresh critics (not the source's), and their targets have followed them.
+        assert not leaves_equal(seed_slice(agent.critic_params, i), source.critic_params)
+    fresh = get_program(ENV, cfg, FAST_ENVS, tuple(jax.local_devices())).init((3, 4)).agent
+    assert not leaves_equal(agent.target_critic_params, fresh.target_critic_params)
+    assert all(r["actor_updates"] == 0 for r in frozen.history)
+    moved = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=768, seed=3, num_seeds=2, init_from=path)
+    assert not leaves_equal(seed_slice(moved.state.agent.actor_params, 0), source.actor_params)
+    assert moved.history[-1]["actor_updates"] > 0
+    for changed in (dict(actor_hidden_sizes=(16,)), dict(layer_norm=True)):
+        with pytest.raises(ValueError, match="other network sizes"):
+            train(ENV, dataclasses.replace(FAST, **changed), num_envs=FAST_ENVS, total_env_steps=8, init_from=path)
+
+
+def test_checkpoint_without_an_appended_field_restores_it_as_zero(tmp_path):
+    # A checkpoint written before a field was appended to an item (Counters gained
+    # actor_frozen_train_steps) still resumes, the new leaf as zero (never frozen).
+    import types
+
+    store = ckpt.CheckpointStore(str(tmp_path), keep=2)
+    old = types.SimpleNamespace(counters={"a": jnp.int32(3), "b": jnp.int32(4)}, agent={"w": jnp.ones(2)},
+                                collect={"c": jnp.zeros(2)}, replay=None)
+    store.save(8, old, save_replay=False, meta={"env_steps": 8})
+    scalar = jax.ShapeDtypeStruct((), jnp.int32)
+    restored = store.restore(8, {"counters": {"a": scalar, "b": scalar, "c": scalar}, "meta": None})
+    assert [int(restored["counters"][k]) for k in "abc"] == [3, 4, 0]
+    assert restored["meta"]["env_steps"] == 8
+    store.close()
+
+
 # ----- NaN handling ------------------------------------------------------------------------
 
 

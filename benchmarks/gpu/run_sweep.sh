@@ -12,8 +12,10 @@
 #   e.g. bash benchmarks/gpu/run_sweep.sh lift 330            (then, on the same warm machine)
 #        bash benchmarks/gpu/run_sweep.sh relocate,align 330  (fine-tunes runs/gpu/lift)
 # Re-running the same command resumes capped cells from their checkpoints (same machine only:
-# checkpoints stay on it).
-set -u
+# checkpoints stay on it). On a fresh machine relocate/align can start from committed lift
+# results instead (their policy files: actors only, the critics warm up first):
+#   LIFT_FROM=results/gpu_lift bash benchmarks/gpu/run_sweep.sh relocate,align 330
+set -u -o pipefail
 TASKS=${1:?TASKS, e.g. lift or relocate,align}
 TRAIN_SECONDS=${2:?TRAIN_SECONDS}
 HARD=${3:-$((TRAIN_SECONDS + 230))}
@@ -25,8 +27,20 @@ export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
 OUTDIR=${OUT:-/tmp/out}
 LOGDIR=runs/gpu/logs
 mkdir -p "$OUTDIR" "$LOGDIR"
+if [ -n "${LIFT_FROM:-}" ]; then
+  case ",$TASKS," in *,lift,*) echo "LIFT_FROM is for relocate/align only (lift would retrain the copies)"; exit 2 ;; esac
+  for v in ${VARIANTS//,/ }; do
+    if [ ! -f "runs/gpu/lift/$v/done.json" ]; then
+      for f in done.json policy.msgpack; do
+        [ -f "$LIFT_FROM/lift/$v/$f" ] || { echo "LIFT_FROM=$LIFT_FROM has no lift/$v/$f"; exit 2; }
+      done
+      rm -rf "runs/gpu/lift/$v"  # an unfinished lift cell: the committed one replaces it
+      mkdir -p runs/gpu/lift && cp -r "$LIFT_FROM/lift/$v" "runs/gpu/lift/$v" && echo "lift/$v from $LIFT_FROM"
+    fi
+  done
+fi
 # GPU memory and utilisation every 20 s while the processes run (how many fit on one card).
-nvidia-smi --query-gpu=timestamp,memory.used,utilization.gpu --format=csv,noheader -l 20 > "$LOGDIR/gpu_usage.csv" &
+nvidia-smi --query-gpu=timestamp,memory.used,utilization.gpu --format=csv,noheader -l 20 -f "$LOGDIR/gpu_usage.csv" &
 smi=$!
 pids=()
 for task in ${TASKS//,/ }; do

@@ -7,6 +7,10 @@ Layout of ``checkpoint_dir``::
     <env_steps>/             one Orbax step per checkpoint, at most ``keep`` of them
         counters/ agent/ collect/ [replay/] meta/
 
+A policy file (``save_policy``) is the small, portable part: actors and observation
+normalisers of all seeds (leading seed axis) in Flax msgpack; fine-tuning can start from one
+(``train(init_from=<file>)``) where the full checkpoint did not travel.
+
 Orbax writes each step into a temporary directory and renames it only once complete, so a
 process killed mid-save (kill -9 included) leaves the previous complete step as the latest;
 leftover temporaries are deleted when the store is opened again (by this module, one after
@@ -146,13 +150,24 @@ class CheckpointStore:
 
     def restore(self, step: int, abstract: dict[str, Any]) -> dict[str, Any]:
         """Restore the named items; ``abstract`` maps item name -> pytree of ShapeDtypeStructs
-        (with shardings), plus ``meta`` -> None to read the JSON metadata."""
+        (with shardings), plus ``meta`` -> None to read the JSON metadata. A checkpoint written
+        before a field was appended to an item (e.g. ``Counters.actor_frozen_train_steps``)
+        lacks that item's last leaves: they restore as zeros; any other mismatch is an error."""
+        saved = self._manager.item_metadata(step)
         args = {}
         for name, target in abstract.items():
             if name == META_ITEM:
                 args[name] = ocp.args.JsonRestore()
-            else:
-                args[name] = ocp.args.StandardRestore(_pack(target))
+                continue
+            packed = _pack(target)
+            tree = getattr(saved[name], "tree", None) if name in saved.keys() else None
+            if isinstance(tree, dict) and set(tree) < set(packed):
+                missing = sorted(set(packed) - set(tree))
+                if tree and min(missing) < max(tree):
+                    raise ValueError(f"checkpoint step {step} in {self.directory}: item {name!r} lacks "
+                                     f"leaves {missing} in the middle: written by an incompatible version")
+                packed = {k: v for k, v in packed.items() if k in tree}
+            args[name] = ocp.args.StandardRestore(packed)
         restored = self._manager.restore(step, args=ocp.args.Composite(**args))
         return {
             name: restored[name] if name == META_ITEM else _unpack(target, restored[name])
@@ -161,3 +176,53 @@ class CheckpointStore:
 
     def close(self) -> None:
         self._manager.close()
+
+
+def save_policy(path: str, actor_params, normalizer) -> None:
+    """Actors and normalisers of all seeds (leading seed axis) as one msgpack file, atomically."""
+    from flax import serialization
+
+    data = serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer}))
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def load_policy(path: str, template_actor, template_normalizer):
+    """``save_policy``'s actors and normalisers, seed axis kept. The templates (arrays or
+    ShapeDtypeStructs, any seed count) fix the structure; every leaf must match their shapes
+    past the seed axis, else ValueError (a policy of other network sizes or observations)."""
+    from flax import serialization
+
+    template = {"actor": template_actor, "normalizer": template_normalizer}
+    zeros = jax.tree_util.tree_map(lambda t: jnp.zeros(t.shape, t.dtype), template)
+    with open(path, "rb") as f:
+        raw = f.read()
+    try:
+        stored = serialization.msgpack_restore(raw)
+    except Exception as exc:  # msgpack raises several types for a file that is not msgpack
+        raise ValueError(f"{path}: not a policy file ({exc})") from None
+    # from_bytes drops entries the template lacks (a LayerNorm, say): require the same entries.
+    have = {jax.tree_util.keystr(k) for k, _ in jax.tree_util.tree_flatten_with_path(stored)[0]}
+    want = {jax.tree_util.keystr(k) for k, _ in
+            jax.tree_util.tree_flatten_with_path(serialization.to_state_dict(zeros))[0]}
+    if have != want:
+        raise ValueError(
+            f"{path}: entries differ from these networks' (only in the file: {sorted(have - want)[:4]}; "
+            f"only in the networks: {sorted(want - have)[:4]}): trained with other network sizes or options"
+        )
+    tree = serialization.from_state_dict(zeros, stored)
+    seeds = set()
+    for (where, got), want in zip(jax.tree_util.tree_flatten_with_path(tree)[0], jax.tree_util.tree_leaves(zeros)):
+        got = jnp.asarray(got)
+        if got.ndim != want.ndim or got.shape[1:] != want.shape[1:]:
+            raise ValueError(
+                f"{path}: {jax.tree_util.keystr(where)} has shape {got.shape}, these networks need "
+                f"(seeds, {', '.join(map(str, want.shape[1:]))}): trained with other network sizes or observations"
+            )
+        seeds.add(got.shape[0])
+    if len(seeds) != 1:
+        raise ValueError(f"{path}: leaves disagree on the number of seeds ({sorted(seeds)})")
+    tree = jax.tree_util.tree_map(lambda a, t: jnp.asarray(a, t.dtype), tree, zeros)
+    return tree["actor"], tree["normalizer"]

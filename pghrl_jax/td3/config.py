@@ -40,6 +40,11 @@ class TD3Config:
     updates_per_step: int = 1  # gradient updates after every training step
     learning_starts: int = 10_000  # env steps of uniform random actions before any update
     num_critics: int = 2  # clipped double-Q takes the min over all of them
+    # Fine-tuning from an actor alone (a policy file, no critic): the fresh critic first learns
+    # the new task's values with the inherited actor frozen for this many env steps per seed
+    # after learning starts, so its untrained gradients cannot wreck that actor. Unused otherwise.
+    # Fixed when the run starts (a training-step count in the state): resumes keep the original.
+    critic_warmup_env_steps: int = 50_000
 
     # Optimisation extras (off in ``paper``).
     reward_scale: float = 1.0
@@ -128,8 +133,9 @@ def _validate(c: TD3Config) -> None:
                   "log_every_env_steps", "keep_checkpoints"):
         if getattr(c, field) < 1:
             fail(field, "must be >= 1")
-    if c.learning_starts < 0:
-        fail("learning_starts", "must be >= 0")
+    for field in ("learning_starts", "critic_warmup_env_steps"):
+        if not (is_int(getattr(c, field)) and getattr(c, field) >= 0):
+            fail(field, "must be an int >= 0")
     if c.num_critics < 2:
         fail("num_critics", "must be >= 2 (clipped double-Q needs at least two critics)")
     for field in ("exploration_noise_min", "target_noise", "target_noise_clip", "weight_decay"):
@@ -172,6 +178,7 @@ PRESETS: dict[str, TD3Config] = {
         exploration_noise_max=0.4,
         updates_per_step=4,
         learning_starts=65_536,
+        critic_warmup_env_steps=262_144,  # 128 training steps, 512 critic updates at 2,048 envs
         actor_hidden_sizes=(512, 256, 128),
         critic_hidden_sizes=(1024, 512, 256),
         layer_norm=True,

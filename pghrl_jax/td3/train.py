@@ -63,6 +63,7 @@ class Counters:
     update_steps: jax.Array  # int32: critic updates taken
     buffer_train_steps: jax.Array  # int32: training steps since this replay buffer started filling
     random_action_train_steps: jax.Array  # int32: steps [0, this) act uniformly at random
+    actor_frozen_train_steps: jax.Array  # int32: steps [0, this) update the critic only
 
 
 @struct.dataclass
@@ -154,7 +155,7 @@ class TD3Program:
         self.actor_optimizer = make_optimizer(config.actor_learning_rate, config)
         self.critic_optimizer = make_optimizer(config.critic_learning_rate, config)
         self.local_env = BatchedAutoReset(env, self.local_envs)
-        abstract = jax.eval_shape(self._init_state, jnp.zeros((1, 2), jnp.uint32), jnp.zeros((), jnp.int32))
+        abstract = jax.eval_shape(self._init_state, jnp.zeros((1, 2), jnp.uint32), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
         self._check_env_state(abstract.collect.env_state)
         self.specs = self._state_specs(abstract)
         self.shardings = jax.tree_util.tree_map(
@@ -201,7 +202,8 @@ class TD3Program:
         pointer = jnp.zeros((self.num_devices,), jnp.int32)
         return replay.replace(position=pointer, size=pointer)
 
-    def _init_state(self, seed_keys: jax.Array, random_action_train_steps: jax.Array) -> TrainingState:
+    def _init_state(self, seed_keys: jax.Array, random_action_train_steps: jax.Array,
+                    actor_frozen_train_steps: jax.Array) -> TrainingState:
         agent, collect, replay = jax.vmap(self._init_seed)(seed_keys)
         zero = jnp.zeros((), jnp.int32)
         counters = Counters(
@@ -209,12 +211,18 @@ class TD3Program:
             update_steps=zero,
             buffer_train_steps=zero,
             random_action_train_steps=random_action_train_steps,
+            actor_frozen_train_steps=actor_frozen_train_steps,
         )
         return TrainingState(counters=counters, agent=agent, collect=collect, replay=replay)
 
-    def init(self, seeds: Sequence[int], *, random_warmup: bool = True) -> TrainingState:
+    def init(self, seeds: Sequence[int], *, random_warmup: bool = True, critic_warmup_env_steps: int = 0) -> TrainingState:
+        """Fresh state. ``random_warmup``: uniform random actions until learning starts (off when
+        fine-tuning: the inherited policy fills the buffer). ``critic_warmup_env_steps`` > 0: the
+        actor stays frozen for that many env steps after learning starts (a fresh critic)."""
         random_steps = self.random_action_train_steps if random_warmup else 0
-        return self._init_jit(_seed_keys(seeds), jnp.asarray(random_steps, jnp.int32))
+        # Updates start at step warmup_train_steps - 1 (see _train_step's ``learning``).
+        frozen = self.warmup_train_steps - 1 + math.ceil(critic_warmup_env_steps / self.num_envs) if critic_warmup_env_steps else 0
+        return self._init_jit(_seed_keys(seeds), jnp.asarray(random_steps, jnp.int32), jnp.asarray(frozen, jnp.int32))
 
     def empty_replay(self, num_seeds: int) -> ReplayState:
         fn = jax.jit(
@@ -225,7 +233,8 @@ class TD3Program:
 
     def abstract_state(self, num_seeds: int) -> TrainingState:
         """ShapeDtypeStructs with shardings, the restore target for checkpoints."""
-        shapes = jax.eval_shape(self._init_state, jnp.zeros((num_seeds, 2), jnp.uint32), jnp.zeros((), jnp.int32))
+        shapes = jax.eval_shape(self._init_state, jnp.zeros((num_seeds, 2), jnp.uint32), jnp.zeros((), jnp.int32),
+                                jnp.zeros((), jnp.int32))
         return jax.tree_util.tree_map(
             lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), shapes, self.shardings
         )
@@ -315,11 +324,12 @@ class TD3Program:
         )
         return agent.replace(normalizer=normalizer, rng=rng), collect, replay, metrics
 
-    def update(self, agent: AgentState, batch: Transition, key: jax.Array, is_actor_step):
+    def update(self, agent: AgentState, batch: Transition, key: jax.Array, is_delay_step, actor_frozen=False):
         """One TD3 gradient update of one seed from a (device-local) batch of raw transitions.
 
-        The critics always update; the actor (against the updated critics) and both target
-        networks only when ``is_actor_step``. Gradients are averaged over the device axis.
+        The critics always update; on every policy-delay step (``is_delay_step``) the target
+        critics follow, and the actor (against the updated critics) and its target too unless
+        ``actor_frozen`` (a fresh critic's warm-up). Gradients are averaged over the device axis.
         """
         c = self.config
         target_key = _device_key(key)
@@ -347,22 +357,27 @@ class TD3Program:
         updates, critic_opt_state = self.critic_optimizer.update(grads, agent.critic_opt_state, agent.critic_params)
         critic_params = optax.apply_updates(agent.critic_params, updates)
 
-        def actor_and_targets(operands):
-            actor_params, actor_opt_state, target_actor, target_critic = operands
+        def actor_step(operands):
+            actor_params, actor_opt_state, target_actor = operands
             a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, critic_params, self.networks, obs)
             a_grads, a_loss = jax.lax.pmean((a_grads, a_loss), AXIS)
             a_updates, actor_opt_state = self.actor_optimizer.update(a_grads, actor_opt_state, actor_params)
             actor_params = optax.apply_updates(actor_params, a_updates)
             target_actor = polyak_update(target_actor, actor_params, c.tau)
-            target_critic = polyak_update(target_critic, critic_params, c.tau)
-            return (actor_params, actor_opt_state, target_actor, target_critic), a_loss
+            return (actor_params, actor_opt_state, target_actor), a_loss
 
         def keep(operands):
             return operands, jnp.zeros((), jnp.float32)
 
-        operands = (agent.actor_params, agent.actor_opt_state, agent.target_actor_params, agent.target_critic_params)
-        (actor_params, actor_opt_state, target_actor, target_critic), a_loss = jax.lax.cond(
-            is_actor_step, actor_and_targets, keep, operands
+        actor_updated = jnp.logical_and(is_delay_step, jnp.logical_not(actor_frozen))
+        (actor_params, actor_opt_state, target_actor), a_loss = jax.lax.cond(
+            actor_updated, actor_step, keep, (agent.actor_params, agent.actor_opt_state, agent.target_actor_params)
+        )
+        target_critic = jax.lax.cond(
+            is_delay_step,
+            lambda t: polyak_update(t, critic_params, c.tau),
+            lambda t: t,
+            agent.target_critic_params,
         )
         agent = agent.replace(
             actor_params=actor_params,
@@ -376,14 +391,14 @@ class TD3Program:
             "critic_loss": c_loss,
             "q_mean": q_mean,
             "actor_loss": a_loss,
-            "actor_updated": jnp.asarray(is_actor_step, jnp.float32),
+            "actor_updated": actor_updated.astype(jnp.float32),
         }
         return agent, metrics
 
-    def _sample_and_update(self, agent: AgentState, replay: ReplayState, is_actor_step):
+    def _sample_and_update(self, agent: AgentState, replay: ReplayState, is_delay_step, actor_frozen):
         rng, sample_key, target_key = jax.random.split(agent.rng, 3)
         batch = replay_sample(replay, _device_key(sample_key), self.local_batch)
-        agent, metrics = self.update(agent.replace(rng=rng), batch, target_key, is_actor_step)
+        agent, metrics = self.update(agent.replace(rng=rng), batch, target_key, is_delay_step, actor_frozen)
         return agent, metrics
 
     def _train_step(self, state: TrainingState, _):
@@ -399,8 +414,10 @@ class TD3Program:
 
         def run_updates(agent):
             def one(agent, i):
-                is_actor_step = (counters.update_steps + i + 1) % cfg.policy_delay == 0
-                return jax.vmap(self._sample_and_update, in_axes=(0, 0, None))(agent, replay, is_actor_step)
+                is_delay_step = (counters.update_steps + i + 1) % cfg.policy_delay == 0
+                actor_frozen = counters.train_steps < counters.actor_frozen_train_steps
+                return jax.vmap(self._sample_and_update, in_axes=(0, 0, None, None))(
+                    agent, replay, is_delay_step, actor_frozen)
 
             agent, metrics = jax.lax.scan(one, agent, jnp.arange(cfg.updates_per_step))
             return agent, {
@@ -506,7 +523,9 @@ def _check_divisible(num_envs: int, config: TD3Config, num_devices: int) -> None
 
 
 # Fields that only steer the host loop; programs differing only in them are the same program.
-HOST_ONLY_FIELDS = ("log_every_env_steps", "checkpoint_every_env_steps", "keep_checkpoints", "save_replay", "success_metric")
+# critic_warmup_env_steps reaches the program as a counter (Counters.actor_frozen_train_steps).
+HOST_ONLY_FIELDS = ("log_every_env_steps", "checkpoint_every_env_steps", "keep_checkpoints", "save_replay",
+                    "success_metric", "critic_warmup_env_steps")
 
 
 def get_program(env: Env, config: TD3Config, num_envs: int, devices: tuple) -> TD3Program:
@@ -636,6 +655,18 @@ def _load_finetune_agent(program: TD3Program, init_from: str, num_seeds: int):
     return agent
 
 
+def _load_finetune_policy(program: TD3Program, path: str, num_seeds: int):
+    """Actors and normalisers from a policy file (``checkpoint.save_policy``), one per seed."""
+    abstract = program.abstract_state(1).agent
+    actor, normalizer = ckpt.load_policy(path, abstract.actor_params, abstract.normalizer)
+    source_seeds = jax.tree_util.tree_leaves(actor)[0].shape[0]
+    if source_seeds not in (1, num_seeds):
+        raise ValueError(f"init_from={path!r} holds {source_seeds} seeds; fine-tuning needs 1 (broadcast) or {num_seeds}")
+    if source_seeds != num_seeds:
+        actor, normalizer = jax.tree_util.tree_map(lambda x: jnp.repeat(x, num_seeds, axis=0), (actor, normalizer))
+    return actor, normalizer
+
+
 def train(
     env: Env,
     config: TD3Config,
@@ -664,8 +695,11 @@ def train(
     ``config.checkpoint_every_env_steps`` and at the end. ``resume`` continues from the latest
     complete checkpoint in ``checkpoint_dir`` when there is one (else starts fresh);
     ``max_wall_seconds`` ends training at the first epoch boundary past that many seconds of
-    this call (then saves and evaluates as at the end). ``init_from`` starts from another run's params and normaliser with a fresh buffer and
-    optimiser and no random-action warm-up (the policy fills the buffer during the warm-up).
+    this call (then saves and evaluates as at the end). ``init_from`` starts from another run's
+    params and normaliser with a fresh buffer and optimiser and no random-action warm-up (the
+    policy fills the buffer during the warm-up): a checkpoint directory gives actors, critics and
+    targets; a policy file (``checkpoint.save_policy``) gives actors and normalisers only, and the
+    fresh critics then learn alone for ``config.critic_warmup_env_steps`` before the actors move.
     """
     if total_env_steps < 1:
         raise ValueError(f"total_env_steps must be >= 1, got {total_env_steps}")
@@ -701,7 +735,14 @@ def train(
             state, prior_wall = _restore_for_resume(program, store, latest, config, run_info)
             ckpt.write_config(store.directory, config)  # host-only fields may have changed
     if state is None:
-        if init_from is not None:
+        if init_from is not None and os.path.isfile(init_from):
+            actor, normalizer = _load_finetune_policy(program, init_from, num_seeds)
+            state = program.init(seeds, random_warmup=False, critic_warmup_env_steps=config.critic_warmup_env_steps)
+            # The target starts as a copy (a separate buffer: the epoch donates every state buffer).
+            target_actor = jax.tree_util.tree_map(jnp.copy, actor)
+            agent = state.agent.replace(actor_params=actor, target_actor_params=target_actor, normalizer=normalizer)
+            state = state.replace(agent=program.place(agent, program.shardings.agent))
+        elif init_from is not None:
             loaded = _load_finetune_agent(program, init_from, num_seeds)
             state = program.init(seeds, random_warmup=False)
             agent = state.agent.replace(
