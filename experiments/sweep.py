@@ -363,7 +363,16 @@ def missing_lift_cells(config: SweepConfig, out: Path) -> list[str]:
     """Variants whose relocate/align cells would have no lift policy to start from."""
     if "lift" in config.tasks or not ({"relocate", "align"} & set(config.tasks)):
         return []
-    return [v for v in config.variants if not (out / "lift" / v / "done.json").exists()]
+    def startable(v: str) -> bool:
+        if not (out / "lift" / v / "done.json").exists():
+            return False
+        try:
+            lift_start(out, v)
+        except RuntimeError:
+            return False
+        return True
+
+    return [v for v in config.variants if not startable(v)]
 
 
 def main(argv=None) -> int:
@@ -385,7 +394,8 @@ def main(argv=None) -> int:
     missing = missing_lift_cells(config, out)
     if missing:
         print(f"error: relocate and align start from the lift policy: include lift in --tasks, or train "
-              f"lift into {out} first (no finished lift cell for {missing})", file=sys.stderr)
+              f"lift into {out} first (no finished lift cell with a checkpoint or policy file for {missing})",
+              file=sys.stderr)
         return 2
     log(describe(config))
     out.mkdir(parents=True, exist_ok=True)

@@ -142,8 +142,8 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert done["started_from_lift"]["from"] == "policy file" and done["env_steps"] >= 256
     (out / "lift" / "task_only" / "policy.msgpack").unlink()
     shutil.rmtree(out / "relocate")
-    with pytest.raises(RuntimeError, match="neither a checkpoint nor a policy file"):
-        sweep.main(a)
+    assert sweep.main(a) == 2
+    assert "no finished lift cell with a checkpoint or policy file for ['task_only']" in capsys.readouterr().err
 
 
 def test_drop_rows_after(tmp_path):
