@@ -137,7 +137,10 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
         if not (out / "lift" / variant / "done.json").exists():
             raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
         lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
-        init_from, start_kind = lift_start(out, variant)
+        start = lift_start(out, variant)
+        if start is None:
+            raise RuntimeError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
+        init_from, start_kind = start
         if lift_done.get("capped") and previous is None:
             log(f"[{task}/{variant}] note: lift/{variant} was stopped by the time cap at "
                 f"{lift_done['env_steps']:,} of {lift_done['budget_env_steps']:,} env steps; fine-tuning from there")
@@ -220,11 +223,11 @@ def load_policy(path: Path, template_actor, template_normalizer, seed_index: int
     return pick(actor), pick(normalizer)
 
 
-def lift_start(out: Path, variant: str) -> tuple[str, str]:
+def lift_start(out: Path, variant: str) -> tuple[str, str] | None:
     """Where relocate/align start: the lift cell's checkpoint (actors, critics, targets) when it
     is on this machine, else its policy file (actors and normalisers; fresh critics warm up
     first): checkpoints are too big to bring back from a GPU machine, policy files are
-    committed with the results."""
+    committed with the results. None when the cell has neither."""
     lift = out / "lift" / variant
     ckpt_dir = lift / "checkpoints"
     # Orbax names a step's folder by its number only once the step is complete.
@@ -232,7 +235,7 @@ def lift_start(out: Path, variant: str) -> tuple[str, str]:
         return str(ckpt_dir), "checkpoint"
     if (lift / "policy.msgpack").exists():
         return str(lift / "policy.msgpack"), "policy file"
-    raise RuntimeError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
+    return None
 
 
 def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
@@ -363,16 +366,8 @@ def missing_lift_cells(config: SweepConfig, out: Path) -> list[str]:
     """Variants whose relocate/align cells would have no lift policy to start from."""
     if "lift" in config.tasks or not ({"relocate", "align"} & set(config.tasks)):
         return []
-    def startable(v: str) -> bool:
-        if not (out / "lift" / v / "done.json").exists():
-            return False
-        try:
-            lift_start(out, v)
-        except RuntimeError:
-            return False
-        return True
-
-    return [v for v in config.variants if not startable(v)]
+    return [v for v in config.variants
+            if not (out / "lift" / v / "done.json").exists() or lift_start(out, v) is None]
 
 
 def main(argv=None) -> int:

@@ -47,13 +47,18 @@ def all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
 
 
-def _write_json_atomically(path: str, value: Any) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(value, f, indent=2, sort_keys=True)
+def _write_atomically(path: str, data: bytes) -> None:
+    """A reader (or a killed writer) never leaves a half-written file behind."""
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def _write_json_atomically(path: str, value: Any) -> None:
+    _write_atomically(path, json.dumps(value, indent=2, sort_keys=True).encode())
 
 
 def write_config(directory: str, config: TD3Config) -> None:
@@ -182,11 +187,7 @@ def save_policy(path: str, actor_params, normalizer) -> None:
     """Actors and normalisers of all seeds (leading seed axis) as one msgpack file, atomically."""
     from flax import serialization
 
-    data = serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer}))
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
+    _write_atomically(path, serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})))
 
 
 def load_policy(path: str, template_actor, template_normalizer):

@@ -155,7 +155,7 @@ class TD3Program:
         self.actor_optimizer = make_optimizer(config.actor_learning_rate, config)
         self.critic_optimizer = make_optimizer(config.critic_learning_rate, config)
         self.local_env = BatchedAutoReset(env, self.local_envs)
-        abstract = jax.eval_shape(self._init_state, jnp.zeros((1, 2), jnp.uint32), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+        abstract = self._state_shapes(1)
         self._check_env_state(abstract.collect.env_state)
         self.specs = self._state_specs(abstract)
         self.shardings = jax.tree_util.tree_map(
@@ -215,6 +215,11 @@ class TD3Program:
         )
         return TrainingState(counters=counters, agent=agent, collect=collect, replay=replay)
 
+    def _state_shapes(self, num_seeds: int) -> TrainingState:
+        """ShapeDtypeStructs of ``_init_state``'s result (nothing computed)."""
+        counter = jnp.zeros((), jnp.int32)
+        return jax.eval_shape(self._init_state, jnp.zeros((num_seeds, 2), jnp.uint32), counter, counter)
+
     def init(self, seeds: Sequence[int], *, random_warmup: bool = True, critic_warmup_env_steps: int = 0) -> TrainingState:
         """Fresh state. ``random_warmup``: uniform random actions until learning starts (off when
         fine-tuning: the inherited policy fills the buffer). ``critic_warmup_env_steps`` > 0: the
@@ -233,8 +238,7 @@ class TD3Program:
 
     def abstract_state(self, num_seeds: int) -> TrainingState:
         """ShapeDtypeStructs with shardings, the restore target for checkpoints."""
-        shapes = jax.eval_shape(self._init_state, jnp.zeros((num_seeds, 2), jnp.uint32), jnp.zeros((), jnp.int32),
-                                jnp.zeros((), jnp.int32))
+        shapes = self._state_shapes(num_seeds)
         return jax.tree_util.tree_map(
             lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), shapes, self.shardings
         )
@@ -639,10 +643,7 @@ def _load_finetune_agent(program: TD3Program, init_from: str, num_seeds: int):
                 f"init_from={init_from!r} has {field}={source_run[field]}, the env has {getattr(program.env, field)}"
             )
     source_seeds = len(source_run["seeds"])
-    if source_seeds not in (1, num_seeds):
-        raise ValueError(
-            f"init_from={init_from!r} holds {source_seeds} seeds; fine-tuning needs 1 (broadcast) or {num_seeds}"
-        )
+    _check_source_seeds(init_from, source_seeds, num_seeds)
     store = ckpt.CheckpointStore(init_from, keep=source_config.keep_checkpoints)
     step = store.latest_step()
     if step is None:
@@ -650,21 +651,30 @@ def _load_finetune_agent(program: TD3Program, init_from: str, num_seeds: int):
     abstract_agent = program.abstract_state(source_seeds).agent
     agent = store.restore(step, {"agent": abstract_agent})["agent"]
     store.close()
-    if source_seeds != num_seeds:
-        agent = jax.tree_util.tree_map(lambda x: jnp.repeat(x, num_seeds, axis=0), agent)
-    return agent
+    return _per_seed(agent, num_seeds)
+
+
+def _check_source_seeds(init_from: str, source_seeds: int, num_seeds: int) -> None:
+    if source_seeds not in (1, num_seeds):
+        raise ValueError(
+            f"init_from={init_from!r} holds {source_seeds} seeds; fine-tuning needs 1 (broadcast) or {num_seeds}"
+        )
+
+
+def _per_seed(tree, num_seeds: int):
+    """``tree`` (leading seed axis of 1 or ``num_seeds``) with ``num_seeds`` seeds: one source
+    seed starts every seed."""
+    if jax.tree_util.tree_leaves(tree)[0].shape[0] == num_seeds:
+        return tree
+    return jax.tree_util.tree_map(lambda x: jnp.repeat(x, num_seeds, axis=0), tree)
 
 
 def _load_finetune_policy(program: TD3Program, path: str, num_seeds: int):
     """Actors and normalisers from a policy file (``checkpoint.save_policy``), one per seed."""
     abstract = program.abstract_state(1).agent
     actor, normalizer = ckpt.load_policy(path, abstract.actor_params, abstract.normalizer)
-    source_seeds = jax.tree_util.tree_leaves(actor)[0].shape[0]
-    if source_seeds not in (1, num_seeds):
-        raise ValueError(f"init_from={path!r} holds {source_seeds} seeds; fine-tuning needs 1 (broadcast) or {num_seeds}")
-    if source_seeds != num_seeds:
-        actor, normalizer = jax.tree_util.tree_map(lambda x: jnp.repeat(x, num_seeds, axis=0), (actor, normalizer))
-    return actor, normalizer
+    _check_source_seeds(path, jax.tree_util.tree_leaves(actor)[0].shape[0], num_seeds)
+    return _per_seed((actor, normalizer), num_seeds)
 
 
 def train(
