@@ -2,6 +2,9 @@
 # On a CPU machine with internet: fetch the Python 3.12 wheels the GPU machine lacks into .whl/
 # (ignored by git, carried to the device with `carry: [".whl"]`). The GPU image already has
 # jax 0.11.2 (CUDA), flax, optax, orbax-checkpoint, chex, etils, numpy, scipy.
+# mujoco-studio and pyopengl are left out although mujoco's metadata names them: setup.sh installs
+# with --no-deps and MUJOCO_GL=disable, and `import mujoco` / mujoco.rollout / mjx work without
+# them (checked with mujoco 4.0.1). They were 12 MB of the 64 MiB the device tool copies.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 grep -qx "/.whl/" .git/info/exclude 2>/dev/null || echo "/.whl/" >> .git/info/exclude
@@ -9,7 +12,7 @@ mkdir -p .whl
 PLAT=(--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64
       --platform manylinux2014_x86_64 --platform manylinux_2_34_x86_64 --platform manylinux_2_35_x86_64
       --platform manylinux_2_31_x86_64 --platform manylinux_2_24_x86_64)
-for pkg in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-studio==4.0.1 mujoco-mjx==3.17.0 glfw pyopengl trimesh tqdm absl-py; do
+for pkg in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0 glfw trimesh tqdm absl-py; do
   python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${PLAT[@]}" -d .whl "$pkg"
 done
 ls -la .whl
