@@ -57,10 +57,12 @@ def run_record(config: SweepConfig) -> dict:
     import jax
 
     from benchmarks.common import environment_record
+    from pghrl_jax.envs.mico import scene_fingerprint, scene_path
     from pghrl_jax.rewards import RewardConfig
 
     return {
         "sweep": config.to_dict(),
+        "scene": {"path": scene_path().name, "sha256": scene_fingerprint()},
         "td3": config.td3().to_dict(),
         "env": {t: _jsonable(config.env_config(t).__dict__) for t in config.tasks},
         "reward": _jsonable(dataclasses.asdict(RewardConfig())),
@@ -84,6 +86,12 @@ def check_or_write_config(out: Path, record: dict) -> None:
             raise ValueError(
                 f"{out} holds a sweep with a different config (fields {diff}); "
                 "use another --out or the same options to resume"
+            )
+        old_scene, new_scene = old.get("scene", {}).get("sha256"), record["scene"]["sha256"]
+        if old_scene != new_scene:
+            raise ValueError(
+                f"{out} holds a sweep trained on another MJCF scene (sha256 {old_scene or 'not recorded'}, "
+                f"now {new_scene}): its checkpoints would resume on a different model; use another --out"
             )
         record = dict(record, resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"), first_started=old.get("first_started"))
         # Processes training other tasks into this folder recorded their tasks' env configs.
@@ -117,6 +125,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     import jax
 
     from pghrl_jax import td3
+    from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import save_policy
 
@@ -137,6 +146,8 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
         if not (out / "lift" / variant / "done.json").exists():
             raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
         lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
+        if lift_done.get("scene_sha256") != scene_fingerprint():
+            raise RuntimeError(f"lift/{variant} in {out} was trained on another MJCF scene")
         start = lift_start(out, variant)
         if start is None:
             raise RuntimeError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
@@ -203,7 +214,8 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             "train_seconds": earlier.get("train_seconds", 0.0) + train_seconds,
             "compile_seconds": earlier.get("compile_seconds", 0.0) + result.compile_seconds,
             "training_calls": earlier.get("training_calls", 1 if previous else 0) + 1,
-            "seeds": list(result.seeds), "success_at_training_size": success0}
+            "seeds": list(result.seeds), "success_at_training_size": success0,
+            "scene_sha256": scene_fingerprint()}
     if lift_done is not None:
         done["started_from_lift"] = earlier.get("started_from_lift") or {
             **{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}
@@ -370,6 +382,22 @@ def missing_lift_cells(config: SweepConfig, out: Path) -> list[str]:
             if not (out / "lift" / v / "done.json").exists() or lift_start(out, v) is None]
 
 
+def stale_lift_cells(config: SweepConfig, out: Path) -> list[str]:
+    """Variants whose finished lift cell was trained on another MJCF scene (or before scenes were
+    recorded): fine-tuning its policy would feed it observations it never saw."""
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    if "lift" in config.tasks or not ({"relocate", "align"} & set(config.tasks)):
+        return []
+    now = scene_fingerprint()
+    stale = []
+    for v in config.variants:
+        done = out / "lift" / v / "done.json"
+        if done.exists() and json.loads(done.read_text()).get("scene_sha256") != now:
+            stale.append(v)
+    return stale
+
+
 def main(argv=None) -> int:
     try:
         config = resolve(argv)
@@ -391,6 +419,11 @@ def main(argv=None) -> int:
         print(f"error: relocate and align start from the lift policy: include lift in --tasks, or train "
               f"lift into {out} first (no finished lift cell with a checkpoint or policy file for {missing})",
               file=sys.stderr)
+        return 2
+    stale = stale_lift_cells(config, out)
+    if stale:
+        print(f"error: the lift cells for {stale} in {out} were trained on another MJCF scene than "
+              f"mjcf/ now holds (done.json scene_sha256); retrain lift on this scene first", file=sys.stderr)
         return 2
     log(describe(config))
     out.mkdir(parents=True, exist_ok=True)

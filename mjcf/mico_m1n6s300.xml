@@ -79,7 +79,14 @@
                   <!-- The palm face the cube can press against (collides through scene pairs). -->
                   <geom name="palm" type="box" pos="0 0 -0.106" size="0.026 0.03 0.011" group="3" rgba="0.2 0.2 0.22 1" friction="1.0 0.01 0.0001"/>
                   <site name="end_effector" pos="0 0 -0.16" euler="3.141592653589793 0 1.5707963267948966" size="0.008" rgba="1 0 0 0.5" group="4"/>
-                  <site name="grasp_point" pos="0 0 -0.148" size="0.008" rgba="0 0 1 0.5" group="4"/>
+                  <!-- H_xyz, "where the object centre is desired to locate" (paper eq. 4): the highest
+                       point on the hand axis (2 mm margin) where a 0.065 m cube fits between the open fingers (0.2 rad)
+                       at every yaw (measured: first finger contact at cube centre z -0.1675..-0.176).
+                       Closing from there lifts the cube at every yaw and holds its centre 1.5-4.5 cm
+                       from H, off-axis (the two-finger side pushes it toward the lone finger). Until 2026-12-14 H was at z -0.148,
+                       1.9-2.8 cm above where the open hand first touches the cube: reaching H meant
+                       pressing the cube into the table, the plateau the gated terms paid for. -->
+                  <site name="grasp_point" pos="0 0 -0.178" size="0.008" rgba="0 0 1 0.5" group="4"/>
 
                   <body name="finger_1" pos="0.00279 0.03126 -0.11467" euler="-1.70479 0.64761 1.67317" gravcomp="1">
                     <joint name="finger_joint_1" class="mico_finger"/>

@@ -79,6 +79,36 @@ def test_end_effector_matches_kinova_dh():
         assert np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)) < np.deg2rad(1.0)
 
 
+def test_open_hand_fits_the_cube_at_the_grasp_point():
+    """H_xyz is reachable without pressing: with the grasp point at the centre of a training-size
+    cube on the table and the fingers open (0.2 rad), no hand link touches the cube at any yaw,
+    while 1 cm lower (the hand pushing down) some yaw does touch it."""
+    m = load_mj_model()
+    d = mujoco.MjData(m)
+    obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    hand_bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in (
+        "hand", "finger_1", "finger_2", "finger_3", "finger_tip_1", "finger_tip_2", "finger_tip_3")}
+    adr = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")]
+    centre = np.array([0.02, -0.41, 0.0325])  # training-size cube resting on the table
+
+    def touching(dz, yaw, q):
+        q = solve_hand_down(m, centre + [0.0, 0.0, dz], q, hand_yaw=yaw)
+        mujoco.mj_resetData(m, d)
+        d.qpos[:6], d.qpos[6:9] = q, 0.2
+        d.qpos[adr:adr + 7] = [*centre, 1, 0, 0, 0]
+        mujoco.mj_forward(m, d)
+        hits = [c for c in d.contact[:d.ncon] if c.dist < 0 and obj in (c.geom1, c.geom2)
+                and ({int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])} & hand_bodies)]
+        return bool(hits), q
+
+    q, pressed = np.array(READY_ARM_POSE), []
+    for yaw in np.arange(0.0, np.pi / 2, 0.1):  # the cube repeats every 90 deg
+        hit, q = touching(0.0, yaw, q)
+        assert not hit, f"open fingers touch the cube with H at its centre, yaw {yaw:.1f}"
+        pressed.append(touching(-0.01, yaw, q)[0])
+    assert any(pressed)
+
+
 # --------------------------------------------------------------------------- scripted grasp
 @pytest.fixture(scope="module")
 def long_env():
@@ -123,6 +153,9 @@ def test_scripted_grasp_lifts_and_holds_cube(scripted_grasp):
     assert float(closed.metrics["graspable"]) == 1.0
     h_lift = float(lifted.metrics["object_height"])
     assert h_lift > 0.05, h_lift
+    # The held cube's centre stays within d_grasp (0.05 m) of H, so lambda holds while lifting
+    # (the three-finger hand holds it off-axis: 1.5-4.5 cm from H).
+    assert float(held.metrics["dist_obj_hand"]) < 0.05, float(held.metrics["dist_obj_hand"])
     h_held = float(held.metrics["object_height"])
     assert float(held.metrics["held"]) == 1.0
     assert h_lift - h_held < 0.01, (h_lift, h_held)  # slips less than 1 cm in 2 s
@@ -181,15 +214,38 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
         mjx_by_geom.setdefault(other, []).append((pos[k], fn[k]))
     assert set(mjx_by_geom) == set(cpu), (set(mjx_by_geom), set(cpu))
     total_mjx = sum(f for v in mjx_by_geom.values() for _, f in v)
-    total_cpu = sum(f for v in cpu.values() for _, f in v)
-    assert total_mjx > 1.0
-    assert abs(total_mjx - total_cpu) < 0.1 * total_cpu + 0.2, (total_mjx, total_cpu)
-    # MJX's capsule-box collider places its (up to 2) points differently from CPU MuJoCo's,
-    # so compare where each hand geom touches: the mean contact point per geom.
+    assert total_mjx > 1.0  # the fingers squeeze
+    # The summed normal force is not a fair comparison: the held cube is statically indeterminate
+    # and MJX's capsule-box collider gives 2 points where CPU MuJoCo gives 1 (mico_m1n6s300.md),
+    # so the squeeze splits differently. What physics fixes is the net force the hand exerts on
+    # the held, nearly static cube: its weight. Decoded frames, signs or cone rows that were wrong
+    # would break that balance.
+    weight = 9.81 * float(m.body_mass[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")])
+    net_mjx = np.einsum("kji,kj->i", np.asarray(summary.frame)[active], np.asarray(summary.force)[active])
+    net_cpu = np.zeros(3)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if obj in (c.geom1, c.geom2) and c.dist < 1e-3:
+            f = np.zeros(6)
+            mujoco.mj_contactForce(m, d, i, f)
+            net_cpu += (1 if c.geom2 == obj else -1) * c.frame.reshape(3, 3).T @ f[:3]
+    assert np.linalg.norm(net_mjx - [0.0, 0.0, weight]) < 0.15 * weight, (net_mjx, weight)
+    assert abs(net_cpu[2] - weight) < 0.15 * weight, (net_cpu, weight)
+    # MJX's capsule-box collider places its (up to 2) points differently from CPU MuJoCo's: for a
+    # capsule lying along a face it marks both ends of the line contact where CPU MuJoCo may give
+    # one point on it. So each CPU point must lie on the region MJX found: the segment between
+    # that geom's MJX points (a point when there is one), within 5 mm.
     for geom_id, contacts in mjx_by_geom.items():
-        c_mjx = np.mean([p for p, _ in contacts], axis=0)
-        c_cpu = np.mean([q for q, _ in cpu[geom_id]], axis=0)
-        assert np.linalg.norm(c_mjx - c_cpu) < 1e-2, (geom_id, c_mjx, c_cpu)
+        if len(contacts) > 2:  # box-box (the palm): inside the box around MJX's points
+            pts = np.array([p for p, _ in contacts])
+            for q, _ in cpu[geom_id]:
+                assert np.all(q > pts.min(0) - 5e-3) and np.all(q < pts.max(0) + 5e-3), (geom_id, q, pts)
+            continue
+        a, b = contacts[0][0], contacts[-1][0]
+        for q, _ in cpu[geom_id]:
+            t = np.clip(np.dot(q - a, b - a) / max(np.dot(b - a, b - a), 1e-12), 0.0, 1.0)
+            gap = np.linalg.norm(q - (a + t * (b - a)))
+            assert gap < 5e-3, (geom_id, q, a, b, gap)
 
 
 # --------------------------------------------------------------------------- batched resets

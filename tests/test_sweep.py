@@ -140,10 +140,35 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert "policy.msgpack (actors only: fresh critics learn alone for 64 env steps)" in text
     done = json.loads((out / "relocate" / "task_only" / "done.json").read_text())
     assert done["started_from_lift"]["from"] == "policy file" and done["env_steps"] >= 256
-    (out / "lift" / "task_only" / "policy.msgpack").unlink()
+    # A lift cell trained on another scene (here: one whose done.json says so) is refused up front.
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    lift_done_path = out / "lift" / "task_only" / "done.json"
+    lift_done = json.loads(lift_done_path.read_text())
+    assert lift_done["scene_sha256"] == done["scene_sha256"] == scene_fingerprint()
     shutil.rmtree(out / "relocate")
+    lift_done_path.write_text(json.dumps({**lift_done, "scene_sha256": "0" * 16}))
+    assert sweep.main(a) == 2
+    assert "trained on another MJCF scene" in capsys.readouterr().err
+    lift_done_path.write_text(json.dumps(lift_done))
+    (out / "lift" / "task_only" / "policy.msgpack").unlink()
     assert sweep.main(a) == 2
     assert "no finished lift cell with a checkpoint or policy file for ['task_only']" in capsys.readouterr().err
+
+
+def test_a_folder_of_another_scene_does_not_resume(tmp_path):
+    record = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path)]))
+    sweep.check_or_write_config(tmp_path, record)  # writes config.json
+    sweep.check_or_write_config(tmp_path, record)  # same scene: resumes
+    for scene in ({"path": "scene_cube.xml", "sha256": "0" * 16}, None):
+        old = json.loads((tmp_path / "config.json").read_text())
+        if scene is None:
+            old.pop("scene")  # written before scenes were recorded
+        else:
+            old["scene"] = scene
+        (tmp_path / "config.json").write_text(json.dumps(old))
+        with pytest.raises(ValueError, match="another MJCF scene"):
+            sweep.check_or_write_config(tmp_path, record)
 
 
 def test_drop_rows_after(tmp_path):

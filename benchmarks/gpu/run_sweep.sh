@@ -13,8 +13,9 @@
 #        bash benchmarks/gpu/run_sweep.sh relocate,align 330  (fine-tunes runs/gpu/lift)
 # Re-running the same command resumes capped cells from their checkpoints (same machine only:
 # checkpoints stay on it). On a fresh machine relocate/align can start from committed lift
-# results instead (their policy files: actors only, the critics warm up first):
-#   LIFT_FROM=results/gpu_lift bash benchmarks/gpu/run_sweep.sh relocate,align 330
+# results instead (their policy files: actors only, the critics warm up first), if they were
+# trained on the scene mjcf/ holds now (done.json scene_sha256; the sweep refuses others):
+#   LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330
 set -u -o pipefail
 TASKS=${1:?TASKS, e.g. lift or relocate,align}
 TRAIN_SECONDS=${2:?TRAIN_SECONDS}

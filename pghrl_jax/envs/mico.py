@@ -14,6 +14,7 @@ the observation: the policy has to generalise across sizes.
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 from pathlib import Path
 from typing import Callable
@@ -45,6 +46,16 @@ def mjcf_dir() -> Path:
 
 def scene_path() -> Path:
     return mjcf_dir() / "scene_cube.xml"
+
+
+def scene_fingerprint() -> str:
+    """SHA-256 (16 hex digits) of the scene's MJCF files. Results record it, so a policy is never
+    fine-tuned or resumed on a scene it was not trained on (a moved site changes what its
+    observations mean)."""
+    h = hashlib.sha256()
+    for path in sorted(mjcf_dir().glob("*.xml")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def load_mj_model(sim_dt: float = 0.01) -> mujoco.MjModel:
