@@ -470,7 +470,17 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
         result["paper_claim_reproduced"] = not failed
         names = " and ".join(_label(v) for v in paper_baselines)
         if not failed:
-            text += f" The paper's claim (PG-H-RL significantly above {names}) is **reproduced**."
+            # The paper's test pools episodes; a lead carried by one or two seeds passes it.
+            p_seeds = {b: stats.anova_p(seed_success[REFERENCE_VARIANT], seed_success[b]) for b in paper_baselines}
+            weak = [b for b, p in p_seeds.items() if not (math.isfinite(p) and p < SIGNIFICANCE_LEVEL)]
+            result["paper_claim_seed_level"] = not weak
+            text += f" The paper's claim (PG-H-RL significantly above {names}) is **reproduced** by the paper's test"
+            if weak:
+                text += (" on pooled episodes, but **not at the seed level** (per-seed success rates: "
+                         + ", ".join(f"{_label(b)} p = {_fmt_p(p_seeds[b])}" for b in weak)
+                         + "): the lead rests on a few seeds.")
+            else:
+                text += " and at the seed level."
         else:
             text += (
                 f" The paper's claim (PG-H-RL significantly above {names}) is **not reproduced** against "
@@ -912,10 +922,10 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 lift = r.get("started_from_lift")
                 if lift:
                     capped = " (stopped by the time cap)" if lift.get("capped") else ""
-                    source = (" (actors only, from its policy file: fresh critics)" if lift.get("from") == "policy file"
-                              else "")
+                    start = (" (actors only, from its policy file: fresh critics)" if lift.get("from") == "policy file"
+                             else "")
                     notes.append(f"{_label(v)} started from its lift policy at {_fmt_big(lift.get('env_steps'))} "
-                                 f"env steps{capped}{source}.")
+                                 f"env steps{capped}{start}.")
             if notes:
                 lines += [""] + [f"* {n}" for n in notes]
 

@@ -230,6 +230,10 @@ def test_curve_mean_std_interpolates_within_each_seed():
 
 def test_report_full_sweep(tmp_path):
     cells = synthetic_cells()
+    for c in cells:  # fine-tuned cells say where they started (a note under their Training runs)
+        if c["task"] != "lift":
+            c["training"] = {"env_steps": 1000, "budget_env_steps": 2000, "capped": True, "training_calls": 1,
+                             "started_from_lift": {"env_steps": 5000, "capped": False, "from": "checkpoint"}}
     config = {"train": {"num_envs": 1024, "total_env_steps": 1_000_000}, "eval": {"episodes": 60}, "seeds": [0, 1, 2]}
     md_path, json_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS, config=config)
     md = _read(md_path)
@@ -264,6 +268,10 @@ def test_report_full_sweep(tmp_path):
     for table in ("Table II", "Table III", "Table IV", "Table V", "Table VI", "Learning efficiency", "How to read this", "Run configuration"):
         assert table in md
     assert "`train.num_envs`" in md
+    # every task's learning-efficiency section names its curves (a note of the previous task's
+    # training runs once blanked it)
+    assert md.count("Curves: deterministic evaluation during training.") == 3, md.count("Curves: ")
+    assert "started from its lift policy at 5k env steps." in md
     # markdown tables are well formed: every row of a table has the header's column count
     _check_markdown_tables(md)
 
@@ -322,12 +330,19 @@ def test_report_smoke_run_with_missing_variants(tmp_path):
 
 def test_headline_significance_is_computed():
     n = 200
-    strong = [{"task": "lift", "variant": v, "seed": s, "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}}}
-              for v, k in (("pghrl", 150), ("linear", 40)) for s in (0, 1)]
+    strong = [{"task": "lift", "variant": v, "seed": s, "eval": {"0%": {"success": (np.arange(n) < k + 10 * s).astype(float)}}}
+              for v, k in (("pghrl", 150), ("linear", 40)) for s in (0, 1, 2)]
     h = report.build_summary(strong)["headline"][0]
     assert h["winner"] == "pghrl" and h["significant_vs_all"]
     assert "significantly better" in h["statement"] and "than every other variant" in h["statement"]
-    assert h["paper_claim_reproduced"] is True
+    assert h["paper_claim_reproduced"] is True and h["paper_claim_seed_level"] is True
+    assert "and at the seed level" in h["statement"]
+    # One seed of three carries the lead: pooled episodes pass, per-seed rates do not.
+    carried = [{"task": "lift", "variant": v, "seed": s, "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}}}
+               for v, ks in (("pghrl", (200, 30, 40)), ("linear", (50, 40, 45))) for s, k in enumerate(ks)]
+    h = report.build_summary(carried)["headline"][0]
+    assert h["paper_claim_reproduced"] is True and h["paper_claim_seed_level"] is False
+    assert "**not at the seed level**" in h["statement"]
     weak = [{"task": "lift", "variant": v, "seed": 0, "eval": {"0%": {"success": (np.arange(20) < k).astype(float)}}}
             for v, k in (("pghrl", 10), ("task_only", 11))]
     h = report.build_summary(weak)["headline"][0]

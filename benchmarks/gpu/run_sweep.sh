@@ -41,7 +41,11 @@ if [ -n "${LIFT_FROM:-}" ]; then
   done
 fi
 # GPU memory and utilisation every 20 s while the processes run (how many fit on one card).
-nvidia-smi --query-gpu=timestamp,memory.used,utilization.gpu --format=csv,noheader -l 20 -f "$LOGDIR/gpu_usage.csv" &
+# (A shell loop: `nvidia-smi -l -f FILE` buffers and loses everything when it is killed.)
+while true; do
+  nvidia-smi --query-gpu=timestamp,memory.used,utilization.gpu --format=csv,noheader >> "$LOGDIR/gpu_usage.csv"
+  sleep 20
+done &
 smi=$!
 pids=()
 for task in ${TASKS//,/ }; do
