@@ -43,11 +43,11 @@ __all__ = [
     "make_all_plots",
 ]
 
-VARIANT_ORDER = ("pghrl", "linear", "task_only", "pghrl_soft", "pghrl_pbrs")
+VARIANT_ORDER = ("pghrl", "linear", "task_only", "pghrl_soft", "pghrl_pbrs", "pghrl_squeeze")
 VARIANT_LABELS = {"pghrl": "PG-H-RL", "linear": "Linear Summed", "task_only": "Task Only", "pghrl_soft": "PG-H-RL soft",
-                  "pghrl_pbrs": "PG-H-RL shaped (PBRS)"}
+                  "pghrl_pbrs": "PG-H-RL shaped (PBRS)", "pghrl_squeeze": "PG-H-RL squeeze-gated"}
 VARIANT_COLORS = {"pghrl": "#1f5fbf", "linear": "#e07b00", "task_only": "#2a9d3a", "pghrl_soft": "#8e44ad",
-                  "pghrl_pbrs": "#c0392b"}
+                  "pghrl_pbrs": "#c0392b", "pghrl_squeeze": "#17becf"}
 _EXTRA_COLORS = ("#c0392b", "#7f8c8d", "#b8860b", "#17becf")
 TASK_LABELS = {"lift": "basic grasping (lift)", "relocate": "relocation", "align": "alignment"}
 STAGE_NAMES = {1: "approach", 2: "grasp", 3: "lift / carry / rotate"}

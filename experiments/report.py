@@ -87,13 +87,14 @@ __all__ = [
 SIGNIFICANCE_LEVEL = 0.05
 TRAINING_SIZE = "0%"
 REFERENCE_VARIANT = "pghrl"
-VARIANT_ORDER = ("pghrl", "linear", "task_only", "pghrl_soft", "pghrl_pbrs")
+VARIANT_ORDER = ("pghrl", "linear", "task_only", "pghrl_soft", "pghrl_pbrs", "pghrl_squeeze")
 VARIANT_LABELS = {
     "pghrl": "PG-H-RL",
     "linear": "Linear Summed",
     "task_only": "Task Only",
     "pghrl_soft": "PG-H-RL soft",
     "pghrl_pbrs": "PG-H-RL shaped (PBRS)",
+    "pghrl_squeeze": "PG-H-RL squeeze-gated",
 }
 TASK_ORDER = ("lift", "relocate", "align")
 TASK_LABELS = {

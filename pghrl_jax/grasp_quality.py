@@ -369,3 +369,22 @@ def ferrari_canny_epsilon(
     rank = jnp.sum((sigma > rank_rtol * sigma[0]) & (sigma[0] > 0))
     eps = jnp.where(rank < 6, jnp.minimum(best, 0), best)
     return jnp.where(jnp.any(mask), eps, jnp.zeros((), dtype))
+
+
+def squeeze_ratio(frame: jax.Array, force: jax.Array, active: jax.Array, min_total: float = 1e-3) -> jax.Array:
+    """How much of the hand's contact force squeezes the object instead of pushing it.
+
+    ``1 - |sum_i f_i| / sum_i f_n,i`` with ``f_i = frame[i].T @ force[i]`` the world force of
+    contact ``i`` on the object and ``f_n,i`` its normal component: 1 when the contact forces
+    cancel (fingers opposing each other around the object), 0 when they all push one way (a hand
+    pressing the object onto the table). Q_vew cannot tell these apart: it sees only where the
+    contacts are. Inactive slots count as zero force; below ``min_total`` newtons of normal force
+    there is no grasp to speak of and the ratio is 0.
+    """
+    keep = active[:, None]
+    f_contact = jnp.where(keep, force, 0.0)
+    fr = jnp.where(keep[:, :, None], frame, 0.0)
+    world = jnp.sum(fr * f_contact[:, :, None], axis=(0, 1))  # sum_i frame_i^T f_i
+    total = jnp.sum(jnp.maximum(f_contact[:, 0], 0.0))
+    ratio = 1.0 - jnp.linalg.norm(world) / jnp.maximum(total, min_total)
+    return jnp.where(total > min_total, jnp.clip(ratio, 0.0, 1.0), 0.0)

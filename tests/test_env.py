@@ -109,6 +109,45 @@ def test_open_hand_fits_the_cube_at_the_grasp_point():
     assert any(pressed)
 
 
+def test_pressing_the_cube_down_squeezes_little():
+    """What nu_squeeze (pghrl_squeeze) relies on, in CPU MuJoCo: the open hand pushed down onto a
+    cube on the table presses it one way (squeeze well below RewardConfig.squeeze_min); the held
+    cube's squeeze is checked against MJX in test_mjx_contacts_agree_with_cpu_mujoco."""
+    from pghrl_jax.grasp_quality import squeeze_ratio
+    from pghrl_jax.rewards import RewardConfig
+
+    m = load_mj_model()
+    d = mujoco.MjData(m)
+    obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    adr = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")]
+    centre = np.array([0.02, -0.41, 0.0325])
+    for yaw in (0.0, 0.8):
+        q0 = solve_hand_down(m, centre + [0.0, 0.0, 0.01], np.array(READY_ARM_POSE), hand_yaw=yaw)
+        q1 = solve_hand_down(m, centre + [0.0, 0.0, -0.04], q0, hand_yaw=yaw)  # 4 cm too low
+        mujoco.mj_resetData(m, d)
+        d.qpos[:6], d.qpos[6:9], d.qpos[adr:adr + 7] = q0, 0.2, [*centre, 1, 0, 0, 0]
+        d.ctrl[:6], d.ctrl[6:9] = q0, 0.2
+        for t in range(100):  # 1 s: the servo targets slide down over 0.5 s, then hold
+            d.ctrl[:6] = q0 + min(1.0, t / 50) * (q1 - q0)
+            mujoco.mj_step(m, d)
+        frames, forces = [], []
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist < 1e-3 and obj in (c.geom1, c.geom2) and c.geom1 != c.geom2:
+                other = c.geom2 if c.geom1 == obj else c.geom1
+                if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, other) == "table":
+                    continue
+                f = np.zeros(6)
+                mujoco.mj_contactForce(m, d, i, f)
+                frame = c.frame.reshape(3, 3)
+                frames.append(frame if c.geom2 == obj else -frame)  # normal into the object
+                forces.append(f[:3])
+        assert len(frames) >= 3, yaw  # the hand does touch the cube: Q_vew > 0 is possible
+        squeeze = float(squeeze_ratio(jnp.asarray(np.array(frames), jnp.float32),
+                                      jnp.asarray(np.array(forces), jnp.float32), jnp.ones(len(frames), bool)))
+        assert squeeze < RewardConfig().squeeze_min - 0.15, (yaw, squeeze)
+
+
 # --------------------------------------------------------------------------- scripted grasp
 @pytest.fixture(scope="module")
 def long_env():
@@ -230,6 +269,9 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
             mujoco.mj_contactForce(m, d, i, f)
             net_cpu += (1 if c.geom2 == obj else -1) * c.frame.reshape(3, 3).T @ f[:3]
     assert np.linalg.norm(net_mjx - [0.0, 0.0, weight]) < 0.15 * weight, (net_mjx, weight)
+    from pghrl_jax.grasp_quality import squeeze_ratio
+
+    assert float(squeeze_ratio(summary.frame, summary.force, summary.active)) > 0.9  # it is held
     assert abs(net_cpu[2] - weight) < 0.15 * weight, (net_cpu, weight)
     # MJX's capsule-box collider places its (up to 2) points differently from CPU MuJoCo's: for a
     # capsule lying along a face it marks both ends of the line contact where CPU MuJoCo may give

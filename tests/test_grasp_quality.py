@@ -20,6 +20,7 @@ from pghrl_jax.grasp_quality import (
     ferrari_canny_epsilon,
     grasp_matrix,
     grasp_quality,
+    squeeze_ratio,
 )
 
 M_SLOTS = 6
@@ -503,3 +504,46 @@ def test_ferrari_canny_edge_cases(fc_fn):
     assert closure and full > 0
     assert sampled >= full - 1e-6
     np.testing.assert_allclose(full, exact, atol=FC_P95)
+
+
+# --------------------------------------------------------------------------- squeeze ratio
+def squeeze_reference(frame, force, active):
+    """numpy float64: 1 - |net world force| / total normal force over the active contacts."""
+    frame, force = np.asarray(frame, np.float64)[active], np.asarray(force, np.float64)[active]
+    total = np.maximum(force[:, 0], 0.0).sum() if len(force) else 0.0
+    if total <= 1e-3:
+        return 0.0
+    net = sum(f.T @ v for f, v in zip(frame, force))
+    return float(np.clip(1.0 - np.linalg.norm(net) / total, 0.0, 1.0))
+
+
+def test_squeeze_ratio_matches_reference_on_random_contacts():
+    rng = np.random.default_rng(7)
+    fn = jax.jit(jax.vmap(squeeze_ratio))
+    batch, slots = 64, 8
+    frames = Rotation.random(batch * slots, random_state=3).as_matrix().reshape(batch, slots, 3, 3)
+    forces = np.concatenate([rng.uniform(0, 20, (batch, slots, 1)), rng.normal(0, 3, (batch, slots, 2))], -1)
+    active = rng.random((batch, slots)) < 0.6
+    frames_stale = np.where(active[..., None, None], frames, np.nan)  # stale slots must not leak
+    forces_stale = np.where(active[..., None], forces, np.nan)
+    got = np.asarray(fn(jnp.asarray(frames_stale, jnp.float32), jnp.asarray(forces_stale, jnp.float32),
+                        jnp.asarray(active)))
+    want = np.array([squeeze_reference(frames[b], forces[b], active[b]) for b in range(batch)])
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    assert 0.05 < want.mean() < 0.95  # the random sets cover a range, not one saturated end
+
+
+def test_squeeze_ratio_physical_cases():
+    x, y, z = np.eye(3)
+    frames = jnp.asarray(np.stack([np.stack([x, y, z]), np.stack([-x, z, y]), np.stack([-z, x, y])]), jnp.float32)
+    act = lambda *k: jnp.asarray([i in k for i in range(3)])
+    f = lambda *rows: jnp.asarray(rows, jnp.float32)
+    # two fingers pressing opposite faces equally: all force cancels
+    assert float(squeeze_ratio(frames, f((5, 0, 0), (5, 0, 0), (0, 0, 0)), act(0, 1))) == pytest.approx(1.0)
+    # one contact pushing (a hand pressing the cube down onto the table): nothing cancels
+    assert float(squeeze_ratio(frames, f((0, 0, 0), (0, 0, 0), (8, 0, 0)), act(2))) == pytest.approx(0.0)
+    # unbalanced pair: 1 - |5 - 3| / 8
+    assert float(squeeze_ratio(frames, f((5, 0, 0), (3, 0, 0), (0, 0, 0)), act(0, 1))) == pytest.approx(0.75)
+    # touching without force, or no contact at all: 0
+    assert float(squeeze_ratio(frames, f((0, 0, 0), (0, 0, 0), (0, 0, 0)), act(0, 1))) == 0.0
+    assert float(squeeze_ratio(frames, f((5, 0, 0), (5, 0, 0), (0, 0, 0)), act())) == 0.0

@@ -56,6 +56,7 @@ def make_inputs(
     task_error_scale=0.05,
     finger_action=(0.0, 0.0, 0.0),
     prev_potential=0.0,
+    normal_forces=None,
 ) -> RewardInputs:
     """One env step's inputs; stale inactive slots hold NaN, as an env might leave them."""
     pos = np.full((SLOTS, 3), np.nan, np.float32)
@@ -76,7 +77,7 @@ def make_inputs(
         contacts=ContactSummary(
             pos=jnp.asarray(pos),
             frame=jnp.asarray(frame),
-            force=jnp.zeros((SLOTS, 3), jnp.float32),
+            force=jnp.asarray(_forces(normal_forces)),
             active=jnp.asarray(active),
             finger_finger=jnp.asarray(finger_finger),
             object_table=jnp.asarray(not lifted),
@@ -90,6 +91,14 @@ def make_inputs(
         quality=quality,
         prev_potential=f32(prev_potential),
     )
+
+
+def _forces(normal_forces):
+    """Contact-frame forces: the given normal force per listed contact, no friction."""
+    force = np.zeros((SLOTS, 3), np.float32)
+    for i, fn in enumerate(normal_forces or ()):
+        force[i, 0] = fn
+    return force
 
 
 @pytest.fixture(scope="module")
@@ -374,3 +383,27 @@ def test_vmap_batch_and_dtypes(reward_fns):
     expected |= {f"gate/{g}" for g in GATE_NAMES}
     expected |= {"reward/total", "stage"}
     assert expected <= keys
+
+
+def test_squeeze_gate_pays_r_vew_only_for_a_squeeze(reward_fns):
+    q3 = q_of("three")
+    r_vew = q3 / (q3 + 10.0)
+    # "three" is two contacts on the -x face against one on +x: balanced when the lone one
+    # carries both others' force, a one-sided push when only the -x pair presses.
+    for forces, squeezes in (((5.0, 5.0, 10.0), True), ((5.0, 5.0, 0.2), False), ((6.0, 5.0, 9.0), True)):
+        total_s, sq = evaluate(reward_fns, "pghrl_squeeze", dist=0.02, layout="three", normal_forces=forces)
+        total_h, hier = evaluate(reward_fns, "pghrl", dist=0.02, layout="three", normal_forces=forces)
+        assert hier["gate/nu"] == 1.0 and hier["reward_w/r_vew"] == pytest.approx(r_vew, rel=1e-5)
+        assert sq["gate/nu_squeeze"] == float(squeezes), forces
+        assert sq["reward_w/r_vew"] == pytest.approx(r_vew if squeezes else 0.0, rel=1e-5)
+        assert total_h - total_s == pytest.approx(0.0 if squeezes else r_vew, abs=1e-5)
+    # no force at all (touching): no squeeze; and nu_squeeze never opens where nu is closed
+    _, sq = evaluate(reward_fns, "pghrl_squeeze", dist=0.02, layout="three")
+    assert sq["gate/nu_squeeze"] == 0.0
+    _, sq = evaluate(reward_fns, "pghrl_squeeze", dist=0.06, layout="three", normal_forces=(5.0, 5.0, 10.0))
+    assert sq["gate/nu"] == 0.0 and sq["gate/nu_squeeze"] == 0.0
+
+
+def test_squeeze_min_is_checked():
+    with pytest.raises(ValueError, match="squeeze_min"):
+        RewardConfig(squeeze_min=1.5)

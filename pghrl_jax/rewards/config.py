@@ -34,6 +34,10 @@ class RewardConfig:
     q_vew_ref: float = 10.0  # r_vew = Q / (Q + Q_ref): 0.5 at a 2-against-1 cube grasp (Q ~ 10)
     task_needs_lift: bool = True  # r_task pays only while the object is lifted (all variants)
     soft_width: float = 0.02  # m, lambda_soft falls from 1 at d_grasp to 0 at d_grasp + this
+    # nu_squeeze (pghrl_squeeze): at least this share of the contact force must cancel out (1 for
+    # opposed fingers, 0 for a hand pushing one way). Measured on the MICO scene (tests): open
+    # hand pressing the cube onto the table 0.25-0.46, the held cube above 0.9.
+    squeeze_min: float = 0.7
     # Discount of potential-based shaping (variants with potential_terms); TD3's gamma.
     shaping_gamma: float = 0.99
     term_scales: tuple[tuple[str, float], ...] = DEFAULT_TERM_SCALES
@@ -43,6 +47,8 @@ class RewardConfig:
             raise ValueError(f"need 0 < d_grasp < d_far, got {self.d_grasp}, {self.d_far}")
         if self.q_vew_ref <= 0 or self.soft_width <= 0 or self.dist_floor <= 0:
             raise ValueError("q_vew_ref, soft_width and dist_floor must be positive")
+        if not 0.0 <= self.squeeze_min <= 1.0:
+            raise ValueError(f"squeeze_min is a share of the contact force, in [0, 1]; got {self.squeeze_min}")
 
     def scale(self, term: str) -> float:
         scales = dict(self.term_scales)

@@ -19,6 +19,11 @@ Soft gates (for "weighted connection" hierarchies, paper II.D) give partial cred
   exactly the hard credit where the hard condition holds and extends it outwards,
 - ``mu_soft = lambda_soft * [N(G) != 0]``.
 
+Ours, not in the paper: ``nu_squeeze = nu * [squeeze >= squeeze_min]``, where ``squeeze`` is
+``grasp_quality.squeeze_ratio`` (the share of the contact force that cancels out instead of
+pushing the object). nu is named "contact forces to grasp", but Q_vew > 0 holds for a hand
+pressing the cube onto the table as well as for one holding it; the squeeze tells them apart.
+
 Also ``always`` (1), ``not_lambda`` (1 - lambda, the approach stage), ``graspable`` ([N(G) != 0]
 alone) and ``lifted``.
 
@@ -32,7 +37,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from pghrl_jax.grasp_quality import GraspQuality
+from pghrl_jax.grasp_quality import GraspQuality, squeeze_ratio
 from pghrl_jax.rewards.config import RewardConfig
 from pghrl_jax.types import RewardInputs
 
@@ -48,6 +53,7 @@ GATE_NAMES: tuple[str, ...] = (
     "lifted",
     "lambda_soft",
     "mu_soft",
+    "nu_squeeze",
 )
 
 
@@ -61,6 +67,8 @@ def compute_gates(
     mu = lam * graspable
     nu = lam * mu * (quality.q_vew > 0).astype(F32)
     lam_soft = jnp.clip((config.d_grasp + config.soft_width - dist) / config.soft_width, 0.0, 1.0)
+    c = inputs.contacts
+    squeeze = squeeze_ratio(c.frame, c.force, c.active)
     return {
         "always": jnp.ones((), F32),
         "lambda": lam,
@@ -71,6 +79,7 @@ def compute_gates(
         "lifted": jnp.asarray(inputs.lifted, F32),
         "lambda_soft": lam_soft,
         "mu_soft": lam_soft * graspable,
+        "nu_squeeze": nu * (squeeze >= config.squeeze_min).astype(F32),
     }
 
 

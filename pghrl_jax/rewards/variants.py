@@ -32,6 +32,13 @@ Shipped variants (paper section IV.B):
   ``(gamma - 1) * Phi``, so only progress pays. Episode terminations keep Phi(s') (no terminal
   zeroing): a bias of at most gamma^T * max Phi at a failure.
 
+- ``pghrl_squeeze`` (ours, not in the paper): pghrl with r_vew under ``nu_squeeze``: the
+  wrench-ellipsoid reward pays only while most of the contact force (``squeeze_min``) squeezes the cube
+  (``gates.py``). Why: on the corrected scene (results/gpu_h200_session4) one seed in five of
+  pghrl and of linear still stalled with the hand pressing the cube onto the table, where
+  lambda, mu and nu all hold and r_vew pays ~0.9 per step; pressing pushes one way, so its
+  squeeze is low.
+
 r_task is ungated (``None``) in every variant and computed identically: its only condition, the
 object being lifted, is part of the term (``RewardConfig.task_needs_lift``), not of the hierarchy.
 Gating it by nu as well would make the return collapse whenever a contact flickers mid-lift and
@@ -176,6 +183,11 @@ VARIANTS: dict[str, RewardVariant] = {
                 ("r_task", 1.0, None),
             ),
             "weighted-connection hierarchy: each unmet higher condition halves the credit",
+        ),
+        RewardVariant(
+            "pghrl_squeeze",
+            tuple((t, w, "nu_squeeze" if t == "r_vew" else g) for t, w, g in _PGHRL_TERMS),
+            "pghrl with r_vew paid only while the contact forces squeeze the cube (nu_squeeze)",
         ),
         RewardVariant(
             "pghrl_pbrs",
