@@ -206,7 +206,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     save_policy(str(cell / "policy.msgpack"), result.policy_params, result.normalizer)
     write_atomically(cell / "eval.json", json.dumps(evals))
     write_atomically(cell / "trace.json", json.dumps(traces))
-    success0 = [np.nanmean([x for x in evals[s]["0%"]["success"] if x is not None] or [np.nan]) for s in evals]
+    success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
     earlier = previous or {}
     done = {"env_steps": result.env_steps, "budget_env_steps": config.budget(task),
             "capped": result.env_steps < config.budget(task),
@@ -233,6 +233,13 @@ def load_policy(path: Path, template_actor, template_normalizer, seed_index: int
     actor, normalizer = load_all(str(path), template_actor, template_normalizer)
     pick = lambda x: jax.tree_util.tree_map(lambda a: a[seed_index], x)
     return pick(actor), pick(normalizer)
+
+
+def _mean_or_nan(values) -> float:
+    """Mean of the finite values; NaN (without numpy's empty-slice warning) when there are none,
+    as for a cube size that no episode of a tiny evaluation drew."""
+    finite = [float(x) for x in values if x is not None and np.isfinite(x)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 def lift_start(out: Path, variant: str) -> tuple[str, str] | None:
@@ -320,7 +327,7 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
 
     figures = []
     for task in config.tasks:
-        scored = [(np.nanmean(c["eval"]["0%"]["success"]), c["variant"], c["seed"])
+        scored = [(_mean_or_nan(c["eval"]["0%"]["success"]), c["variant"], c["seed"])
                   for c in cells if c["task"] == task and "0%" in c["eval"]]
         if not scored:
             continue
