@@ -474,9 +474,13 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
             # The paper's test pools episodes; a lead carried by one or two seeds passes it.
             p_seeds = {b: stats.anova_p(seed_success[REFERENCE_VARIANT], seed_success[b]) for b in paper_baselines}
             weak = [b for b, p in p_seeds.items() if not (math.isfinite(p) and p < SIGNIFICANCE_LEVEL)]
-            result["paper_claim_seed_level"] = not weak
+            untestable = [b for b, p in p_seeds.items() if not math.isfinite(p)]
+            result["paper_claim_seed_level"] = None if untestable else not weak
             text += f" The paper's claim (PG-H-RL significantly above {names}) is **reproduced** by the paper's test"
-            if weak:
+            if untestable:
+                text += (" on pooled episodes; a per-seed test is not possible here (too few seeds, or no "
+                         "spread between them) against " + " and ".join(_label(b) for b in untestable) + ".")
+            elif weak:
                 text += (" on pooled episodes, but **not at the seed level** (per-seed success rates: "
                          + ", ".join(f"{_label(b)} p = {_fmt_p(p_seeds[b])}" for b in weak)
                          + "): the lead rests on a few seeds.")

@@ -81,7 +81,8 @@
                   <site name="end_effector" pos="0 0 -0.16" euler="3.141592653589793 0 1.5707963267948966" size="0.008" rgba="1 0 0 0.5" group="4"/>
                   <!-- H_xyz, "where the object centre is desired to locate" (paper eq. 4): the highest
                        point on the hand axis (2 mm margin) where a 0.065 m cube fits between the open fingers (0.2 rad)
-                       at every yaw (measured: first finger contact at cube centre z -0.1675..-0.176).
+                       at every yaw (measured: first finger contact at cube centre z -0.1675..-0.176; the
+                       largest training cube, +5 %, needs -0.180 at its worst yaw, so it may touch by 2 mm).
                        Closing from there lifts the cube at every yaw and holds its centre 1.5-4.5 cm
                        from H, off-axis (the two-finger side pushes it toward the lone finger). Until 2026-12-14 H was at z -0.148,
                        1.9-2.8 cm above where the open hand first touches the cube: reaching H meant

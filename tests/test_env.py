@@ -79,6 +79,23 @@ def test_end_effector_matches_kinova_dh():
         assert np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)) < np.deg2rad(1.0)
 
 
+def test_scene_fingerprint_sees_the_model_not_the_comments(tmp_path, monkeypatch):
+    import shutil
+
+    from pghrl_jax.envs.mico import mjcf_dir, scene_fingerprint
+
+    here = scene_fingerprint()
+    for f in mjcf_dir().glob("*.xml"):
+        shutil.copy(f, tmp_path / f.name)
+    monkeypatch.setenv("PGHRL_MJCF_DIR", str(tmp_path))
+    arm = tmp_path / "mico_m1n6s300.xml"
+    text = arm.read_text()
+    arm.write_text(text.replace("<worldbody>", "<worldbody>\n  <!-- a new comment -->\n", 1))
+    assert scene_fingerprint() == here  # comments and layout do not count
+    arm.write_text(text.replace('name="grasp_point" pos="0 0 -0.178"', 'name="grasp_point" pos="0 0 -0.148"'))
+    assert scene_fingerprint() != here  # a moved site does
+
+
 def test_open_hand_fits_the_cube_at_the_grasp_point():
     """H_xyz is reachable without pressing: with the grasp point at the centre of a training-size
     cube on the table and the fingers open (0.2 rad), no hand link touches the cube at any yaw,
@@ -121,7 +138,7 @@ def test_pressing_the_cube_down_squeezes_little():
     obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
     adr = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")]
     centre = np.array([0.02, -0.41, 0.0325])
-    for yaw in (0.0, 0.8):
+    for yaw in (0.0, 0.4, 0.8, 1.2):
         q0 = solve_hand_down(m, centre + [0.0, 0.0, 0.01], np.array(READY_ARM_POSE), hand_yaw=yaw)
         q1 = solve_hand_down(m, centre + [0.0, 0.0, -0.04], q0, hand_yaw=yaw)  # 4 cm too low
         mujoco.mj_resetData(m, d)
@@ -215,6 +232,27 @@ def test_env_hands_the_reward_potential_back(long_env):
     assert float(s1.metrics["seen_prev_potential"]) == pytest.approx(float(s0.info["reward_potential"]))
     assert float(s2.metrics["seen_prev_potential"]) == pytest.approx(float(s1.metrics["potential"]))
     assert float(s2.info["reward_potential"]) == pytest.approx(float(s2.metrics["potential"]))
+
+
+def test_object_side_gives_the_world_force_on_the_object(long_env):
+    """Whichever geom MuJoCo lists first, frame.T @ force is the force on the object and the
+    normal points into it (MuJoCo: normal from geom1 to geom2, force on geom2)."""
+    from scipy.spatial.transform import Rotation
+
+    from pghrl_jax.envs.contacts import object_side
+
+    rng = np.random.default_rng(5)
+    frames = Rotation.random(8, random_state=1).as_matrix()  # rows: normal, t1, t2
+    forces = np.concatenate([rng.uniform(0, 5, (8, 1)), rng.normal(0, 2, (8, 2))], -1)
+    sign = np.array([1, -1] * 4, np.float64)  # -1: the object is geom1
+    fr, fo = map(np.asarray, object_side(jnp.asarray(frames), jnp.asarray(forces), jnp.asarray(sign)))
+    on_object = sign[:, None] * np.einsum("kji,kj->ki", frames, forces)  # -force on geom1 where it is geom1
+    np.testing.assert_allclose(np.einsum("kji,kj->ki", fr, fo), on_object, atol=1e-6)
+    np.testing.assert_allclose(fr[:, 0], sign[:, None] * frames[:, 0])  # normal into the object
+    np.testing.assert_allclose(np.linalg.det(fr), 1.0, atol=1e-6)  # still right-handed
+    np.testing.assert_allclose(fo[:, 0], forces[:, 0])  # normal force stays positive
+    env = long_env[0]
+    assert set(np.asarray(env.contacts.hand_object_sign).tolist()) <= {1, -1}
 
 
 def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):

@@ -343,6 +343,12 @@ def test_headline_significance_is_computed():
     h = report.build_summary(carried)["headline"][0]
     assert h["paper_claim_reproduced"] is True and h["paper_claim_seed_level"] is False
     assert "**not at the seed level**" in h["statement"]
+    # One seed each: no per-seed test, and the headline says so instead of "not at the seed level".
+    single = [{"task": "lift", "variant": v, "seed": 0, "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}}}
+              for v, k in (("pghrl", 150), ("linear", 40))]
+    h = report.build_summary(single)["headline"][0]
+    assert h["paper_claim_reproduced"] is True and h["paper_claim_seed_level"] is None
+    assert "per-seed test is not possible" in h["statement"] and "not at the seed level" not in h["statement"]
     weak = [{"task": "lift", "variant": v, "seed": 0, "eval": {"0%": {"success": (np.arange(20) < k).astype(float)}}}
             for v, k in (("pghrl", 10), ("task_only", 11))]
     h = report.build_summary(weak)["headline"][0]

@@ -47,6 +47,7 @@ while true; do
   sleep 20
 done &
 smi=$!
+trap 'kill "$smi" 2>/dev/null' EXIT  # the logger never outlives the script
 pids=()
 for task in ${TASKS//,/ }; do
   for v in ${VARIANTS//,/ }; do

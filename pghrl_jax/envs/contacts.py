@@ -95,12 +95,7 @@ class ContactLayout:
         touching = c.dist < ACTIVE_DISTANCE
         force = self.forces(d)
         ho = self.hand_object
-        sign = jnp.asarray(self.hand_object_sign)
-        # Flip normal and first tangent together (keeps the frame right-handed) so the normal
-        # points from the hand geom into the object in every slot.
-        row_sign = jnp.stack([sign, sign, jnp.ones_like(sign)], -1)
-        frame = c.frame[ho] * row_sign[:, :, None]
-        ho_force = force[ho] * jnp.stack([jnp.ones_like(sign), sign, jnp.ones_like(sign)], -1)
+        frame, ho_force = object_side(c.frame[ho], force[ho], jnp.asarray(self.hand_object_sign))
         active = touching[ho]
         summary = ContactSummary(
             pos=c.pos[ho],
@@ -115,3 +110,18 @@ class ContactLayout:
             active.astype(jnp.float32)
         )
         return summary, per_geom
+
+
+def object_side(frame: jax.Array, force: jax.Array, sign: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Contact frames and forces as the object sees them, whichever geom MuJoCo put first.
+
+    MuJoCo's frame normal points from geom1 to geom2 and ``force`` (normal, t1, t2) acts on geom2.
+    Where the object is geom1 (``sign = -1``) the force on it is ``-frame.T @ force``; flipping the
+    normal and the first tangent (the frame stays right-handed) turns that into
+    ``frame'.T @ (f_n, f_t1, -f_t2)``. Either way the result has the normal from the hand into the
+    object and ``frame.T @ force`` = the world force on the object.
+    """
+    ones = jnp.ones_like(sign)
+    frame = frame * jnp.stack([sign, sign, ones], -1)[:, :, None]
+    force = force * jnp.stack([ones, ones, sign], -1)
+    return frame, force

@@ -18,6 +18,7 @@ import hashlib
 import os
 from pathlib import Path
 from typing import Callable
+from xml.etree import ElementTree
 
 import jax
 import jax.numpy as jnp
@@ -49,12 +50,14 @@ def scene_path() -> Path:
 
 
 def scene_fingerprint() -> str:
-    """SHA-256 (16 hex digits) of the scene's MJCF files. Results record it, so a policy is never
-    fine-tuned or resumed on a scene it was not trained on (a moved site changes what its
-    observations mean)."""
+    """SHA-256 (16 hex digits) of the scene's MJCF files in canonical XML (C14N 2.0 without
+    comments, whitespace-only text dropped), so editing a comment or the layout keeps it. Results
+    record it, so a policy is never fine-tuned or resumed on a scene it was not trained on (a
+    moved site changes what its observations mean)."""
     h = hashlib.sha256()
     for path in sorted(mjcf_dir().glob("*.xml")):
-        h.update(path.name.encode() + b"\0" + path.read_bytes())
+        canonical = ElementTree.canonicalize(from_file=str(path), strip_text=True)
+        h.update(path.name.encode() + b"\0" + canonical.encode())
     return h.hexdigest()[:16]
 
 

@@ -36,7 +36,7 @@ class RewardConfig:
     soft_width: float = 0.02  # m, lambda_soft falls from 1 at d_grasp to 0 at d_grasp + this
     # nu_squeeze (pghrl_squeeze): at least this share of the contact force must cancel out (1 for
     # opposed fingers, 0 for a hand pushing one way). Measured on the MICO scene (tests): open
-    # hand pressing the cube onto the table 0.25-0.46, the held cube above 0.9.
+    # hand pressing the cube onto the table 0.2-0.46, the held cube above 0.9.
     squeeze_min: float = 0.7
     # Discount of potential-based shaping (variants with potential_terms); TD3's gamma.
     shaping_gamma: float = 0.99
