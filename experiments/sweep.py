@@ -333,6 +333,13 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             continue
         _, variant, seed = max(scored, key=lambda t: (np.nan_to_num(t[0]), t[1] == "pghrl"))
         path = out / f"filmstrip_{task}.png"
+        if not (out / task / variant / "policy.msgpack").exists():  # results kept without it
+            if path.exists():
+                figures.append(path.name)
+                log(f"kept the earlier {path.name}: {task}/{variant} has no policy file to render it again")
+            else:
+                log(f"filmstrip skipped for {task}: {task}/{variant} has no policy file")
+            continue
         try:
             env = make_env(task, variant, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE)
             networks = make_networks(config.td3(), env.observation_size, env.action_size)

@@ -84,6 +84,19 @@ def test_report_only_rewrites_the_summary_without_training(smoke_run, capsys):
     assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
 
 
+def test_report_only_without_policy_files(smoke_run, tmp_path, capsys):
+    # Committed results may drop policy files (results/README.md): the summary is still rewritten
+    # and a filmstrip rendered earlier stays listed.
+    import shutil
+
+    out = tmp_path / "no_policies"
+    shutil.copytree(smoke_run[0], out, ignore=shutil.ignore_patterns("checkpoints", "policy.msgpack"))
+    (out / "filmstrip_lift.png").write_bytes(b"earlier")
+    assert sweep.main(["--report-only", "--out", str(out)]) == 0
+    assert "kept the earlier filmstrip_lift.png" in capsys.readouterr().out
+    assert "filmstrip_lift.png" in (out / "summary.md").read_text()
+
+
 def test_sweep_throughput_reads_the_folder(smoke_run, tmp_path):
     from benchmarks import sweep_throughput
 
