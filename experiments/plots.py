@@ -32,6 +32,7 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter
 
 from experiments import stats
+from experiments.report import VARIANT_LABELS, VARIANT_ORDER  # one list of names for tables and plots
 
 __all__ = [
     "VARIANT_COLORS",
@@ -43,11 +44,8 @@ __all__ = [
     "make_all_plots",
 ]
 
-VARIANT_ORDER = ("pghrl", "linear", "task_only", "pghrl_soft", "pghrl_pbrs", "pghrl_squeeze")
-VARIANT_LABELS = {"pghrl": "PG-H-RL", "linear": "Linear Summed", "task_only": "Task Only", "pghrl_soft": "PG-H-RL soft",
-                  "pghrl_pbrs": "PG-H-RL shaped (PBRS)", "pghrl_squeeze": "PG-H-RL squeeze-gated"}
 VARIANT_COLORS = {"pghrl": "#1f5fbf", "linear": "#e07b00", "task_only": "#2a9d3a", "pghrl_soft": "#8e44ad",
-                  "pghrl_pbrs": "#c0392b", "pghrl_squeeze": "#17becf"}
+                  "pghrl_pbrs": "#c0392b", "pghrl_squeeze": "#d35400"}
 _EXTRA_COLORS = ("#c0392b", "#7f8c8d", "#b8860b", "#17becf")
 TASK_LABELS = {"lift": "basic grasping (lift)", "relocate": "relocation", "align": "alignment"}
 STAGE_NAMES = {1: "approach", 2: "grasp", 3: "lift / carry / rotate"}
