@@ -131,6 +131,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
 
     cell = out / task / variant
     done_path = cell / "done.json"
+    scene = scene_fingerprint()
     previous = None  # a capped cell keeps its done.json (and stays reportable) until replaced
     if done_path.exists():
         previous = json.loads(done_path.read_text())
@@ -146,7 +147,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
         if not (out / "lift" / variant / "done.json").exists():
             raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
         lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
-        if lift_done.get("scene_sha256") != scene_fingerprint():
+        if lift_done.get("scene_sha256") != scene:
             raise RuntimeError(f"lift/{variant} in {out} was trained on another MJCF scene")
         start = lift_start(out, variant)
         if start is None:
@@ -215,7 +216,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             "compile_seconds": earlier.get("compile_seconds", 0.0) + result.compile_seconds,
             "training_calls": earlier.get("training_calls", 1 if previous else 0) + 1,
             "seeds": list(result.seeds), "success_at_training_size": success0,
-            "scene_sha256": scene_fingerprint()}
+            "scene_sha256": scene}
     if lift_done is not None:
         done["started_from_lift"] = earlier.get("started_from_lift") or {
             **{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}
@@ -333,7 +334,8 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             continue
         _, variant, seed = max(scored, key=lambda t: (np.nan_to_num(t[0]), t[1] == "pghrl"))
         path = out / f"filmstrip_{task}.png"
-        if not (out / task / variant / "policy.msgpack").exists():  # results kept without it
+        policy_path = out / task / variant / "policy.msgpack"
+        if not policy_path.exists():  # results kept without it
             if path.exists():
                 figures.append(path.name)
                 log(f"kept the earlier {path.name}: {task}/{variant} has no policy file to render it again")
@@ -346,7 +348,7 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             policy = make_policy(networks, config.td3())
             seeds = json.loads((out / task / variant / "done.json").read_text())["seeds"]
             template = _seed_stacked_template(networks, env, len(seeds))
-            params, normalizer = load_policy(out / task / variant / "policy.msgpack", *template, seeds.index(seed))
+            params, normalizer = load_policy(policy_path, *template, seeds.index(seed))
             render_filmstrip(env, policy, params, normalizer, path, seed=seed)
             figures.append(path.name)
             log(f"rendered {path.name} ({task}, best run: {variant} seed {seed})")
@@ -388,9 +390,14 @@ def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
                                variants=tuple(dict.fromkeys(v for _, v in found)))
 
 
+def _fine_tunes_existing_lift(config: SweepConfig) -> bool:
+    """relocate/align without lift: they start from lift cells already in the folder."""
+    return "lift" not in config.tasks and bool({"relocate", "align"} & set(config.tasks))
+
+
 def missing_lift_cells(config: SweepConfig, out: Path) -> list[str]:
     """Variants whose relocate/align cells would have no lift policy to start from."""
-    if "lift" in config.tasks or not ({"relocate", "align"} & set(config.tasks)):
+    if not _fine_tunes_existing_lift(config):
         return []
     return [v for v in config.variants
             if not (out / "lift" / v / "done.json").exists() or lift_start(out, v) is None]
@@ -401,7 +408,7 @@ def stale_lift_cells(config: SweepConfig, out: Path) -> list[str]:
     recorded): fine-tuning its policy would feed it observations it never saw."""
     from pghrl_jax.envs.mico import scene_fingerprint
 
-    if "lift" in config.tasks or not ({"relocate", "align"} & set(config.tasks)):
+    if not _fine_tunes_existing_lift(config):
         return []
     now = scene_fingerprint()
     stale = []
