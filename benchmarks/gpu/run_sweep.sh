@@ -7,8 +7,12 @@
 #   cat runs_gpu_<tasks>.tgz.part* | tar xzf -      # -> runs/gpu (logs in runs/gpu/logs)
 #   python -m experiments.sweep --report-only --out runs/gpu
 # usage (device tool, carry .whl):
-#   bash benchmarks/gpu/run_sweep.sh TASKS TRAIN_SECONDS [HARD_TIMEOUT] [extra sweep args...]
+#   bash benchmarks/gpu/run_sweep.sh JOBS TRAIN_SECONDS [HARD_TIMEOUT] [extra sweep args...]
 #   (whole seconds; give HARD_TIMEOUT whenever extra sweep args follow)
+#   JOBS: comma-separated tasks, each trained with every variant in $VARIANTS, or task:v1+v2 for
+#   a task with its own variants, e.g. relocate,align,lift:pghrl_squeeze (one process per cell;
+#   the GPU's throughput is shared evenly between processes, so mixing jobs in one call loses
+#   nothing and saves a call's start-up and compile)
 #   e.g. bash benchmarks/gpu/run_sweep.sh lift 330            (then, on the same warm machine)
 #        bash benchmarks/gpu/run_sweep.sh relocate,align 330  (fine-tunes runs/gpu/lift)
 # Re-running the same command resumes capped cells from their checkpoints (same machine only:
@@ -17,27 +21,42 @@
 # trained on the scene mjcf/ holds now (done.json scene_sha256; the sweep refuses others):
 #   LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330
 set -u -o pipefail
-TASKS=${1:?TASKS, e.g. lift or relocate,align}
+JOBS=${1:?JOBS, e.g. lift or relocate,align or relocate,align,lift:pghrl_squeeze}
 TRAIN_SECONDS=${2:?TRAIN_SECONDS}
 HARD=${3:-$((TRAIN_SECONDS + 230))}
 shift 3 2>/dev/null || shift $#
 VARIANTS=${VARIANTS:-pghrl,linear,task_only}
 SEEDS=${SEEDS:-5}
+CELLS=()  # task/variant, one process each
+for job in ${JOBS//,/ }; do
+  task=${job%%:*}
+  case "$task" in lift|relocate|align) ;; *) echo "unknown task '$task' in JOBS=$JOBS"; exit 2 ;; esac
+  if [[ "$job" == *:* ]]; then vs=${job#*:}; vs=${vs//+/ }; else vs=${VARIANTS//,/ }; fi
+  for v in $vs; do CELLS+=("$task/$v"); done
+done
+[ ${#CELLS[@]} -gt 0 ] || { echo "JOBS=$JOBS names no cell"; exit 2; }
 source benchmarks/gpu/setup.sh || exit 1
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
 OUTDIR=${OUT:-/tmp/out}
 LOGDIR=runs/gpu/logs
 mkdir -p "$OUTDIR" "$LOGDIR"
 if [ -n "${LIFT_FROM:-}" ]; then
-  case ",$TASKS," in *,lift,*) echo "LIFT_FROM is for relocate/align only (lift would retrain the copies)"; exit 2 ;; esac
-  for v in ${VARIANTS//,/ }; do
-    if [ ! -f "runs/gpu/lift/$v/done.json" ]; then
-      for f in done.json policy.msgpack; do
-        [ -f "$LIFT_FROM/lift/$v/$f" ] || { echo "LIFT_FROM=$LIFT_FROM has no lift/$v/$f"; exit 2; }
-      done
-      rm -rf "runs/gpu/lift/$v"  # an unfinished lift cell: the committed one replaces it
-      mkdir -p runs/gpu/lift && cp -r "$LIFT_FROM/lift/$v" "runs/gpu/lift/$v" && echo "lift/$v from $LIFT_FROM"
-    fi
+  # Lift cells that relocate/align start from come from LIFT_FROM; a lift cell of the same variant
+  # in this call would retrain the copy.
+  for cell in "${CELLS[@]}"; do
+    v=${cell#*/}
+    case "$cell" in
+      lift/*) for c in "${CELLS[@]}"; do
+                case "$c" in relocate/"$v"|align/"$v") echo "LIFT_FROM: lift/$v would retrain the copy that $c starts from"; exit 2 ;; esac
+              done ;;
+      *) if [ ! -f "runs/gpu/lift/$v/done.json" ]; then
+           for f in done.json policy.msgpack; do
+             [ -f "$LIFT_FROM/lift/$v/$f" ] || { echo "LIFT_FROM=$LIFT_FROM has no lift/$v/$f"; exit 2; }
+           done
+           rm -rf "runs/gpu/lift/$v"  # an unfinished lift cell: the committed one replaces it
+           mkdir -p runs/gpu/lift && cp -r "$LIFT_FROM/lift/$v" "runs/gpu/lift/$v" && echo "lift/$v from $LIFT_FROM"
+         fi ;;
+    esac
   done
 fi
 # GPU memory and utilisation every 20 s while the processes run (how many fit on one card).
@@ -49,20 +68,20 @@ done &
 smi=$!
 trap 'kill "$smi" 2>/dev/null' EXIT  # the logger never outlives the script
 pids=()
-for task in ${TASKS//,/ }; do
-  for v in ${VARIANTS//,/ }; do
-    timeout "$HARD" python3 -m experiments.sweep --preset gpu --out runs/gpu --tasks "$task" \
-      --variants "$v" --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render \
-      --no-progress --no-report "$@" > "$LOGDIR/sweep_${task}_$v.log" 2>&1 &
-    pids+=($!)
-  done
+for cell in "${CELLS[@]}"; do
+  task=${cell%/*}; v=${cell#*/}
+  timeout "$HARD" python3 -m experiments.sweep --preset gpu --out runs/gpu --tasks "$task" \
+    --variants "$v" --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render \
+    --no-progress --no-report "$@" > "$LOGDIR/sweep_${task}_$v.log" 2>&1 &
+  pids+=($!)
 done
 for p in "${pids[@]}"; do wait "$p"; echo "process $p exited $?"; done
 kill "$smi" 2>/dev/null
 echo "GPU memory used at most: $(cut -d, -f2 "$LOGDIR/gpu_usage.csv" | sort -n | tail -n 1)"
-# Only this call's tasks (lift cells already brought back by an earlier call stay out).
+# Only this call's cells (lift cells copied from LIFT_FROM or brought back earlier stay out).
 parts=(runs/gpu/config.json "$LOGDIR")
-for task in ${TASKS//,/ }; do parts+=("runs/gpu/$task"); done
-tar czf - --exclude=checkpoints "${parts[@]}" | split -b 15M - "$OUTDIR/runs_gpu_${TASKS//,/_}.tgz.part"
+for cell in "${CELLS[@]}"; do [ -d "runs/gpu/$cell" ] && parts+=("runs/gpu/$cell"); done
+NAME=$(echo "$JOBS" | tr -c 'A-Za-z0-9\n' '_')
+tar czf - --exclude=checkpoints "${parts[@]}" | split -b 15M - "$OUTDIR/runs_gpu_$NAME.tgz.part"
 ls -la "$OUTDIR"
 for f in "$LOGDIR"/sweep_*.log; do echo "== $f"; grep -v "Failed to import" "$f" | grep -E "^\[|error|Error|done|exited" | tail -n 6; done
