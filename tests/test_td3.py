@@ -25,7 +25,7 @@ from pghrl_jax.envs.point_mass import PointMassConfig, PointMassReach
 from pghrl_jax.td3 import TD3Config, TrainingDiverged, evaluate, td3_preset, train
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.losses import td3_target
-from pghrl_jax.td3.normalizer import normalizer_init, normalizer_update
+from pghrl_jax.td3.normalizer import NormalizerState, normalizer_init, normalizer_reweight, normalizer_update
 from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
 from pghrl_jax.td3.train import get_program, polyak_update
 
@@ -152,6 +152,27 @@ def test_normalizer_matches_numpy_with_mask():
     assert float(state.count) == len(kept)
     np.testing.assert_allclose(state.mean, kept.mean(0), rtol=1e-5)
     np.testing.assert_allclose(state.variance, kept.var(0), rtol=1e-4)
+
+
+def test_normalizer_reweight_is_a_prior_of_that_weight():
+    """Source stats re-counted as 50 observations, then 200 new ones: numpy's weighted mixture."""
+    rng = np.random.default_rng(1)
+    source = rng.normal([0.0, 5.0, 0.08], [1.0, 2.0, 0.001], (5000, 3))
+    new = rng.normal([1.0, 5.0, 0.15], [1.0, 0.5, 0.03], (200, 3))
+    state = normalizer_update(normalizer_init(3), jnp.asarray(source, jnp.float32))
+    tuned = normalizer_update(normalizer_reweight(state, 50), jnp.asarray(new, jnp.float32))
+    w = np.array([50.0, 200.0])
+    means, variances = np.stack([source.mean(0), new.mean(0)]), np.stack([source.var(0), new.var(0)])
+    mean = (w[:, None] * means).sum(0) / w.sum()
+    var = (w[:, None] * (variances + (means - mean) ** 2)).sum(0) / w.sum()
+    assert float(tuned.count) == 250
+    np.testing.assert_allclose(tuned.mean, mean, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(tuned.variance, var, rtol=1e-3)
+    # A smaller source keeps its count; 0 starts afresh (only the new data counts).
+    assert float(normalizer_reweight(state, 10**9).count) == 5000
+    fresh = normalizer_update(normalizer_reweight(state, 0), jnp.asarray(new, jnp.float32))
+    np.testing.assert_allclose(fresh.mean, new.mean(0), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(fresh.variance, new.var(0), rtol=1e-3)
 
 
 @pytest.fixture(scope="module")
@@ -435,13 +456,21 @@ def test_finetune_loads_params_with_fresh_buffer(fast_run):
 def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_path):
     source = fast_run[0].state.agent
     path = str(tmp_path / "policy.msgpack")
-    ckpt.save_policy(path, source.actor_params, source.normalizer)
+    # A source normaliser that saw a million observations (variance 4 in every feature).
+    n = source.normalizer
+    seen = NormalizerState(count=jnp.full_like(n.count, 1e6), mean=jnp.full_like(n.mean, 0.5), m2=jnp.full_like(n.m2, 4e6))
+    ckpt.save_policy(path, source.actor_params, seen)
     # Updates start at training step 63 (0-based; 256 env steps of 4 envs fill the buffer); the
     # actor then stays frozen for 65 more steps (260 env steps): steps 0..127, all 512 env steps
     # of this run, move only the critics and their targets.
-    cfg = dataclasses.replace(FAST, critic_warmup_env_steps=260)
+    cfg = dataclasses.replace(FAST, critic_warmup_env_steps=260, finetune_normalizer_count=100)
     frozen = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=512, seed=3, num_seeds=2, init_from=path)
     agent = frozen.state.agent
+    # The inherited statistics count as 100 observations per seed (FAST does not normalise, so
+    # nothing was added): same mean and variance, weight cut.
+    np.testing.assert_array_equal(agent.normalizer.count, [100.0, 100.0])
+    np.testing.assert_allclose(agent.normalizer.m2 / agent.normalizer.count[:, None], 4.0, rtol=1e-6)
+    np.testing.assert_allclose(agent.normalizer.mean, 0.5)
     assert int(frozen.state.counters.actor_frozen_train_steps) == 128
     assert int(frozen.state.counters.update_steps) > 32 and int(frozen.state.counters.random_action_train_steps) == 0
     for i in range(2):

@@ -45,6 +45,11 @@ class TD3Config:
     # after learning starts, so its untrained gradients cannot wreck that actor. Unused otherwise.
     # Fixed when the run starts (a training-step count in the state): resumes keep the original.
     critic_warmup_env_steps: int = 50_000
+    # Fine-tuning (either kind): the inherited observation normaliser counts as at most this many
+    # observations per seed, so the new task's statistics replace the source task's within the
+    # first few hundred thousand env steps (see normalizer.normalizer_reweight). 0 starts the
+    # statistics afresh; resumes keep theirs.
+    finetune_normalizer_count: int = 65_536
 
     # Optimisation extras (off in ``paper``).
     reward_scale: float = 1.0
@@ -133,7 +138,7 @@ def _validate(c: TD3Config) -> None:
                   "log_every_env_steps", "keep_checkpoints"):
         if getattr(c, field) < 1:
             fail(field, "must be >= 1")
-    for field in ("learning_starts", "critic_warmup_env_steps"):
+    for field in ("learning_starts", "critic_warmup_env_steps", "finetune_normalizer_count"):
         if not (is_int(getattr(c, field)) and getattr(c, field) >= 0):
             fail(field, "must be an int >= 0")
     if c.num_critics < 2:
