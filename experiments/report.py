@@ -403,6 +403,23 @@ def _training_runs(cs: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
     return out
 
 
+def _budget_note(runs: Mapping[str, Mapping[str, Any] | None]) -> str | None:
+    """Says which variants stopped short of their budget (time cap): a headline comparing them
+    with fully trained ones compares unequal training, and the reader must know it."""
+    short = {v: r for v, r in runs.items()
+             if r and r.get("capped") and r.get("env_steps") and r.get("budget_env_steps")
+             and r["env_steps"] < r["budget_env_steps"]}
+    if not short:
+        return None
+    steps = lambda r: f"{r['env_steps'] / 1e6:.2f}M of {r['budget_env_steps'] / 1e6:.0f}M"  # noqa: E731
+    if len(short) == len([r for r in runs.values() if r]) and len({r["env_steps"] for r in short.values()}) == 1:
+        return (f"Every variant stopped at {steps(next(iter(short.values())))} env steps per seed (time cap): "
+                "these are readings at equal, unfinished training.")
+    parts = ", ".join(f"{_label(v)} at {steps(r)}" for v, r in short.items())
+    return (f"Unequal training: {parts} env steps per seed stopped by the time cap; the others ran their "
+            "budget (Learning efficiency compares all at matched env steps).")
+
+
 def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed_success: Mapping[str, list]) -> dict[str, Any]:
     """Winner by pooled training-size success, and whether it beats every other variant (N-1 chi-square)."""
     present = [v for v, e in success_at_train.items() if e["episodes"] > 0]
@@ -584,6 +601,10 @@ def build_summary(
         train_success = t["success"].get(TRAINING_SIZE, {})
         seed_success = {v: e["seed_means"] for v, e in train_success.items()}
         t["headline"] = _headline(task, train_success, seed_success)
+        budget = _budget_note(t["training_runs"])
+        if budget:
+            t["headline"]["budget_note"] = budget
+            t["headline"]["statement"] += " " + budget
         summary["headline"].append(t["headline"])
         summary["tasks"][task] = t
     return summary

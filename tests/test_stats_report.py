@@ -383,3 +383,15 @@ def test_plots_write_pngs(tmp_path):
     _assert_png(plots.plot_seed_curves({"pghrl": [[{"env_steps": 1, "train/episode_return": 0.0}], []]}, tmp_path / "seed.png"))
     _assert_png(plots.plot_outcome_comparison({"pghrl": {"q_vew": np.full(5, np.nan)}}, tmp_path / "nan.png", metrics=("q_vew",)))
     _assert_png(plots.plot_reward_evolution({"reward": np.zeros(5)}, tmp_path / "bare.png"))
+
+
+def test_headline_budget_note_names_capped_variants():
+    from experiments.report import _budget_note
+
+    full = {"env_steps": 6_000_640, "budget_env_steps": 6_000_000, "capped": False}
+    short = {"env_steps": 3_145_728, "budget_env_steps": 6_000_000, "capped": True}
+    assert _budget_note({"pghrl": full, "task_only": full}) is None
+    note = _budget_note({"pghrl": full, "pghrl_squeeze": short, "linear": None})
+    assert note.startswith("Unequal training") and "squeeze-gated at 3.15M of 6M" in note
+    same = {"env_steps": 2_883_584, "budget_env_steps": 4_000_000, "capped": True}
+    assert _budget_note({"pghrl": same, "linear": same}).startswith("Every variant stopped at 2.88M of 4M")
