@@ -25,7 +25,8 @@ from pghrl_jax.envs.point_mass import PointMassConfig, PointMassReach
 from pghrl_jax.td3 import TD3Config, TrainingDiverged, evaluate, td3_preset, train
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.losses import td3_target
-from pghrl_jax.td3.normalizer import NormalizerState, normalizer_init, normalizer_reweight, normalizer_update
+from pghrl_jax.td3.normalizer import (NormalizerState, normalizer_init, normalizer_refit_misfits, normalizer_reweight,
+                                       normalizer_update)
 from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
 from pghrl_jax.td3.train import get_program, polyak_update
 
@@ -105,6 +106,8 @@ def test_presets_match_paper_table():
         ({"actor_learning_rate": float("nan")}, "actor_learning_rate"),
         ({"batch_size": 512, "buffer_size": 256}, "batch_size"),
         ({"max_grad_norm": -1.0}, "max_grad_norm"),
+        ({"finetune_refit_rms": 0.0}, "finetune_refit_rms"),
+        ({"finetune_normalizer_count": -1}, "finetune_normalizer_count"),
     ],
 )
 def test_config_errors_name_the_field(overrides, field):
@@ -173,6 +176,23 @@ def test_normalizer_reweight_is_a_prior_of_that_weight():
     fresh = normalizer_update(normalizer_reweight(state, 0), jnp.asarray(new, jnp.float32))
     np.testing.assert_allclose(fresh.mean, new.mean(0), rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(fresh.variance, new.var(0), rtol=1e-3)
+
+
+def test_normalizer_refit_takes_only_misfit_features_from_the_batch():
+    """Feature 0 fits, 1 is shifted by 10 std, 2 is 10x wider: only 1 and 2 take the batch's stats."""
+    rng = np.random.default_rng(2)
+    source = rng.normal([0.0, 0.0, 0.0], [1.0, 1.0, 0.01], (4000, 3))
+    state = normalizer_update(normalizer_init(3), jnp.asarray(source, jnp.float32))
+    batch = rng.normal([0.1, 10.0, 0.0], [1.0, 1.0, 0.1], (500, 3)).astype(np.float32)
+    refit = normalizer_refit_misfits(state, jnp.asarray(batch), 4.0)
+    assert float(refit.count) == 4000
+    np.testing.assert_allclose(refit.mean[0], state.mean[0])
+    np.testing.assert_allclose(refit.variance[0], state.variance[0])
+    np.testing.assert_allclose(refit.mean[1:], batch.mean(0)[1:], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(refit.variance[1:], batch.var(0)[1:], rtol=1e-3)
+    # An empty (never updated) normaliser is left alone: its first update sets it anyway.
+    empty = normalizer_refit_misfits(normalizer_init(3), jnp.asarray(batch), 4.0)
+    assert float(empty.count) == 0 and not np.any(np.asarray(empty.m2))
 
 
 @pytest.fixture(scope="module")
@@ -456,9 +476,11 @@ def test_finetune_loads_params_with_fresh_buffer(fast_run):
 def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_path):
     source = fast_run[0].state.agent
     path = str(tmp_path / "policy.msgpack")
-    # A source normaliser that saw a million observations (variance 4 in every feature).
+    # A source normaliser that saw a million observations (variance 4 in every feature), whose
+    # feature 0 sits far from anything the env produces (mean 1000): only that one is refitted.
     n = source.normalizer
-    seen = NormalizerState(count=jnp.full_like(n.count, 1e6), mean=jnp.full_like(n.mean, 0.5), m2=jnp.full_like(n.m2, 4e6))
+    seen = NormalizerState(count=jnp.full_like(n.count, 1e6), mean=jnp.full_like(n.mean, 0.5).at[..., 0].set(1e3),
+                           m2=jnp.full_like(n.m2, 4e6))
     ckpt.save_policy(path, source.actor_params, seen)
     # Updates start at training step 63 (0-based; 256 env steps of 4 envs fill the buffer); the
     # actor then stays frozen for 65 more steps (260 env steps): steps 0..127, all 512 env steps
@@ -469,8 +491,10 @@ def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_pat
     # The inherited statistics count as 100 observations per seed (FAST does not normalise, so
     # nothing was added): same mean and variance, weight cut.
     np.testing.assert_array_equal(agent.normalizer.count, [100.0, 100.0])
-    np.testing.assert_allclose(agent.normalizer.m2 / agent.normalizer.count[:, None], 4.0, rtol=1e-6)
-    np.testing.assert_allclose(agent.normalizer.mean, 0.5)
+    variance = agent.normalizer.m2 / agent.normalizer.count[:, None]
+    np.testing.assert_allclose(variance[:, 1:], 4.0, rtol=1e-6)
+    np.testing.assert_allclose(agent.normalizer.mean[:, 1:], 0.5)
+    assert np.all(np.abs(agent.normalizer.mean[:, 0]) < 10) and np.all(variance[:, 0] < 4.0)
     assert int(frozen.state.counters.actor_frozen_train_steps) == 128
     assert int(frozen.state.counters.update_steps) > 32 and int(frozen.state.counters.random_action_train_steps) == 0
     for i in range(2):

@@ -45,11 +45,16 @@ class TD3Config:
     # after learning starts, so its untrained gradients cannot wreck that actor. Unused otherwise.
     # Fixed when the run starts (a training-step count in the state): resumes keep the original.
     critic_warmup_env_steps: int = 50_000
-    # Fine-tuning (either kind): the inherited observation normaliser counts as at most this many
-    # observations per seed, so the new task's statistics replace the source task's within the
-    # first few hundred thousand env steps (see normalizer.normalizer_reweight). 0 starts the
-    # statistics afresh; resumes keep theirs.
-    finetune_normalizer_count: int = 65_536
+    # Fine-tuning (either kind), the inherited observation normaliser: features whose new-task
+    # first observations (the envs' resets) have a normalised RMS above finetune_refit_rms take
+    # those observations' mean and variance (normalizer.normalizer_refit_misfits; lift's target
+    # height, std 1 mm, is otherwise clipped in every relocate/align observation); None keeps
+    # them. finetune_normalizer_count: an int re-weights all the inherited statistics to that many
+    # observations per seed (normalizer_reweight: the new task's own take over; session 5 ran
+    # 65,536, which moved every feature under the frozen actor); None keeps the source count.
+    # Resumes keep their normaliser.
+    finetune_refit_rms: float | None = 4.0
+    finetune_normalizer_count: int | None = None
 
     # Optimisation extras (off in ``paper``).
     reward_scale: float = 1.0
@@ -138,9 +143,13 @@ def _validate(c: TD3Config) -> None:
                   "log_every_env_steps", "keep_checkpoints"):
         if getattr(c, field) < 1:
             fail(field, "must be >= 1")
-    for field in ("learning_starts", "critic_warmup_env_steps", "finetune_normalizer_count"):
+    for field in ("learning_starts", "critic_warmup_env_steps"):
         if not (is_int(getattr(c, field)) and getattr(c, field) >= 0):
             fail(field, "must be an int >= 0")
+    if c.finetune_normalizer_count is not None and not (is_int(c.finetune_normalizer_count) and c.finetune_normalizer_count >= 0):
+        fail("finetune_normalizer_count", "must be None or an int >= 0")
+    if c.finetune_refit_rms is not None and not (is_real(c.finetune_refit_rms) and c.finetune_refit_rms > 0):
+        fail("finetune_refit_rms", "must be None or a finite number > 0")
     if c.num_critics < 2:
         fail("num_critics", "must be >= 2 (clipped double-Q needs at least two critics)")
     for field in ("exploration_noise_min", "target_noise", "target_noise_clip", "weight_decay"):

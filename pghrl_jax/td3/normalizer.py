@@ -73,6 +73,27 @@ def normalizer_reweight(state: NormalizerState, count: float) -> NormalizerState
     return NormalizerState(count=new_count, mean=state.mean, m2=state.m2 * scale)
 
 
+def normalizer_refit_misfits(state: NormalizerState, batch: jax.Array, max_rms: float) -> NormalizerState:
+    """Features the statistics cannot represent take ``batch``'s mean and variance.
+
+    A feature misfits when ``batch``'s values, normalised by ``state``, have a root-mean-square
+    above ``max_rms`` (a mean shift, a wider spread, or both). Fine-tuning on a new task refits
+    only those (the lift target's height in relocation: RMS 44) and keeps every other feature's
+    statistics, so the inherited actor sees its familiar inputs where the tasks agree. The count
+    is unchanged: a refitted feature then moves as slowly as the rest.
+    """
+    x = batch.reshape(-1, batch.shape[-1]).astype(jnp.float32)
+    std = jnp.sqrt(state.variance + VARIANCE_EPSILON)
+    rms = jnp.sqrt(jnp.mean(((x - state.mean) / std) ** 2, axis=0))
+    misfit = (rms > max_rms) & (state.count > 0)
+    mean_b, var_b = jnp.mean(x, axis=0), jnp.var(x, axis=0)
+    return NormalizerState(
+        count=state.count,
+        mean=jnp.where(misfit, mean_b, state.mean),
+        m2=jnp.where(misfit, var_b * state.count, state.m2),
+    )
+
+
 def normalize(state: NormalizerState, x: jax.Array, clip: float) -> jax.Array:
     std = jnp.sqrt(state.variance + VARIANCE_EPSILON)
     return jnp.clip((x - state.mean) / std, -clip, clip)

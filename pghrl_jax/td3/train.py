@@ -48,7 +48,7 @@ from pghrl_jax.td3.errors import TrainingDiverged
 from pghrl_jax.td3.evaluate import PER_EPISODE_SUFFIX, TRAJECTORY_PREFIX, evaluate_one_agent, make_policy
 from pghrl_jax.td3.losses import actor_loss, critic_loss, td3_target
 from pghrl_jax.td3.networks import TD3Networks, make_networks
-from pghrl_jax.td3.normalizer import NormalizerState, normalize, normalizer_init, normalizer_reweight, normalizer_update
+from pghrl_jax.td3.normalizer import NormalizerState, normalize, normalizer_init, normalizer_refit_misfits, normalizer_reweight, normalizer_update
 from pghrl_jax.td3.replay import ReplayState, Transition, replay_init, replay_insert, replay_sample, transition_spec
 
 AXIS = "data"
@@ -529,7 +529,7 @@ def _check_divisible(num_envs: int, config: TD3Config, num_devices: int) -> None
 # Fields that only steer the host loop; programs differing only in them are the same program.
 # critic_warmup_env_steps reaches the program as a counter (Counters.actor_frozen_train_steps).
 HOST_ONLY_FIELDS = ("log_every_env_steps", "checkpoint_every_env_steps", "keep_checkpoints", "save_replay",
-                    "success_metric", "critic_warmup_env_steps", "finetune_normalizer_count")
+                    "success_metric", "critic_warmup_env_steps", "finetune_normalizer_count", "finetune_refit_rms")
 
 
 def get_program(env: Env, config: TD3Config, num_envs: int, devices: tuple) -> TD3Program:
@@ -654,9 +654,14 @@ def _load_finetune_agent(program: TD3Program, init_from: str, num_seeds: int):
     return _per_seed(agent, num_seeds)
 
 
-def _finetune_normalizer(normalizer: NormalizerState, config: TD3Config) -> NormalizerState:
-    """The source run's normaliser (one per seed) as a prior of ``finetune_normalizer_count``."""
-    return jax.vmap(lambda n: normalizer_reweight(n, config.finetune_normalizer_count))(normalizer)
+def _finetune_normalizer(normalizer: NormalizerState, config: TD3Config, first_obs: jax.Array) -> NormalizerState:
+    """The source run's normaliser (one per seed), its misfit features refitted on the new env's
+    first observations ``first_obs`` (seed, env, obs) and, if asked, re-weighted."""
+    if config.finetune_refit_rms is not None:
+        normalizer = jax.vmap(lambda n, o: normalizer_refit_misfits(n, o, config.finetune_refit_rms))(normalizer, first_obs)
+    if config.finetune_normalizer_count is not None:
+        normalizer = jax.vmap(lambda n: normalizer_reweight(n, config.finetune_normalizer_count))(normalizer)
+    return normalizer
 
 
 def _check_source_seeds(init_from: str, source_seeds: int, num_seeds: int) -> None:
@@ -756,7 +761,7 @@ def train(
             # The target starts as a copy (a separate buffer: the epoch donates every state buffer).
             target_actor = jax.tree_util.tree_map(jnp.copy, actor)
             agent = state.agent.replace(actor_params=actor, target_actor_params=target_actor,
-                                        normalizer=_finetune_normalizer(normalizer, config))
+                                        normalizer=_finetune_normalizer(normalizer, config, state.collect.env_state.obs))
             state = state.replace(agent=program.place(agent, program.shardings.agent))
         elif init_from is not None:
             loaded = _load_finetune_agent(program, init_from, num_seeds)
@@ -766,7 +771,7 @@ def train(
                 critic_params=loaded.critic_params,
                 target_actor_params=loaded.target_actor_params,
                 target_critic_params=loaded.target_critic_params,
-                normalizer=_finetune_normalizer(loaded.normalizer, config),
+                normalizer=_finetune_normalizer(loaded.normalizer, config, state.collect.env_state.obs),
             )
             state = state.replace(agent=program.place(agent, program.shardings.agent))
         else:

@@ -1,0 +1,90 @@
+"""How well a lift policy still grasps at the start of relocate/align fine-tuning, per normaliser.
+
+The fine-tuned actor starts as the lift actor, frozen while fresh critics warm up; what it sees
+depends on how the inherited observation normaliser is treated (TD3Config.finetune_refit_rms,
+finetune_normalizer_count). This evaluates the lift policy files of a results folder on the new
+task, deterministically, under the stored normaliser and under the refit of the misfit features
+(normalizer_refit_misfits on the new task's reset observations), and reports the fraction of
+episodes that end lifted / held, success, and the hand-object distance.
+
+    python -m benchmarks.finetune_start --lift-from results/gpu_h200_session4 --tasks relocate,align \\
+        --variants pghrl,task_only --seeds 3 --episodes 16
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks.common import environment_record, print_table, write_json
+from pghrl_jax.envs.registry import make_env
+from pghrl_jax.td3.checkpoint import load_policy
+from pghrl_jax.td3.config import td3_preset
+from pghrl_jax.td3.evaluate import evaluate
+from pghrl_jax.td3.networks import make_networks
+from pghrl_jax.td3.normalizer import normalizer_init, normalizer_refit_misfits
+
+METRICS = ("lifted", "held", "success", "dist_obj_hand")
+CUBE_SIDE = 0.065  # the training size
+
+
+def lift_policy(path: Path, env, config, seeds: int):
+    net = make_networks(config, env.observation_size, env.action_size)
+    actor = jax.eval_shape(lambda k: net.init(k)[0], jax.random.PRNGKey(0))
+    actor = jax.tree_util.tree_map(lambda t: jax.ShapeDtypeStruct((1,) + t.shape, t.dtype), actor)
+    norm = jax.tree_util.tree_map(lambda t: jnp.zeros((1,) + t.shape, t.dtype), normalizer_init(env.observation_size))
+    actor, norm = load_policy(str(path), actor, norm)
+    available = jax.tree_util.tree_leaves(actor)[0].shape[0]
+    if seeds > available:
+        raise SystemExit(f"{path} holds {available} seeds; asked for {seeds}")
+    first = lambda tree: jax.tree_util.tree_map(lambda a: a[:seeds], tree)  # noqa: E731
+    return first(actor), first(norm)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--lift-from", default="results/gpu_h200_session4", help="results folder with lift/<variant>/policy.msgpack")
+    p.add_argument("--tasks", default="relocate,align")
+    p.add_argument("--variants", default="pghrl,task_only")
+    p.add_argument("--seeds", type=int, default=3, help="first N seeds of each policy file")
+    p.add_argument("--episodes", type=int, default=16, help="per seed")
+    p.add_argument("--refit-rms", type=float, default=td3_preset("parallel").finetune_refit_rms)
+    p.add_argument("--reset-batch", type=int, default=256, help="reset observations the refit sees")
+    p.add_argument("--out", default="benchmarks/results/finetune_start_cpu.json")
+    args = p.parse_args(argv)
+    config = td3_preset("parallel")
+    rows = []
+    for task in args.tasks.split(","):
+        for variant in args.variants.split(","):
+            path = Path(args.lift_from) / "lift" / variant / "policy.msgpack"
+            if not path.is_file():
+                raise SystemExit(f"no lift policy file {path}")
+            env = make_env(task, variant, cube_side_choices=(CUBE_SIDE,))
+            actor, stored = lift_policy(path, env, config, args.seeds)
+            keys = jax.random.split(jax.random.PRNGKey(7), args.reset_batch)
+            obs = jax.jit(jax.vmap(lambda k: env.reset(k).obs))(keys)
+            refit = jax.vmap(lambda n: normalizer_refit_misfits(n, obs, args.refit_rms))(stored)
+            refitted = sorted({int(f) for _, f in np.argwhere(np.asarray(refit.mean != stored.mean))})
+            for name, norm in (("stored", stored), ("refit", refit)):
+                r = jax.device_get(evaluate(env, actor, norm, num_episodes=args.episodes, rng=jax.random.PRNGKey(1), config=config))
+                row = {"task": task, "variant": variant, "normaliser": name, "cube_side": CUBE_SIDE,
+                       "refitted_features": refitted if name == "refit" else []}
+                for m in METRICS:
+                    row[m] = float(np.mean(r[m]))
+                    row[m + "_per_seed"] = [round(float(v), 3) for v in np.asarray(r[m])]
+                rows.append(row)
+                print_table([row], ["task", "variant", "normaliser", *METRICS])
+    print_table(rows, ["task", "variant", "normaliser", "refitted_features", *METRICS])
+    payload = {"benchmark": "finetune_start", "machine": environment_record(), "lift_from": args.lift_from,
+               "seeds": args.seeds, "episodes_per_seed": args.episodes, "refit_rms": args.refit_rms,
+               "reset_batch": args.reset_batch, "rows": rows}
+    print("wrote", write_json(args.out, payload))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
