@@ -17,27 +17,24 @@ import argparse
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.common import environment_record, print_table, write_json
 from pghrl_jax.envs.registry import make_env
-from pghrl_jax.td3.checkpoint import load_policy
+from pghrl_jax.td3.checkpoint import load_policy, policy_template
 from pghrl_jax.td3.config import td3_preset
 from pghrl_jax.td3.evaluate import evaluate
 from pghrl_jax.td3.networks import make_networks
-from pghrl_jax.td3.normalizer import normalizer_init, normalizer_refit_misfits
+from pghrl_jax.td3.normalizer import normalizer_refit_misfits
 
 METRICS = ("lifted", "held", "success", "dist_obj_hand")
 CUBE_SIDE = 0.065  # the training size
 
 
 def lift_policy(path: Path, env, config, seeds: int):
-    net = make_networks(config, env.observation_size, env.action_size)
-    actor = jax.eval_shape(lambda k: net.init(k)[0], jax.random.PRNGKey(0))
-    actor = jax.tree_util.tree_map(lambda t: jax.ShapeDtypeStruct((1,) + t.shape, t.dtype), actor)
-    norm = jax.tree_util.tree_map(lambda t: jnp.zeros((1,) + t.shape, t.dtype), normalizer_init(env.observation_size))
-    actor, norm = load_policy(str(path), actor, norm)
+    """The first ``seeds`` seeds' actors and normalisers of a lift policy file."""
+    actor, norm = load_policy(str(path), *policy_template(make_networks(config, env.observation_size, env.action_size),
+                                                          env.observation_size))
     available = jax.tree_util.tree_leaves(actor)[0].shape[0]
     if seeds > available:
         raise SystemExit(f"{path} holds {available} seeds; asked for {seeds}")
@@ -58,15 +55,18 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     config = td3_preset("parallel")
     rows = []
+    variants = args.variants.split(",")
     for task in args.tasks.split(","):
-        for variant in args.variants.split(","):
+        # Reset observations depend on the task, not on the reward variant: drawn once per task.
+        keys = jax.random.split(jax.random.PRNGKey(7), args.reset_batch)
+        reset_env = make_env(task, variants[0], cube_side_choices=(CUBE_SIDE,))
+        obs = jax.jit(jax.vmap(lambda k: reset_env.reset(k).obs))(keys)
+        for variant in variants:
             path = Path(args.lift_from) / "lift" / variant / "policy.msgpack"
             if not path.is_file():
                 raise SystemExit(f"no lift policy file {path}")
             env = make_env(task, variant, cube_side_choices=(CUBE_SIDE,))
             actor, stored = lift_policy(path, env, config, args.seeds)
-            keys = jax.random.split(jax.random.PRNGKey(7), args.reset_batch)
-            obs = jax.jit(jax.vmap(lambda k: env.reset(k).obs))(keys)
             refit = jax.vmap(lambda n: normalizer_refit_misfits(n, obs, args.refit_rms))(stored)
             refitted = sorted({int(f) for _, f in np.argwhere(np.asarray(refit.mean != stored.mean))})
             for name, norm in (("stored", stored), ("refit", refit)):

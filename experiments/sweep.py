@@ -323,6 +323,7 @@ def write_results(config: SweepConfig, out: Path) -> None:
 def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
     from experiments.render import RenderUnavailable, render_filmstrip
     from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.td3.checkpoint import policy_template
     from pghrl_jax.td3.evaluate import make_policy
     from pghrl_jax.td3.networks import make_networks
 
@@ -347,7 +348,7 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             networks = make_networks(config.td3(), env.observation_size, env.action_size)
             policy = make_policy(networks, config.td3())
             seeds = json.loads((out / task / variant / "done.json").read_text())["seeds"]
-            template = _seed_stacked_template(networks, env, len(seeds))
+            template = policy_template(networks, env.observation_size, len(seeds))
             params, normalizer = load_policy(policy_path, *template, seeds.index(seed))
             render_filmstrip(env, policy, params, normalizer, path, seed=seed)
             figures.append(path.name)
@@ -355,18 +356,6 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
         except RenderUnavailable as exc:
             log(f"filmstrip skipped for {task}: {exc}")
     return figures
-
-
-def _seed_stacked_template(networks, env, num_seeds: int):
-    import jax
-    import jax.numpy as jnp
-
-    from pghrl_jax.td3.normalizer import normalizer_init
-
-    actor = networks.init(jax.random.PRNGKey(0))[0]
-    norm = normalizer_init(env.observation_size)
-    stack = lambda t: jax.tree_util.tree_map(lambda x: jnp.stack([x] * num_seeds), t)
-    return stack(actor), stack(norm)
 
 
 def saved_config(out: Path, render: bool) -> SweepConfig:

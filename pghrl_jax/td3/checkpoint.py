@@ -190,6 +190,16 @@ def save_policy(path: str, actor_params, normalizer) -> None:
     _write_atomically(path, serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})))
 
 
+def policy_template(networks, observation_size: int, num_seeds: int = 1):
+    """Abstract (actor, normaliser) with a leading seed axis: the templates ``load_policy`` takes."""
+    from pghrl_jax.td3.normalizer import normalizer_init
+
+    actor = jax.eval_shape(lambda k: networks.init(k)[0], jax.random.PRNGKey(0))
+    norm = jax.eval_shape(lambda: normalizer_init(observation_size))
+    stack = lambda t: jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct((num_seeds, *x.shape), x.dtype), t)  # noqa: E731
+    return stack(actor), stack(norm)
+
+
 def load_policy(path: str, template_actor, template_normalizer):
     """``save_policy``'s actors and normalisers, seed axis kept. The templates (arrays or
     ShapeDtypeStructs, any seed count) fix the structure; every leaf must match their shapes

@@ -62,11 +62,9 @@ def normalizer_update(
 def normalizer_reweight(state: NormalizerState, count: float) -> NormalizerState:
     """The same mean and variance, counted as at most ``count`` observations.
 
-    Fine-tuning on a new task starts from the source task's statistics as a prior of this weight,
-    so the new task's own observations take over after a few times ``count`` of them. Kept at its
-    full count, a source normaliser pins a feature that was (nearly) constant there (the lift
-    target's height, std 1 mm) at the clip for every new-task observation, hiding it from the
-    policy for millions of steps.
+    Fine-tuning on a new task can start from the source task's statistics as a prior of this
+    weight (TD3Config.finetune_normalizer_count, off by default), so the new task's own
+    observations take over after a few times ``count`` of them, in every feature at once.
     """
     new_count = jnp.minimum(state.count, jnp.asarray(count, jnp.float32))
     scale = jnp.where(state.count > 0, new_count / jnp.maximum(state.count, 1.0), 0.0)
