@@ -387,6 +387,44 @@ def test_fixed_cube_side_sets_consistent_model(batched):
     assert float(MicoGraspEnv.sample_cube_half(fixed, jax.random.PRNGKey(0))) == pytest.approx(0.03)
 
 
+@pytest.mark.parametrize("task", ["lift", "relocate", "align"])
+def test_targets_follow_the_spec(task):
+    """tasks.md's targets: lift 0.05 m up in place, relocate 0.12-0.20 m away and 0.05-0.12 m up,
+    align 90-180 deg either way in place (checked on wrapped angles, independently in numpy)."""
+    env = MicoGraspEnv.__new__(MicoGraspEnv)  # target sampling needs only the config
+    env.config = EnvConfig(task=task)
+    n = 2000
+    keys = jax.random.split(jax.random.PRNGKey(3), 3 * n).reshape(n, 3, 2)
+    rng = np.random.default_rng(0)
+    half = rng.uniform(0.03, 0.035, n).astype(np.float32)
+    obj_pos = np.stack([rng.uniform(-0.1, 0.1, n), rng.uniform(-0.5, -0.3, n), half], 1).astype(np.float32)
+    yaw = rng.uniform(0, 2 * np.pi, n).astype(np.float32)
+    pos, tyaw = jax.vmap(env._sample_target)(keys[:, 0], keys[:, 1], jnp.asarray(obj_pos),
+                                             jnp.asarray(half), jnp.asarray(yaw))
+    pos, tyaw = np.asarray(pos, np.float64), np.asarray(tyaw, np.float64)
+    d_yaw = np.angle(np.exp(1j * (tyaw - yaw)))  # wrapped to (-pi, pi]
+    if task == "lift":
+        np.testing.assert_allclose(pos[:, :2], obj_pos[:, :2], atol=1e-7)
+        np.testing.assert_allclose(pos[:, 2] - half, 0.05, atol=1e-6)
+        np.testing.assert_allclose(d_yaw, 0.0, atol=1e-6)
+    elif task == "relocate":
+        radius = np.linalg.norm(pos[:, :2] - obj_pos[:, :2], axis=1)
+        height = pos[:, 2] - half
+        assert radius.min() >= 0.12 - 1e-6 and radius.max() <= 0.20 + 1e-6
+        assert height.min() >= 0.05 - 1e-6 and height.max() <= 0.12 + 1e-6
+        assert radius.max() - radius.min() > 0.07 and height.max() - height.min() > 0.06  # spans the range
+        direction = np.arctan2(*(pos[:, :2] - obj_pos[:, :2]).T[::-1])
+        assert np.histogram(direction, bins=8, range=(-np.pi, np.pi))[0].min() > n / 8 * 0.7
+        np.testing.assert_allclose(d_yaw, 0.0, atol=1e-6)
+    else:
+        np.testing.assert_allclose(pos, obj_pos, atol=1e-7)
+        assert np.all(np.abs(tyaw) <= np.pi + 1e-6)  # stored wrapped
+        magnitude = np.rad2deg(np.abs(d_yaw))
+        assert magnitude.min() >= 90 - 1e-3 and magnitude.max() <= 180 + 1e-3
+        assert magnitude.max() - magnitude.min() > 85
+        assert 0.45 < np.mean(d_yaw > 0) < 0.55  # either way
+
+
 # --------------------------------------------------------------------------- errors
 @pytest.mark.parametrize(
     "kwargs, field",
