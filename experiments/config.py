@@ -42,7 +42,7 @@ class SweepConfig:
     eval_every_env_steps: int = 0
     log_every_env_steps: int = 512
     eval_episodes: int = 16  # per seed, training distribution, during training
-    final_eval_episodes: int = 16  # per seed and size (sizes drawn at random per episode)
+    final_eval_episodes: int = 16  # per seed and size (episodes numbered: sizes take turns)
     # Relative cube sizes for the final evaluation (Table II: -5 %, 0, +5 %; beyond: unseen).
     eval_sizes: tuple[float, ...] = (-0.05, 0.0, 0.05)
     lift_extra_eval_sizes: tuple[float, ...] = ()

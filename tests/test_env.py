@@ -385,6 +385,16 @@ def test_fixed_cube_side_sets_consistent_model(batched):
     fixed = MicoGraspEnv.__new__(MicoGraspEnv)
     fixed.config = EnvConfig(fixed_cube_side=0.06)
     assert float(MicoGraspEnv.sample_cube_half(fixed, jax.random.PRNGKey(0))) == pytest.approx(0.03)
+    # Numbered evaluation episodes cycle through the size choices (equal counts per size);
+    # plain resets draw them.
+    choices = MicoGraspEnv.__new__(MicoGraspEnv)
+    choices.config = EnvConfig(cube_side_choices=(0.06, 0.065, 0.07))
+    keys = jax.random.split(jax.random.PRNGKey(1), 12)
+    numbered = jax.vmap(choices.sample_cube_half)(keys, jnp.arange(12))
+    np.testing.assert_allclose(np.asarray(numbered), np.tile([0.03, 0.0325, 0.035], 4), rtol=1e-6)
+    drawn = np.asarray(jax.vmap(choices.sample_cube_half)(jax.random.split(jax.random.PRNGKey(1), 300)))
+    counts = [int(np.isclose(drawn, h, rtol=1e-6).sum()) for h in (0.03, 0.0325, 0.035)]
+    assert sum(counts) == 300 and min(counts) > 70 and counts != [100, 100, 100]
 
 
 @pytest.mark.parametrize("task", ["lift", "relocate", "align"])

@@ -1,4 +1,9 @@
-"""`python -m experiments.sweep` end to end on CPU (a reduced smoke run), its resume, its errors."""
+"""`python -m experiments.sweep` end to end on CPU (a reduced smoke run), its resume, its errors.
+
+One variant only: each (task, variant) compiles its own training and evaluation programs (~130 s
+on 2 cores), and reports comparing variants are tested on synthetic cells (test_stats_report.py).
+Every test below reuses the programs that smoke_run compiled, except the relocate cell's (once).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,7 @@ import pytest
 from experiments import sweep
 from experiments.config import resolve
 
-ARGS = ["--tasks", "lift", "--variants", "pghrl,task_only", "--seeds", "2", "--num-envs", "8",
+ARGS = ["--tasks", "lift", "--variants", "pghrl", "--seeds", "2", "--num-envs", "8",
         "--env-steps", "512", "--eval-every-env-steps", "0", "--log-every-env-steps", "256",
         "--eval-episodes", "2", "--final-eval-episodes", "3", "--episode-length", "40",
         "--td3", "learning_starts=128", "--td3", "batch_size=32", "--no-progress"]
@@ -38,9 +43,9 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
     out, code = smoke_run
     assert code == 0
     config = json.loads((out / "config.json").read_text())
-    assert config["sweep"]["variants"] == ["pghrl", "task_only"]
+    assert config["sweep"]["variants"] == ["pghrl"]
     assert config["td3"]["batch_size"] == 32
-    for variant in ("pghrl", "task_only"):
+    for variant in ("pghrl",):
         cell = out / "lift" / variant
         for name in ("metrics.jsonl", "eval.json", "trace.json", "done.json", "policy.msgpack"):
             assert (cell / name).exists(), (variant, name)
@@ -49,14 +54,13 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
         assert all(r["env_steps"] > 0 for r in rows)
         evals = json.loads((cell / "eval.json").read_text())
         assert set(evals) == {"0", "1"}
-        n = sum(len(m["success"]) for m in evals["0"].values())
-        assert n == 9  # 3 episodes x 3 sizes
+        assert {size: len(m["success"]) for size, m in evals["0"].items()} == {"-5%": 3, "0%": 3, "+5%": 3}
         assert all(x in (0.0, 1.0) for m in evals["0"].values() for x in m["success"])
     summary = json.loads((out / "summary.json").read_text())
     numbers = list(_finite_numbers(summary))
     assert numbers and all(math.isfinite(x) for x in numbers)
     md = (out / "summary.md").read_text()
-    assert "PG-H-RL" in md and "Task Only" in md
+    assert "PG-H-RL" in md and "Task Only" not in md
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert "learning_curves_lift.png" in pngs and "reward_evolution_lift.png" in pngs
     assert all((out / p).stat().st_size > 1000 for p in pngs)
@@ -67,7 +71,7 @@ def test_rerun_skips_finished_cells(smoke_run, capsys):
     before = (out / "lift" / "pghrl" / "metrics.jsonl").read_text()
     assert sweep.main(ARGS + ["--out", str(out), "--no-render"]) == 0
     text = capsys.readouterr().out
-    assert text.count("finished earlier: skipped") == 2
+    assert text.count("finished earlier: skipped") == 1
     assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
 
 
@@ -78,9 +82,9 @@ def test_report_only_rewrites_the_summary_without_training(smoke_run, capsys):
     assert sweep.main(["--report-only", "--out", str(out), "--no-render"]) == 0
     text = capsys.readouterr().out
     assert "] training" not in text and "resuming" not in text
-    assert "variants ['pghrl', 'task_only']" in text
+    assert "variants ['pghrl']" in text
     md = (out / "summary.md").read_text()
-    assert "PG-H-RL" in md and "Task Only" in md
+    assert "PG-H-RL" in md
     assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
 
 
@@ -104,7 +108,7 @@ def test_sweep_throughput_reads_the_folder(smoke_run, tmp_path):
     path = tmp_path / "throughput.json"
     sweep_throughput.main([str(out), "--note", "test", "--out", str(path)])
     rows = {r["variant"]: r for r in json.loads(path.read_text())["rows"]}
-    assert set(rows) == {"pghrl", "task_only"}
+    assert set(rows) == {"pghrl"}
     for r in rows.values():
         assert r["seeds"] == 2 and r["env_steps_per_seed"] >= 512
         assert r["env_steps_per_s_all_seeds"] > 0
@@ -116,23 +120,23 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
 
     def args(tasks):
         a = list(ARGS)
-        a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = tasks, "task_only"
+        a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = tasks, "pghrl"
         return a + ["--out", str(out), "--no-render"]
 
     # A time cap of 0 s stops each cell after its first epoch (256 of 512 env steps).
     assert sweep.main(args("lift,relocate") + ["--max-train-seconds", "0"]) == 0
-    lift = json.loads((out / "lift" / "task_only" / "done.json").read_text())
-    relocate = json.loads((out / "relocate" / "task_only" / "done.json").read_text())
+    lift = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
+    relocate = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
     assert lift["capped"] and lift["env_steps"] < lift["budget_env_steps"] and lift["training_calls"] == 1
     assert relocate["started_from_lift"] == {"env_steps": lift["env_steps"], "budget_env_steps": 512, "capped": True,
                                              "from": "checkpoint"}
     assert "was stopped by the time cap" in capsys.readouterr().out
     # Without the cap the capped lift cell resumes; its done.json sums both calls.
     assert sweep.main(args("lift")) == 0
-    resumed = json.loads((out / "lift" / "task_only" / "done.json").read_text())
+    resumed = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
     assert not resumed["capped"] and resumed["env_steps"] >= 512 and resumed["training_calls"] == 2
     assert resumed["train_seconds"] > lift["train_seconds"]
-    rows = [json.loads(l) for l in (out / "lift" / "task_only" / "metrics.jsonl").read_text().splitlines()]
+    rows = [json.loads(l) for l in (out / "lift" / "pghrl" / "metrics.jsonl").read_text().splitlines()]
     steps = [(r["seed"], r["env_steps"]) for r in rows]
     assert len(steps) == len(set(steps))  # no curve row logged twice
 
@@ -143,20 +147,20 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     import shutil
 
     out = tmp_path / "from_results"
-    shutil.copytree(smoke_run[0] / "lift" / "task_only", out / "lift" / "task_only",
+    shutil.copytree(smoke_run[0] / "lift" / "pghrl", out / "lift" / "pghrl",
                     ignore=shutil.ignore_patterns("checkpoints"))
     a = list(ARGS)
-    a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = "relocate", "task_only"
+    a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = "relocate", "pghrl"
     a += ["--out", str(out), "--no-render", "--td3", "critic_warmup_env_steps=64", "--finetune-env-steps", "256"]
     assert sweep.main(a) == 0
     text = capsys.readouterr().out
     assert "policy.msgpack (actors only: fresh critics learn alone for 64 env steps)" in text
-    done = json.loads((out / "relocate" / "task_only" / "done.json").read_text())
+    done = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
     assert done["started_from_lift"]["from"] == "policy file" and done["env_steps"] >= 256
     # A lift cell trained on another scene (here: one whose done.json says so) is refused up front.
     from pghrl_jax.envs.mico import scene_fingerprint
 
-    lift_done_path = out / "lift" / "task_only" / "done.json"
+    lift_done_path = out / "lift" / "pghrl" / "done.json"
     lift_done = json.loads(lift_done_path.read_text())
     assert lift_done["scene_sha256"] == done["scene_sha256"] == scene_fingerprint()
     shutil.rmtree(out / "relocate")
@@ -164,9 +168,9 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert sweep.main(a) == 2
     assert "trained on another MJCF scene" in capsys.readouterr().err
     lift_done_path.write_text(json.dumps(lift_done))
-    (out / "lift" / "task_only" / "policy.msgpack").unlink()
+    (out / "lift" / "pghrl" / "policy.msgpack").unlink()
     assert sweep.main(a) == 2
-    assert "no finished lift cell with a checkpoint or policy file for ['task_only']" in capsys.readouterr().err
+    assert "no finished lift cell with a checkpoint or policy file for ['pghrl']" in capsys.readouterr().err
 
 
 def test_a_folder_of_another_scene_does_not_resume(tmp_path):

@@ -42,6 +42,13 @@ class Env(abc.ABC):
     @abc.abstractmethod
     def reset(self, rng: jax.Array) -> State: ...
 
+    def reset_episode(self, rng: jax.Array, episode: jax.Array) -> State:
+        """Episode number `episode` of a numbered evaluation set (jit- and vmap-able). Envs whose
+        episodes come from a discrete choice may use the number to spread a set evenly over it
+        (MICO: cube sizes, so that "N episodes per size" is exact); by default a plain reset."""
+        del episode
+        return self.reset(rng)
+
     @abc.abstractmethod
     def step(self, state: State, action: jax.Array) -> State: ...
 

@@ -168,20 +168,30 @@ class MicoGraspEnv(Env):
         )
 
     # ----------------------------------------------------------------- reset
-    def sample_cube_half(self, rng: jax.Array) -> jax.Array:
+    def sample_cube_half(self, rng: jax.Array, episode: jax.Array | None = None) -> jax.Array:
+        """Half the cube side: fixed, one of the choices (drawn, or episode number mod the number of
+        choices for numbered evaluation episodes: equal counts per size), or drawn from the range."""
         c = self.config
         if c.fixed_cube_side is not None:
             return jnp.asarray(c.fixed_cube_side / 2, jnp.float32)
         if c.cube_side_choices is not None:
             choices = jnp.asarray(c.cube_side_choices, jnp.float32)
-            return choices[jax.random.randint(rng, (), 0, len(c.cube_side_choices))] / 2
+            n = len(c.cube_side_choices)
+            index = jax.random.randint(rng, (), 0, n) if episode is None else jnp.asarray(episode) % n
+            return choices[index] / 2
         lo, hi = c.cube_side_rel_range
         return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
 
     def reset(self, rng: jax.Array) -> State:
+        return self._reset(rng, None)
+
+    def reset_episode(self, rng: jax.Array, episode: jax.Array) -> State:
+        return self._reset(rng, episode)
+
+    def _reset(self, rng: jax.Array, episode: jax.Array | None) -> State:
         c = self.config
         rng, k_size, k_xy, k_yaw, k_arm, k_fing, k_tgt, k_tgt2 = jax.random.split(rng, 8)
-        half = self.sample_cube_half(k_size)
+        half = self.sample_cube_half(k_size, episode)
         center = jnp.asarray(c.cube_region_center)
         xy = center + jax.random.uniform(
             k_xy, (2,), minval=-jnp.asarray(c.cube_region_half), maxval=jnp.asarray(c.cube_region_half)

@@ -105,6 +105,19 @@ class TD3Config:
         return cls.from_dict(json.loads(text))
 
 
+# Fields that only steer the host loop; programs differing only in them are the same program.
+# critic_warmup_env_steps reaches the training program as a counter (Counters.actor_frozen_train_steps).
+HOST_ONLY_FIELDS = ("log_every_env_steps", "checkpoint_every_env_steps", "keep_checkpoints", "save_replay",
+                    "success_metric", "critic_warmup_env_steps", "finetune_normalizer_count", "finetune_refit_rms")
+
+
+def program_config(config: TD3Config) -> TD3Config:
+    """`config` with the host-only fields at their defaults: the key of the compiled-program caches,
+    so that runs differing only in how the host loop is steered share executables."""
+    defaults = TD3Config()
+    return dataclasses.replace(config, **{f: getattr(defaults, f) for f in HOST_ONLY_FIELDS})
+
+
 def _jsonable(value: Any) -> Any:
     return list(value) if isinstance(value, tuple) else value
 

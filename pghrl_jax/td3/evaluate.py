@@ -1,6 +1,6 @@
 """Deterministic-policy evaluation on fresh episodes, for every seed at once.
 
-``num_episodes`` envs are reset with their own keys and stepped exactly ``env.episode_length``
+``num_episodes`` envs are reset with their own keys and episode numbers (``Env.reset_episode``) and stepped exactly ``env.episode_length``
 times without auto-reset; an env that finishes early is frozen (its state stops advancing), so
 each metric reported is the env's value at the step its episode ended.
 """
@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from pghrl_jax.envs.base import Env
-from pghrl_jax.td3.config import TD3Config
+from pghrl_jax.td3.config import TD3Config, program_config
 from pghrl_jax.td3.networks import TD3Networks, make_networks
 from pghrl_jax.td3.normalizer import NormalizerState, normalize
 
@@ -46,7 +46,8 @@ def evaluate_one_agent(
     ``episode_length``, ``episode_invalid`` as means over valid episodes plus
     ``<key>/per_episode`` arrays; with ``with_trajectory``, ``trajectory/<key>`` per step of
     episode 0 (metrics, ``reward``, ``alive``)."""
-    state = jax.vmap(env.reset)(jax.random.split(rng, num_episodes))
+    # Numbered episodes: an env may spread them evenly over a discrete choice (Env.reset_episode).
+    state = jax.vmap(env.reset_episode)(jax.random.split(rng, num_episodes), jnp.arange(num_episodes))
     if "invalid" not in state.info:
         raise KeyError(f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)")
     zeros = jnp.zeros((num_episodes,), jnp.float32)
@@ -129,7 +130,7 @@ def evaluate(
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     _check_seed_axis(env, config, policy_params)
-    fn = _compiled_evaluate(env, config, int(num_episodes), bool(return_trajectory))
+    fn = _compiled_evaluate(env, program_config(config), int(num_episodes), bool(return_trajectory))
     return fn(policy_params, normalizer_state, rng)
 
 

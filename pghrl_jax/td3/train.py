@@ -43,7 +43,7 @@ from jax.sharding import PartitionSpec as P
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 from pghrl_jax.td3 import checkpoint as ckpt
-from pghrl_jax.td3.config import TD3Config
+from pghrl_jax.td3.config import HOST_ONLY_FIELDS, TD3Config, program_config
 from pghrl_jax.td3.errors import TrainingDiverged
 from pghrl_jax.td3.evaluate import PER_EPISODE_SUFFIX, TRAJECTORY_PREFIX, evaluate_one_agent, make_policy
 from pghrl_jax.td3.losses import actor_loss, critic_loss, td3_target
@@ -526,16 +526,8 @@ def _check_divisible(num_envs: int, config: TD3Config, num_devices: int) -> None
         )
 
 
-# Fields that only steer the host loop; programs differing only in them are the same program.
-# critic_warmup_env_steps reaches the program as a counter (Counters.actor_frozen_train_steps).
-HOST_ONLY_FIELDS = ("log_every_env_steps", "checkpoint_every_env_steps", "keep_checkpoints", "save_replay",
-                    "success_metric", "critic_warmup_env_steps", "finetune_normalizer_count", "finetune_refit_rms")
-
-
 def get_program(env: Env, config: TD3Config, num_envs: int, devices: tuple) -> TD3Program:
-    defaults = TD3Config()
-    compiled_config = dataclasses.replace(config, **{f: getattr(defaults, f) for f in HOST_ONLY_FIELDS})
-    return _cached_program(env, compiled_config, num_envs, tuple(devices))
+    return _cached_program(env, program_config(config), num_envs, tuple(devices))
 
 
 @functools.lru_cache(maxsize=8)
