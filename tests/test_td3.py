@@ -442,6 +442,15 @@ def test_evaluate_outputs_and_trajectory(fast_run):
     with pytest.raises(ValueError, match="leading seed axis"):
         evaluate(ENV, jax.tree_util.tree_map(lambda x: x[0], result.policy_params), result.normalizer,
                  num_episodes=2, rng=jax.random.PRNGKey(0), config=FAST)
+    # Configs that differ only in host-loop fields share the compiled evaluation.
+    from pghrl_jax.td3.evaluate import _compiled_evaluate
+
+    misses = _compiled_evaluate.cache_info().misses
+    again = evaluate(ENV, result.policy_params, result.normalizer, num_episodes=5, rng=jax.random.PRNGKey(0),
+                     config=dataclasses.replace(FAST, critic_warmup_env_steps=64, log_every_env_steps=32),
+                     return_trajectory=True)
+    assert _compiled_evaluate.cache_info().misses == misses
+    np.testing.assert_array_equal(again["success/per_episode"], out["success/per_episode"])
 
 
 def test_evaluate_freezes_finished_episodes(fast_run):
