@@ -120,16 +120,17 @@ def main() -> None:
     rows = []
     columns = ["preset", "matmul_precision", "num_seeds", "num_envs", "batch_size", "updates_per_step",
                "step_ms", "env_steps_per_s", "env_steps_per_s_per_seed", "grad_steps_per_s", "compile_s"]
+    record = environment_record()
+    out = args.out or f"benchmarks/results/train_{record['platform']}.json"
     for (preset, num_envs, num_seeds, steps, _), (prep, _) in zip(cells, prepared):
         row = bench_one(prep, preset, num_envs, num_seeds, steps, args.repeats)
         rows.append(row)
         print_table([row], columns)
+        # Written after every row, so a run cut short keeps what it measured.
+        path = write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows,
+                                "compile_note": "compile_s measured while all rows' programs compiled at once"})
     print()
     print_table(rows, columns)
-    record = environment_record()
-    out = args.out or f"benchmarks/results/train_{record['platform']}.json"
-    path = write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows,
-                            "compile_note": "compile_s measured while all rows' programs compiled at once"})
     print(f"wrote {path}")
 
 

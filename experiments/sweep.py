@@ -45,7 +45,7 @@ EVAL_METRICS = {
     "position_error": "position_error",
     "yaw_error_deg": "yaw_error_deg",
 }
-TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success")
+TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
 IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report")
 
 
@@ -175,7 +175,10 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
 
     sizes = config.sizes_for(task)
     sides = tuple(round(TRAINING_SIDE * (1 + s), 6) for s in sizes)
-    eval_env = make_env(task, variant, episode_length=config.episode_length, cube_side_choices=sides)
+    # Numbered episodes take the sizes in turn (equal counts), training size first: episode 0 is the
+    # one traced for the reward-evolution plots.
+    in_turn = tuple(sorted(sides, key=lambda side: side != TRAINING_SIDE))
+    eval_env = make_env(task, variant, episode_length=config.episode_length, cube_side_choices=in_turn)
     res = td3.evaluate(
         eval_env, result.policy_params, result.normalizer,
         num_episodes=config.final_eval_episodes * len(sizes), rng=jax.random.PRNGKey(20261213),

@@ -55,6 +55,8 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
         evals = json.loads((cell / "eval.json").read_text())
         assert set(evals) == {"0", "1"}
         assert {size: len(m["success"]) for size, m in evals["0"].items()} == {"-5%": 3, "0%": 3, "+5%": 3}
+        trace = json.loads((cell / "trace.json").read_text())["0"]
+        assert all(abs(x - 0.065) < 1e-6 for x in trace["cube_side"])  # the traced episode: training size
         assert all(x in (0.0, 1.0) for m in evals["0"].values() for x in m["success"])
     summary = json.loads((out / "summary.json").read_text())
     numbers = list(_finite_numbers(summary))
