@@ -127,11 +127,11 @@ def main() -> None:
         rows.append(row)
         print_table([row], columns)
         # Written after every row, so a run cut short keeps what it measured.
-        path = write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows,
-                                "compile_note": "compile_s measured while all rows' programs compiled at once"})
+        write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows,
+                         "compile_note": "compile_s measured while all rows' programs compiled at once"})
     print()
     print_table(rows, columns)
-    print(f"wrote {path}")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -328,6 +328,13 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
             assert gap < 5e-3, (geom_id, q, a, b, gap)
 
 
+def config_only_env(**config) -> MicoGraspEnv:
+    """A MICO env without its model: enough for the samplers, which read only the config."""
+    env = MicoGraspEnv.__new__(MicoGraspEnv)
+    env.config = EnvConfig(**config)
+    return env
+
+
 # --------------------------------------------------------------------------- batched resets
 @pytest.fixture(scope="module")
 def batched():
@@ -382,13 +389,11 @@ def test_fixed_cube_side_sets_consistent_model(batched):
     np.testing.assert_allclose(np.asarray(mx.geom_size[g]), [half] * 3, rtol=1e-6)
     np.testing.assert_allclose(float(mx.body_mass[b]), 0.1 * 1.05**3, rtol=1e-5)
     np.testing.assert_allclose(np.asarray(mx.body_inertia[b]), [0.1 * 1.05**3 * (2 * half) ** 2 / 6] * 3, rtol=1e-5)
-    fixed = MicoGraspEnv.__new__(MicoGraspEnv)
-    fixed.config = EnvConfig(fixed_cube_side=0.06)
-    assert float(MicoGraspEnv.sample_cube_half(fixed, jax.random.PRNGKey(0))) == pytest.approx(0.03)
+    fixed = config_only_env(fixed_cube_side=0.06)
+    assert float(fixed.sample_cube_half(jax.random.PRNGKey(0))) == pytest.approx(0.03)
     # Numbered evaluation episodes cycle through the size choices (equal counts per size);
     # plain resets draw them.
-    choices = MicoGraspEnv.__new__(MicoGraspEnv)
-    choices.config = EnvConfig(cube_side_choices=(0.06, 0.065, 0.07))
+    choices = config_only_env(cube_side_choices=(0.06, 0.065, 0.07))
     keys = jax.random.split(jax.random.PRNGKey(1), 12)
     numbered = jax.vmap(choices.sample_cube_half)(keys, jnp.arange(12))
     np.testing.assert_allclose(np.asarray(numbered), np.tile([0.03, 0.0325, 0.035], 4), rtol=1e-6)
@@ -401,8 +406,7 @@ def test_fixed_cube_side_sets_consistent_model(batched):
 def test_targets_follow_the_spec(task):
     """tasks.md's targets: lift 0.05 m up in place, relocate 0.12-0.20 m away and 0.05-0.12 m up,
     align 90-180 deg either way in place (checked on wrapped angles, independently in numpy)."""
-    env = MicoGraspEnv.__new__(MicoGraspEnv)  # target sampling needs only the config
-    env.config = EnvConfig(task=task)
+    env = config_only_env(task=task)
     n = 2000
     keys = jax.random.split(jax.random.PRNGKey(3), 3 * n).reshape(n, 3, 2)
     rng = np.random.default_rng(0)

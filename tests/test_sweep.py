@@ -45,19 +45,18 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
     config = json.loads((out / "config.json").read_text())
     assert config["sweep"]["variants"] == ["pghrl"]
     assert config["td3"]["batch_size"] == 32
-    for variant in ("pghrl",):
-        cell = out / "lift" / variant
-        for name in ("metrics.jsonl", "eval.json", "trace.json", "done.json", "policy.msgpack"):
-            assert (cell / name).exists(), (variant, name)
-        rows = [json.loads(l) for l in (cell / "metrics.jsonl").read_text().splitlines()]
-        assert {r["seed"] for r in rows} == {0, 1}
-        assert all(r["env_steps"] > 0 for r in rows)
-        evals = json.loads((cell / "eval.json").read_text())
-        assert set(evals) == {"0", "1"}
-        assert {size: len(m["success"]) for size, m in evals["0"].items()} == {"-5%": 3, "0%": 3, "+5%": 3}
-        trace = json.loads((cell / "trace.json").read_text())["0"]
-        assert all(abs(x - 0.065) < 1e-6 for x in trace["cube_side"])  # the traced episode: training size
-        assert all(x in (0.0, 1.0) for m in evals["0"].values() for x in m["success"])
+    cell = out / "lift" / "pghrl"
+    for name in ("metrics.jsonl", "eval.json", "trace.json", "done.json", "policy.msgpack"):
+        assert (cell / name).exists(), name
+    rows = [json.loads(l) for l in (cell / "metrics.jsonl").read_text().splitlines()]
+    assert {r["seed"] for r in rows} == {0, 1}
+    assert all(r["env_steps"] > 0 for r in rows)
+    evals = json.loads((cell / "eval.json").read_text())
+    assert set(evals) == {"0", "1"}
+    assert {size: len(m["success"]) for size, m in evals["0"].items()} == {"-5%": 3, "0%": 3, "+5%": 3}
+    trace = json.loads((cell / "trace.json").read_text())["0"]
+    assert all(abs(x - 0.065) < 1e-6 for x in trace["cube_side"])  # the traced episode: training size
+    assert all(x in (0.0, 1.0) for m in evals["0"].values() for x in m["success"])
     summary = json.loads((out / "summary.json").read_text())
     numbers = list(_finite_numbers(summary))
     assert numbers and all(math.isfinite(x) for x in numbers)
@@ -122,7 +121,7 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
 
     def args(tasks):
         a = list(ARGS)
-        a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = tasks, "pghrl"
+        a[a.index("--tasks") + 1] = tasks
         return a + ["--out", str(out), "--no-render"]
 
     # A time cap of 0 s stops each cell after its first epoch (256 of 512 env steps).
@@ -152,7 +151,7 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     shutil.copytree(smoke_run[0] / "lift" / "pghrl", out / "lift" / "pghrl",
                     ignore=shutil.ignore_patterns("checkpoints"))
     a = list(ARGS)
-    a[a.index("--tasks") + 1], a[a.index("--variants") + 1] = "relocate", "pghrl"
+    a[a.index("--tasks") + 1] = "relocate"
     a += ["--out", str(out), "--no-render", "--td3", "critic_warmup_env_steps=64", "--finetune-env-steps", "256"]
     assert sweep.main(a) == 0
     text = capsys.readouterr().out

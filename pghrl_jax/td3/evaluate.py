@@ -1,8 +1,9 @@
 """Deterministic-policy evaluation on fresh episodes, for every seed at once.
 
-``num_episodes`` envs are reset with their own keys and episode numbers (``Env.reset_episode``) and stepped exactly ``env.episode_length``
-times without auto-reset; an env that finishes early is frozen (its state stops advancing), so
-each metric reported is the env's value at the step its episode ended.
+``num_episodes`` envs are reset with their own keys and episode numbers (``Env.reset_episode``)
+and stepped exactly ``env.episode_length`` times without auto-reset; an env that finishes early
+is frozen (its state stops advancing), so each metric reported is the env's value at the step
+its episode ended.
 """
 
 from __future__ import annotations
