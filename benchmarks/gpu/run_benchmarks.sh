@@ -33,11 +33,12 @@ case "$PART" in
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
     # at 16k/32k, whose fraction of an env step needs these env rows) and MICO training SPS of the
     # parallel preset, 1 and 5 seeds (<= 9 min by the timeouts; both write JSON after every row).
+    # (LARGE_ENV_S / LARGE_TRAIN_S shorten the two timeouts when less device time is left.)
     echo "== env throughput, large batches $(date +%T)"
-    timeout 260 python3 -m benchmarks.bench_env --batches 16384,32768 --steps 20 --repeats 3 \
+    timeout "${LARGE_ENV_S:-260}" python3 -m benchmarks.bench_env --batches 16384,32768 --steps 20 --repeats 3 \
       --out "$OUTDIR/env_gpu_large.json" 2>&1 | quiet || echo "bench_env exited $? (124: time limit)"
     echo "== training SPS $(date +%T)"
-    timeout 260 python3 -m benchmarks.bench_train --env lift --presets parallel --seeds 1,5 \
+    timeout "${LARGE_TRAIN_S:-260}" python3 -m benchmarks.bench_train --env lift --presets parallel --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 \
       --out "$OUTDIR/train_gpu_lift_parallel.json" 2>&1 | quiet || echo "bench_train exited $? (124: time limit)" ;;
   *) echo "unknown part $PART (env, train or large)"; exit 2 ;;
