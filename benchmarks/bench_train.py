@@ -114,6 +114,7 @@ def main() -> None:
             cells.append((preset, num_envs, num_seeds, steps, {}))
         if args.compare_precision and td3_preset(preset).matmul_precision != "highest":
             cells.append((preset, num_envs, 1, steps, {"matmul_precision": "highest"}))
+    print(f"compiling {len(cells)} training epochs at once ({args.env}; rows print when all are done)", flush=True)
     t0 = time.perf_counter()
     prepared = compile_concurrently([lambda c=c: prepare(env, c[0], c[1], c[2], c[3], c[4]) for c in cells])
     print(f"compiled {len(cells)} training epochs in {time.perf_counter() - t0:.0f} s", flush=True)

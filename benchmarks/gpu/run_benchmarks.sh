@@ -13,21 +13,21 @@ source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
 mkdir -p "$OUTDIR"
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-quiet() { grep -v -e "Failed to import .*warp" -e "Delay kernel timed out"; }
+quiet() { grep -v -e "Failed to import .*warp" -e "Delay kernel timed out" || true; }  # never fails the pipeline
 case "$PART" in
   env)
     echo "== env throughput $(date +%T)"
     timeout 420 python3 -m benchmarks.bench_env --batches 1024,4096,16384,32768 --steps 20 --repeats 3 \
-      --out "$OUTDIR/env_gpu.json" 2>&1 | quiet || echo "bench_env exited $? (124: time limit)"
+      --out "$OUTDIR/env_gpu.json" 2>&1 | quiet || echo "bench_env exited ${PIPESTATUS[0]} (124: time limit)"
     echo "== reward cost $(date +%T)"
     timeout 90 python3 -m benchmarks.bench_reward --batches 1024,4096,16384,32768 --slots 16 \
       $( [ -f "$OUTDIR/env_gpu.json" ] && echo --env-step-json "$OUTDIR/env_gpu.json" ) \
-      --out "$OUTDIR/reward_gpu.json" 2>&1 | quiet || echo "bench_reward exited $?" ;;
+      --out "$OUTDIR/reward_gpu.json" 2>&1 | quiet || echo "bench_reward exited ${PIPESTATUS[0]}" ;;
   train)
     echo "== training SPS $(date +%T)"
     timeout 540 python3 -m benchmarks.bench_train --env lift --presets parallel,paper --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 --steps 200 --compare-precision \
-      --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet || echo "bench_train exited $? (124: time limit)" ;;
+      --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet || echo "bench_train exited ${PIPESTATUS[0]} (124: time limit)" ;;
   large)
     # One call for what a short device budget leaves: env throughput at the large batches only
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
@@ -36,11 +36,11 @@ case "$PART" in
     # (LARGE_ENV_S / LARGE_TRAIN_S shorten the two timeouts when less device time is left.)
     echo "== env throughput, large batches $(date +%T)"
     timeout "${LARGE_ENV_S:-260}" python3 -m benchmarks.bench_env --batches 16384,32768 --steps 20 --repeats 3 \
-      --out "$OUTDIR/env_gpu_large.json" 2>&1 | quiet || echo "bench_env exited $? (124: time limit)"
+      --out "$OUTDIR/env_gpu_large.json" 2>&1 | quiet || echo "bench_env exited ${PIPESTATUS[0]} (124: time limit)"
     echo "== training SPS $(date +%T)"
     timeout "${LARGE_TRAIN_S:-260}" python3 -m benchmarks.bench_train --env lift --presets parallel --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 \
-      --out "$OUTDIR/train_gpu_lift_parallel.json" 2>&1 | quiet || echo "bench_train exited $? (124: time limit)" ;;
+      --out "$OUTDIR/train_gpu_lift_parallel.json" 2>&1 | quiet || echo "bench_train exited ${PIPESTATUS[0]} (124: time limit)" ;;
   *) echo "unknown part $PART (env, train or large)"; exit 2 ;;
 esac
 echo "== done $(date +%T)"
