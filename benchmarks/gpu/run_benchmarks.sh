@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # GPU benchmarks of the MICO lift env, each alone on the GPU (programs compile concurrently on the
-# host's cores, then run one at a time). Three parts, each one <= 10-minute command:
+# host's cores, then run one at a time). Four parts, each one <= 10-minute command:
 #   bash benchmarks/gpu/run_benchmarks.sh env     # env throughput (1k-32k envs) + reward cost, ~6 min
 #   bash benchmarks/gpu/run_benchmarks.sh train   # training SPS: parallel 1 / 5 seeds, TF32 vs fp32, paper
 #   bash benchmarks/gpu/run_benchmarks.sh large   # 16k/32k env, parallel training SPS (1, 5 seeds): <= 9 min
+#   bash benchmarks/gpu/run_benchmarks.sh train-parallel  # only the second half of `large`: <= 5 min
 # (device tool, carry .whl). JSON lands in $OUT; copy it to benchmarks/results/ on the CPU machine.
 # Measured on an H200 (2026-12-13): compiling the 8 env-benchmark programs takes ~140 s; one MICO
 # training program ~70-110 s (several at once take longer each).
 set -u -o pipefail
-PART=${1:?which part: env, train or large}
+PART=${1:?which part: env, train, large or train-parallel}
+case "$PART" in env|train|large|train-parallel) ;; *) echo "unknown part $PART (env, train, large or train-parallel)"; exit 2 ;; esac
 source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
 mkdir -p "$OUTDIR"
@@ -28,20 +30,22 @@ case "$PART" in
     timeout 540 python3 -m benchmarks.bench_train --env lift --presets parallel,paper --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 --steps 200 --compare-precision \
       --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet || echo "bench_train exited ${PIPESTATUS[0]} (124: time limit)" ;;
-  large)
+  large|train-parallel)
     # One call for what a short device budget leaves: env throughput at the large batches only
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
     # at 16k/32k, whose fraction of an env step needs these env rows) and MICO training SPS of the
     # parallel preset, 1 and 5 seeds (<= 9 min by the timeouts; both write JSON after every row).
+    # `train-parallel` runs the training half alone (the env half is in env_gpu_large.json).
     # (LARGE_ENV_S / LARGE_TRAIN_S shorten the two timeouts when less device time is left.)
-    echo "== env throughput, large batches $(date +%T)"
-    timeout "${LARGE_ENV_S:-260}" python3 -m benchmarks.bench_env --batches 16384,32768 --steps 20 --repeats 3 \
-      --out "$OUTDIR/env_gpu_large.json" 2>&1 | quiet || echo "bench_env exited ${PIPESTATUS[0]} (124: time limit)"
+    if [ "$PART" = large ]; then
+      echo "== env throughput, large batches $(date +%T)"
+      timeout "${LARGE_ENV_S:-260}" python3 -m benchmarks.bench_env --batches 16384,32768 --steps 20 --repeats 3 \
+        --out "$OUTDIR/env_gpu_large.json" 2>&1 | quiet || echo "bench_env exited ${PIPESTATUS[0]} (124: time limit)"
+    fi
     echo "== training SPS $(date +%T)"
     timeout "${LARGE_TRAIN_S:-260}" python3 -m benchmarks.bench_train --env lift --presets parallel --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 \
       --out "$OUTDIR/train_gpu_lift_parallel.json" 2>&1 | quiet || echo "bench_train exited ${PIPESTATUS[0]} (124: time limit)" ;;
-  *) echo "unknown part $PART (env, train or large)"; exit 2 ;;
 esac
 echo "== done $(date +%T)"
 ls -la "$OUTDIR"
