@@ -15,21 +15,27 @@ source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
 mkdir -p "$OUTDIR"
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-quiet() { grep -v -e "Failed to import .*warp" -e "Delay kernel timed out" || true; }  # never fails the pipeline
+# bench NAME SECONDS ARGS...: python3 -m benchmarks.NAME ARGS under a time limit, known noise filtered
+# out; says how it ended when it failed (the filter never fails the pipeline, so the status is NAME's).
+bench() {
+  local name=$1 limit=$2; shift 2
+  timeout "$limit" python3 -m "benchmarks.$name" "$@" 2>&1 \
+    | { grep -v -e "Failed to import .*warp" -e "Delay kernel timed out" || true; } \
+    || echo "$name exited ${PIPESTATUS[0]} (124: time limit)"
+}
 case "$PART" in
   env)
     echo "== env throughput $(date +%T)"
-    timeout 420 python3 -m benchmarks.bench_env --batches 1024,4096,16384,32768 --steps 20 --repeats 3 \
-      --out "$OUTDIR/env_gpu.json" 2>&1 | quiet || echo "bench_env exited ${PIPESTATUS[0]} (124: time limit)"
+    bench bench_env 420 --batches 1024,4096,16384,32768 --steps 20 --repeats 3 --out "$OUTDIR/env_gpu.json"
     echo "== reward cost $(date +%T)"
-    timeout 90 python3 -m benchmarks.bench_reward --batches 1024,4096,16384,32768 --slots 16 \
+    bench bench_reward 90 --batches 1024,4096,16384,32768 --slots 16 \
       $( [ -f "$OUTDIR/env_gpu.json" ] && echo --env-step-json "$OUTDIR/env_gpu.json" ) \
-      --out "$OUTDIR/reward_gpu.json" 2>&1 | quiet || echo "bench_reward exited ${PIPESTATUS[0]}" ;;
+      --out "$OUTDIR/reward_gpu.json" ;;
   train)
     echo "== training SPS $(date +%T)"
-    timeout 540 python3 -m benchmarks.bench_train --env lift --presets parallel,paper --seeds 1,5 \
+    bench bench_train 540 --env lift --presets parallel,paper --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 --steps 200 --compare-precision \
-      --out "$OUTDIR/train_gpu_lift.json" 2>&1 | quiet || echo "bench_train exited ${PIPESTATUS[0]} (124: time limit)" ;;
+      --out "$OUTDIR/train_gpu_lift.json" ;;
   large|train-parallel)
     # One call for what a short device budget leaves: env throughput at the large batches only
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
@@ -39,13 +45,12 @@ case "$PART" in
     # (LARGE_ENV_S / LARGE_TRAIN_S shorten the two timeouts when less device time is left.)
     if [ "$PART" = large ]; then
       echo "== env throughput, large batches $(date +%T)"
-      timeout "${LARGE_ENV_S:-260}" python3 -m benchmarks.bench_env --batches 16384,32768 --steps 20 --repeats 3 \
-        --out "$OUTDIR/env_gpu_large.json" 2>&1 | quiet || echo "bench_env exited ${PIPESTATUS[0]} (124: time limit)"
+      bench bench_env "${LARGE_ENV_S:-260}" --batches 16384,32768 --steps 20 --repeats 3 \
+        --out "$OUTDIR/env_gpu_large.json"
     fi
     echo "== training SPS $(date +%T)"
-    timeout "${LARGE_TRAIN_S:-260}" python3 -m benchmarks.bench_train --env lift --presets parallel --seeds 1,5 \
-      --parallel-envs 2048 --parallel-steps 10 \
-      --out "$OUTDIR/train_gpu_lift_parallel.json" 2>&1 | quiet || echo "bench_train exited ${PIPESTATUS[0]} (124: time limit)" ;;
+    bench bench_train "${LARGE_TRAIN_S:-260}" --env lift --presets parallel --seeds 1,5 \
+      --parallel-envs 2048 --parallel-steps 10 --out "$OUTDIR/train_gpu_lift_parallel.json" ;;
 esac
 echo "== done $(date +%T)"
 ls -la "$OUTDIR"
