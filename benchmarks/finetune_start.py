@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     p.add_argument("--variants", default="pghrl,task_only")
     p.add_argument("--seeds", type=int, default=3, help="first N seeds of each policy file")
     p.add_argument("--episodes", type=int, default=16, help="per seed")
-    p.add_argument("--refit-rms", type=float, default=td3_preset("parallel").finetune_refit_rms)
+    p.add_argument("--refit-rms", type=float, default=4.0, help="the refit rule's threshold (TD3Config.finetune_refit_rms)")
     p.add_argument("--reset-batch", type=int, default=256, help="reset observations the refit sees")
     p.add_argument("--out", default="benchmarks/results/finetune_start_cpu.json")
     args = p.parse_args(argv)

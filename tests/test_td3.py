@@ -494,7 +494,8 @@ def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_pat
     # Updates start at training step 63 (0-based; 256 env steps of 4 envs fill the buffer); the
     # actor then stays frozen for 65 more steps (260 env steps): steps 0..127, all 512 env steps
     # of this run, move only the critics and their targets.
-    cfg = dataclasses.replace(FAST, critic_warmup_env_steps=260, finetune_normalizer_count=100)
+    cfg = dataclasses.replace(FAST, critic_warmup_env_steps=260, finetune_refit_rms=4.0,
+                              finetune_normalizer_count=100)
     frozen = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=512, seed=3, num_seeds=2, init_from=path)
     agent = frozen.state.agent
     # The inherited statistics count as 100 observations per seed (FAST does not normalise, so

@@ -45,16 +45,20 @@ class TD3Config:
     # after learning starts, so its untrained gradients cannot wreck that actor. Unused otherwise.
     # Fixed when the run starts (a training-step count in the state): resumes keep the original.
     critic_warmup_env_steps: int = 50_000
-    # Fine-tuning (either kind), the inherited observation normaliser: features whose new-task
-    # first observations (the envs' resets) have a normalised RMS above finetune_refit_rms take
-    # those observations' mean and variance (normalizer.normalizer_refit_misfits; lift's target
-    # height, std 1 mm, is otherwise clipped in every relocate/align observation); None keeps
-    # them. finetune_normalizer_count: an int re-weights all the inherited statistics to that many
-    # observations per seed (normalizer_reweight: the new task's own take over; session 5 ran
-    # 65,536, which moved every feature under the frozen actor); None keeps the source count.
-    # Resumes keep their normaliser.
-    finetune_refit_rms: float | None = 4.0
-    finetune_normalizer_count: int | None = None
+    # Fine-tuning (either kind), the inherited observation normaliser. finetune_normalizer_count:
+    # an int re-weights all the inherited statistics to that many observations per seed
+    # (normalizer_reweight), so the new task's own observations take over every feature within
+    # a few hundred training steps; None keeps the source count (lift's 6M: the statistics then
+    # barely move). finetune_refit_rms: features whose new-task first observations (the resets)
+    # have a normalised RMS above it take those observations' mean and variance at once
+    # (normalizer_refit_misfits: lift's target height, std 1 mm, is clipped in every relocate
+    # observation); None refits nothing. Default: the session-5 rule (re-weight to 65,536, no
+    # refit). On the GPU at matched 2.88M env steps it out-learned the refit alone (session 8)
+    # in relocation, 19/26/53 % against 14/16/27 % training success (PG-H-RL/Linear/Task Only),
+    # and tied in alignment; the refit had kept more of the lift grasp at the start (CPU check,
+    # benchmarks/finetune_start.py). Resumes keep their normaliser.
+    finetune_refit_rms: float | None = None
+    finetune_normalizer_count: int | None = 65_536
 
     # Optimisation extras (off in ``paper``).
     reward_scale: float = 1.0

@@ -63,7 +63,7 @@ def normalizer_reweight(state: NormalizerState, count: float) -> NormalizerState
     """The same mean and variance, counted as at most ``count`` observations.
 
     Fine-tuning on a new task can start from the source task's statistics as a prior of this
-    weight (TD3Config.finetune_normalizer_count, off by default), so the new task's own
+    weight (TD3Config.finetune_normalizer_count, 65,536 by default), so the new task's own
     observations take over after a few times ``count`` of them, in every feature at once.
     """
     new_count = jnp.minimum(state.count, jnp.asarray(count, jnp.float32))
@@ -75,10 +75,11 @@ def normalizer_refit_misfits(state: NormalizerState, batch: jax.Array, max_rms: 
     """Features the statistics cannot represent take ``batch``'s mean and variance.
 
     A feature misfits when ``batch``'s values, normalised by ``state``, have a root-mean-square
-    above ``max_rms`` (a mean shift, a wider spread, or both). Fine-tuning on a new task refits
-    only those (the lift target's height in relocation: RMS 44) and keeps every other feature's
-    statistics, so the inherited actor sees its familiar inputs where the tasks agree. The count
-    is unchanged: a refitted feature then moves as slowly as the rest.
+    above ``max_rms`` (a mean shift, a wider spread, or both). Fine-tuning on a new task can refit
+    only those (the lift target's height in relocation: RMS 44; TD3Config.finetune_refit_rms, off
+    by default) and keep every other feature's statistics, so the inherited actor sees its
+    familiar inputs where the tasks agree. The count is unchanged: a refitted feature then moves
+    as slowly as the rest (on the GPU that learned less than re-weighting, session 8).
     """
     x = batch.reshape(-1, batch.shape[-1]).astype(jnp.float32)
     std = jnp.sqrt(state.variance + VARIANCE_EPSILON)

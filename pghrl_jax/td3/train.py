@@ -647,8 +647,8 @@ def _load_finetune_agent(program: TD3Program, init_from: str, num_seeds: int):
 
 
 def _finetune_normalizer(normalizer: NormalizerState, config: TD3Config, first_obs: jax.Array) -> NormalizerState:
-    """The source run's normaliser (one per seed), its misfit features refitted on the new env's
-    first observations ``first_obs`` (seed, env, obs) and, if asked, re-weighted."""
+    """The source run's normaliser (one per seed), as the config asks: its misfit features refitted
+    on the new env's first observations ``first_obs`` (seed, env, obs), then re-weighted."""
     if config.finetune_refit_rms is not None:
         normalizer = jax.vmap(lambda n, o: normalizer_refit_misfits(n, o, config.finetune_refit_rms))(normalizer, first_obs)
     if config.finetune_normalizer_count is not None:
