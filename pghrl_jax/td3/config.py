@@ -54,9 +54,10 @@ class TD3Config:
     # (normalizer_refit_misfits: lift's target height, std 1 mm, is clipped in every relocate
     # observation); None refits nothing. Default: the session-5 rule (re-weight to 65,536, no
     # refit). On the GPU at matched 2.88M env steps it out-learned the refit alone (session 8)
-    # in relocation, 19/26/53 % against 14/16/27 % training success (PG-H-RL/Linear/Task Only),
-    # and tied in alignment; the refit had kept more of the lift grasp at the start (CPU check,
-    # benchmarks/finetune_start.py). Resumes keep their normaliser.
+    # in relocation, 19/26/53 % against 14/16/27 % training success (PG-H-RL/Linear/Task Only;
+    # significant for Task Only alone) and tied in alignment; the refit had kept more of the
+    # lift grasp at the start (CPU check, benchmarks/finetune_start.py). Resumes keep their
+    # normaliser.
     finetune_refit_rms: float | None = None
     finetune_normalizer_count: int | None = 65_536
 
