@@ -28,7 +28,7 @@ from pghrl_jax.td3.losses import td3_target
 from pghrl_jax.td3.normalizer import (NormalizerState, normalizer_init, normalizer_refit_misfits, normalizer_reweight,
                                        normalizer_update)
 from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
-from pghrl_jax.td3.train import get_program, polyak_update
+from pghrl_jax.td3.train import TD3Program, get_program, polyak_update
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -326,6 +326,35 @@ def test_point_mass_learns_to_reach():
     assert np.all(np.asarray(result.final_eval["final_distance"]) < 0.1)
     first, last = result.history[0], result.history[-2]
     assert last["train/episode_return"] > first["train/episode_return"]
+
+
+def test_a_shorter_last_epoch_is_compiled_in_the_background_to_the_same_program(fast_program):
+    # 5 steps: not a length any other test uses, so the program's caches start without it.
+    program, length = fast_program, 5
+    state = program.init([0, 1])
+    twin = jax.tree_util.tree_map(jnp.copy, state)
+    program.compile_epoch_in_background(state, length)
+    assert len(program._pending_epochs) == 1
+    background, _ = program.compile_epoch(state, length)(state)  # waits for, then uses, that one
+    assert not program._pending_epochs
+    foreground, _ = program.epoch_fn(length).lower(twin).compile()(twin)
+    assert leaves_equal(background, foreground)
+    program.compile_epoch_in_background(background, length)  # already compiled: nothing starts
+    assert not program._pending_epochs
+
+
+def test_train_compiles_its_shorter_last_epoch_ahead(monkeypatch):
+    # 4 envs x 16 steps per epoch; 72 steps = 4 epochs and one of 8 steps.
+    started = []
+    real = TD3Program.compile_epoch_in_background
+    monkeypatch.setattr(TD3Program, "compile_epoch_in_background",
+                        lambda self, state, length: (started.append(length), real(self, state, length)))
+    cfg = dataclasses.replace(FAST, log_every_env_steps=64)
+    result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0)
+    assert started == [8] and result.env_steps == 288
+    assert [r["env_steps"] for r in result.history if r["seed"] == 0] == [64, 128, 192, 256, 288]
+    train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=256, seed=0)  # whole epochs: nothing ahead
+    assert started == [8]
 
 
 @pytest.fixture(scope="module")

@@ -24,6 +24,7 @@ device draws the same numbers for device 0 as a run with more devices.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import json
@@ -164,6 +165,7 @@ class TD3Program:
         self._init_jit = jax.jit(self._init_state, out_shardings=self.shardings)
         self._epoch_jits: dict[int, Any] = {}
         self._compiled_epochs: dict[tuple, Any] = {}
+        self._pending_epochs: dict[tuple, concurrent.futures.Future] = {}
         self._evals: dict[tuple, Any] = {}
 
     # ----- state construction -------------------------------------------------------------
@@ -475,8 +477,28 @@ class TD3Program:
     def compile_epoch(self, state: TrainingState, length: int):
         key = (length, _tree_signature(state))
         if key not in self._compiled_epochs:
-            self._compiled_epochs[key] = self.epoch_fn(length).lower(state).compile()
+            pending = self._pending_epochs.pop(key, None)
+            compiled = pending.result() if pending is not None else self.epoch_fn(length).lower(state).compile()
+            self._compiled_epochs[key] = compiled
         return self._compiled_epochs[key]
+
+    def compile_epoch_in_background(self, state: TrainingState, length: int) -> None:
+        """Start compiling the ``length``-step program in a thread (XLA compiles without the GIL).
+
+        A budget that is not a whole number of epochs ends on a shorter epoch, a program of its
+        own: 40-47 s to compile on the GPU host (session 8), which the run would otherwise wait
+        for at its end while the GPU idles. ``compile_epoch`` then takes the finished program (or
+        re-raises its compile error); only the state's shapes, dtypes and shardings are used.
+        """
+        key = (length, _tree_signature(state))
+        if key in self._compiled_epochs or key in self._pending_epochs:
+            return
+        shapes = jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)), state)
+        jitted = self.epoch_fn(length)  # created here, in the caller's thread
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compile-epoch")
+        self._pending_epochs[key] = pool.submit(lambda: jitted.lower(shapes).compile())
+        pool.shutdown(wait=False)
 
     def update_fn(self):
         """Jitted ``update`` for one agent (no seed axis) with the batch sharded over the devices:
@@ -786,6 +808,10 @@ def train(
     if metrics_path is not None:
         _drop_rows_after(metrics_path, train_steps * num_envs)
     metrics_file = open(metrics_path, "a") if metrics_path is not None else None
+    # A shorter last epoch is a program of its own: compiled while the first epochs run (after
+    # the first program's compile, not beside it), not at the end.
+    remainder = (total_train_steps - train_steps) % steps_per_epoch
+    last_epoch_pending = bool(remainder) and total_train_steps - train_steps > steps_per_epoch
     try:
         while train_steps < total_train_steps:
             length = min(steps_per_epoch, total_train_steps - train_steps)
@@ -793,6 +819,9 @@ def train(
             epoch = program.compile_epoch(state, length)
             t1 = time.perf_counter()
             compile_seconds += t1 - t0
+            if last_epoch_pending:
+                program.compile_epoch_in_background(state, remainder)
+                last_epoch_pending = False
             state, metrics = epoch(state)
             metrics = jax.device_get(metrics)
             t2 = time.perf_counter()
