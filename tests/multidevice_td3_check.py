@@ -85,18 +85,19 @@ def main() -> None:
     assert out["normalizer_max_rel_diff"] < 1e-5
 
     # 3. Training on 4 devices, 2 vmapped seeds: replicas stay identical, each device fills its
-    #    own buffer slice, and resume is bit-for-bit.
+    #    own buffer slice, and resume is bit-for-bit. 1,088 env steps = 4 epochs of 32 steps and
+    #    a last one of 8, whose program compiles in a background thread (sharded like the rest).
     cfg = td3_preset("smoke", log_every_env_steps=256, save_replay=True, normalize_observations=True)
     t0 = time.perf_counter()
-    full = train(env, cfg, num_envs=8, total_env_steps=1024, seed=0, num_seeds=2)
+    full = train(env, cfg, num_envs=8, total_env_steps=1088, seed=0, num_seeds=2)
     out["train_seconds"] = time.perf_counter() - t0
     assert replicas_identical(full.state.agent) and replicas_identical(full.state.counters)
     sizes = np.asarray(full.state.replay.size)
-    assert sizes.shape == (2, 4) and np.all(sizes == 1024 // 4), sizes
+    assert sizes.shape == (2, 4) and np.all(sizes == 1088 // 4), sizes
     assert all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(full.policy_params))
     with tempfile.TemporaryDirectory() as d:
         train(env, cfg, num_envs=8, total_env_steps=512, seed=0, num_seeds=2, checkpoint_dir=d)
-        resumed = train(env, cfg, num_envs=8, total_env_steps=1024, seed=0, num_seeds=2, checkpoint_dir=d, resume=True)
+        resumed = train(env, cfg, num_envs=8, total_env_steps=1088, seed=0, num_seeds=2, checkpoint_dir=d, resume=True)
     same = all(
         np.array_equal(np.asarray(a), np.asarray(b))
         for a, b in zip(jax.tree_util.tree_leaves(full.state), jax.tree_util.tree_leaves(resumed.state))

@@ -334,13 +334,31 @@ def test_a_shorter_last_epoch_is_compiled_in_the_background_to_the_same_program(
     state = program.init([0, 1])
     twin = jax.tree_util.tree_map(jnp.copy, state)
     program.compile_epoch_in_background(state, length)
-    assert len(program._pending_epochs) == 1
-    background, _ = program.compile_epoch(state, length)(state)  # waits for, then uses, that one
-    assert not program._pending_epochs
+    (future,) = program._pending_epochs.values()
+    epoch = program.compile_epoch(state, length)  # waits for, then uses, the thread's program
+    assert epoch is future.result() and not program._pending_epochs
+    background, _ = epoch(state)
     foreground, _ = program.epoch_fn(length).lower(twin).compile()(twin)
     assert leaves_equal(background, foreground)
     program.compile_epoch_in_background(background, length)  # already compiled: nothing starts
     assert not program._pending_epochs
+
+
+def test_a_failed_background_compile_falls_back_to_compiling_in_the_caller(fast_program):
+    import concurrent.futures
+
+    from pghrl_jax.td3.train import _tree_signature
+
+    program, length = fast_program, 3
+    state = program.init([0])
+    failed = concurrent.futures.Future()
+    failed.set_exception(RuntimeError("out of memory while autotuning"))
+    program._pending_epochs[(length, _tree_signature(state))] = failed
+    with pytest.warns(RuntimeWarning, match="background compile of the 3-step epoch failed"):
+        epoch = program.compile_epoch(state, length)
+    assert not program._pending_epochs
+    after, _ = epoch(state)
+    assert int(after.counters.train_steps) == length
 
 
 def test_train_compiles_its_shorter_last_epoch_ahead(monkeypatch):
@@ -352,9 +370,12 @@ def test_train_compiles_its_shorter_last_epoch_ahead(monkeypatch):
     cfg = dataclasses.replace(FAST, log_every_env_steps=64)
     result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0)
     assert started == [8] and result.env_steps == 288
+    assert not get_program(ENV, cfg, FAST_ENVS, tuple(jax.local_devices()))._pending_epochs  # used
     assert [r["env_steps"] for r in result.history if r["seed"] == 0] == [64, 128, 192, 256, 288]
     train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=256, seed=0)  # whole epochs: nothing ahead
-    assert started == [8]
+    # A run the wall-clock cap stops after its first epoch would never use it: nothing ahead.
+    capped = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=1, max_wall_seconds=1e-6)
+    assert capped.env_steps == 64 and started == [8]
 
 
 @pytest.fixture(scope="module")

@@ -31,6 +31,7 @@ import json
 import math
 import os
 import time
+import warnings
 from typing import Any, Callable, Sequence
 
 import jax
@@ -478,23 +479,35 @@ class TD3Program:
         key = (length, _tree_signature(state))
         if key not in self._compiled_epochs:
             pending = self._pending_epochs.pop(key, None)
-            compiled = pending.result() if pending is not None else self.epoch_fn(length).lower(state).compile()
+            compiled = None
+            if pending is not None:
+                try:
+                    compiled = pending.result()
+                except Exception as error:  # the run goes on: compile here, as without the thread
+                    warnings.warn(f"background compile of the {length}-step epoch failed ({error!r}); "
+                                  "compiling it now", RuntimeWarning, stacklevel=2)
+            if compiled is None:
+                compiled = self.epoch_fn(length).lower(state).compile()
             self._compiled_epochs[key] = compiled
         return self._compiled_epochs[key]
 
     def compile_epoch_in_background(self, state: TrainingState, length: int) -> None:
-        """Start compiling the ``length``-step program in a thread (XLA compiles without the GIL).
+        """Start compiling the ``length``-step program in a thread (XLA's compile releases the GIL).
 
         A budget that is not a whole number of epochs ends on a shorter epoch, a program of its
-        own: 40-47 s to compile on the GPU host (session 8), which the run would otherwise wait
-        for at its end while the GPU idles. ``compile_epoch`` then takes the finished program (or
-        re-raises its compile error); only the state's shapes, dtypes and shardings are used.
+        own: about 40 s to compile on the GPU host (session 8), which the run would otherwise
+        wait for at its end while the GPU idles. ``compile_epoch`` then takes the finished
+        program, or compiles it itself if the thread failed. Only the state's shapes, dtypes,
+        weak types and shardings are used. The thread does not see the caller's thread-local JAX
+        contexts (``with jax.default_matmul_precision(...)``): this code sets precision per layer
+        and through the environment, never by context.
         """
         key = (length, _tree_signature(state))
         if key in self._compiled_epochs or key in self._pending_epochs:
             return
         shapes = jax.tree_util.tree_map(
-            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)), state)
+            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None),
+                                           weak_type=getattr(getattr(x, "aval", None), "weak_type", False)), state)
         jitted = self.epoch_fn(length)  # created here, in the caller's thread
         pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compile-epoch")
         self._pending_epochs[key] = pool.submit(lambda: jitted.lower(shapes).compile())
@@ -808,8 +821,8 @@ def train(
     if metrics_path is not None:
         _drop_rows_after(metrics_path, train_steps * num_envs)
     metrics_file = open(metrics_path, "a") if metrics_path is not None else None
-    # A shorter last epoch is a program of its own: compiled while the first epochs run (after
-    # the first program's compile, not beside it), not at the end.
+    # A shorter last epoch is a program of its own: compiled while the epochs run (started after
+    # the first one, not beside the first program's compile), not at the end.
     remainder = (total_train_steps - train_steps) % steps_per_epoch
     last_epoch_pending = bool(remainder) and total_train_steps - train_steps > steps_per_epoch
     try:
@@ -819,9 +832,6 @@ def train(
             epoch = program.compile_epoch(state, length)
             t1 = time.perf_counter()
             compile_seconds += t1 - t0
-            if last_epoch_pending:
-                program.compile_epoch_in_background(state, remainder)
-                last_epoch_pending = False
             state, metrics = epoch(state)
             metrics = jax.device_get(metrics)
             t2 = time.perf_counter()
@@ -829,6 +839,14 @@ def train(
             train_steps += length
             env_steps = train_steps * num_envs
             _raise_if_diverged(metrics, seeds, train_steps - length, num_envs, store)
+            if last_epoch_pending:
+                # Not for a run the wall-clock cap will stop first (by this epoch's pace): it
+                # would never use the program, and its compile would outlive the run.
+                full_epochs_left = (total_train_steps - train_steps) // steps_per_epoch
+                expected_end = time.perf_counter() - start_wall + full_epochs_left * (t2 - t1)
+                if max_wall_seconds is None or expected_end < max_wall_seconds:
+                    program.compile_epoch_in_background(state, remainder)
+                last_epoch_pending = False
 
             if max_wall_seconds is not None and time.perf_counter() - start_wall > max_wall_seconds:
                 # Out of wall-clock budget: end here as if this were the last epoch (final
