@@ -225,8 +225,8 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             **{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}
     write_atomically(done_path, json.dumps(done, indent=2))
     # A capped cell says so here: its log line is often all a user reads of a GPU call.
-    reached = (f"stopped by the time cap at {result.env_steps:,} of {config.budget(task):,} env steps"
-               f" per seed (re-run to resume)" if done["capped"] else f"{result.env_steps:,} env steps per seed")
+    reached = (f"stopped by the time cap at {done['env_steps']:,} of {done['budget_env_steps']:,} env steps"
+               f" per seed (re-run to resume)" if done["capped"] else f"{done['env_steps']:,} env steps per seed")
     log(f"[{task}/{variant}] done in {train_seconds:.0f} s, {reached}; success at 0% per seed: "
         + ", ".join(f"{x:.2f}" for x in success0))
 

@@ -6,6 +6,7 @@ module-level env instances and configs to compile each program once.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -28,7 +29,7 @@ from pghrl_jax.td3.losses import td3_target
 from pghrl_jax.td3.normalizer import (NormalizerState, normalizer_init, normalizer_refit_misfits, normalizer_reweight,
                                        normalizer_update)
 from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
-from pghrl_jax.td3.train import TD3Program, get_program, polyak_update
+from pghrl_jax.td3.train import TD3Program, _epoch_key, get_program, polyak_update
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -345,15 +346,11 @@ def test_a_shorter_last_epoch_is_compiled_in_the_background_to_the_same_program(
 
 
 def test_a_failed_background_compile_falls_back_to_compiling_in_the_caller(fast_program):
-    import concurrent.futures
-
-    from pghrl_jax.td3.train import _tree_signature
-
     program, length = fast_program, 3
     state = program.init([0])
     failed = concurrent.futures.Future()
     failed.set_exception(RuntimeError("out of memory while autotuning"))
-    program._pending_epochs[(length, _tree_signature(state))] = failed
+    program._pending_epochs[_epoch_key(state, length)] = failed
     with pytest.warns(RuntimeWarning, match="background compile of the 3-step epoch failed"):
         epoch = program.compile_epoch(state, length)
     assert not program._pending_epochs

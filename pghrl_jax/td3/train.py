@@ -476,7 +476,7 @@ class TD3Program:
         return self._epoch_jits[length]
 
     def compile_epoch(self, state: TrainingState, length: int):
-        key = (length, _tree_signature(state))
+        key = _epoch_key(state, length)
         if key not in self._compiled_epochs:
             pending = self._pending_epochs.pop(key, None)
             compiled = None
@@ -502,7 +502,7 @@ class TD3Program:
         contexts (``with jax.default_matmul_precision(...)``): this code sets precision per layer
         and through the environment, never by context.
         """
-        key = (length, _tree_signature(state))
+        key = _epoch_key(state, length)
         if key in self._compiled_epochs or key in self._pending_epochs:
             return
         shapes = jax.tree_util.tree_map(
@@ -539,6 +539,11 @@ class TD3Program:
 def _tree_signature(tree) -> tuple:
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     return (treedef, tuple((x.shape, str(x.dtype)) for x in leaves))
+
+
+def _epoch_key(state, length: int) -> tuple:
+    """The cache key of the ``length``-step epoch program for states shaped like ``state``."""
+    return (length, _tree_signature(state))
 
 
 def _seed_keys(seeds: Sequence[int]) -> jax.Array:
