@@ -214,10 +214,12 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     earlier = previous or {}
     done = {"env_steps": result.env_steps, "budget_env_steps": config.budget(task),
             "capped": result.env_steps < config.budget(task),
-            # Summed over the training calls this cell took (resumes lose the replay buffer).
-            "train_seconds": earlier.get("train_seconds", 0.0) + train_seconds,
-            "compile_seconds": earlier.get("compile_seconds", 0.0) + result.compile_seconds,
-            "training_calls": earlier.get("training_calls", 1 if previous else 0) + 1,
+            # Summed over the training calls this cell took (resumes lose the replay buffer). The
+            # earlier calls' part comes from the checkpoint resumed from, which a call killed by a
+            # hard time limit also wrote (it left no done.json): seconds up to that checkpoint.
+            "train_seconds": result.prior_wall_seconds + train_seconds,
+            "compile_seconds": result.prior_compile_seconds + result.compile_seconds,
+            "training_calls": result.training_calls,
             "seeds": list(result.seeds), "success_at_training_size": success0,
             "scene_sha256": scene}
     if lift_done is not None:

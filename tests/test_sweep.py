@@ -140,6 +140,13 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
     rows = [json.loads(l) for l in (out / "lift" / "pghrl" / "metrics.jsonl").read_text().splitlines()]
     steps = [(r["seed"], r["env_steps"]) for r in rows]
     assert len(steps) == len(set(steps))  # no curve row logged twice
+    # A call killed by a hard time limit after its checkpoint leaves no done.json: the resumed
+    # cell still counts it, from the checkpoint.
+    (out / "relocate" / "pghrl" / "done.json").unlink()
+    assert sweep.main(args("relocate")) == 0
+    relocated = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
+    assert not relocated["capped"] and relocated["training_calls"] == 2
+    assert relocated["train_seconds"] > relocated["compile_seconds"] > 0
 
 
 def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tmp_path, capsys):

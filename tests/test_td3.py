@@ -396,12 +396,18 @@ def fast_history(fast_run):
 def test_resume_is_bit_for_bit(fast_run, tmp_path):
     straight, _, _ = fast_run
     d = str(tmp_path / "ckpt")
-    train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d,
-          eval_every_env_steps=1024, eval_episodes=8)
+    first = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d,
+                  eval_every_env_steps=1024, eval_episodes=8)
     assert ckpt.CheckpointStore(d, keep=2).latest_step() == 1024
+    assert (first.training_calls, first.prior_wall_seconds, first.prior_compile_seconds) == (1, 0.0, 0.0)
     resumed = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=d, resume=True,
                     eval_every_env_steps=1024, eval_episodes=8)
     assert resumed.history[0]["env_steps"] == 1280
+    # The checkpoint carries the first call's count and seconds (all a killed call leaves behind).
+    assert resumed.training_calls == 2
+    assert 0 < resumed.prior_wall_seconds <= first.history[-1]["wall_seconds"]  # taken before saving
+    assert resumed.history[0]["wall_seconds"] > resumed.prior_wall_seconds
+    assert resumed.prior_compile_seconds == pytest.approx(first.compile_seconds)
     assert leaves_equal(resumed.state, straight.state)
     for key in ("success", "episode_return"):
         np.testing.assert_array_equal(resumed.final_eval[key], straight.final_eval[key])

@@ -8,7 +8,12 @@
 #   python -m experiments.sweep --report-only --out runs/gpu
 # usage (device tool, carry .whl):
 #   bash benchmarks/gpu/run_sweep.sh JOBS TRAIN_SECONDS [HARD_TIMEOUT] [extra sweep args...]
-#   (whole seconds; give HARD_TIMEOUT whenever extra sweep args follow)
+#   (whole seconds; give HARD_TIMEOUT whenever extra sweep args follow). TRAIN_SECONDS caps each
+#   process's training (compile included; training ends before an epoch that would pass it);
+#   HARD_TIMEOUT must also cover start-up, the final checkpoint and the final evaluation (whose
+#   compile is slow with many processes): keep it >= TRAIN_SECONDS + 100 with 6 processes, and
+#   the device command's timeout a little above it. A process the hard limit kills keeps its last
+#   checkpoint and resumes from it, but its call's evaluation is lost.
 #   JOBS: comma-separated tasks, each trained with every variant in $VARIANTS, or task:v1+v2 for
 #   a task with its own variants, e.g. relocate,align,lift:pghrl_squeeze (one process per cell;
 #   the GPU's throughput is shared evenly between processes, so mixing jobs in one call loses

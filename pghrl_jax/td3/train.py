@@ -109,7 +109,13 @@ class TrainResult:
     config: TD3Config
     state: TrainingState
     final_eval: dict[str, np.ndarray] | None
-    compile_seconds: float
+    compile_seconds: float  # this call's waiting for compiles
+    # Calls whose checkpoints led to this state, this one included (a call killed before its first
+    # checkpoint left nothing behind and is not counted), and the earlier calls' training wall and
+    # compile seconds up to the checkpoint this call resumed from (0 for a fresh run).
+    training_calls: int = 1
+    prior_wall_seconds: float = 0.0
+    prior_compile_seconds: float = 0.0
 
 
 def polyak_update(target, online, tau: float):
@@ -746,8 +752,10 @@ def train(
     multiple of ``eval_every_env_steps`` and at the end; checkpoints likewise with
     ``config.checkpoint_every_env_steps`` and at the end. ``resume`` continues from the latest
     complete checkpoint in ``checkpoint_dir`` when there is one (else starts fresh);
-    ``max_wall_seconds`` ends training at the first epoch boundary past that many seconds of
-    this call (then saves and evaluates as at the end). ``init_from`` starts from another run's
+    ``max_wall_seconds`` ends training at the epoch boundary after which the next epoch, at the
+    last epoch's pace, would end past that many seconds of this call (then saves and evaluates as
+    at the end; the first epoch always runs), so a caller's hard time limit need only cover the
+    cap plus saving and evaluation. ``init_from`` starts from another run's
     params and normaliser with a fresh buffer and optimiser and no random-action warm-up (the
     policy fills the buffer during the warm-up): a checkpoint directory gives actors, critics and
     targets; a policy file (``checkpoint.save_policy``) gives actors and normalisers only, and the
@@ -773,7 +781,7 @@ def train(
 
     store = None
     state = None
-    prior_wall = 0.0
+    prior = _Prior()
     run_info = _run_info(env, num_envs, seeds, len(devices))
     if checkpoint_dir is not None:
         store = ckpt.CheckpointStore(checkpoint_dir, keep=config.keep_checkpoints)
@@ -784,7 +792,7 @@ def train(
                     f"{checkpoint_dir} already holds checkpoints (latest at env step {latest}); "
                     "pass resume=True to continue it or use an empty directory"
                 )
-            state, prior_wall = _restore_for_resume(program, store, latest, config, run_info)
+            state, prior = _restore_for_resume(program, store, latest, config, run_info)
             ckpt.write_config(store.directory, config)  # host-only fields may have changed
     if state is None:
         if init_from is not None and os.path.isfile(init_from):
@@ -844,18 +852,21 @@ def train(
             train_steps += length
             env_steps = train_steps * num_envs
             _raise_if_diverged(metrics, seeds, train_steps - length, num_envs, store)
+            seconds_per_step = (t2 - t1) / length
             if last_epoch_pending:
                 # Not for a run the wall-clock cap will stop first (by this epoch's pace): it
                 # would never use the program, and its compile would outlive the run.
-                full_epochs_left = (total_train_steps - train_steps) // steps_per_epoch
-                expected_end = time.perf_counter() - start_wall + full_epochs_left * (t2 - t1)
-                if max_wall_seconds is None or expected_end < max_wall_seconds:
+                expected_end = time.perf_counter() - start_wall + (total_train_steps - train_steps) * seconds_per_step
+                if max_wall_seconds is None or expected_end <= max_wall_seconds:
                     program.compile_epoch_in_background(state, remainder)
                 last_epoch_pending = False
 
-            if max_wall_seconds is not None and time.perf_counter() - start_wall > max_wall_seconds:
-                # Out of wall-clock budget: end here as if this were the last epoch (final
-                # checkpoint and evaluation included); the run can be resumed later.
+            next_length = min(steps_per_epoch, total_train_steps - train_steps)
+            if max_wall_seconds is not None and next_length > 0 and (
+                time.perf_counter() - start_wall + next_length * seconds_per_step > max_wall_seconds
+            ):
+                # The next epoch would end past the wall-clock budget: end here as if this were
+                # the last epoch (final checkpoint and evaluation included); resumable later.
                 total_train_steps = train_steps
             final = train_steps == total_train_steps
             eval_results = None
@@ -866,10 +877,10 @@ def train(
                 )
                 last_eval_results, last_eval_at = eval_results, env_steps
             if store is not None and (final or _crossed(previous_env_steps, env_steps, config.checkpoint_every_env_steps)):
-                _save(store, state, config, env_steps, prior_wall + time.perf_counter() - start_wall)
+                _save(store, state, config, env_steps, prior, time.perf_counter() - start_wall, compile_seconds)
                 last_saved = train_steps
 
-            wall = prior_wall + time.perf_counter() - start_wall
+            wall = prior.wall_seconds + time.perf_counter() - start_wall
             sps = length * num_envs / max(t2 - t1, 1e-9)
             gradient_steps = int(state.counters.update_steps)
             records = []
@@ -897,7 +908,7 @@ def train(
                 progress_fn(env_steps, summary)
             _update_bar(bar, length * num_envs, summary, config.success_metric)
         if store is not None and last_saved != train_steps:
-            _save(store, state, config, train_steps * num_envs, prior_wall + time.perf_counter() - start_wall)
+            _save(store, state, config, train_steps * num_envs, prior, time.perf_counter() - start_wall, compile_seconds)
         if evaluating:
             if last_eval_at == train_steps * num_envs:
                 final_eval = last_eval_results
@@ -925,6 +936,9 @@ def train(
         state=state,
         final_eval=final_eval,
         compile_seconds=compile_seconds,
+        training_calls=prior.training_calls + 1,
+        prior_wall_seconds=prior.wall_seconds,
+        prior_compile_seconds=prior.compile_seconds,
     )
 
 
@@ -955,11 +969,29 @@ def _restore_for_resume(program: TD3Program, store, step: int, config: TD3Config
         replay = program.empty_replay(len(run_info["seeds"]))
         counters = program.place(counters.replace(buffer_train_steps=jnp.zeros((), jnp.int32)), program.shardings.counters)
     state = TrainingState(counters=counters, agent=restored["agent"], collect=restored["collect"], replay=replay)
-    return state, float(restored[ckpt.META_ITEM]["wall_seconds"])
+    meta = restored[ckpt.META_ITEM]
+    # Checkpoints written before the call count was kept were written by at least one call.
+    prior = _Prior(training_calls=int(meta.get("training_calls", 1)), wall_seconds=float(meta["wall_seconds"]),
+                   compile_seconds=float(meta.get("compile_seconds", 0.0)))
+    return state, prior
 
 
-def _save(store, state: TrainingState, config: TD3Config, env_steps: int, wall_seconds: float) -> None:
-    meta = {"env_steps": env_steps, "wall_seconds": wall_seconds, "train_steps": int(state.counters.train_steps)}
+@dataclasses.dataclass(frozen=True)
+class _Prior:
+    """What the calls before this one did, read from the checkpoint it resumes from: a killed call
+    writes no summary of its own, so its checkpoints carry the count and the seconds."""
+
+    training_calls: int = 0
+    wall_seconds: float = 0.0
+    compile_seconds: float = 0.0
+
+
+def _save(store, state: TrainingState, config: TD3Config, env_steps: int, prior: _Prior,
+          wall_seconds: float, compile_seconds: float) -> None:
+    meta = {"env_steps": env_steps, "train_steps": int(state.counters.train_steps),
+            "wall_seconds": prior.wall_seconds + wall_seconds,
+            "compile_seconds": prior.compile_seconds + compile_seconds,
+            "training_calls": prior.training_calls + 1}
     store.save(env_steps, state, save_replay=config.save_replay, meta=meta)
 
 
