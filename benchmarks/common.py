@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
+import subprocess
 import time
 from pathlib import Path
 
@@ -33,7 +35,33 @@ def environment_record() -> dict:
         "versions": versions,
         "matmul_precision": os.environ.get("JAX_DEFAULT_MATMUL_PRECISION"),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "code": code_record(),
     }
+
+
+CODE_DIRS = ("pghrl_jax", "experiments", "benchmarks", "mjcf")
+
+
+def code_record(root: Path | None = None) -> dict:
+    """Which code produced a number: a hash over the project's sources (the GPU machine gets a
+    copy of the tree without git history) and, where git is there, the commit and whether
+    tracked files differ from it."""
+    root = Path(__file__).resolve().parents[1] if root is None else Path(root)
+    digest = hashlib.sha256()
+    for path in sorted(p for d in CODE_DIRS for p in (root / d).rglob("*")
+                       if p.suffix in (".py", ".xml", ".sh") and p.is_file()):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    record = {"source_sha256": digest.hexdigest()[:16], "git_commit": None, "git_dirty": None}
+    try:
+        git = ["git", "-C", str(root)]
+        commit = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if commit.returncode == 0:
+            status = subprocess.run(git + ["status", "--porcelain", "--untracked-files=no"],
+                                    capture_output=True, text=True, timeout=10)
+            record.update(git_commit=commit.stdout.strip(), git_dirty=bool(status.stdout.strip()))
+    except (OSError, subprocess.SubprocessError):
+        pass  # no git on this machine: the source hash stands alone
+    return record
 
 
 def time_fn(fn, *args, repeats: int = 3) -> float:

@@ -30,6 +30,12 @@ def cell_rows(folder: Path) -> list[dict]:
         grads = np.array([(r["wall_seconds"], r["gradient_steps"]) for r in seed0], float)
         grad_rate = float(np.median(np.diff(grads[:, 1]) / np.diff(grads[:, 0]))) if len(grads) > 2 else None
         n_seeds = len(done["seeds"])
+        # A cell resumed in another call may have shared the GPU differently there: one median
+        # per call (rows written before calls were numbered count as call 1).
+        by_call: dict[int, list[float]] = {}
+        for r in seed0:
+            if r.get("sps_all_seeds"):
+                by_call.setdefault(int(r.get("training_call", 1)), []).append(r["sps_all_seeds"])
         rows.append({
             "task": cell.parent.name, "variant": cell.name, "seeds": n_seeds,
             "env_steps_per_seed": done["env_steps"], "train_seconds": done["train_seconds"],
@@ -37,6 +43,8 @@ def cell_rows(folder: Path) -> list[dict]:
             "env_steps_per_s_all_seeds": float(np.median(sps)) if sps.size else None,
             "env_steps_per_s_per_seed": float(np.median(sps)) / n_seeds if sps.size else None,
             "gradient_steps_per_s_per_seed": grad_rate,
+            "env_steps_per_s_all_seeds_by_call": " / ".join(
+                f"{call}: {np.median(v):,.0f}" for call, v in sorted(by_call.items())),
         })
     return rows
 

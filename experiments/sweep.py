@@ -127,6 +127,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     from pghrl_jax import td3
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
+    from benchmarks.common import code_record
     from pghrl_jax.td3.checkpoint import save_policy
 
     cell = out / task / variant
@@ -221,7 +222,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             "compile_seconds": result.prior_compile_seconds + result.compile_seconds,
             "training_calls": result.training_calls,
             "seeds": list(result.seeds), "success_at_training_size": success0,
-            "scene_sha256": scene}
+            "scene_sha256": scene, "code": code_record()}
     if lift_done is not None:
         done["started_from_lift"] = earlier.get("started_from_lift") or {
             **{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}

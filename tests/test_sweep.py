@@ -227,3 +227,20 @@ def test_config_resolves_presets_and_overrides():
     c = resolve(["--preset", "gpu", "--seeds", "7", "--env-steps", "2e7", "--td3", "batch_size=1024"])
     assert c.seeds == 7 and c.env_steps == 20_000_000 and c.td3().batch_size == 1024
     assert c.td3().normalize_observations  # the parallel preset
+
+
+def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
+    from benchmarks.common import code_record
+
+    out, _ = smoke_run
+    done = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
+    config = json.loads((out / "config.json").read_text())
+    assert done["code"]["source_sha256"] == config["machine"]["code"]["source_sha256"] == code_record()["source_sha256"]
+    # The hash follows the sources and nothing else; outside git the commit is unknown, not made up.
+    (tmp_path / "pghrl_jax").mkdir()
+    (tmp_path / "pghrl_jax" / "a.py").write_text("x = 1\n")
+    first = code_record(tmp_path)
+    (tmp_path / "pghrl_jax" / "a.pyc").write_bytes(b"cache")
+    assert code_record(tmp_path) == first and first["git_commit"] is None
+    (tmp_path / "pghrl_jax" / "a.py").write_text("x = 2\n")
+    assert code_record(tmp_path)["source_sha256"] != first["source_sha256"]

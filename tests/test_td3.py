@@ -405,6 +405,7 @@ def test_resume_is_bit_for_bit(fast_run, tmp_path):
     assert resumed.history[0]["env_steps"] == 1280
     # The checkpoint carries the first call's count and seconds (all a killed call leaves behind).
     assert resumed.training_calls == 2
+    assert {r["training_call"] for r in first.history} == {1} and {r["training_call"] for r in resumed.history} == {2}
     assert 0 < resumed.prior_wall_seconds <= first.history[-1]["wall_seconds"]  # taken before saving
     assert resumed.history[0]["wall_seconds"] > resumed.prior_wall_seconds
     assert resumed.prior_compile_seconds == pytest.approx(first.compile_seconds)

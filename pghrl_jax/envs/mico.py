@@ -29,7 +29,7 @@ from mujoco import mjx
 from pghrl_jax import grasp_quality as gq
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
-from pghrl_jax.envs.contacts import HAND_GEOMS, ContactLayout
+from pghrl_jax.envs.contacts import ContactLayout
 from pghrl_jax.types import RewardInputs
 
 RewardFn = Callable[[RewardInputs], tuple[jax.Array, dict[str, jax.Array]]]

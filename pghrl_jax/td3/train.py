@@ -890,6 +890,7 @@ def train(
                     "seed": s,
                     "seed_index": i,
                     "wall_seconds": wall,
+                    "training_call": prior.training_calls + 1,  # 1 + the calls before (resumes)
                     "sps": sps,
                     "sps_all_seeds": sps * num_seeds,
                     "gradient_steps": gradient_steps,
