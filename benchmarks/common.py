@@ -53,12 +53,16 @@ def code_record(root: Path | None = None) -> dict:
         digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     record = {"source_sha256": digest.hexdigest()[:16], "git_commit": None, "git_dirty": None}
     try:
-        git = ["git", "-C", str(root)]
-        commit = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
-        if commit.returncode == 0:
-            status = subprocess.run(git + ["status", "--porcelain", "--untracked-files=no"],
+        git = ["git", "--no-optional-locks", "-C", str(root)]
+        top = subprocess.run(git + ["rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True, timeout=10)
+        lines = top.stdout.split()
+        # Only this project's own repository (not one that happens to hold the folder).
+        if top.returncode == 0 and len(lines) == 2 and Path(lines[0]).resolve() == root.resolve():
+            # Dirty where the hashed sources differ from the commit, not where results were written.
+            status = subprocess.run(git + ["status", "--porcelain", "--untracked-files=no", "--", *CODE_DIRS,
+                                           ":(exclude)benchmarks/results"],
                                     capture_output=True, text=True, timeout=10)
-            record.update(git_commit=commit.stdout.strip(), git_dirty=bool(status.stdout.strip()))
+            record.update(git_commit=lines[1], git_dirty=bool(status.stdout.strip()))
     except (OSError, subprocess.SubprocessError):
         pass  # no git on this machine: the source hash stands alone
     return record

@@ -9,6 +9,8 @@ writes a results folder a person can read without code:
     <out>/<task>/<variant>/checkpoints/     orbax checkpoints (resume, fine-tuning)
     <out>/<task>/<variant>/eval.json        per seed, per size: per-episode metrics
     <out>/<task>/<variant>/trace.json       per-step reward terms and gates of one episode per seed
+    <out>/<task>/<variant>/done.json        what the run did: env steps, calls, seconds, code
+    <out>/<task>/<variant>/started_from_lift.json   (relocate/align) the lift cell it started from
     <out>/summary.md, summary.json, *.png   tables beside the paper's, plots
 
 Re-running the same command into the same folder skips finished cells and resumes unfinished
@@ -128,7 +130,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from benchmarks.common import code_record
-    from pghrl_jax.td3.checkpoint import save_policy
+    from pghrl_jax.td3.checkpoint import has_checkpoint, save_policy
 
     cell = out / task / variant
     done_path = cell / "done.json"
@@ -158,7 +160,13 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             log(f"[{task}/{variant}] note: lift/{variant} was stopped by the time cap at "
                 f"{lift_done['env_steps']:,} of {lift_done['budget_env_steps']:,} env steps; fine-tuning from there")
     ckpt_dir = cell / "checkpoints"
-    resuming = ckpt_dir.exists() and any(ckpt_dir.iterdir())
+    # Only a finished checkpoint resumes: a call killed before its first one left config files
+    # there, and this call starts over from the lift policy (train ignores init_from on resume).
+    resuming = has_checkpoint(str(ckpt_dir))
+    start_path = cell / "started_from_lift.json"  # what the first call started from
+    if lift_done is not None and not resuming:
+        write_atomically(start_path, json.dumps(
+            {**{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}))
     log(f"[{task}/{variant}] {'resuming' if resuming else 'training'}: {config.budget(task):,} env steps per seed"
         + (f", starting from {init_from}" if init_from and not resuming else "")
         + (f" (actors only: fresh critics learn alone for {td3_config.critic_warmup_env_steps:,} env steps)"
@@ -168,7 +176,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
         env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task),
         seed=config.first_seed, num_seeds=config.seeds, eval_env=env,
         eval_every_env_steps=config.eval_every_env_steps or None, eval_episodes=config.eval_episodes,
-        checkpoint_dir=str(ckpt_dir), resume=True, init_from=None if resuming else init_from,
+        checkpoint_dir=str(ckpt_dir), resume=True, init_from=init_from,
         metrics_path=str(cell / "metrics.jsonl"), progress=config.progress,
         max_wall_seconds=config.max_train_seconds,
     )
@@ -215,17 +223,17 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     earlier = previous or {}
     done = {"env_steps": result.env_steps, "budget_env_steps": config.budget(task),
             "capped": result.env_steps < config.budget(task),
-            # Summed over the training calls this cell took (resumes lose the replay buffer). The
-            # earlier calls' part comes from the checkpoint resumed from, which a call killed by a
-            # hard time limit also wrote (it left no done.json): seconds up to that checkpoint.
-            "train_seconds": result.prior_wall_seconds + train_seconds,
+            # Summed over the training calls this cell took (resumes lose the replay buffer), from
+            # the checkpoints: a call killed by a hard time limit after one left no done.json.
+            # Training-loop wall, each earlier call up to its last checkpoint.
+            "train_seconds": result.wall_seconds,
             "compile_seconds": result.prior_compile_seconds + result.compile_seconds,
             "training_calls": result.training_calls,
             "seeds": list(result.seeds), "success_at_training_size": success0,
             "scene_sha256": scene, "code": code_record()}
     if lift_done is not None:
-        done["started_from_lift"] = earlier.get("started_from_lift") or {
-            **{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}
+        done["started_from_lift"] = (json.loads(start_path.read_text()) if start_path.exists()
+                                     else earlier.get("started_from_lift"))
     write_atomically(done_path, json.dumps(done, indent=2))
     # A capped cell says so here: its log line is often all a user reads of a GPU call.
     reached = (f"stopped by the time cap at {done['env_steps']:,} of {done['budget_env_steps']:,} env steps"

@@ -146,6 +146,8 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
     assert sweep.main(args("relocate")) == 0
     relocated = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
     assert not relocated["capped"] and relocated["training_calls"] == 2
+    # ... and it says what its first call started from, not what lift/pghrl has reached since.
+    assert relocated["started_from_lift"] == relocate["started_from_lift"]
     assert relocated["train_seconds"] > relocated["compile_seconds"] > 0
 
 

@@ -375,6 +375,32 @@ def test_train_compiles_its_shorter_last_epoch_ahead(monkeypatch):
     assert capped.env_steps == 64 and started == [8]
 
 
+def test_wall_cap_stops_before_an_epoch_that_would_pass_it(monkeypatch):
+    # The training loop's clock advances only while an epoch runs: 10 s per 16-step epoch.
+    train_module = sys.modules["pghrl_jax.td3.train"]
+    clock = [0.0]
+    monkeypatch.setattr(train_module, "_now", lambda: clock[0])
+    real = TD3Program.compile_epoch
+
+    def compile_epoch(self, state, length):
+        epoch = real(self, state, length)
+
+        def timed(s):
+            clock[0] += 10.0 * length / 16
+            return epoch(s)
+        return timed
+
+    monkeypatch.setattr(TD3Program, "compile_epoch", compile_epoch)
+    cfg = dataclasses.replace(FAST, log_every_env_steps=64)  # 4 envs: 16 steps an epoch
+    ends = {}
+    for cap in (25.0, 40.0, 45.0):
+        clock[0] = 0.0
+        ends[cap] = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0, max_wall_seconds=cap).env_steps
+    # 25 s: epochs end at 10 and 20 s, a third would end at 30. 40 s: four full epochs, and the
+    # shorter fifth (8 steps, 5 s at that pace) would end at 45. 45 s: everything.
+    assert ends == {25.0: 128, 40.0: 256, 45.0: 288}
+
+
 @pytest.fixture(scope="module")
 def fast_run(tmp_path_factory):
     """2048 env steps straight through, with metrics, eval and a checkpoint."""
@@ -400,6 +426,8 @@ def test_resume_is_bit_for_bit(fast_run, tmp_path):
                   eval_every_env_steps=1024, eval_episodes=8)
     assert ckpt.CheckpointStore(d, keep=2).latest_step() == 1024
     assert (first.training_calls, first.prior_wall_seconds, first.prior_compile_seconds) == (1, 0.0, 0.0)
+    again = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d, resume=True)
+    assert again.env_steps == 1024 and again.training_calls == 1  # nothing left to train: no call
     resumed = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=d, resume=True,
                     eval_every_env_steps=1024, eval_episodes=8)
     assert resumed.history[0]["env_steps"] == 1280
@@ -445,6 +473,13 @@ def test_checkpoint_layout_and_keep_two(fast_run):
     store = ckpt.CheckpointStore(str(root), keep=2)
     assert store.all_steps() == [2048]  # checkpoint_every None: only at the end
     store.close()
+    # A folder with only the config files (a call killed before its first checkpoint) has none.
+    assert ckpt.has_checkpoint(str(root))
+    bare = d / "bare"
+    bare.mkdir(exist_ok=True)
+    for name in ("td3_config.json", "run.json"):
+        (bare / name).write_text((root / name).read_text())
+    assert not ckpt.has_checkpoint(str(bare)) and not ckpt.has_checkpoint(str(d / "missing"))
 
 
 def test_unfinalised_step_is_ignored_and_removed(fast_run, tmp_path):

@@ -97,6 +97,12 @@ def remove_incomplete_steps(directory: str) -> list[str]:
     return removed
 
 
+def has_checkpoint(directory: str) -> bool:
+    """Whether ``directory`` holds a finished checkpoint (a step directory, named by its env step,
+    that no killed save left unfinalised); the config files written beside them do not count."""
+    return os.path.isdir(directory) and any(n.isdigit() for n in os.listdir(directory))
+
+
 def _pack(tree) -> dict[str, Any]:
     """Non-empty leaves by flat index: Orbax refuses zero-size arrays, which MJX data holds
     (e.g. ``act`` for a model without actuator state)."""

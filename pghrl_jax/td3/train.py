@@ -110,10 +110,13 @@ class TrainResult:
     state: TrainingState
     final_eval: dict[str, np.ndarray] | None
     compile_seconds: float  # this call's waiting for compiles
-    # Calls whose checkpoints led to this state, this one included (a call killed before its first
-    # checkpoint left nothing behind and is not counted), and the earlier calls' training wall and
-    # compile seconds up to the checkpoint this call resumed from (0 for a fresh run).
+    # Calls whose epochs led to this state: this one if it trained, and those whose checkpoints it
+    # resumed from (a call killed before its first checkpoint left nothing and is not counted).
+    # wall_seconds is the training wall (compiles included; start-up, restoring and the caller's
+    # work not) of all those calls, each up to its last checkpoint, this one to its end; the prior_
+    # fields are the earlier calls' part (0 for a fresh run).
     training_calls: int = 1
+    wall_seconds: float = 0.0
     prior_wall_seconds: float = 0.0
     prior_compile_seconds: float = 0.0
 
@@ -753,11 +756,13 @@ def train(
     ``config.checkpoint_every_env_steps`` and at the end. ``resume`` continues from the latest
     complete checkpoint in ``checkpoint_dir`` when there is one (else starts fresh);
     ``max_wall_seconds`` ends training at the epoch boundary after which the next epoch, at the
-    last epoch's pace, would end past that many seconds of this call (then saves and evaluates as
-    at the end; the first epoch always runs), so a caller's hard time limit need only cover the
-    cap plus saving and evaluation. ``init_from`` starts from another run's
-    params and normaliser with a fresh buffer and optimiser and no random-action warm-up (the
-    policy fills the buffer during the warm-up): a checkpoint directory gives actors, critics and
+    last epoch's pace, would end past that many seconds of this call's training loop (counted
+    after start-up and restoring; then saves and evaluates as at the end; the first epoch always
+    runs). A caller's hard time limit must cover the cap plus start-up, the final save and
+    evaluation, and any last-epoch compile the cap could not foresee. ``init_from`` starts from
+    another run's params and normaliser with a fresh buffer and optimiser and no random-action
+    warm-up (the policy fills the buffer during the warm-up; ignored when ``resume`` finds a
+    checkpoint): a checkpoint directory gives actors, critics and
     targets; a policy file (``checkpoint.save_policy``) gives actors and normalisers only, and the
     fresh critics then learn alone for ``config.critic_warmup_env_steps`` before the actors move.
     """
@@ -826,7 +831,8 @@ def train(
     history: list[dict[str, Any]] = []
     final_eval = None
     compile_seconds = 0.0
-    start_wall = time.perf_counter()
+    epochs_run = 0
+    start_wall = _now()
     last_saved = train_steps if store is not None and store.latest_step() == train_steps * num_envs else None
     last_eval_results = None
     last_eval_at = None
@@ -838,16 +844,23 @@ def train(
     # the first one, not beside the first program's compile), not at the end.
     remainder = (total_train_steps - train_steps) % steps_per_epoch
     last_epoch_pending = bool(remainder) and total_train_steps - train_steps > steps_per_epoch
+    seconds_per_step = 0.0  # the last epoch's pace
+
+    def next_epoch_passes_cap() -> bool:
+        next_length = min(steps_per_epoch, total_train_steps - train_steps)
+        return (max_wall_seconds is not None and next_length > 0
+                and _now() - start_wall + next_length * seconds_per_step > max_wall_seconds)
+
     try:
         while train_steps < total_train_steps:
             length = min(steps_per_epoch, total_train_steps - train_steps)
-            t0 = time.perf_counter()
+            t0 = _now()
             epoch = program.compile_epoch(state, length)
-            t1 = time.perf_counter()
+            t1 = _now()
             compile_seconds += t1 - t0
             state, metrics = epoch(state)
             metrics = jax.device_get(metrics)
-            t2 = time.perf_counter()
+            t2 = _now()
             previous_env_steps = train_steps * num_envs
             train_steps += length
             env_steps = train_steps * num_envs
@@ -856,15 +869,12 @@ def train(
             if last_epoch_pending:
                 # Not for a run the wall-clock cap will stop first (by this epoch's pace): it
                 # would never use the program, and its compile would outlive the run.
-                expected_end = time.perf_counter() - start_wall + (total_train_steps - train_steps) * seconds_per_step
+                expected_end = _now() - start_wall + (total_train_steps - train_steps) * seconds_per_step
                 if max_wall_seconds is None or expected_end <= max_wall_seconds:
                     program.compile_epoch_in_background(state, remainder)
                 last_epoch_pending = False
 
-            next_length = min(steps_per_epoch, total_train_steps - train_steps)
-            if max_wall_seconds is not None and next_length > 0 and (
-                time.perf_counter() - start_wall + next_length * seconds_per_step > max_wall_seconds
-            ):
+            if next_epoch_passes_cap():
                 # The next epoch would end past the wall-clock budget: end here as if this were
                 # the last epoch (final checkpoint and evaluation included); resumable later.
                 total_train_steps = train_steps
@@ -877,10 +887,15 @@ def train(
                 )
                 last_eval_results, last_eval_at = eval_results, env_steps
             if store is not None and (final or _crossed(previous_env_steps, env_steps, config.checkpoint_every_env_steps)):
-                _save(store, state, config, env_steps, prior, time.perf_counter() - start_wall, compile_seconds)
+                _save(store, state, config, env_steps, prior, _now() - start_wall, compile_seconds)
                 last_saved = train_steps
+            if not final and next_epoch_passes_cap():
+                # This boundary's periodic evaluation or checkpoint used the time: end here (the
+                # final checkpoint and evaluation below are only made where these were not).
+                total_train_steps = train_steps
+            epochs_run += 1
 
-            wall = prior.wall_seconds + time.perf_counter() - start_wall
+            wall = prior.wall_seconds + _now() - start_wall
             sps = length * num_envs / max(t2 - t1, 1e-9)
             gradient_steps = int(state.counters.update_steps)
             records = []
@@ -909,7 +924,7 @@ def train(
                 progress_fn(env_steps, summary)
             _update_bar(bar, length * num_envs, summary, config.success_metric)
         if store is not None and last_saved != train_steps:
-            _save(store, state, config, train_steps * num_envs, prior, time.perf_counter() - start_wall, compile_seconds)
+            _save(store, state, config, train_steps * num_envs, prior, _now() - start_wall, compile_seconds)
         if evaluating:
             if last_eval_at == train_steps * num_envs:
                 final_eval = last_eval_results
@@ -925,6 +940,7 @@ def train(
             bar.close()
         if store is not None:
             store.close()
+    wall_seconds = _now() - start_wall
 
     return TrainResult(
         policy_params=state.agent.actor_params,
@@ -937,10 +953,16 @@ def train(
         state=state,
         final_eval=final_eval,
         compile_seconds=compile_seconds,
-        training_calls=prior.training_calls + 1,
+        training_calls=prior.training_calls + (1 if epochs_run else 0),
+        wall_seconds=prior.wall_seconds + wall_seconds,
         prior_wall_seconds=prior.wall_seconds,
         prior_compile_seconds=prior.compile_seconds,
     )
+
+
+def _now() -> float:
+    """The training loop's clock (a function of its own so that tests can drive it)."""
+    return time.perf_counter()
 
 
 def _restore_for_resume(program: TD3Program, store, step: int, config: TD3Config, run_info: dict):
