@@ -679,6 +679,22 @@ def _fmt_success_cell(entry: Mapping[str, Any] | None) -> str:
     return text + f" ({entry['n_seeds']}/{entry['episodes']})"
 
 
+def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """A warning where variants were evaluated on different numbers of episodes at a size: such
+    cells cannot have seen the same numbered episodes (evaluations before session 6 drew each
+    episode's size at random), so comparisons there are not on common episodes."""
+    uneven = {size: {v: e["episodes"] for v, e in row.items() if e and e.get("episodes")}
+              for size, row in success_by_size.items()}
+    uneven = {size: counts for size, counts in uneven.items() if len(set(counts.values())) > 1}
+    if not uneven:
+        return []
+    sizes = ", ".join(f"{size}: " + " / ".join(f"{_label(v)} {n}" for v, n in counts.items())
+                      for size, counts in uneven.items())
+    return [f"Episode counts differ between variants ({sizes}): those cells were not evaluated on the "
+            "same numbered episodes (evaluations before session 6 drew each episode's cube size at "
+            "random), so their comparisons at those sizes are not on common episodes.", ""]
+
+
 def _paper_get(paper: Mapping[str, Any], *keys: str) -> Any:
     node: Any = paper
     for k in keys:
@@ -789,6 +805,8 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                         cells_txt.append(DASH if pv is None else f"{pv}")
                 rows.append(cells_txt)
             lines += [f"### {title}" + (f" ({table_name})" if table_name else ""), ""] + _table(header, rows)
+            if key == "success":
+                lines += _unmatched_episodes_note(t[key])
 
         if t["chi_square"] and baselines:
             has_paper = bool(_paper_get(tp, "chi_square_p"))

@@ -272,6 +272,7 @@ def test_report_full_sweep(tmp_path):
     # training runs once blanked it)
     assert md.count("Curves: deterministic evaluation during training.") == 3, md.count("Curves: ")
     assert "started from its lift policy at 5k env steps." in md
+    assert "Episode counts differ" not in md  # every cell saw the same 60 episodes per size
     # markdown tables are well formed: every row of a table has the header's column count
     _check_markdown_tables(md)
 
@@ -294,6 +295,16 @@ def _check_markdown_tables(md):
             i = j
         else:
             i += 1
+
+
+def test_report_warns_where_variants_saw_different_episodes(tmp_path):
+    cells = synthetic_cells(tasks=("lift",), variants=("pghrl", "linear"), seeds=(0, 1), n_episodes=40)
+    for c in cells:  # Linear evaluated under the old scheme: another number of episodes at +15 %
+        if c["variant"] == "linear":
+            c["eval"]["+15%"] = {k: v[:30] for k, v in c["eval"]["+15%"].items()}
+    md = _read(report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)[0])
+    note = [line for line in md.splitlines() if line.startswith("Episode counts differ")]
+    assert len(note) == 1 and "+15%: PG-H-RL 80 / Linear Summed 60" in note[0] and "-5%" not in note[0]
 
 
 def test_report_smoke_run_with_missing_variants(tmp_path):
