@@ -5,12 +5,13 @@
 #   bash benchmarks/gpu/run_benchmarks.sh train   # training SPS: parallel 1 / 5 seeds, TF32 vs fp32, paper
 #   bash benchmarks/gpu/run_benchmarks.sh large   # 16k/32k env, parallel training SPS (1, 5 seeds): <= 9 min
 #   bash benchmarks/gpu/run_benchmarks.sh train-parallel  # only the second half of `large`: <= 5 min
+#   bash benchmarks/gpu/run_benchmarks.sh reward-large    # env 16k/32k + reward cost beside it, one run: <= 6 min
 # (device tool, carry .whl). JSON lands in $OUT; copy it to benchmarks/results/ on the CPU machine.
 # Measured on an H200 (2026-12-13): compiling the 8 env-benchmark programs takes ~140 s; one MICO
 # training program ~70-110 s (several at once take longer each).
 set -u -o pipefail
 PART=${1:?which part: env, train, large or train-parallel}
-case "$PART" in env|train|large|train-parallel) ;; *) echo "unknown part $PART (env, train, large or train-parallel)"; exit 2 ;; esac
+case "$PART" in env|train|large|train-parallel|reward-large) ;; *) echo "unknown part $PART (env, train, large, train-parallel or reward-large)"; exit 2 ;; esac
 source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
 mkdir -p "$OUTDIR"
@@ -36,6 +37,16 @@ case "$PART" in
     bench bench_train 540 --env lift --presets parallel,paper --seeds 1,5 \
       --parallel-envs 2048 --parallel-steps 10 --steps 200 --compare-precision \
       --out "$OUTDIR/train_gpu_lift.json" ;;
+  reward-large)
+    # The reward's cost as a fraction of the env step at the large batches, both timed in this
+    # run (the README's 16k/32k fraction combines two runs on two machines).
+    echo "== env throughput, large batches $(date +%T)"
+    bench bench_env "${LARGE_ENV_S:-260}" --batches 16384,32768 --steps 20 --repeats 3 \
+      --out "$OUTDIR/env_gpu_large.json"
+    echo "== reward cost, large batches $(date +%T)"
+    bench bench_reward 90 --batches 16384,32768 --slots 16 \
+      $( [ -f "$OUTDIR/env_gpu_large.json" ] && echo --env-step-json "$OUTDIR/env_gpu_large.json" ) \
+      --out "$OUTDIR/reward_gpu_large.json" ;;
   large|train-parallel)
     # One call for what a short device budget leaves: env throughput at the large batches only
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
