@@ -10,7 +10,7 @@
 # Measured on an H200 (2026-12-13): compiling the 8 env-benchmark programs takes ~140 s; one MICO
 # training program ~70-110 s (several at once take longer each).
 set -u -o pipefail
-PART=${1:?which part: env, train, large or train-parallel}
+PART=${1:?which part: env, train, large, train-parallel or reward-large}
 case "$PART" in env|train|large|train-parallel|reward-large) ;; *) echo "unknown part $PART (env, train, large, train-parallel or reward-large)"; exit 2 ;; esac
 source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
