@@ -265,10 +265,11 @@ def lift_start(out: Path, variant: str) -> tuple[str, str] | None:
     is on this machine, else its policy file (actors and normalisers; fresh critics warm up
     first): checkpoints are too big to bring back from a GPU machine, policy files are
     committed with the results. None when the cell has neither."""
+    from pghrl_jax.td3.checkpoint import has_checkpoint
+
     lift = out / "lift" / variant
     ckpt_dir = lift / "checkpoints"
-    # Orbax names a step's folder by its number only once the step is complete.
-    if ckpt_dir.is_dir() and any(d.is_dir() and d.name.isdigit() for d in ckpt_dir.iterdir()):
+    if has_checkpoint(str(ckpt_dir)):
         return str(ckpt_dir), "checkpoint"
     if (lift / "policy.msgpack").exists():
         return str(lift / "policy.msgpack"), "policy file"

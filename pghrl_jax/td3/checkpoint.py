@@ -98,9 +98,11 @@ def remove_incomplete_steps(directory: str) -> list[str]:
 
 
 def has_checkpoint(directory: str) -> bool:
-    """Whether ``directory`` holds a finished checkpoint (a step directory, named by its env step,
-    that no killed save left unfinalised); the config files written beside them do not count."""
-    return os.path.isdir(directory) and any(n.isdigit() for n in os.listdir(directory))
+    """Whether ``directory`` holds a finished checkpoint: Orbax names a step's folder by its env
+    step only once the step is complete (a killed save leaves a temporary name), and the config
+    files written beside the steps do not count."""
+    return os.path.isdir(directory) and any(
+        n.isdigit() and os.path.isdir(os.path.join(directory, n)) for n in os.listdir(directory))
 
 
 def _pack(tree) -> dict[str, Any]:
