@@ -96,8 +96,12 @@ def check_or_write_config(out: Path, record: dict) -> None:
                 f"now {new_scene}): its checkpoints would resume on a different model; use another --out"
             )
         record = dict(record, resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"), first_started=old.get("first_started"))
-        # Processes training other tasks into this folder recorded their tasks' env configs.
+        # Processes training other tasks or variants into this folder recorded theirs: keep them all.
         record["env"] = {**old.get("env", {}), **record.get("env", {})}
+        sweep = dict(record["sweep"])
+        for key in ("tasks", "variants"):
+            sweep[key] = list(dict.fromkeys([*old.get("sweep", {}).get(key, []), *sweep.get(key, [])]))
+        record["sweep"] = sweep
     else:
         record = dict(record, first_started=time.strftime("%Y-%m-%dT%H:%M:%S"))
     write_atomically(path, json.dumps(record, indent=2))

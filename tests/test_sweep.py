@@ -187,6 +187,11 @@ def test_a_folder_of_another_scene_does_not_resume(tmp_path):
     record = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path)]))
     sweep.check_or_write_config(tmp_path, record)  # writes config.json
     sweep.check_or_write_config(tmp_path, record)  # same scene: resumes
+    other = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path), "--tasks", "align", "--variants", "task_only"]))
+    sweep.check_or_write_config(tmp_path, other)  # another process's cells: both recorded
+    saved = json.loads((tmp_path / "config.json").read_text())["sweep"]
+    assert saved["tasks"] == [*record["sweep"]["tasks"], "align"]
+    assert saved["variants"] == [*record["sweep"]["variants"], "task_only"]
     for scene in ({"path": "scene_cube.xml", "sha256": "0" * 16}, None):
         old = json.loads((tmp_path / "config.json").read_text())
         if scene is None:
