@@ -33,6 +33,8 @@ Data model (what :func:`write_summary` / :func:`build_summary` take)
            "eval/success": float in [0, 1] (may be missing on some rows), ...},
           ...
       ],
+      "training":    {...},             # the sweep's done.json (optional)
+      "linked_from": str | None,        # where a cell trained in another run lives (optional)
     }
 
 A mapping ``{(task, variant, seed): {"eval": ..., "history": ...}}`` is accepted too. Missing metric
@@ -221,6 +223,7 @@ def normalize_cells(cells: Iterable[Mapping[str, Any]] | Mapping[tuple, Mapping[
                 "eval": eval_arrays,
                 "history": list(cell.get("history") or []),
                 "training": dict(cell.get("training") or {}),
+                "linked_from": cell.get("linked_from"),  # another folder's cell: another run
             }
         )
     return out
@@ -400,6 +403,7 @@ def _training_runs(cs: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
     out["median_env_steps_per_s_all_seeds"] = float(np.median(sps)) if sps else None
     grads = [row.get("gradient_steps") for row in cs[0]["history"] if row.get("gradient_steps") is not None]
     out["gradient_steps_per_seed"] = max(grads) if grads else None
+    out["linked_from"] = cs[0].get("linked_from")
     return out
 
 
@@ -418,6 +422,22 @@ def _budget_note(runs: Mapping[str, Mapping[str, Any] | None]) -> str | None:
     parts = ", ".join(f"{_label(v)} at {steps(r)}" for v, r in short.items())
     return (f"Unequal training: {parts} env steps per seed stopped by the time cap; the others ran their "
             "budget (Learning efficiency compares all at matched env steps).")
+
+
+def _runs_note(by_variant: Mapping[str, Sequence[Mapping[str, Any]]]) -> str | None:
+    """Says which variants were trained in another run (cells linked in from other folders).
+    Runs of one config differ by more than episodes do (seeds diverge: GPU sums are not bitwise
+    reproducible), so pooled-episode p-values between runs overstate the evidence."""
+    sources = {v: cs[0].get("linked_from") for v, cs in by_variant.items() if cs}
+    # <run folder>/<task>/<variant>: cells of one other folder share its run folder
+    runs = {os.path.dirname(os.path.dirname(src)) if src else None for src in sources.values()}
+    if len(runs) < 2:
+        return None
+    parts = ", ".join(f"{_label(v)} from `{src}`" for v, src in sources.items() if src)
+    here = [_label(v) for v, src in sources.items() if not src]
+    where = f"; {', '.join(here)} here" if here else ""
+    return (f"These variants were trained in different runs ({parts}{where}): between runs the seed is what "
+            "varies, so read the seed-level p-values; pooled-episode p-values overstate the evidence.")
 
 
 def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed_success: Mapping[str, list]) -> dict[str, Any]:
@@ -605,6 +625,10 @@ def build_summary(
         if budget:
             t["headline"]["budget_note"] = budget
             t["headline"]["statement"] += " " + budget
+        runs_note = _runs_note(by_variant)
+        if runs_note:
+            t["headline"]["runs_note"] = runs_note
+            t["headline"]["statement"] += " " + runs_note
         summary["headline"].append(t["headline"])
         summary["tasks"][task] = t
     return summary
@@ -956,8 +980,13 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 rows.append([_label(v), _fmt_big(r["env_steps"]), _fmt_big(r["budget_env_steps"]),
                              "yes" if r["capped"] else "no", _fmt_big(r["train_seconds"]), _fmt_big(r["compile_seconds"]),
                              _fmt_big(r["median_env_steps_per_s_all_seeds"]), _fmt_big(r["gradient_steps_per_seed"])])
+            linked = any(r.get("linked_from") for r in runs.values())
+            if linked:
+                for row, r in zip(rows, runs.values()):
+                    row.append(f"`{r['linked_from']}`" if r.get("linked_from") else "this folder")
             lines += _table(["variant", "env steps run", "budget", "stopped by time cap", "train wall s",
-                             "compile s", "env steps/s (all seeds, median)", "gradient steps per seed"], rows)
+                             "compile s", "env steps/s (all seeds, median)", "gradient steps per seed"]
+                            + (["trained in"] if linked else []), rows)
             notes = []
             for v, r in runs.items():
                 if (r.get("training_calls") or 1) > 1:

@@ -291,6 +291,9 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
             trace = json.loads((cell / "trace.json").read_text())
             rows = [json.loads(l) for l in (cell / "metrics.jsonl").read_text().splitlines() if l.strip()]
             training = json.loads((cell / "done.json").read_text())
+            # A cell linked in from another folder was trained in another run (report: runs_note).
+            real = cell.resolve()
+            linked_from = None if real.parent.parent == out.resolve() else os.path.relpath(real, out.resolve())
             for seed, per_size in evals.items():
                 history = [
                     {**r, "wall_s": r.get("wall_seconds")} for r in rows if str(r.get("seed")) == seed
@@ -304,6 +307,7 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                 cells.append({
                     "task": task, "variant": variant, "seed": int(seed),
                     "training": training,
+                    "linked_from": linked_from,
                     "eval": {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
                                     for k, v in m.items()} for size, m in per_size.items()},
                     "history": history,

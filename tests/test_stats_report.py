@@ -406,3 +406,17 @@ def test_headline_budget_note_names_capped_variants():
     assert note.startswith("Unequal training") and "squeeze-gated at 3.15M of 6M" in note
     same = {"env_steps": 2_883_584, "budget_env_steps": 4_000_000, "capped": True}
     assert _budget_note({"pghrl": same, "linear": same}).startswith("Every variant stopped at 2.88M of 4M")
+
+
+def test_headline_runs_note_names_cells_trained_in_other_runs():
+    from experiments.report import _runs_note
+
+    here = [{"linked_from": None}]
+    assert _runs_note({"pghrl": here, "linear": here}) is None
+    one_elsewhere = {"pghrl": here, "task_only": [{"linked_from": "../gpu_h200_session4/lift/task_only"}]}
+    note = _runs_note(one_elsewhere)
+    assert "different runs" in note and "Task Only from `../gpu_h200_session4/lift/task_only`" in note
+    assert "lift/task_only`; PG-H-RL here)" in note  # the cells of this folder are named too
+    # All linked from one other folder's run: one run, no note.
+    assert _runs_note({"pghrl": [{"linked_from": "../a/lift/pghrl"}],
+                       "linear": [{"linked_from": "../a/lift/linear"}]}) is None

@@ -102,6 +102,20 @@ def test_report_only_without_policy_files(smoke_run, tmp_path, capsys):
     assert "filmstrip_lift.png" in (out / "summary.md").read_text()
 
 
+def test_report_names_cells_linked_from_another_run(smoke_run, tmp_path):
+    # Committed results link cells of earlier runs (results/README.md): the report says where.
+    import shutil
+
+    out = tmp_path / "linked"
+    (out / "lift").mkdir(parents=True)
+    shutil.copy(smoke_run[0] / "config.json", out / "config.json")
+    (out / "lift" / "pghrl").symlink_to(smoke_run[0] / "lift" / "pghrl")
+    assert sweep.main(["--report-only", "--out", str(out), "--no-render"]) == 0
+    runs = json.loads((out / "summary.json").read_text())["tasks"]["lift"]["training_runs"]
+    assert runs["pghrl"]["linked_from"].endswith("run/lift/pghrl")
+    assert "| trained in |" in (out / "summary.md").read_text()
+
+
 def test_sweep_throughput_reads_the_folder(smoke_run, tmp_path):
     from benchmarks import sweep_throughput
 
