@@ -85,8 +85,9 @@ def check_or_write_config(out: Path, record: dict) -> None:
         b = {k: v for k, v in _jsonable(record["sweep"]).items() if k not in IGNORED_IN_CONFIG_MATCH}
         if a != b:
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            values = ", ".join(f"{k}: saved {a.get(k)!r}, now {b.get(k)!r}" for k in diff)
             raise ValueError(
-                f"{out} holds a sweep with a different config (fields {diff}); "
+                f"{out} holds a sweep with a different config ({values}); "
                 "use another --out or the same options to resume"
             )
         old_scene, new_scene = old.get("scene", {}).get("sha256"), record["scene"]["sha256"]

@@ -206,6 +206,9 @@ def test_a_folder_of_another_scene_does_not_resume(tmp_path):
     saved = json.loads((tmp_path / "config.json").read_text())["sweep"]
     assert saved["tasks"] == [*record["sweep"]["tasks"], "align"]
     assert saved["variants"] == [*record["sweep"]["variants"], "task_only"]
+    changed = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path), "--final-eval-episodes", "5"]))
+    with pytest.raises(ValueError, match="final_eval_episodes: saved 3, now 5"):  # says how to resume
+        sweep.check_or_write_config(tmp_path, changed)
     for scene in ({"path": "scene_cube.xml", "sha256": "0" * 16}, None):
         old = json.loads((tmp_path / "config.json").read_text())
         if scene is None:
