@@ -34,7 +34,9 @@ Data model (what :func:`write_summary` / :func:`build_summary` take)
           ...
       ],
       "training":    {...},             # the sweep's done.json (optional)
-      "linked_from": str | None,        # where a cell trained in another run lives (optional)
+      "linked_from": str | None,        # a cell linked in from another run: its path relative
+                                        # to the results folder, <run>/<task>/<variant>; None
+                                        # when trained in this folder (optional)
     }
 
 A mapping ``{(task, variant, seed): {"eval": ..., "history": ...}}`` is accepted too. Missing metric
@@ -976,14 +978,12 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                       "One compiled program per variant trains all its seeds together; env steps are per seed. "
                       "Runs that shared a GPU with other processes show lower env steps/s.", ""]
             rows = []
+            linked = any(r.get("linked_from") for r in runs.values())
             for v, r in runs.items():
                 rows.append([_label(v), _fmt_big(r["env_steps"]), _fmt_big(r["budget_env_steps"]),
                              "yes" if r["capped"] else "no", _fmt_big(r["train_seconds"]), _fmt_big(r["compile_seconds"]),
-                             _fmt_big(r["median_env_steps_per_s_all_seeds"]), _fmt_big(r["gradient_steps_per_seed"])])
-            linked = any(r.get("linked_from") for r in runs.values())
-            if linked:
-                for row, r in zip(rows, runs.values()):
-                    row.append(f"`{r['linked_from']}`" if r.get("linked_from") else "this folder")
+                             _fmt_big(r["median_env_steps_per_s_all_seeds"]), _fmt_big(r["gradient_steps_per_seed"])]
+                            + ([f"`{r['linked_from']}`" if r.get("linked_from") else "this folder"] if linked else []))
             lines += _table(["variant", "env steps run", "budget", "stopped by time cap", "train wall s",
                              "compile s", "env steps/s (all seeds, median)", "gradient steps per seed"]
                             + (["trained in"] if linked else []), rows)

@@ -78,6 +78,20 @@ def _jsonable(d):
 
 
 def check_or_write_config(out: Path, record: dict) -> None:
+    """Write ``record`` as the folder's config.json, or check it against the saved one (resume).
+
+    Several processes may train cells into one folder at once (benchmarks/gpu/run_sweep.sh): a
+    lock serialises their read-merge-write, so the saved tasks, variants and env configs are those
+    of every process; machine, versions and TD3 config are the last process's (all processes of a
+    folder share them: the check below)."""
+    import fcntl
+
+    with open(out / ".config.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        _check_or_write_config(out, record)
+
+
+def _check_or_write_config(out: Path, record: dict) -> None:
     path = out / "config.json"
     if path.exists():
         old = json.loads(path.read_text())
@@ -294,7 +308,7 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
             training = json.loads((cell / "done.json").read_text())
             # A cell linked in from another folder was trained in another run (report: runs_note).
             real = cell.resolve()
-            linked_from = None if real.parent.parent == out.resolve() else os.path.relpath(real, out.resolve())
+            linked_from = None if real == out.resolve() / task / variant else os.path.relpath(real, out.resolve())
             for seed, per_size in evals.items():
                 history = [
                     {**r, "wall_s": r.get("wall_seconds")} for r in rows if str(r.get("seed")) == seed

@@ -234,6 +234,8 @@ def test_report_full_sweep(tmp_path):
         if c["task"] != "lift":
             c["training"] = {"env_steps": 1000, "budget_env_steps": 2000, "capped": True, "training_calls": 1,
                              "started_from_lift": {"env_steps": 5000, "capped": False, "from": "checkpoint"}}
+        if c["task"] == "relocate" and c["variant"] == "task_only":  # linked in from another run
+            c["linked_from"] = "../other/relocate/task_only"
     config = {"train": {"num_envs": 1024, "total_env_steps": 1_000_000}, "eval": {"episodes": 60}, "seeds": [0, 1, 2]}
     md_path, json_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS, config=config)
     md = _read(md_path)
@@ -273,6 +275,10 @@ def test_report_full_sweep(tmp_path):
     assert md.count("Curves: deterministic evaluation during training.") == 3, md.count("Curves: ")
     assert "started from its lift policy at 5k env steps." in md
     assert "Episode counts differ" not in md  # every cell saw the same 60 episodes per size
+    # the cell of another run: named in its Training runs table, and the verdict says so
+    assert "Task Only from `../other/relocate/task_only`" in data["tasks"]["relocate"]["headline"]["runs_note"]
+    assert "runs_note" not in data["tasks"]["lift"]["headline"]
+    assert md.count("| trained in |") == 1 and "| `../other/relocate/task_only` |" in md
     # markdown tables are well formed: every row of a table has the header's column count
     _check_markdown_tables(md)
 

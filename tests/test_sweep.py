@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import pytest
 
@@ -62,6 +63,8 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
     assert numbers and all(math.isfinite(x) for x in numbers)
     md = (out / "summary.md").read_text()
     assert "PG-H-RL" in md and "Task Only" not in md
+    assert summary["tasks"]["lift"]["training_runs"]["pghrl"]["linked_from"] is None  # trained here
+    assert "trained in" not in md
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert "learning_curves_lift.png" in pngs and "reward_evolution_lift.png" in pngs
     assert all((out / p).stat().st_size > 1000 for p in pngs)
@@ -112,7 +115,7 @@ def test_report_names_cells_linked_from_another_run(smoke_run, tmp_path):
     (out / "lift" / "pghrl").symlink_to(smoke_run[0] / "lift" / "pghrl")
     assert sweep.main(["--report-only", "--out", str(out), "--no-render"]) == 0
     runs = json.loads((out / "summary.json").read_text())["tasks"]["lift"]["training_runs"]
-    assert runs["pghrl"]["linked_from"].endswith("run/lift/pghrl")
+    assert runs["pghrl"]["linked_from"] == os.path.relpath((smoke_run[0] / "lift" / "pghrl").resolve(), out.resolve())
     assert "| trained in |" in (out / "summary.md").read_text()
 
 
@@ -207,7 +210,7 @@ def test_a_folder_of_another_scene_does_not_resume(tmp_path):
     assert saved["tasks"] == [*record["sweep"]["tasks"], "align"]
     assert saved["variants"] == [*record["sweep"]["variants"], "task_only"]
     changed = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path), "--final-eval-episodes", "5"]))
-    with pytest.raises(ValueError, match="final_eval_episodes: saved 3, now 5"):  # says how to resume
+    with pytest.raises(ValueError, match="final_eval_episodes: saved 3, now 5"):  # names both values
         sweep.check_or_write_config(tmp_path, changed)
     for scene in ({"path": "scene_cube.xml", "sha256": "0" * 16}, None):
         old = json.loads((tmp_path / "config.json").read_text())
