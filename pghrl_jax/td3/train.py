@@ -846,10 +846,13 @@ def train(
     last_epoch_pending = bool(remainder) and total_train_steps - train_steps > steps_per_epoch
     seconds_per_step = 0.0  # the last epoch's pace
 
+    def passes_cap(steps: int) -> bool:
+        """Whether ``steps`` more training steps at the last epoch's pace would end past the cap."""
+        return max_wall_seconds is not None and _now() - start_wall + steps * seconds_per_step > max_wall_seconds
+
     def next_epoch_passes_cap() -> bool:
         next_length = min(steps_per_epoch, total_train_steps - train_steps)
-        return (max_wall_seconds is not None and next_length > 0
-                and _now() - start_wall + next_length * seconds_per_step > max_wall_seconds)
+        return next_length > 0 and passes_cap(next_length)
 
     try:
         while train_steps < total_train_steps:
@@ -869,8 +872,7 @@ def train(
             if last_epoch_pending:
                 # Not for a run the wall-clock cap will stop first (by this epoch's pace): it
                 # would never use the program, and its compile would outlive the run.
-                expected_end = _now() - start_wall + (total_train_steps - train_steps) * seconds_per_step
-                if max_wall_seconds is None or expected_end <= max_wall_seconds:
+                if not passes_cap(total_train_steps - train_steps):
                     program.compile_epoch_in_background(state, remainder)
                 last_epoch_pending = False
 
