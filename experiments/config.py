@@ -54,6 +54,9 @@ class SweepConfig:
     max_train_seconds: float | None = None
     # Only (re)write summary.md/json and the plots from the cells already in --out; train nothing.
     report_only: bool = False
+    # Train nothing and write nothing: make every check a training call makes (the saved config and
+    # scene, the lift cells relocate/align start from) and say what each cell would do.
+    check_only: bool = False
     # Train and evaluate only, no summary (several processes training into one folder; one
     # --report-only run summarises them afterwards).
     report: bool = True
@@ -200,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train and evaluate, but leave summary and plots to a later --report-only run")
     p.add_argument("--report-only", action="store_true",
                    help="train nothing: rewrite summary.md/json and plots from the cells in --out")
+    p.add_argument("--check-only", action="store_true",
+                   help="train and write nothing: check the options against --out (saved config, scene, "
+                   "lift cells to fine-tune) and say what each cell would do")
     return p
 
 
@@ -227,6 +233,11 @@ def resolve(argv=None) -> SweepConfig:
         values["report_only"] = True
     if args.no_report:
         values["report"] = False
+    if args.check_only:
+        if args.report_only:
+            raise ValueError("--check-only and --report-only: choose one (the first checks a training call, "
+                             "the second summarises finished cells)")
+        values["check_only"] = True
     config = SweepConfig(**values)
     _check_writable(config.out)
     return config

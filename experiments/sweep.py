@@ -48,7 +48,8 @@ EVAL_METRICS = {
     "yaw_error_deg": "yaw_error_deg",
 }
 TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
-IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report")
+IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
+                           "check_only")
 
 
 def log(msg: str) -> None:
@@ -95,21 +96,7 @@ def _check_or_write_config(out: Path, record: dict) -> None:
     path = out / "config.json"
     if path.exists():
         old = json.loads(path.read_text())
-        a = {k: v for k, v in old.get("sweep", {}).items() if k not in IGNORED_IN_CONFIG_MATCH}
-        b = {k: v for k, v in _jsonable(record["sweep"]).items() if k not in IGNORED_IN_CONFIG_MATCH}
-        if a != b:
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            values = ", ".join(f"{k}: saved {a.get(k)!r}, now {b.get(k)!r}" for k in diff)
-            raise ValueError(
-                f"{out} holds a sweep with a different config ({values}); "
-                "use another --out or the same options to resume"
-            )
-        old_scene, new_scene = old.get("scene", {}).get("sha256"), record["scene"]["sha256"]
-        if old_scene != new_scene:
-            raise ValueError(
-                f"{out} holds a sweep trained on another MJCF scene (sha256 {old_scene or 'not recorded'}, "
-                f"now {new_scene}): its checkpoints would resume on a different model; use another --out"
-            )
+        check_saved_config(out, old, record)
         record = dict(record, resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"), first_started=old.get("first_started"))
         # Processes training other tasks or variants into this folder recorded theirs: keep them all.
         record["env"] = {**old.get("env", {}), **record.get("env", {})}
@@ -122,6 +109,25 @@ def _check_or_write_config(out: Path, record: dict) -> None:
     write_atomically(path, json.dumps(record, indent=2))
 
 
+def check_saved_config(out: Path, old: dict, record: dict) -> None:
+    """ValueError when ``record`` (this call) would not resume the sweep saved in ``out``."""
+    a = {k: v for k, v in old.get("sweep", {}).items() if k not in IGNORED_IN_CONFIG_MATCH}
+    b = {k: v for k, v in _jsonable(record["sweep"]).items() if k not in IGNORED_IN_CONFIG_MATCH}
+    if a != b:
+        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        values = ", ".join(f"{k}: saved {a.get(k)!r}, now {b.get(k)!r}" for k in diff)
+        raise ValueError(
+            f"{out} holds a sweep with a different config ({values}); "
+            "use another --out or the same options to resume"
+        )
+    old_scene, new_scene = old.get("scene", {}).get("sha256"), record["scene"]["sha256"]
+    if old_scene != new_scene:
+        raise ValueError(
+            f"{out} holds a sweep trained on another MJCF scene (sha256 {old_scene or 'not recorded'}, "
+            f"now {new_scene}): its checkpoints would resume on a different model; use another --out"
+        )
+
+
 def write_atomically(path: Path, text: str) -> None:
     """Readers (other processes training into the same folder) never see a half-written file."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -131,7 +137,8 @@ def write_atomically(path: Path, text: str) -> None:
 
 def describe(config: SweepConfig) -> str:
     lines = [
-        f"pghrl_jax sweep, preset {config.preset!r}: writing to {Path(config.out).resolve()}",
+        f"pghrl_jax sweep, preset {config.preset!r}: "
+        f"{'checking (--check-only)' if config.check_only else 'writing to'} {Path(config.out).resolve()}",
         f"  tasks {list(config.tasks)} x variants {list(config.variants)} x {config.seeds} seeds "
         f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}, trained together)",
         f"  budget per seed: lift {config.env_steps:,} env steps; relocate/align {config.finetune_env_steps:,} "
@@ -142,6 +149,69 @@ def describe(config: SweepConfig) -> str:
     return "\n".join(lines)
 
 
+@dataclasses.dataclass(frozen=True)
+class CellPlan:
+    """What a call does with one cell, decided from the folder before anything is built:
+    ``run_cell`` acts on it, ``--check-only`` prints it (a GPU command's refusals show on the CPU
+    machine first, not after a machine start)."""
+
+    task: str
+    variant: str
+    skip: bool = False  # finished earlier
+    previous: dict | None = None  # done.json of a cell the time cap stopped (kept until replaced)
+    resuming: bool = False  # a finished checkpoint of this cell exists
+    lift_done: dict | None = None  # relocate/align: the lift cell's done.json
+    init_from: str | None = None  # relocate/align: the lift checkpoint or policy file
+    start_kind: str | None = None  # "checkpoint" or "policy file"
+
+    def describe(self, config: SweepConfig, critic_warmup_env_steps: int) -> str:
+        name = f"[{self.task}/{self.variant}]"
+        if self.skip:
+            return f"{name} finished earlier: skipped"
+        lines = []
+        if self.previous is not None:
+            lines.append(f"{name} was stopped at {self.previous['env_steps']:,} env steps by the time cap: resuming")
+        if self.lift_done is not None and self.lift_done.get("capped") and self.previous is None:
+            lines.append(f"{name} note: lift/{self.variant} was stopped by the time cap at "
+                         f"{self.lift_done['env_steps']:,} of {self.lift_done['budget_env_steps']:,} env steps; "
+                         "fine-tuning from there")
+        fresh = not self.resuming
+        lines.append(
+            f"{name} {'resuming' if self.resuming else 'training'}: {config.budget(self.task):,} env steps per seed"
+            + (f", starting from {self.init_from}" if self.init_from and fresh else "")
+            + (f" (actors only: fresh critics learn alone for {critic_warmup_env_steps:,} env steps)"
+               if self.start_kind == "policy file" and fresh else ""))
+        return "\n".join(lines)
+
+
+def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPlan:
+    """The cell's plan; RuntimeError when a relocate/align cell has no usable lift cell to start from."""
+    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.td3.checkpoint import has_checkpoint
+
+    cell = out / task / variant
+    previous = None
+    if (cell / "done.json").exists():
+        previous = json.loads((cell / "done.json").read_text())
+        if not previous.get("capped"):
+            return CellPlan(task, variant, skip=True)
+    lift_done, init_from, start_kind = None, None, None
+    if task != "lift":
+        if not (out / "lift" / variant / "done.json").exists():
+            raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
+        lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
+        if lift_done.get("scene_sha256") != scene_fingerprint():
+            raise RuntimeError(f"lift/{variant} in {out} was trained on another MJCF scene")
+        start = lift_start(out, variant)
+        if start is None:
+            raise RuntimeError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
+        init_from, start_kind = start
+    # Only a finished checkpoint resumes: a call killed before its first one left config files
+    # there, and this call starts over from the lift policy (train ignores init_from on resume).
+    return CellPlan(task, variant, previous=previous, resuming=has_checkpoint(str(cell / "checkpoints")),
+                    lift_done=lift_done, init_from=init_from, start_kind=start_kind)
+
+
 def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     import jax
 
@@ -149,47 +219,24 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from benchmarks.common import code_record
-    from pghrl_jax.td3.checkpoint import has_checkpoint, save_policy
+    from pghrl_jax.td3.checkpoint import save_policy
 
+    td3_config = config.td3()
+    plan = plan_cell(config, task, variant, out)
+    log(plan.describe(config, td3_config.critic_warmup_env_steps))
+    if plan.skip:
+        return
+    previous, lift_done, init_from = plan.previous, plan.lift_done, plan.init_from
     cell = out / task / variant
     done_path = cell / "done.json"
     scene = scene_fingerprint()
-    previous = None  # a capped cell keeps its done.json (and stays reportable) until replaced
-    if done_path.exists():
-        previous = json.loads(done_path.read_text())
-        if not previous.get("capped"):
-            log(f"[{task}/{variant}] finished earlier: skipped")
-            return
-        log(f"[{task}/{variant}] was stopped at {previous['env_steps']:,} env steps by the time cap: resuming")
     cell.mkdir(parents=True, exist_ok=True)
-    td3_config = config.td3()
     env = make_env(task, variant, episode_length=config.episode_length)
-    init_from, lift_done, start_kind = None, None, None
-    if task != "lift":
-        if not (out / "lift" / variant / "done.json").exists():
-            raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
-        lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
-        if lift_done.get("scene_sha256") != scene:
-            raise RuntimeError(f"lift/{variant} in {out} was trained on another MJCF scene")
-        start = lift_start(out, variant)
-        if start is None:
-            raise RuntimeError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
-        init_from, start_kind = start
-        if lift_done.get("capped") and previous is None:
-            log(f"[{task}/{variant}] note: lift/{variant} was stopped by the time cap at "
-                f"{lift_done['env_steps']:,} of {lift_done['budget_env_steps']:,} env steps; fine-tuning from there")
     ckpt_dir = cell / "checkpoints"
-    # Only a finished checkpoint resumes: a call killed before its first one left config files
-    # there, and this call starts over from the lift policy (train ignores init_from on resume).
-    resuming = has_checkpoint(str(ckpt_dir))
     start_path = cell / "started_from_lift.json"  # what the first call started from
-    if lift_done is not None and not resuming:
+    if lift_done is not None and not plan.resuming:
         write_atomically(start_path, json.dumps(
-            {**{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": start_kind}))
-    log(f"[{task}/{variant}] {'resuming' if resuming else 'training'}: {config.budget(task):,} env steps per seed"
-        + (f", starting from {init_from}" if init_from and not resuming else "")
-        + (f" (actors only: fresh critics learn alone for {td3_config.critic_warmup_env_steps:,} env steps)"
-           if start_kind == "policy file" and not resuming else ""))
+            {**{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": plan.start_kind}))
     t0 = time.time()
     result = td3.train(
         env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task),
@@ -449,6 +496,32 @@ def stale_lift_cells(config: SweepConfig, out: Path) -> list[str]:
     return stale
 
 
+def check_only(config: SweepConfig, out: Path) -> int:
+    """--check-only: the checks of a training call, without training or writing; 2 if one fails."""
+    problems = []
+    if (out / "config.json").exists():
+        try:
+            check_saved_config(out, json.loads((out / "config.json").read_text()), run_record(config))
+        except ValueError as exc:
+            problems.append(str(exc))
+    warmup = config.td3().critic_warmup_env_steps
+    for task in ("lift", "relocate", "align"):
+        if task not in config.tasks:
+            continue
+        for variant in config.variants:
+            if task != "lift" and "lift" in config.tasks and not (out / "lift" / variant / "done.json").exists():
+                log(f"[{task}/{variant}] would fine-tune lift/{variant} once this call has trained it")
+                continue
+            try:
+                log(plan_cell(config, task, variant, out).describe(config, warmup))
+            except RuntimeError as exc:
+                problems.append(str(exc))
+    for problem in problems:
+        print(f"error: {problem}", file=sys.stderr)
+    log(f"--check-only: {len(problems)} problem(s); nothing trained or written in {out}")
+    return 2 if problems else 0
+
+
 def main(argv=None) -> int:
     try:
         config = resolve(argv)
@@ -477,6 +550,8 @@ def main(argv=None) -> int:
               f"mjcf/ now holds (done.json scene_sha256); retrain lift on this scene first", file=sys.stderr)
         return 2
     log(describe(config))
+    if config.check_only:
+        return check_only(config, out)
     out.mkdir(parents=True, exist_ok=True)
     try:
         check_or_write_config(out, run_record(config))

@@ -200,6 +200,39 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert "no finished lift cell with a checkpoint or policy file for ['pghrl']" in capsys.readouterr().err
 
 
+def _tree(root):
+    """Paths under root, and each file's modification time (folders' change when the test renames)."""
+    return sorted((str(p.relative_to(root)), p.stat().st_mtime_ns if p.is_file() else 0) for p in root.rglob("*"))
+
+
+def test_check_only_makes_the_checks_and_writes_nothing(smoke_run, tmp_path, capsys):
+    # What a GPU command would do with a folder, told on the CPU machine before a machine start.
+    import shutil
+
+    out = smoke_run[0]
+    before = _tree(out)
+    assert sweep.main(ARGS + ["--out", str(out), "--check-only"]) == 0
+    assert "[lift/pghrl] finished earlier: skipped" in capsys.readouterr().out
+    copy = tmp_path / "copy"
+    shutil.copytree(out / "lift" / "pghrl", copy / "lift" / "pghrl", ignore=shutil.ignore_patterns("checkpoints"))
+    shutil.copy(out / "config.json", copy / "config.json")
+    relocate = [*ARGS, "--out", str(copy), "--tasks", "relocate", "--check-only"]
+    copied = _tree(copy)
+    assert sweep.main(relocate) == 0
+    assert "policy.msgpack (actors only" in capsys.readouterr().out
+    # Session 10's refused call: the folder's saved config was evaluated on other episode counts.
+    assert sweep.main(relocate + ["--final-eval-episodes", "5"]) == 2
+    assert "final_eval_episodes: saved 3, now 5" in capsys.readouterr().err
+    (copy / "lift" / "pghrl" / "done.json").rename(copy / "lift" / "pghrl" / "done.moved")
+    # lift trained by the same call: relocate waits for it, no error
+    assert sweep.main([*ARGS, "--out", str(copy), "--tasks", "lift,relocate", "--check-only"]) == 0
+    text = capsys.readouterr().out
+    assert "[lift/pghrl] training" in text and "would fine-tune lift/pghrl once this call has trained it" in text
+    assert sweep.main(relocate) == 2 and "include lift" in capsys.readouterr().err
+    (copy / "lift" / "pghrl" / "done.moved").rename(copy / "lift" / "pghrl" / "done.json")
+    assert _tree(out) == before and _tree(copy) == copied  # nothing written anywhere
+
+
 def test_a_folder_of_another_scene_does_not_resume(tmp_path):
     record = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path)]))
     sweep.check_or_write_config(tmp_path, record)  # writes config.json
@@ -240,6 +273,7 @@ def test_drop_rows_after(tmp_path):
     (["--env-steps", "-5"], "env-steps"),
     (["--tasks", "relocate", "--out", "{tmp}/empty"], "include lift"),
     (["--report-only", "--out", "{tmp}/empty"], "holds no sweep"),
+    (["--check-only", "--report-only"], "choose one"),
     (["--out", "{file}/x"], "cannot write"),
 ])
 def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):

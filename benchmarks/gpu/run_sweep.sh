@@ -25,6 +25,11 @@
 # results instead (their policy files: actors only, the critics warm up first), if they were
 # trained on the scene mjcf/ holds now (done.json scene_sha256; the sweep refuses others):
 #   LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330
+# CHECK_ONLY=1 (on the CPU machine, before spending device time): the same command trains nothing
+# and makes the sweep's checks (saved config, scene, lift cells to fine-tune; --check-only) on a
+# temporary copy of runs/gpu, LIFT_FROM applied: empty as on a fresh device machine, or what an
+# earlier call brought back and you unpacked there (a warm machine's folder). Exit 2 if one fails:
+#   CHECK_ONLY=1 LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330 440 --final-eval-episodes 100
 set -u -o pipefail
 JOBS=${1:?JOBS, e.g. lift or relocate,align or relocate,align,lift:pghrl_squeeze}
 TRAIN_SECONDS=${2:?TRAIN_SECONDS}
@@ -40,11 +45,16 @@ for job in ${JOBS//,/ }; do
   for v in $vs; do CELLS+=("$task/$v"); done
 done
 [ ${#CELLS[@]} -gt 0 ] || { echo "JOBS=$JOBS names no cell"; exit 2; }
-source benchmarks/gpu/setup.sh || exit 1
-export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
+RUNS=runs/gpu
+if [ -n "${CHECK_ONLY:-}" ]; then
+  RUNS=$(mktemp -d)/gpu
+  if [ -d runs/gpu ]; then cp -r runs/gpu "$RUNS"; else mkdir -p "$RUNS"; fi
+else
+  source benchmarks/gpu/setup.sh || exit 1
+  export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
+fi
 OUTDIR=${OUT:-/tmp/out}
-LOGDIR=runs/gpu/logs
-mkdir -p "$OUTDIR" "$LOGDIR"
+LOGDIR=$RUNS/logs
 if [ -n "${LIFT_FROM:-}" ]; then
   # Lift cells that relocate/align start from come from LIFT_FROM; a lift cell of the same variant
   # in this call would retrain the copy.
@@ -54,16 +64,30 @@ if [ -n "${LIFT_FROM:-}" ]; then
       lift/*) for c in "${CELLS[@]}"; do
                 case "$c" in relocate/"$v"|align/"$v") echo "LIFT_FROM: lift/$v would retrain the copy that $c starts from"; exit 2 ;; esac
               done ;;
-      *) if [ ! -f "runs/gpu/lift/$v/done.json" ]; then
+      *) if [ ! -f "$RUNS/lift/$v/done.json" ]; then
            for f in done.json policy.msgpack; do
              [ -f "$LIFT_FROM/lift/$v/$f" ] || { echo "LIFT_FROM=$LIFT_FROM has no lift/$v/$f"; exit 2; }
            done
-           rm -rf "runs/gpu/lift/$v"  # an unfinished lift cell: the committed one replaces it
-           mkdir -p runs/gpu/lift && cp -r "$LIFT_FROM/lift/$v" "runs/gpu/lift/$v" && echo "lift/$v from $LIFT_FROM"
+           rm -rf "$RUNS/lift/$v"  # an unfinished lift cell: the committed one replaces it
+           mkdir -p "$RUNS/lift" && cp -r "$LIFT_FROM/lift/$v" "$RUNS/lift/$v" && echo "lift/$v from $LIFT_FROM"
          fi ;;
     esac
   done
 fi
+if [ -n "${CHECK_ONLY:-}" ]; then
+  status=0
+  for cell in "${CELLS[@]}"; do
+    task=${cell%/*}; v=${cell#*/}
+    said=$(python3 -m experiments.sweep --preset gpu --out "$RUNS" --tasks "$task" --variants "$v" \
+      --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render --no-progress --no-report \
+      --check-only "$@" 2>&1) || status=2
+    printf '%s\n' "$said" | grep -v "Failed to import"
+  done
+  rm -rf "$(dirname "$RUNS")"
+  echo "CHECK_ONLY: $([ $status = 0 ] && echo "all ${#CELLS[@]} cell(s) pass" || echo "refused, see the errors above")"
+  exit $status
+fi
+mkdir -p "$OUTDIR" "$LOGDIR"
 # GPU memory and utilisation every 20 s while the processes run (how many fit on one card).
 # (A shell loop: `nvidia-smi -l -f FILE` buffers and loses everything when it is killed.)
 while true; do
@@ -75,7 +99,7 @@ trap 'kill "$smi" 2>/dev/null' EXIT  # the logger never outlives the script
 pids=()
 for cell in "${CELLS[@]}"; do
   task=${cell%/*}; v=${cell#*/}
-  timeout "$HARD" python3 -m experiments.sweep --preset gpu --out runs/gpu --tasks "$task" \
+  timeout "$HARD" python3 -m experiments.sweep --preset gpu --out "$RUNS" --tasks "$task" \
     --variants "$v" --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render \
     --no-progress --no-report "$@" > "$LOGDIR/sweep_${task}_$v.log" 2>&1 &
   pids+=($!)
@@ -84,8 +108,8 @@ for p in "${pids[@]}"; do wait "$p"; echo "process $p exited $?"; done
 kill "$smi" 2>/dev/null
 echo "GPU memory used at most: $(cut -d, -f2 "$LOGDIR/gpu_usage.csv" | sort -n | tail -n 1)"
 # Only this call's cells (lift cells copied from LIFT_FROM or brought back earlier stay out).
-parts=(runs/gpu/config.json "$LOGDIR")
-for cell in "${CELLS[@]}"; do [ -d "runs/gpu/$cell" ] && parts+=("runs/gpu/$cell"); done
+parts=("$RUNS/config.json" "$LOGDIR")
+for cell in "${CELLS[@]}"; do [ -d "$RUNS/$cell" ] && parts+=("$RUNS/$cell"); done
 NAME=$(echo "$JOBS" | tr -c 'A-Za-z0-9\n' '_')
 tar czf - --exclude=checkpoints "${parts[@]}" | split -b 15M - "$OUTDIR/runs_gpu_$NAME.tgz.part"
 ls -la "$OUTDIR"
