@@ -509,7 +509,8 @@ def check_only(config: SweepConfig, out: Path) -> int:
         if task not in config.tasks:
             continue
         for variant in config.variants:
-            if task != "lift" and "lift" in config.tasks and not (out / "lift" / variant / "done.json").exists():
+            if task != "lift" and "lift" in config.tasks and not plan_cell(config, "lift", variant, out).skip:
+                # lift trains (or resumes) first in this call: what relocate/align start from is not there yet
                 log(f"[{task}/{variant}] would fine-tune lift/{variant} once this call has trained it")
                 continue
             try:

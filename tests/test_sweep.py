@@ -231,6 +231,34 @@ def test_check_only_makes_the_checks_and_writes_nothing(smoke_run, tmp_path, cap
     assert sweep.main(relocate) == 2 and "include lift" in capsys.readouterr().err
     (copy / "lift" / "pghrl" / "done.moved").rename(copy / "lift" / "pghrl" / "done.json")
     assert _tree(out) == before and _tree(copy) == copied  # nothing written anywhere
+    absent = tmp_path / "absent"
+    assert sweep.main([*ARGS, "--out", str(absent), "--check-only"]) == 0 and not absent.exists()
+
+
+def test_run_sweep_sh_check_only(smoke_run, tmp_path):
+    # The GPU script's CHECK_ONLY mode on the CPU: the sweep's checks on an empty folder with
+    # LIFT_FROM applied, nothing trained; exit 2 where the GPU call would be refused.
+    import shutil
+    import subprocess
+    import sys
+
+    lift_from = tmp_path / "results"
+    shutil.copytree(smoke_run[0] / "lift" / "pghrl", lift_from / "lift" / "pghrl",
+                    ignore=shutil.ignore_patterns("checkpoints"))
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"],
+               LIFT_FROM=str(lift_from), SEEDS="2")
+
+    def run(check, jobs):
+        return subprocess.run(["bash", "benchmarks/gpu/run_sweep.sh", jobs, "60", "120", "--num-envs", "8"],
+                              cwd=repo, env=dict(env, CHECK_ONLY=check), capture_output=True, text=True, timeout=300)
+
+    ok = run("fresh", "relocate:pghrl")
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert "policy.msgpack (actors only" in ok.stdout and "all 1 cell(s) pass" in ok.stdout
+    missing = run("fresh", "relocate:pghrl+linear")  # no lift/linear in LIFT_FROM
+    assert missing.returncode == 2 and "has no lift/linear" in missing.stdout
+    assert run("yes", "relocate:pghrl").returncode == 2
 
 
 def test_a_folder_of_another_scene_does_not_resume(tmp_path):

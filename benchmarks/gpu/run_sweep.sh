@@ -25,10 +25,12 @@
 # results instead (their policy files: actors only, the critics warm up first), if they were
 # trained on the scene mjcf/ holds now (done.json scene_sha256; the sweep refuses others):
 #   LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330
-# CHECK_ONLY=1 (on the CPU machine, before spending device time): the same command trains nothing
-# and makes the sweep's checks (saved config, scene, lift cells to fine-tune; --check-only) on a
-# temporary copy of runs/gpu, LIFT_FROM applied: empty as on a fresh device machine, or what an
-# earlier call brought back and you unpacked there (a warm machine's folder). Exit 2 if one fails:
+# CHECK_ONLY=1 (on the CPU machine with the project installed, before spending device time): the
+# same command trains nothing and makes the sweep's checks (saved config, scene, lift cells to
+# fine-tune; --check-only) on a temporary copy of runs/gpu with LIFT_FROM applied: what earlier
+# calls brought back and you unpacked there (a warm machine's folder, less its checkpoints: where
+# the GPU would resume from one, the check says it starts from the policy file), or
+# CHECK_ONLY=fresh: an empty folder, as a fresh device machine has. Exit 2 if a check fails:
 #   CHECK_ONLY=1 LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330 440 --final-eval-episodes 100
 set -u -o pipefail
 JOBS=${1:?JOBS, e.g. lift or relocate,align or relocate,align,lift:pghrl_squeeze}
@@ -46,9 +48,18 @@ for job in ${JOBS//,/ }; do
 done
 [ ${#CELLS[@]} -gt 0 ] || { echo "JOBS=$JOBS names no cell"; exit 2; }
 RUNS=runs/gpu
-if [ -n "${CHECK_ONLY:-}" ]; then
-  RUNS=$(mktemp -d)/gpu
-  if [ -d runs/gpu ]; then cp -r runs/gpu "$RUNS"; else mkdir -p "$RUNS"; fi
+CHECK_ONLY=${CHECK_ONLY:-}
+case "$CHECK_ONLY" in
+  ""|1|fresh) ;;
+  *) echo "CHECK_ONLY=$CHECK_ONLY: give 1 (a copy of runs/gpu) or fresh (an empty folder, as a fresh machine has)"; exit 2 ;;
+esac
+if [ -n "$CHECK_ONLY" ]; then
+  tmp=$(mktemp -d) || exit 1
+  trap 'rm -rf "$tmp"' EXIT  # also on the exits below and on Ctrl-C
+  RUNS=$tmp/gpu
+  mkdir -p "$RUNS"
+  # the contents, not a link: the LIFT_FROM copy below must never touch the real folder
+  if [ "$CHECK_ONLY" = 1 ] && [ -d runs/gpu ]; then cp -a runs/gpu/. "$RUNS"/; fi
 else
   source benchmarks/gpu/setup.sh || exit 1
   export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
@@ -83,7 +94,6 @@ if [ -n "${CHECK_ONLY:-}" ]; then
       --check-only "$@" 2>&1) || status=2
     printf '%s\n' "$said" | grep -v "Failed to import"
   done
-  rm -rf "$(dirname "$RUNS")"
   echo "CHECK_ONLY: $([ $status = 0 ] && echo "all ${#CELLS[@]} cell(s) pass" || echo "refused, see the errors above")"
   exit $status
 fi
