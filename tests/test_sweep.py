@@ -242,9 +242,12 @@ def test_run_sweep_sh_check_only(smoke_run, tmp_path):
     import subprocess
     import sys
 
-    lift_from = tmp_path / "results"
-    shutil.copytree(smoke_run[0] / "lift" / "pghrl", lift_from / "lift" / "pghrl",
+    # a results folder linking the cell of an earlier run, as results/gpu_h100_session9 does
+    shutil.copytree(smoke_run[0] / "lift" / "pghrl", tmp_path / "earlier" / "lift" / "pghrl",
                     ignore=shutil.ignore_patterns("checkpoints"))
+    lift_from = tmp_path / "results"
+    (lift_from / "lift").mkdir(parents=True)
+    (lift_from / "lift" / "pghrl").symlink_to(os.path.join("..", "..", "earlier", "lift", "pghrl"))
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"],
                LIFT_FROM=str(lift_from), SEEDS="2")

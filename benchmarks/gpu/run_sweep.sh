@@ -80,7 +80,8 @@ if [ -n "${LIFT_FROM:-}" ]; then
              [ -f "$LIFT_FROM/lift/$v/$f" ] || { echo "LIFT_FROM=$LIFT_FROM has no lift/$v/$f"; exit 2; }
            done
            rm -rf "$RUNS/lift/$v"  # an unfinished lift cell: the committed one replaces it
-           mkdir -p "$RUNS/lift" && cp -r "$LIFT_FROM/lift/$v" "$RUNS/lift/$v" && echo "lift/$v from $LIFT_FROM"
+           # -L: results folders link cells of earlier runs (relative links would break here)
+           mkdir -p "$RUNS/lift" && cp -rL "$LIFT_FROM/lift/$v" "$RUNS/lift/$v" && echo "lift/$v from $LIFT_FROM"
          fi ;;
     esac
   done
