@@ -164,7 +164,7 @@ class CellPlan:
     init_from: str | None = None  # relocate/align: the lift checkpoint or policy file
     start_kind: str | None = None  # "checkpoint" or "policy file"
 
-    def describe(self, config: SweepConfig, critic_warmup_env_steps: int) -> str:
+    def describe(self, config: SweepConfig) -> str:
         name = f"[{self.task}/{self.variant}]"
         if self.skip:
             return f"{name} finished earlier: skipped"
@@ -179,7 +179,7 @@ class CellPlan:
         lines.append(
             f"{name} {'resuming' if self.resuming else 'training'}: {config.budget(self.task):,} env steps per seed"
             + (f", starting from {self.init_from}" if self.init_from and fresh else "")
-            + (f" (actors only: fresh critics learn alone for {critic_warmup_env_steps:,} env steps)"
+            + (f" (actors only: fresh critics learn alone for {config.td3().critic_warmup_env_steps:,} env steps)"
                if self.start_kind == "policy file" and fresh else ""))
         return "\n".join(lines)
 
@@ -221,11 +221,11 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     from benchmarks.common import code_record
     from pghrl_jax.td3.checkpoint import save_policy
 
-    td3_config = config.td3()
     plan = plan_cell(config, task, variant, out)
-    log(plan.describe(config, td3_config.critic_warmup_env_steps))
+    log(plan.describe(config))
     if plan.skip:
         return
+    td3_config = config.td3()
     previous, lift_done, init_from = plan.previous, plan.lift_done, plan.init_from
     cell = out / task / variant
     done_path = cell / "done.json"
@@ -496,6 +496,11 @@ def stale_lift_cells(config: SweepConfig, out: Path) -> list[str]:
     return stale
 
 
+def cells_in_training_order(config: SweepConfig) -> list[tuple[str, str]]:
+    """(task, variant) in the order a call trains them: lift first (relocate/align fine-tune it)."""
+    return [(t, v) for t in ("lift", "relocate", "align") if t in config.tasks for v in config.variants]
+
+
 def check_only(config: SweepConfig, out: Path) -> int:
     """--check-only: the checks of a training call, without training or writing; 2 if one fails."""
     problems = []
@@ -504,19 +509,15 @@ def check_only(config: SweepConfig, out: Path) -> int:
             check_saved_config(out, json.loads((out / "config.json").read_text()), run_record(config))
         except ValueError as exc:
             problems.append(str(exc))
-    warmup = config.td3().critic_warmup_env_steps
-    for task in ("lift", "relocate", "align"):
-        if task not in config.tasks:
+    for task, variant in cells_in_training_order(config):
+        if task != "lift" and "lift" in config.tasks and not plan_cell(config, "lift", variant, out).skip:
+            # lift trains (or resumes) first in this call: what relocate/align start from is not there yet
+            log(f"[{task}/{variant}] would fine-tune lift/{variant} once this call has trained it")
             continue
-        for variant in config.variants:
-            if task != "lift" and "lift" in config.tasks and not plan_cell(config, "lift", variant, out).skip:
-                # lift trains (or resumes) first in this call: what relocate/align start from is not there yet
-                log(f"[{task}/{variant}] would fine-tune lift/{variant} once this call has trained it")
-                continue
-            try:
-                log(plan_cell(config, task, variant, out).describe(config, warmup))
-            except RuntimeError as exc:
-                problems.append(str(exc))
+        try:
+            log(plan_cell(config, task, variant, out).describe(config))
+        except RuntimeError as exc:
+            problems.append(str(exc))
     for problem in problems:
         print(f"error: {problem}", file=sys.stderr)
     log(f"--check-only: {len(problems)} problem(s); nothing trained or written in {out}")
@@ -561,11 +562,8 @@ def main(argv=None) -> int:
         return 2
     log(json.dumps({"sweep": config.to_dict(), "td3": config.td3().to_dict()}, indent=1, default=str))
     try:
-        for task in ("lift", "relocate", "align"):
-            if task not in config.tasks:
-                continue
-            for variant in config.variants:
-                run_cell(config, task, variant, out)
+        for task, variant in cells_in_training_order(config):
+            run_cell(config, task, variant, out)
     except KeyboardInterrupt:
         log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
         return 130

@@ -66,6 +66,11 @@ else
 fi
 OUTDIR=${OUT:-/tmp/out}
 LOGDIR=$RUNS/logs
+# sweep_cell TASK VARIANT: SWEEP = the sweep command of one cell, the same for the check and the run
+sweep_cell() {
+  SWEEP=(python3 -m experiments.sweep --preset gpu --out "$RUNS" --tasks "$1" --variants "$2"
+         --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render --no-progress --no-report)
+}
 if [ -n "${LIFT_FROM:-}" ]; then
   # Lift cells that relocate/align start from come from LIFT_FROM; a lift cell of the same variant
   # in this call would retrain the copy.
@@ -86,13 +91,11 @@ if [ -n "${LIFT_FROM:-}" ]; then
     esac
   done
 fi
-if [ -n "${CHECK_ONLY:-}" ]; then
+if [ -n "$CHECK_ONLY" ]; then
   status=0
   for cell in "${CELLS[@]}"; do
-    task=${cell%/*}; v=${cell#*/}
-    said=$(python3 -m experiments.sweep --preset gpu --out "$RUNS" --tasks "$task" --variants "$v" \
-      --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render --no-progress --no-report \
-      --check-only "$@" 2>&1) || status=2
+    sweep_cell "${cell%/*}" "${cell#*/}"
+    said=$("${SWEEP[@]}" --check-only "$@" 2>&1) || status=2
     printf '%s\n' "$said" | grep -v "Failed to import"
   done
   echo "CHECK_ONLY: $([ $status = 0 ] && echo "all ${#CELLS[@]} cell(s) pass" || echo "refused, see the errors above")"
@@ -110,9 +113,8 @@ trap 'kill "$smi" 2>/dev/null' EXIT  # the logger never outlives the script
 pids=()
 for cell in "${CELLS[@]}"; do
   task=${cell%/*}; v=${cell#*/}
-  timeout "$HARD" python3 -m experiments.sweep --preset gpu --out "$RUNS" --tasks "$task" \
-    --variants "$v" --seeds "$SEEDS" --max-train-seconds "$TRAIN_SECONDS" --no-render \
-    --no-progress --no-report "$@" > "$LOGDIR/sweep_${task}_$v.log" 2>&1 &
+  sweep_cell "$task" "$v"
+  timeout "$HARD" "${SWEEP[@]}" "$@" > "$LOGDIR/sweep_${task}_$v.log" 2>&1 &
   pids+=($!)
 done
 for p in "${pids[@]}"; do wait "$p"; echo "process $p exited $?"; done
