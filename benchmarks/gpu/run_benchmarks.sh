@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
 # GPU benchmarks of the MICO lift env, each alone on the GPU (programs compile concurrently on the
-# host's cores, then run one at a time). Four parts, each one <= 10-minute command:
+# host's cores, then run one at a time). Each part is one <= 10-minute command:
 #   bash benchmarks/gpu/run_benchmarks.sh env     # env throughput (1k-32k envs) + reward cost, ~6 min
 #   bash benchmarks/gpu/run_benchmarks.sh train   # training SPS: parallel 1 / 5 seeds, TF32 vs fp32, paper
 #   bash benchmarks/gpu/run_benchmarks.sh large   # 16k/32k env, parallel training SPS (1, 5 seeds): <= 9 min
 #   bash benchmarks/gpu/run_benchmarks.sh train-parallel  # only the second half of `large`: <= 5 min
 #   bash benchmarks/gpu/run_benchmarks.sh reward-large    # env 16k/32k + reward cost beside it, one run: <= 6 min
+#   bash benchmarks/gpu/run_benchmarks.sh reward-16k      # the same at 16k only, no CPU MuJoCo: <= 4 min
+#     (for a short budget: device timeout 250; the tool refused to start a machine with 359 s of
+#     budget left in session 12, so call it with more than that)
 # (device tool, carry .whl). JSON lands in $OUT; copy it to benchmarks/results/ on the CPU machine.
 # Measured on an H200 (2026-12-13): compiling the 8 env-benchmark programs takes ~140 s; one MICO
 # training program ~70-110 s (several at once take longer each).
 set -u -o pipefail
-PART=${1:?which part: env, train, large, train-parallel or reward-large}
-case "$PART" in env|train|large|train-parallel|reward-large) ;; *) echo "unknown part $PART (env, train, large, train-parallel or reward-large)"; exit 2 ;; esac
+PART=${1:?which part: env, train, large, train-parallel, reward-large or reward-16k}
+case "$PART" in env|train|large|train-parallel|reward-large|reward-16k) ;; *) echo "unknown part $PART (env, train, large, train-parallel, reward-large or reward-16k)"; exit 2 ;; esac
 source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
 mkdir -p "$OUTDIR"
@@ -47,6 +50,15 @@ case "$PART" in
     bench bench_reward 90 --batches 16384,32768 --slots 16 \
       $( [ -f "$OUTDIR/env_gpu_large.json" ] && echo --env-step-json "$OUTDIR/env_gpu_large.json" ) \
       --out "$OUTDIR/reward_gpu_large.json" ;;
+  reward-16k)
+    # reward-large cut to what ~6 minutes of budget allow: one batch, the GPU rows only.
+    echo "== env throughput, 16k $(date +%T)"
+    bench bench_env 170 --batches 16384 --steps 20 --repeats 3 --no-cpu-mujoco \
+      --out "$OUTDIR/env_gpu_16k.json"
+    echo "== reward cost, 16k $(date +%T)"
+    bench bench_reward 70 --batches 16384 --slots 16 \
+      $( [ -f "$OUTDIR/env_gpu_16k.json" ] && echo --env-step-json "$OUTDIR/env_gpu_16k.json" ) \
+      --out "$OUTDIR/reward_gpu_16k.json" ;;
   large|train-parallel)
     # One call for what a short device budget leaves: env throughput at the large batches only
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
