@@ -51,7 +51,7 @@ case "$PART" in
       $( [ -f "$OUTDIR/env_gpu_large.json" ] && echo --env-step-json "$OUTDIR/env_gpu_large.json" ) \
       --out "$OUTDIR/reward_gpu_large.json" ;;
   reward-16k)
-    # reward-large cut to what ~6 minutes of budget allow: one batch, the GPU rows only.
+    # reward-large for a short budget: one batch, the GPU rows only (no CPU MuJoCo rollout).
     echo "== env throughput, 16k $(date +%T)"
     bench bench_env 170 --batches 16384 --steps 20 --repeats 3 --no-cpu-mujoco \
       --out "$OUTDIR/env_gpu_16k.json"
