@@ -509,15 +509,20 @@ def check_only(config: SweepConfig, out: Path) -> int:
             check_saved_config(out, json.loads((out / "config.json").read_text()), run_record(config))
         except ValueError as exc:
             problems.append(str(exc))
+    lift_trained_here = set()  # variants whose lift cell this call trains (or resumes) first
     for task, variant in cells_in_training_order(config):
-        if task != "lift" and "lift" in config.tasks and not plan_cell(config, "lift", variant, out).skip:
-            # lift trains (or resumes) first in this call: what relocate/align start from is not there yet
+        if task != "lift" and variant in lift_trained_here:
+            # what relocate/align start from is not there yet
             log(f"[{task}/{variant}] would fine-tune lift/{variant} once this call has trained it")
             continue
         try:
-            log(plan_cell(config, task, variant, out).describe(config))
+            plan = plan_cell(config, task, variant, out)
         except RuntimeError as exc:
             problems.append(str(exc))
+            continue
+        log(plan.describe(config))
+        if task == "lift" and not plan.skip:
+            lift_trained_here.add(variant)
     for problem in problems:
         print(f"error: {problem}", file=sys.stderr)
     log(f"--check-only: {len(problems)} problem(s); nothing trained or written in {out}")

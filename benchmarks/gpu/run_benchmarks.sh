@@ -27,14 +27,22 @@ bench() {
     | { grep -v -e "Failed to import .*warp" -e "Delay kernel timed out" || true; } \
     || echo "$name exited ${PIPESTATUS[0]} (124: time limit)"
 }
+# env_then_reward LABEL BATCHES ENV_S REWARD_S NAME [bench_env args...]: env throughput at BATCHES
+# (env_gpu$NAME.json), then the reward's cost at the same batches beside those env steps
+# (reward_gpu$NAME.json; alone if the env benchmark wrote nothing), under the two time limits.
+env_then_reward() {
+  local label=$1 batches=$2 env_s=$3 reward_s=$4 name=$5; shift 5
+  echo "== env throughput$label $(date +%T)"
+  bench bench_env "$env_s" --batches "$batches" --steps 20 --repeats 3 "$@" \
+    --out "$OUTDIR/env_gpu$name.json"
+  echo "== reward cost$label $(date +%T)"
+  bench bench_reward "$reward_s" --batches "$batches" --slots 16 \
+    $( [ -f "$OUTDIR/env_gpu$name.json" ] && echo --env-step-json "$OUTDIR/env_gpu$name.json" ) \
+    --out "$OUTDIR/reward_gpu$name.json"
+}
 case "$PART" in
   env)
-    echo "== env throughput $(date +%T)"
-    bench bench_env 420 --batches 1024,4096,16384,32768 --steps 20 --repeats 3 --out "$OUTDIR/env_gpu.json"
-    echo "== reward cost $(date +%T)"
-    bench bench_reward 90 --batches 1024,4096,16384,32768 --slots 16 \
-      $( [ -f "$OUTDIR/env_gpu.json" ] && echo --env-step-json "$OUTDIR/env_gpu.json" ) \
-      --out "$OUTDIR/reward_gpu.json" ;;
+    env_then_reward "" 1024,4096,16384,32768 420 90 "" ;;
   train)
     echo "== training SPS $(date +%T)"
     bench bench_train 540 --env lift --presets parallel,paper --seeds 1,5 \
@@ -43,22 +51,10 @@ case "$PART" in
   reward-large)
     # The reward's cost as a fraction of the env step at the large batches, both timed in this
     # run (the README's 16k/32k fraction combines two runs on two machines).
-    echo "== env throughput, large batches $(date +%T)"
-    bench bench_env "${LARGE_ENV_S:-260}" --batches 16384,32768 --steps 20 --repeats 3 \
-      --out "$OUTDIR/env_gpu_large.json"
-    echo "== reward cost, large batches $(date +%T)"
-    bench bench_reward 90 --batches 16384,32768 --slots 16 \
-      $( [ -f "$OUTDIR/env_gpu_large.json" ] && echo --env-step-json "$OUTDIR/env_gpu_large.json" ) \
-      --out "$OUTDIR/reward_gpu_large.json" ;;
+    env_then_reward ", large batches" 16384,32768 "${LARGE_ENV_S:-260}" 90 _large ;;
   reward-16k)
     # reward-large for a short budget: one batch, the GPU rows only (no CPU MuJoCo rollout).
-    echo "== env throughput, 16k $(date +%T)"
-    bench bench_env 170 --batches 16384 --steps 20 --repeats 3 --no-cpu-mujoco \
-      --out "$OUTDIR/env_gpu_16k.json"
-    echo "== reward cost, 16k $(date +%T)"
-    bench bench_reward 70 --batches 16384 --slots 16 \
-      $( [ -f "$OUTDIR/env_gpu_16k.json" ] && echo --env-step-json "$OUTDIR/env_gpu_16k.json" ) \
-      --out "$OUTDIR/reward_gpu_16k.json" ;;
+    env_then_reward ", 16k" 16384 170 70 _16k --no-cpu-mujoco ;;
   large|train-parallel)
     # One call for what a short device budget leaves: env throughput at the large batches only
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
