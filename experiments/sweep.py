@@ -186,7 +186,6 @@ class CellPlan:
 
 def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPlan:
     """The cell's plan; RuntimeError when a relocate/align cell has no usable lift cell to start from."""
-    from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.td3.checkpoint import has_checkpoint
 
     cell = out / task / variant
@@ -197,15 +196,11 @@ def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPl
             return CellPlan(task, variant, skip=True)
     lift_done, init_from, start_kind = None, None, None
     if task != "lift":
-        if not (out / "lift" / variant / "done.json").exists():
-            raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but lift/{variant} is not finished")
+        problem = lift_cell_problem(out, variant)
+        if problem:
+            raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but {problem}")
         lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
-        if lift_done.get("scene_sha256") != scene_fingerprint():
-            raise RuntimeError(f"lift/{variant} in {out} was trained on another MJCF scene")
-        start = lift_start(out, variant)
-        if start is None:
-            raise RuntimeError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
-        init_from, start_kind = start
+        init_from, start_kind = lift_start(out, variant)
     # Only a finished checkpoint resumes: a call killed before its first one left config files
     # there, and this call starts over from the lift policy (train ignores init_from on resume).
     return CellPlan(task, variant, previous=previous, resuming=has_checkpoint(str(cell / "checkpoints")),
@@ -467,33 +462,29 @@ def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
                                variants=tuple(dict.fromkeys(v for _, v in found)))
 
 
-def _fine_tunes_existing_lift(config: SweepConfig) -> bool:
-    """relocate/align without lift: they start from lift cells already in the folder."""
-    return "lift" not in config.tasks and bool({"relocate", "align"} & set(config.tasks))
-
-
-def missing_lift_cells(config: SweepConfig, out: Path) -> list[str]:
-    """Variants whose relocate/align cells would have no lift policy to start from."""
-    if not _fine_tunes_existing_lift(config):
-        return []
-    return [v for v in config.variants
-            if not (out / "lift" / v / "done.json").exists() or lift_start(out, v) is None]
-
-
-def stale_lift_cells(config: SweepConfig, out: Path) -> list[str]:
-    """Variants whose finished lift cell was trained on another MJCF scene (or before scenes were
-    recorded): fine-tuning its policy would feed it observations it never saw."""
+def lift_cell_problem(out: Path, variant: str) -> str | None:
+    """Why lift/<variant> in `out` cannot be fine-tuned by relocate/align, or None when it can:
+    unfinished, trained on another MJCF scene (its policy would see observations it never saw),
+    or with neither a checkpoint nor a policy file."""
     from pghrl_jax.envs.mico import scene_fingerprint
 
-    if not _fine_tunes_existing_lift(config):
+    done = out / "lift" / variant / "done.json"
+    if not done.exists():
+        return f"lift/{variant} in {out} is not finished (no done.json)"
+    if json.loads(done.read_text()).get("scene_sha256") != scene_fingerprint():
+        return (f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
+                "(done.json scene_sha256); retrain lift on this scene first")
+    if lift_start(out, variant) is None:
+        return f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from"
+    return None
+
+
+def lift_cell_problems(config: SweepConfig, out: Path) -> list[str]:
+    """relocate/align without lift in this call start from lift cells already in the folder:
+    what is wrong with them, before anything is compiled."""
+    if "lift" in config.tasks or not {"relocate", "align"} & set(config.tasks):
         return []
-    now = scene_fingerprint()
-    stale = []
-    for v in config.variants:
-        done = out / "lift" / v / "done.json"
-        if done.exists() and json.loads(done.read_text()).get("scene_sha256") != now:
-            stale.append(v)
-    return stale
+    return [p for p in (lift_cell_problem(out, v) for v in config.variants) if p]
 
 
 def cells_in_training_order(config: SweepConfig) -> list[tuple[str, str]]:
@@ -545,16 +536,10 @@ def main(argv=None) -> int:
             f"tasks {list(config.tasks)}, variants {list(config.variants)}")
         write_results(config, out)
         return 0
-    missing = missing_lift_cells(config, out)
-    if missing:
-        print(f"error: relocate and align start from the lift policy: include lift in --tasks, or train "
-              f"lift into {out} first (no finished lift cell with a checkpoint or policy file for {missing})",
-              file=sys.stderr)
-        return 2
-    stale = stale_lift_cells(config, out)
-    if stale:
-        print(f"error: the lift cells for {stale} in {out} were trained on another MJCF scene than "
-              f"mjcf/ now holds (done.json scene_sha256); retrain lift on this scene first", file=sys.stderr)
+    problems = lift_cell_problems(config, out)
+    if problems:
+        print("error: relocate and align start from the lift policy: include lift in --tasks, or train "
+              "lift into this folder first:\n  " + "\n  ".join(problems), file=sys.stderr)
         return 2
     log(describe(config))
     if config.check_only:

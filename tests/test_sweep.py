@@ -197,7 +197,7 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     lift_done_path.write_text(json.dumps(lift_done))
     (out / "lift" / "pghrl" / "policy.msgpack").unlink()
     assert sweep.main(a) == 2
-    assert "no finished lift cell with a checkpoint or policy file for ['pghrl']" in capsys.readouterr().err
+    assert "lift/pghrl in" in (err := capsys.readouterr().err) and "neither a checkpoint nor a policy file" in err
 
 
 def _tree(root):
