@@ -288,7 +288,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             # the checkpoints: a call killed by a hard time limit after one left no done.json.
             # Training-loop wall, each earlier call up to its last checkpoint.
             "train_seconds": result.wall_seconds,
-            "compile_seconds": result.prior_compile_seconds + result.compile_seconds,
+            "compile_seconds": result.compile_seconds,
             "training_calls": result.training_calls,
             "seeds": list(result.seeds), "success_at_training_size": success0,
             "scene_sha256": scene, "code": code_record()}

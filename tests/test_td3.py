@@ -437,6 +437,8 @@ def test_resume_is_bit_for_bit(fast_run, tmp_path):
     assert 0 < resumed.prior_wall_seconds <= first.history[-1]["wall_seconds"]  # taken before saving
     assert resumed.history[0]["wall_seconds"] > resumed.prior_wall_seconds
     assert resumed.prior_compile_seconds == pytest.approx(first.compile_seconds)
+    # Both totals count every call: this one's part is what it adds to the first's.
+    assert resumed.compile_seconds > resumed.prior_compile_seconds and resumed.wall_seconds > resumed.prior_wall_seconds
     assert leaves_equal(resumed.state, straight.state)
     for key in ("success", "episode_return"):
         np.testing.assert_array_equal(resumed.final_eval[key], straight.final_eval[key])

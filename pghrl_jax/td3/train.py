@@ -109,12 +109,13 @@ class TrainResult:
     config: TD3Config
     state: TrainingState
     final_eval: dict[str, np.ndarray] | None
-    compile_seconds: float  # this call's waiting for compiles
     # Calls whose epochs led to this state: this one if it trained, and those whose checkpoints it
     # resumed from (a call killed before its first checkpoint left nothing and is not counted).
     # wall_seconds is the training wall (compiles included; start-up, restoring and the caller's
-    # work not) of all those calls, each up to its last checkpoint, this one to its end; the prior_
-    # fields are the earlier calls' part (0 for a fresh run).
+    # work not) of all those calls, each up to its last checkpoint, this one to its end, and
+    # compile_seconds their waiting for compiles, counted the same way; the prior_ fields are the
+    # earlier calls' part (0 for a fresh run).
+    compile_seconds: float = 0.0
     training_calls: int = 1
     wall_seconds: float = 0.0
     prior_wall_seconds: float = 0.0
@@ -954,7 +955,7 @@ def train(
         config=config,
         state=state,
         final_eval=final_eval,
-        compile_seconds=compile_seconds,
+        compile_seconds=prior.compile_seconds + compile_seconds,
         training_calls=prior.training_calls + (1 if epochs_run else 0),
         wall_seconds=prior.wall_seconds + wall_seconds,
         prior_wall_seconds=prior.wall_seconds,
