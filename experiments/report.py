@@ -291,8 +291,10 @@ def _reference_variant(variants: Sequence[str]) -> str | None:
     return REFERENCE_VARIANT if REFERENCE_VARIANT in variants else variants[0]
 
 
-def _best_run(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
-    """The seed with the highest training-size success (ties: lower mean task error, then lower seed)."""
+def best_cell(cells: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    """The seed's cell with the highest training-size success (ties: lower mean task error, then
+    lower seed, then variant name); None when no cell was evaluated at the training size. Table VI
+    and the filmstrips both pick with it, so a filmstrip shows the run the table calls best."""
     candidates = []
     for c in cells:
         ev = c["eval"].get(TRAINING_SIZE, {})
@@ -301,11 +303,20 @@ def _best_run(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
         success = stats.episode_stats(ev["success"])
         error = stats.episode_stats(ev.get("task_error", []))
         err_key = error["mean"] if math.isfinite(error["mean"]) else math.inf
-        candidates.append((-(success["mean"] if math.isfinite(success["mean"]) else -1.0), err_key, c["seed"], c))
+        candidates.append((-(success["mean"] if math.isfinite(success["mean"]) else -1.0), err_key, c["seed"],
+                           str(c.get("variant", "")), c))
     if not candidates:
         return None
-    candidates.sort(key=lambda t: t[:3])
-    best = candidates[0][3]
+    candidates.sort(key=lambda t: t[:4])
+    return candidates[0][4]
+
+
+def _best_run(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """Table VI's row: the best seed (``best_cell``) and its numbers at the training size."""
+    best = best_cell(cells)
+    if best is None:
+        return None
+    candidates = [c for c in cells if "success" in c["eval"].get(TRAINING_SIZE, {})]
     ev = best["eval"][TRAINING_SIZE]
     success = stats.episode_stats(ev["success"])
     out = {

@@ -405,6 +405,7 @@ def write_results(config: SweepConfig, out: Path) -> None:
 
 def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
     from experiments.render import RenderUnavailable, render_filmstrip
+    from experiments.report import best_cell
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import policy_template
     from pghrl_jax.td3.evaluate import make_policy
@@ -412,11 +413,10 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
 
     figures = []
     for task in config.tasks:
-        scored = [(_mean_or_nan(c["eval"]["0%"]["success"]), c["variant"], c["seed"])
-                  for c in cells if c["task"] == task and "0%" in c["eval"]]
-        if not scored:
+        best = best_cell([c for c in cells if c["task"] == task])  # Table VI's pick, over all variants
+        if best is None:
             continue
-        _, variant, seed = max(scored, key=lambda t: (np.nan_to_num(t[0]), t[1] == "pghrl"))
+        variant, seed = best["variant"], best["seed"]
         path = out / f"filmstrip_{task}.png"
         policy_path = out / task / variant / "policy.msgpack"
         if not policy_path.exists():  # results kept without it

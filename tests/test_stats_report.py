@@ -228,6 +228,20 @@ def test_curve_mean_std_interpolates_within_each_seed():
 # --------------------------------------------------------------------------------------------------
 
 
+def test_best_cell_breaks_ties_by_error_then_seed_then_variant():
+    def cell(variant, seed, success, error):
+        return {"variant": variant, "seed": seed,
+                "eval": {"0%": {"success": np.array(success, float), "task_error": np.array(error, float)}}}
+
+    a = cell("pghrl", 0, [1, 0], [0.2, 0.2])
+    b = cell("linear", 3, [1, 0], [0.1, np.nan])  # same success, lower error (NaN dropped)
+    c = cell("task_only", 1, [0, 0], [0.0, 0.0])
+    assert report.best_cell([a, b, c]) is b
+    assert report.best_cell([a, cell("linear", 0, [1, 0], [0.2, 0.2])])["variant"] == "linear"  # all else equal
+    assert report.best_cell([cell("pghrl", 2, [1, 0], [0.3]), cell("pghrl", 1, [1, 0], [0.3])])["seed"] == 1
+    assert report.best_cell([{"variant": "pghrl", "seed": 0, "eval": {"5%": {}}}]) is None
+
+
 def test_report_full_sweep(tmp_path):
     cells = synthetic_cells()
     for c in cells:  # fine-tuned cells say where they started (a note under their Training runs)
