@@ -39,7 +39,9 @@ def rollout_qpos(env, policy, actor_params, normalizer, rng):
 
 
 def render_filmstrip(env, policy, actor_params, normalizer, path, *, frames: int = 6,
-                     seed: int = 0, width: int = 320, height: int = 240, camera: str = "front") -> str:
+                     seed: int = 0, width: int = 320, height: int = 240, camera: str = "front",
+                     label: str = "") -> str:
+    """Frames of one deterministic rollout, side by side, titled with ``label`` (which run it is)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     half, qpos, mpos, mquat, success = rollout_qpos(env, policy, actor_params, normalizer, jax.random.PRNGKey(seed))
     m = env.mj_model
@@ -74,6 +76,7 @@ def render_filmstrip(env, policy, actor_params, normalizer, path, *, frames: int
     ax.imshow(strip)
     ax.axis("off")
     t = [f"t={i * env.config.ctrl_dt:.2f}s" for i in idx]
-    fig.suptitle(f"{env.config.task}: " + "  |  ".join(t) + f"   (success at end: {bool(success[-1])})", fontsize=8)
+    run = f" ({label})" if label else ""
+    fig.suptitle(f"{env.config.task}{run}: " + "  |  ".join(t) + f"   (success at end: {bool(success[-1])})", fontsize=8)
     fig.savefig(path)
     return str(path)

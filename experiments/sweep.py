@@ -405,7 +405,7 @@ def write_results(config: SweepConfig, out: Path) -> None:
 
 def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
     from experiments.render import RenderUnavailable, render_filmstrip
-    from experiments.report import best_cell
+    from experiments.report import VARIANT_LABELS, best_cell
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import policy_template
     from pghrl_jax.td3.evaluate import make_policy
@@ -422,7 +422,8 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
         if not policy_path.exists():  # results kept without it
             if path.exists():
                 figures.append(path.name)
-                log(f"kept the earlier {path.name}: {task}/{variant} has no policy file to render it again")
+                log(f"kept the earlier {path.name}, rendered from the run that was best then: the best run "
+                    f"now is {task}/{variant} seed {seed}, which has no policy file to render")
             else:
                 log(f"filmstrip skipped for {task}: {task}/{variant} has no policy file")
             continue
@@ -433,7 +434,8 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             seeds = json.loads((out / task / variant / "done.json").read_text())["seeds"]
             template = policy_template(networks, env.observation_size, len(seeds))
             params, normalizer = load_policy(policy_path, *template, seeds.index(seed))
-            render_filmstrip(env, policy, params, normalizer, path, seed=seed)
+            render_filmstrip(env, policy, params, normalizer, path, seed=seed,
+                             label=f"{VARIANT_LABELS.get(variant, variant)} seed {seed}, the best run at the training size")
             figures.append(path.name)
             log(f"rendered {path.name} ({task}, best run: {variant} seed {seed})")
         except RenderUnavailable as exc:

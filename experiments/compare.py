@@ -1,0 +1,120 @@
+"""Compare finished cells of one task from any results folders: ``python -m experiments.compare``.
+
+A sweep's summary tests its variants against each other inside one folder. Claims across runs
+(a cell retrained on another card, a variant against a baseline trained in another session) need
+the same tests on cells from different folders; this command makes them from the cells' own
+``eval.json`` and writes what it found, so a number quoted in the README has a file behind it.
+
+    python -m experiments.compare results/gpu_h200_session10/lift/pghrl_squeeze \
+        results/gpu_h100_session8/lift/pghrl_squeeze --json results/comparisons/squeeze_lift_runs.json
+
+The first cell is compared with each of the others, at every cube size both were evaluated at:
+success pooled over episodes (N-1 chi-square, the paper's test) and the per-seed success rates
+(one-way ANOVA on seed means: the test to read between runs, where the seed is what varies).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from experiments import stats
+
+
+def load_cell(path: Path) -> dict[str, Any]:
+    """A finished cell's per-seed success per size, and what ran (from ``done.json``)."""
+    if not (path / "eval.json").exists():
+        raise ValueError(f"{path} is not a finished cell (no eval.json): give <folder>/<task>/<variant>")
+    evals = json.loads((path / "eval.json").read_text())
+    done = json.loads((path / "done.json").read_text()) if (path / "done.json").exists() else {}
+    sizes = list(next(iter(evals.values())).keys()) if evals else []
+    success = {size: [np.asarray([np.nan if x is None else x for x in evals[s][size]["success"]], float)
+                      for s in evals if size in evals[s]] for size in sizes}
+    return {"path": str(path), "task": path.parent.name, "variant": path.name, "seeds": list(evals),
+            "env_steps": done.get("env_steps"), "scene_sha256": done.get("scene_sha256"), "success": success}
+
+
+def compare(first: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per size both cells have: pooled and per-seed success, and both tests' p-values."""
+    rows = []
+    for size in [s for s in first["success"] if s in other["success"]]:
+        a, b = first["success"][size], other["success"][size]
+        sa, na = stats.success_counts(a)
+        sb, nb = stats.success_counts(b)
+        chi2, p = stats.n1_chi_square(sa, na, sb, nb)
+        seeds_a, seeds_b = stats.seed_stats(a), stats.seed_stats(b)
+        rows.append({
+            "size": size,
+            "first_pct": 100.0 * sa / na if na else math.nan, "first_successes": sa, "first_episodes": na,
+            "other_pct": 100.0 * sb / nb if nb else math.nan, "other_successes": sb, "other_episodes": nb,
+            "chi2": chi2, "p_pooled_episodes": p,
+            "first_seed_means_pct": [100.0 * m for m in seeds_a["seed_means"]],
+            "other_seed_means_pct": [100.0 * m for m in seeds_b["seed_means"]],
+            "p_seed_means": stats.anova_p(seeds_a["seed_means"], seeds_b["seed_means"]),
+        })
+    return rows
+
+
+def _fmt_p(p: float) -> str:
+    return "-" if not math.isfinite(p) else (f"{p:.2g}" if p < 0.001 else f"{p:.3f}")
+
+
+def table(first: dict[str, Any], other: dict[str, Any], rows: Sequence[dict[str, Any]]) -> str:
+    head = (f"{first['path']} (A) against {other['path']} (B)\n"
+            f"{'size':>6} {'A %':>7} {'B %':>7} {'episodes A/B':>13} {'p pooled':>9} {'p seeds':>8}")
+    lines = [head]
+    for r in rows:
+        lines.append(f"{r['size']:>6} {r['first_pct']:7.1f} {r['other_pct']:7.1f} "
+                     f"{r['first_episodes']:>6}/{r['other_episodes']:<6} {_fmt_p(r['p_pooled_episodes']):>9} "
+                     f"{_fmt_p(r['p_seed_means']):>8}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m experiments.compare", description=__doc__.split("\n\n")[0])
+    parser.add_argument("cells", nargs="+", type=Path, help="cell folders <folder>/<task>/<variant>; the first "
+                        "is compared with each of the others")
+    parser.add_argument("--json", type=Path, help="write the comparison here")
+    args = parser.parse_args(argv)
+    if len(args.cells) < 2:
+        print("error: give at least two cells to compare", file=sys.stderr)
+        return 2
+    try:
+        cells = [load_cell(c) for c in args.cells]
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    tasks = {c["task"] for c in cells}
+    if len(tasks) > 1:
+        print(f"error: the cells belong to different tasks {sorted(tasks)}: success means different things",
+              file=sys.stderr)
+        return 2
+    scenes = {c["scene_sha256"] for c in cells}
+    if len(scenes) > 1:
+        print(f"note: the cells were trained on different MJCF scenes {sorted(map(str, scenes))}")
+    first, comparisons = cells[0], []
+    for other in cells[1:]:
+        rows = compare(first, other)
+        print(table(first, other, rows))
+        comparisons.append({"other": other["path"], "rows": rows})
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        strip = lambda c: {k: v for k, v in c.items() if k != "success"}  # noqa: E731
+        record = {"command": "python -m experiments.compare " + " ".join(map(str, args.cells)),
+                  "tests": "N-1 chi-square on success pooled over episodes; one-way ANOVA on per-seed success rates",
+                  "python": platform.python_version(), "cells": [strip(c) for c in cells],
+                  "first": first["path"], "comparisons": comparisons}
+        args.json.write_text(json.dumps(record, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""`python -m experiments.compare`: cells of one task from different folders, tested against scipy."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from experiments import compare
+
+
+def _write_cell(root, task, variant, rates, episodes, seed):
+    """A finished cell with random 0/1 success per seed at two sizes (one size per rate list)."""
+    rng = np.random.default_rng(seed)
+    cell = root / task / variant
+    cell.mkdir(parents=True)
+    evals = {str(s): {size: {"success": [float(x) for x in rng.random(episodes[s]) < rate[s]]}
+                      for size, rate in rates.items()} for s in range(len(episodes))}
+    (cell / "eval.json").write_text(json.dumps(evals))
+    (cell / "done.json").write_text(json.dumps({"env_steps": 1024, "scene_sha256": "abc"}))
+    return cell, evals
+
+
+def test_compare_matches_scipy_on_random_cells(tmp_path, capsys):
+    a, ev_a = _write_cell(tmp_path / "run1", "lift", "pghrl", {"0%": [0.9, 0.8, 0.95], "+5%": [0.5, 0.6, 0.7]},
+                          [40, 35, 50], seed=1)
+    b, ev_b = _write_cell(tmp_path / "run2", "lift", "task_only", {"0%": [0.6, 0.7, 0.5, 0.9]}, [30, 30, 45, 20], seed=2)
+    out = tmp_path / "cmp.json"
+    assert compare.main([str(a), str(b), "--json", str(out)]) == 0
+    assert "p pooled" in capsys.readouterr().out
+    record = json.loads(out.read_text())
+    (row,) = record["comparisons"][0]["rows"]  # only the size both cells have
+    assert row["size"] == "0%"
+    per_seed_a = [np.array(ev_a[s]["0%"]["success"]) for s in ev_a]
+    per_seed_b = [np.array(ev_b[s]["0%"]["success"]) for s in ev_b]
+    sa, na = int(sum(x.sum() for x in per_seed_a)), sum(x.size for x in per_seed_a)
+    sb, nb = int(sum(x.sum() for x in per_seed_b)), sum(x.size for x in per_seed_b)
+    table = np.array([[sa, na - sa], [sb, nb - sb]])
+    pearson = sps.chi2_contingency(table, correction=False)[0]
+    expected_chi2 = pearson * (na + nb - 1) / (na + nb)
+    assert row["chi2"] == pytest.approx(expected_chi2, rel=1e-12)
+    assert row["p_pooled_episodes"] == pytest.approx(sps.chi2.sf(expected_chi2, 1), rel=1e-9)
+    assert row["first_pct"] == pytest.approx(100 * sa / na) and row["other_episodes"] == nb
+    expected_seed_p = sps.f_oneway([x.mean() for x in per_seed_a], [x.mean() for x in per_seed_b]).pvalue
+    assert row["p_seed_means"] == pytest.approx(expected_seed_p, rel=1e-9)
+    assert row["first_seed_means_pct"] == pytest.approx([100 * x.mean() for x in per_seed_a])
+    assert record["cells"][1]["variant"] == "task_only" and "success" not in record["cells"][1]
+
+
+def test_compare_refuses_bad_input(tmp_path, capsys):
+    a, _ = _write_cell(tmp_path / "r", "lift", "pghrl", {"0%": [0.5]}, [10], seed=0)
+    b, _ = _write_cell(tmp_path / "r", "relocate", "pghrl", {"0%": [0.5]}, [10], seed=0)
+    assert compare.main([str(a), str(b)]) == 2
+    assert "different tasks" in capsys.readouterr().err
+    assert compare.main([str(a), str(tmp_path / "r")]) == 2
+    assert "not a finished cell" in capsys.readouterr().err
+    assert compare.main([str(a)]) == 2
+    assert "at least two" in capsys.readouterr().err
