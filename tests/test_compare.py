@@ -12,7 +12,7 @@ from experiments import compare
 
 
 def _write_cell(root, task, variant, rates, episodes, seed):
-    """A finished cell with random 0/1 success per seed at two sizes (one size per rate list)."""
+    """A finished cell with random 0/1 success per seed: ``rates`` maps each size to per-seed rates."""
     rng = np.random.default_rng(seed)
     cell = root / task / variant
     cell.mkdir(parents=True)
