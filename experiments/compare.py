@@ -26,6 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from experiments import stats
+from experiments.report import fmt_p
 
 
 def load_cell(path: Path) -> dict[str, Any]:
@@ -62,18 +63,14 @@ def compare(first: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]
     return rows
 
 
-def _fmt_p(p: float) -> str:
-    return "-" if not math.isfinite(p) else (f"{p:.2g}" if p < 0.001 else f"{p:.3f}")
-
-
 def table(first: dict[str, Any], other: dict[str, Any], rows: Sequence[dict[str, Any]]) -> str:
     head = (f"{first['path']} (A) against {other['path']} (B)\n"
             f"{'size':>6} {'A %':>7} {'B %':>7} {'episodes A/B':>13} {'p pooled':>9} {'p seeds':>8}")
     lines = [head]
     for r in rows:
         lines.append(f"{r['size']:>6} {r['first_pct']:7.1f} {r['other_pct']:7.1f} "
-                     f"{r['first_episodes']:>6}/{r['other_episodes']:<6} {_fmt_p(r['p_pooled_episodes']):>9} "
-                     f"{_fmt_p(r['p_seed_means']):>8}")
+                     f"{r['first_episodes']:>6}/{r['other_episodes']:<6} {fmt_p(r['p_pooled_episodes']):>9} "
+                     f"{fmt_p(r['p_seed_means']):>8}")
     return "\n".join(lines)
 
 

@@ -492,7 +492,7 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
         result["statement"] = f"**{label}**: tie at {best_rate:.1f} % training-size success between {names}; no winner."
         return result
     def describe(cs: list[dict[str, Any]]) -> str:
-        return ", ".join(f"{_label(c['variant'])} ({c['success_pct']:.1f} %, p = {_fmt_p(c['p'])})" for c in cs)
+        return ", ".join(f"{_label(c['variant'])} ({c['success_pct']:.1f} %, p = {fmt_p(c['p'])})" for c in cs)
 
     better = [c for c in comparisons if c["significant"]]
     unclear = [c for c in comparisons if not c["significant"]]
@@ -504,7 +504,7 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
         text += f" Its lead is **not significant** ({test}) against any other variant: {describe(unclear)}; on this evidence the variants cannot be told apart."
     else:
         text += f" It is significantly better ({test}) than {describe(better)}, but **not** significantly better than {describe(unclear)}."
-    seed_parts = [f"{_label(c['variant'])} p = {_fmt_p(c['p_seed_means'])}" for c in comparisons if math.isfinite(c["p_seed_means"])]
+    seed_parts = [f"{_label(c['variant'])} p = {fmt_p(c['p_seed_means'])}" for c in comparisons if math.isfinite(c["p_seed_means"])]
     if seed_parts:
         text += " Seed-level check (one-way ANOVA on per-seed success rates, few samples): " + ", ".join(seed_parts) + "."
 
@@ -532,7 +532,7 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
                          "spread between them) against " + " and ".join(_label(b) for b in untestable) + ".")
             elif weak:
                 text += (" on pooled episodes, but **not at the seed level** (per-seed success rates: "
-                         + ", ".join(f"{_label(b)} p = {_fmt_p(p_seeds[b])}" for b in weak)
+                         + ", ".join(f"{_label(b)} p = {fmt_p(p_seeds[b])}" for b in weak)
                          + "): the lead rests on a few seeds.")
             else:
                 text += " and at the seed level."
@@ -668,7 +668,8 @@ def _fmt(x: Any, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def _fmt_p(p: Any) -> str:
+def fmt_p(p: Any) -> str:
+    """A p-value for tables: 3 significant figures, scientific below 1e-3; NaN/None as a dash."""
     if p is None or (isinstance(p, float) and math.isnan(p)):
         return DASH
     p = float(p)
@@ -678,7 +679,7 @@ def _fmt_p(p: Any) -> str:
 
 
 def _fmt_p_marked(p: Any) -> str:
-    text = _fmt_p(p)
+    text = fmt_p(p)
     return f"**{text}**" if _finite(p) and float(p) < SIGNIFICANCE_LEVEL else text
 
 
@@ -859,7 +860,7 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                     e = row.get(b)
                     r.append(DASH if e is None else f"{_fmt_p_marked(e['p'])} ({_fmt(e['chi2'], 3)})")
                     if has_paper and _paper_get(tp, "chi_square_p", TRAINING_SIZE, b) is not None:
-                        r.append(_fmt_p(_paper_get(tp, "chi_square_p", size, b)))
+                        r.append(fmt_p(_paper_get(tp, "chi_square_p", size, b)))
                 rows.append(r)
             lines += ["### N-1 chi-square test on success counts (Table V)", ""] + _table(header, rows)
 
@@ -897,7 +898,7 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                     e = t["anova"][metric].get(b)
                     r += [DASH, DASH] if e is None else [_fmt_p_marked(e["p_episodes"]), _fmt_p_marked(e["p_seed_means"])]
                     if _paper_get(tp, "anova_p") and any(_paper_get(tp, "anova_p", m, b) is not None for m in t["anova"]):
-                        r.append(_fmt_p(_paper_get(tp, "anova_p", metric, b)))
+                        r.append(fmt_p(_paper_get(tp, "anova_p", metric, b)))
                 rows.append(r)
             lines += ["### One-way ANOVA p-values (Table IV)", ""] + _table(header, rows)
 

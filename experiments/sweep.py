@@ -196,11 +196,10 @@ def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPl
             return CellPlan(task, variant, skip=True)
     lift_done, init_from, start_kind = None, None, None
     if task != "lift":
-        problem = lift_cell_problem(out, variant)
-        if problem:
-            raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but {problem}")
-        lift_done = json.loads((out / "lift" / variant / "done.json").read_text())
-        init_from, start_kind = lift_start(out, variant)
+        try:
+            lift_done, (init_from, start_kind) = usable_lift_cell(out, variant)
+        except ValueError as exc:
+            raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but {exc}") from None
     # Only a finished checkpoint resumes: a call killed before its first one left config files
     # there, and this call starts over from the lift policy (train ignores init_from on resume).
     return CellPlan(task, variant, previous=previous, resuming=has_checkpoint(str(cell / "checkpoints")),
@@ -464,21 +463,23 @@ def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
                                variants=tuple(dict.fromkeys(v for _, v in found)))
 
 
-def lift_cell_problem(out: Path, variant: str) -> str | None:
-    """Why lift/<variant> in `out` cannot be fine-tuned by relocate/align, or None when it can:
-    unfinished, trained on another MJCF scene (its policy would see observations it never saw),
-    or with neither a checkpoint nor a policy file."""
+def usable_lift_cell(out: Path, variant: str) -> tuple[dict, tuple[str, str]]:
+    """lift/<variant>'s done.json and where relocate/align start from it (``lift_start``);
+    ValueError saying why it cannot be fine-tuned: unfinished, trained on another MJCF scene (its
+    policy would see observations it never saw), or with neither a checkpoint nor a policy file."""
     from pghrl_jax.envs.mico import scene_fingerprint
 
-    done = out / "lift" / variant / "done.json"
-    if not done.exists():
-        return f"lift/{variant} in {out} is not finished (no done.json)"
-    if json.loads(done.read_text()).get("scene_sha256") != scene_fingerprint():
-        return (f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
-                "(done.json scene_sha256); retrain lift on this scene first")
-    if lift_start(out, variant) is None:
-        return f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from"
-    return None
+    done_path = out / "lift" / variant / "done.json"
+    if not done_path.exists():
+        raise ValueError(f"lift/{variant} in {out} is not finished (no done.json)")
+    done = json.loads(done_path.read_text())
+    if done.get("scene_sha256") != scene_fingerprint():
+        raise ValueError(f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
+                         "(done.json scene_sha256); retrain lift on this scene first")
+    start = lift_start(out, variant)
+    if start is None:
+        raise ValueError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
+    return done, start
 
 
 def lift_cell_problems(config: SweepConfig, out: Path) -> list[str]:
@@ -486,7 +487,13 @@ def lift_cell_problems(config: SweepConfig, out: Path) -> list[str]:
     what is wrong with them, before anything is compiled."""
     if "lift" in config.tasks or not {"relocate", "align"} & set(config.tasks):
         return []
-    return [p for p in (lift_cell_problem(out, v) for v in config.variants) if p]
+    problems = []
+    for variant in config.variants:
+        try:
+            usable_lift_cell(out, variant)
+        except ValueError as exc:
+            problems.append(str(exc))
+    return problems
 
 
 def cells_in_training_order(config: SweepConfig) -> list[tuple[str, str]]:
