@@ -46,6 +46,7 @@ EVAL_METRICS = {
     "episode_return": "episode_return",
     "position_error": "position_error",
     "yaw_error_deg": "yaw_error_deg",
+    "lifted": "lifted",  # off the table at the end: a relocation "carried", not pushed, to its target
 }
 TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
 IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
@@ -260,7 +261,10 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
         per_size = {}
         for rel, side in zip(sizes, sides):
             mask = np.isclose(side_per_ep[i], side, atol=1e-5)
-            entry = {}
+            # Episodes ended by non-finite physics hold placeholders: null in every metric (left out
+            # of rates and means) and counted under "invalid".
+            invalid = np.asarray(res["episode_invalid/per_episode"][i], dtype=float)[mask] > 0.5
+            entry = {"invalid": invalid.astype(int).tolist()}
             for src, dst in EVAL_METRICS.items():
                 key = f"{src}/per_episode"
                 if key in res:
@@ -268,6 +272,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
                     if src == "q_vew_grasp_mean":  # NaN where the episode never grasped
                         steps = np.asarray(res["grasp_steps/per_episode"][i], dtype=float)[mask]
                         v = np.where(steps > 0, v, np.nan)
+                    v = np.where(invalid, np.nan, v)
                     entry[dst] = [None if not np.isfinite(x) else float(x) for x in v]
             per_size[size_label(rel)] = entry
         evals[str(seed)] = per_size

@@ -374,6 +374,8 @@ def test_nan_in_one_env_is_counted_and_reset(batched):
     assert invalid.tolist() == [0, 0, 1, 0, 0, 0]
     assert np.asarray(out.metrics["nan_resets"]).sum() == 1
     assert np.asarray(out.done)[2] == 1.0
+    # The episode's cube size survives the placeholders (evaluation sorts episodes by it).
+    np.testing.assert_allclose(np.asarray(out.metrics["cube_side"]), 2 * np.asarray(s.info["cube_half"]), rtol=1e-6)
     for leaf in jax.tree_util.tree_leaves((out.obs, out.reward, out.metrics, out.data.qpos, out.data.qvel)):
         assert np.all(np.isfinite(np.asarray(leaf)))
     keep = [0, 1, 3, 4, 5]

@@ -58,6 +58,7 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
     trace = json.loads((cell / "trace.json").read_text())["0"]
     assert all(abs(x - 0.065) < 1e-6 for x in trace["cube_side"])  # the traced episode: training size
     assert all(x in (0.0, 1.0) for m in evals["0"].values() for x in m["success"])
+    assert all(m["invalid"] == [0, 0, 0] and len(m["lifted"]) == 3 for m in evals["0"].values())
     summary = json.loads((out / "summary.json").read_text())
     numbers = list(_finite_numbers(summary))
     assert numbers and all(math.isfinite(x) for x in numbers)

@@ -316,6 +316,9 @@ class MicoGraspEnv(Env):
         reward = clean(jnp.asarray(reward, jnp.float32))
         metrics = {k: clean(v) for k, v in metrics.items()}
         metrics["nan_resets"] = invalid.astype(jnp.float32)
+        # The side is the episode's setting, not physics: kept, so an invalid episode still counts
+        # under its cube size.
+        metrics["cube_side"] = 2 * info["cube_half"]
         info["truncated"] = truncated.astype(jnp.float32)
         info["invalid"] = invalid.astype(jnp.float32)
         return State(data, obs, reward, done, metrics, info)
