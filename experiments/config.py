@@ -85,8 +85,18 @@ class SweepConfig:
         for s in self.eval_sizes + self.lift_extra_eval_sizes:
             if not -0.5 < s < 0.5:
                 raise ValueError(f"eval sizes are relative to {TRAINING_SIDE} m and must be in (-0.5, 0.5), got {s}")
+        if 0.0 not in self.eval_sizes:  # done.json, the curves' end and every table read it
+            raise ValueError(f"--eval-sizes must include 0 (the training size), got {list(self.eval_sizes)}")
+        if self.max_train_seconds is not None and self.max_train_seconds < 0:
+            raise ValueError(f"--max-train-seconds must be >= 0 (0: stop after the first epoch; leave it out for"
+                             f" no cap), got {self.max_train_seconds}")
         self.td3()  # validate overrides now, before any work
-        self.env_config("lift")
+        # The evaluation env's sides, checked by the env's own rule now rather than after training.
+        self.env_config("lift", cube_side_choices=self.eval_sides("lift"))
+
+    def eval_sides(self, task: str) -> tuple[float, ...]:
+        """Cube sides [m] of the final evaluation, in the order of ``sizes_for``."""
+        return tuple(round(TRAINING_SIDE * (1 + s), 6) for s in self.sizes_for(task))
 
     def td3(self) -> TD3Config:
         over = dict(self.td3_overrides)

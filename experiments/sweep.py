@@ -171,7 +171,9 @@ class CellPlan:
             return f"{name} finished earlier: skipped"
         lines = []
         if self.previous is not None:
-            lines.append(f"{name} was stopped at {self.previous['env_steps']:,} env steps by the time cap: resuming")
+            then = ("resuming" if self.resuming else
+                    "its checkpoints are gone, so it trains again from the start")
+            lines.append(f"{name} was stopped at {self.previous['env_steps']:,} env steps by the time cap: {then}")
         if self.lift_done is not None and self.lift_done.get("capped") and self.previous is None:
             lines.append(f"{name} note: lift/{self.variant} was stopped by the time cap at "
                          f"{self.lift_done['env_steps']:,} of {self.lift_done['budget_env_steps']:,} env steps; "
@@ -244,7 +246,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     train_seconds = time.time() - t0
 
     sizes = config.sizes_for(task)
-    sides = tuple(round(TRAINING_SIDE * (1 + s), 6) for s in sizes)
+    sides = config.eval_sides(task)
     # Numbered episodes take the sizes in turn (equal counts), training size first: episode 0 is the
     # one traced for the reward-evolution plots.
     in_turn = tuple(sorted(sides, key=lambda side: side != TRAINING_SIDE))

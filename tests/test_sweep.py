@@ -288,6 +288,18 @@ def test_a_folder_of_another_scene_does_not_resume(tmp_path):
             sweep.check_or_write_config(tmp_path, record)
 
 
+def test_capped_cell_without_checkpoints_says_it_starts_over(tmp_path):
+    # Results unpacked without their checkpoints: the cell trains again, and the plan says so.
+    cell = tmp_path / "lift" / "pghrl"
+    cell.mkdir(parents=True)
+    (cell / "done.json").write_text(json.dumps({"capped": True, "env_steps": 1024, "budget_env_steps": 2048}))
+    config = resolve(["--out", str(tmp_path)])
+    plan = sweep.plan_cell(config, "lift", "pghrl", tmp_path)
+    assert not plan.skip and not plan.resuming
+    said = plan.describe(config)
+    assert "checkpoints are gone" in said and "resuming" not in said
+
+
 def test_drop_rows_after(tmp_path):
     from pghrl_jax.td3.train import _drop_rows_after
 
@@ -307,6 +319,9 @@ def test_drop_rows_after(tmp_path):
     (["--report-only", "--out", "{tmp}/empty"], "holds no sweep"),
     (["--check-only", "--report-only"], "choose one"),
     (["--out", "{file}/x"], "cannot write"),
+    (["--eval-sizes=-0.05,0.05"], "include 0"),
+    (["--lift-extra-eval-sizes", "0.4"], "cube_side_choices"),  # 0.091 m: beyond the hand's span
+    (["--max-train-seconds", "-1"], "max-train-seconds"),
 ])
 def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):
     blocker = tmp_path / "a_file"
