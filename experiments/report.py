@@ -274,8 +274,10 @@ def _task_metrics(task: str) -> list[tuple[str, str, float]]:
     """(metric key, row label with unit, scale) for the Table III rows of a task."""
     error_name, error_unit = TASK_ERROR_LABELS.get(task, ("task error", ""))
     rows = [("task_error", f"{error_name} [{error_unit}]" if error_unit else error_name, 1.0)]
-    if task != "lift":
-        rows.append(("height_error", "height error [m]", 1.0))
+    if task == "relocate":  # success counts a cube pushed along the table to the target's x-y too
+        rows.append(("success_lifted", "on target and lifted at the end [%]", 100.0))
+    if task != "lift":  # the env's height error is measured against the lift task's target
+        rows.append(("height_error", "cube bottom vs lift height (0.05 m), abs [m]", 1.0))
     rows += [
         ("dist_obj_hand", "distance to object centre [m]", 1.0),
         ("q_vew", "grasp quality Q_vew (grasped episodes)", 1.0),
@@ -630,6 +632,9 @@ def build_summary(
         t["matched_budget"] = _matched_budget(by_variant)
         t["training_runs"] = {v: _training_runs(cs) for v, cs in by_variant.items()}
         t["seed_outcomes"] = {v: _seed_outcomes(cs) for v, cs in by_variant.items()}
+        # Episodes ended by non-finite physics: null in every metric of eval.json, counted here.
+        t["invalid_episodes"] = {v: int(sum(np.nansum(m.get("invalid", [])) for c in cs for m in c["eval"].values()))
+                                 for v, cs in by_variant.items()}
 
         train_success = t["success"].get(TRAINING_SIZE, {})
         seed_success = {v: e["seed_means"] for v, e in train_success.items()}
@@ -730,7 +735,8 @@ def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]]) -
                       for size, counts in uneven.items())
     return [f"Episode counts differ between variants ({sizes}): those cells were not evaluated on the "
             "same numbered episodes (evaluations before session 6 drew each episode's cube size at "
-            "random), so their comparisons at those sizes are not on common episodes.", ""]
+            "random; episodes ended by non-finite physics are left out), so their comparisons at those "
+            "sizes are not on common episodes.", ""]
 
 
 def _paper_get(paper: Mapping[str, Any], *keys: str) -> Any:
@@ -845,6 +851,10 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
             lines += [f"### {title}" + (f" ({table_name})" if table_name else ""), ""] + _table(header, rows)
             if key == "success":
                 lines += _unmatched_episodes_note(t[key])
+                invalid = {v: n for v, n in t.get("invalid_episodes", {}).items() if n}
+                if invalid:
+                    lines += ["Evaluation episodes ended by non-finite physics, left out of every rate and mean: "
+                              + ", ".join(f"{_label(v)} {n}" for v, n in invalid.items()) + ".", ""]
 
         if t["chi_square"] and baselines:
             has_paper = bool(_paper_get(tp, "chi_square_p"))

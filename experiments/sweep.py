@@ -344,6 +344,8 @@ def lift_start(out: Path, variant: str) -> tuple[str, str] | None:
 
 
 def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
+    from experiments.report import best_cell
+
     cells, traces = [], {}
     for task in config.tasks:
         for variant in config.variants:
@@ -367,18 +369,23 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                     for r in history:
                         if r.get("train/success") is not None:
                             r["eval/success"] = r["train/success"]
+                evaluation = {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
+                                     for k, v in m.items()} for size, m in per_size.items()}
+                for m in evaluation.values():
+                    if "success" in m and "lifted" in m:  # on target and off the table (NaN stays NaN)
+                        m["success_lifted"] = m["success"] * m["lifted"]
                 cells.append({
                     "task": task, "variant": variant, "seed": int(seed),
                     "training": training,
                     "linked_from": linked_from,
-                    "eval": {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
-                                    for k, v in m.items()} for size, m in per_size.items()},
+                    "eval": evaluation,
                     "history": history,
                 })
-            # Trace of the best seed (highest training-size success) per task and variant.
-            best = max(evals, key=lambda s: np.nanmean(
-                [np.nan if x is None else x for x in evals[s]["0%"]["success"]] or [0]))
-            traces.setdefault(task, {})[variant] = {k: np.asarray(v, dtype=float) for k, v in trace[best].items()}
+            # Trace of the variant's best seed, by Table VI's rule (report.best_cell), so the plotted
+            # episode is the run the table and the filmstrip show when they pick this variant.
+            best = best_cell([c for c in cells if c["task"] == task and c["variant"] == variant])
+            best_seed = str(best["seed"]) if best is not None else next(iter(evals))
+            traces.setdefault(task, {})[variant] = {k: np.asarray(v, dtype=float) for k, v in trace[best_seed].items()}
     return cells, traces
 
 

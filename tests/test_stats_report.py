@@ -327,6 +327,29 @@ def test_report_warns_where_variants_saw_different_episodes(tmp_path):
     assert len(note) == 1 and "+15%: PG-H-RL 80 / Linear Summed 60" in note[0] and "-5%" not in note[0]
 
 
+def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
+    cells = synthetic_cells(tasks=("relocate",), variants=("pghrl", "linear"), seeds=(0, 1), n_episodes=20)
+    rng = np.random.default_rng(3)
+    for c in cells:
+        m = c["eval"]["0%"]
+        m["lifted"] = (rng.random(20) < 0.6).astype(float)
+        m["success_lifted"] = m["success"] * m["lifted"]  # as sweep.load_cells derives it
+        m["invalid"] = np.zeros(20)
+        if c["variant"] == "linear" and c["seed"] == 1:
+            m["invalid"][[2, 7]] = 1
+            for key in ("success", "lifted", "success_lifted", "task_error"):
+                m[key][[2, 7]] = np.nan
+    md_path, js_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)
+    t = json.loads(_read(js_path))["tasks"]["relocate"]
+    assert t["invalid_episodes"] == {"pghrl": 0, "linear": 2}
+    carried = [np.nanmean(100 * c["eval"]["0%"]["success_lifted"]) for c in cells if c["variant"] == "pghrl"]
+    assert t["metrics"]["success_lifted"]["pghrl"]["mean"] == pytest.approx(np.mean(carried))
+    assert t["success"]["0%"]["linear"]["episodes"] == 38  # the invalid episodes left out
+    md = _read(md_path)
+    assert "on target and lifted at the end [%]" in md
+    assert "non-finite physics, left out of every rate and mean: Linear Summed 2." in md
+
+
 def test_report_smoke_run_with_missing_variants(tmp_path):
     # a smoke run: lift only, one variant, one seed, only the training size, history without eval rows
     rng = np.random.default_rng(3)
