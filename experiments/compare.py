@@ -93,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: the cells belong to different tasks {sorted(tasks)}: success means different things",
               file=sys.stderr)
         return 2
-    scenes = {c["scene_sha256"] for c in cells}
+    scenes = {c["scene_sha256"] for c in cells if c["scene_sha256"] is not None}  # None: not recorded
     if len(scenes) > 1:
         print(f"note: the cells were trained on different MJCF scenes {sorted(map(str, scenes))}")
     first, comparisons = cells[0], []

@@ -13,7 +13,7 @@ import os
 from typing import Any
 
 from pghrl_jax.envs.config import TASKS, EnvConfig
-from pghrl_jax.rewards import VARIANTS
+from pghrl_jax.rewards import VARIANTS, RewardConfig
 from pghrl_jax.td3.config import PRESETS as TD3_PRESETS
 from pghrl_jax.td3.config import TD3Config, td3_preset
 
@@ -90,7 +90,11 @@ class SweepConfig:
         if self.max_train_seconds is not None and self.max_train_seconds < 0:
             raise ValueError(f"--max-train-seconds must be >= 0 (0: stop after the first epoch; leave it out for"
                              f" no cap), got {self.max_train_seconds}")
-        self.td3()  # validate overrides now, before any work
+        gamma = self.td3().gamma  # validates the overrides now, before any work
+        shaped = [v for v in self.variants if VARIANTS[v].potential_terms]
+        if shaped and abs(gamma - RewardConfig().shaping_gamma) > 1e-12:
+            raise ValueError(f"{shaped} shape with gamma {RewardConfig().shaping_gamma} (RewardConfig.shaping_gamma);"
+                             f" TD3's gamma {gamma} must equal it, or the shaping changes the optimal policy")
         # The evaluation env's sides, checked by the env's own rule now rather than after training.
         self.env_config("lift", cube_side_choices=self.eval_sides("lift"))
 

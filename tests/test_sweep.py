@@ -322,6 +322,7 @@ def test_drop_rows_after(tmp_path):
     (["--eval-sizes=-0.05,0.05"], "include 0"),
     (["--lift-extra-eval-sizes", "0.4"], "cube_side_choices"),  # 0.091 m: beyond the hand's span
     (["--max-train-seconds", "-1"], "max-train-seconds"),
+    (["--variants", "pghrl_pbrs", "--td3", "gamma=0.95"], "optimal policy"),
 ])
 def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):
     blocker = tmp_path / "a_file"
