@@ -200,7 +200,7 @@ def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPl
     lift_done, init_from, start_kind = None, None, None
     if task != "lift":
         try:
-            lift_done, (init_from, start_kind) = usable_lift_cell(out, variant)
+            lift_done, (init_from, start_kind) = usable_lift_cell(config, out, variant)
         except ValueError as exc:
             raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but {exc}") from None
     # Only a finished checkpoint resumes: a call killed before its first one left config files
@@ -477,16 +477,21 @@ def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
                                variants=tuple(dict.fromkeys(v for _, v in found)))
 
 
-def usable_lift_cell(out: Path, variant: str) -> tuple[dict, tuple[str, str]]:
+def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict, tuple[str, str]]:
     """lift/<variant>'s done.json and where relocate/align start from it (``lift_start``);
-    ValueError saying why it cannot be fine-tuned: unfinished, trained on another MJCF scene (its
-    policy would see observations it never saw), or with neither a checkpoint nor a policy file."""
+    ValueError saying why it cannot be fine-tuned: unfinished, trained with other seed numbers
+    (seed k fine-tunes lift seed k), on another MJCF scene (its policy would see observations it
+    never saw), or with neither a checkpoint nor a policy file."""
     from pghrl_jax.envs.mico import scene_fingerprint
 
     done_path = out / "lift" / variant / "done.json"
     if not done_path.exists():
         raise ValueError(f"lift/{variant} in {out} is not finished (no done.json)")
     done = json.loads(done_path.read_text())
+    seeds = list(range(config.first_seed, config.first_seed + config.seeds))
+    if "seeds" in done and list(done["seeds"]) != seeds:
+        raise ValueError(f"lift/{variant} in {out} was trained with seeds {done['seeds']}, this call trains "
+                         f"seeds {seeds} (--seeds, --first-seed): seed k fine-tunes lift seed k")
     if done.get("scene_sha256") != scene_fingerprint():
         raise ValueError(f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
                          "(done.json scene_sha256); retrain lift on this scene first")
@@ -504,7 +509,7 @@ def lift_cell_problems(config: SweepConfig, out: Path) -> list[str]:
     problems = []
     for variant in config.variants:
         try:
-            usable_lift_cell(out, variant)
+            usable_lift_cell(config, out, variant)
         except ValueError as exc:
             problems.append(str(exc))
     return problems

@@ -196,6 +196,12 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert sweep.main(a) == 2
     assert "trained on another MJCF scene" in capsys.readouterr().err
     lift_done_path.write_text(json.dumps(lift_done))
+    # Seed k fine-tunes lift seed k: a lift cell of other seed numbers is refused.
+    other = tmp_path / "other_seeds"
+    shutil.copytree(out / "lift", other / "lift")
+    b = [str(other) if x == str(out) else x for x in a]
+    assert sweep.main(b + ["--first-seed", "1", "--check-only"]) == 2
+    assert "seed k fine-tunes lift seed k" in capsys.readouterr().err
     (out / "lift" / "pghrl" / "policy.msgpack").unlink()
     assert sweep.main(a) == 2
     assert "lift/pghrl in" in (err := capsys.readouterr().err) and "neither a checkpoint nor a policy file" in err
