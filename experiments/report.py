@@ -722,7 +722,7 @@ def _fmt_success_cell(entry: Mapping[str, Any] | None) -> str:
     return text + f" ({entry['n_seeds']}/{entry['episodes']})"
 
 
-def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]]) -> list[str]:
+def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]], any_invalid: bool = False) -> list[str]:
     """A warning where variants were evaluated on different numbers of episodes at a size: such
     cells cannot have seen the same numbered episodes (evaluations before session 6 drew each
     episode's size at random), so comparisons there are not on common episodes."""
@@ -735,8 +735,8 @@ def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]]) -
                       for size, counts in uneven.items())
     return [f"Episode counts differ between variants ({sizes}): those cells were not evaluated on the "
             "same numbered episodes (evaluations before session 6 drew each episode's cube size at "
-            "random; episodes ended by non-finite physics are left out), so their comparisons at those "
-            "sizes are not on common episodes.", ""]
+            f"random{'; episodes ended by non-finite physics are left out' if any_invalid else ''}), so "
+            "their comparisons at those sizes are not on common episodes.", ""]
 
 
 def _paper_get(paper: Mapping[str, Any], *keys: str) -> Any:
@@ -850,8 +850,8 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 rows.append(cells_txt)
             lines += [f"### {title}" + (f" ({table_name})" if table_name else ""), ""] + _table(header, rows)
             if key == "success":
-                lines += _unmatched_episodes_note(t[key])
                 invalid = {v: n for v, n in t.get("invalid_episodes", {}).items() if n}
+                lines += _unmatched_episodes_note(t[key], any_invalid=bool(invalid))
                 if invalid:
                     lines += ["Evaluation episodes ended by non-finite physics, left out of every rate and mean: "
                               + ", ".join(f"{_label(v)} {n}" for v, n in invalid.items()) + ".", ""]

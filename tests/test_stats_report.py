@@ -348,6 +348,7 @@ def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
     md = _read(md_path)
     assert "on target and lifted at the end [%]" in md
     assert "non-finite physics, left out of every rate and mean: Linear Summed 2." in md
+    assert "episodes ended by non-finite physics are left out), so" in md  # why the counts differ
 
 
 def test_report_smoke_run_with_missing_variants(tmp_path):
