@@ -287,6 +287,11 @@ def _task_metrics(task: str) -> list[tuple[str, str, float]]:
     return rows
 
 
+def _invalid_count(cells: Sequence[Mapping[str, Any]]) -> int | None:
+    counts = [np.nansum(m["invalid"]) for c in cells for m in c["eval"].values() if "invalid" in m]
+    return int(sum(counts)) if counts else None
+
+
 def _reference_variant(variants: Sequence[str]) -> str | None:
     if not variants:
         return None
@@ -632,9 +637,9 @@ def build_summary(
         t["matched_budget"] = _matched_budget(by_variant)
         t["training_runs"] = {v: _training_runs(cs) for v, cs in by_variant.items()}
         t["seed_outcomes"] = {v: _seed_outcomes(cs) for v, cs in by_variant.items()}
-        # Episodes ended by non-finite physics: null in every metric of eval.json, counted here.
-        t["invalid_episodes"] = {v: int(sum(np.nansum(m.get("invalid", [])) for c in cs for m in c["eval"].values()))
-                                 for v, cs in by_variant.items()}
+        # Episodes ended by non-finite physics: null in every metric of eval.json, counted here
+        # (None: eval.json predates the count, and such episodes were dropped unseen).
+        t["invalid_episodes"] = {v: _invalid_count(cs) for v, cs in by_variant.items()}
 
         train_success = t["success"].get(TRAINING_SIZE, {})
         seed_success = {v: e["seed_means"] for v, e in train_success.items()}

@@ -342,6 +342,9 @@ def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
     md_path, js_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)
     t = json.loads(_read(js_path))["tasks"]["relocate"]
     assert t["invalid_episodes"] == {"pghrl": 0, "linear": 2}
+    old = json.loads(_read(report.write_summary(tmp_path / "old", synthetic_cells(tasks=("lift",), variants=("pghrl",)),
+                                                report.PAPER_NUMBERS)[1]))
+    assert old["tasks"]["lift"]["invalid_episodes"] == {"pghrl": None}  # eval.json without the count
     carried = [np.nanmean(100 * c["eval"]["0%"]["success_lifted"]) for c in cells if c["variant"] == "pghrl"]
     assert t["metrics"]["success_lifted"]["pghrl"]["mean"] == pytest.approx(np.mean(carried))
     assert t["success"]["0%"]["linear"]["episodes"] == 38  # the invalid episodes left out
