@@ -85,7 +85,7 @@ class SweepConfig:
         for s in self.eval_sizes + self.lift_extra_eval_sizes:
             if not -0.5 < s < 0.5:
                 raise ValueError(f"eval sizes are relative to {TRAINING_SIDE} m and must be in (-0.5, 0.5), got {s}")
-        if 0.0 not in self.eval_sizes:  # done.json, the curves' end and every table read it
+        if 0.0 not in self.sizes_for("lift"):  # done.json, the curves' end and every table read it
             raise ValueError(f"--eval-sizes must include 0 (the training size), got {list(self.eval_sizes)}")
         if self.max_train_seconds is not None and self.max_train_seconds < 0:
             raise ValueError(f"--max-train-seconds must be >= 0 (0: stop after the first epoch; leave it out for"

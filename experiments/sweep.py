@@ -480,8 +480,8 @@ def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
 def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict, tuple[str, str]]:
     """lift/<variant>'s done.json and where relocate/align start from it (``lift_start``);
     ValueError saying why it cannot be fine-tuned: unfinished, trained with other seed numbers
-    (seed k fine-tunes lift seed k), on another MJCF scene (its policy would see observations it
-    never saw), or with neither a checkpoint nor a policy file."""
+    (seed k fine-tunes lift seed k; a one-seed lift cell starts every seed), on another MJCF scene
+    (its policy would see observations it never saw), or with neither a checkpoint nor a policy file."""
     from pghrl_jax.envs.mico import scene_fingerprint
 
     done_path = out / "lift" / variant / "done.json"
@@ -489,9 +489,10 @@ def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict
         raise ValueError(f"lift/{variant} in {out} is not finished (no done.json)")
     done = json.loads(done_path.read_text())
     seeds = list(range(config.first_seed, config.first_seed + config.seeds))
-    if "seeds" in done and list(done["seeds"]) != seeds:
+    if "seeds" in done and len(done["seeds"]) > 1 and list(done["seeds"]) != seeds:
         raise ValueError(f"lift/{variant} in {out} was trained with seeds {done['seeds']}, this call trains "
-                         f"seeds {seeds} (--seeds, --first-seed): seed k fine-tunes lift seed k")
+                         f"seeds {seeds} (--seeds, --first-seed): seed k fine-tunes lift seed k (a one-seed "
+                         "lift cell would start every seed)")
     if done.get("scene_sha256") != scene_fingerprint():
         raise ValueError(f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
                          "(done.json scene_sha256); retrain lift on this scene first")
