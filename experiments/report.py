@@ -274,8 +274,9 @@ def _task_metrics(task: str) -> list[tuple[str, str, float]]:
     """(metric key, row label with unit, scale) for the Table III rows of a task."""
     error_name, error_unit = TASK_ERROR_LABELS.get(task, ("task error", ""))
     rows = [("task_error", f"{error_name} [{error_unit}]" if error_unit else error_name, 1.0)]
-    if task == "relocate":  # success counts a cube pushed along the table to the target's x-y too
+    if task == "relocate":  # success counts a cube left on the table under a low target too
         rows.append(("success_lifted", "on target and lifted at the end [%]", 100.0))
+        rows.append(("success_dropped", "on target, but dropped back on the table [%]", 100.0))
     if task != "lift":  # the env's height error is measured against the lift task's target
         rows.append(("height_error", "cube bottom vs lift height (0.05 m), abs [m]", 1.0))
     rows += [

@@ -343,6 +343,23 @@ def lift_start(out: Path, variant: str) -> tuple[str, str] | None:
     return None
 
 
+def derived_outcomes(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-episode outcomes read off the recorded ones (NaN, an invalid episode, stays NaN).
+
+    A relocation succeeds on position error alone, so a cube dropped back onto the table right
+    under a low target counts: ``success_dropped`` (on target, lifted once, on the table at the
+    end) names those episodes from ``dropped``, which every eval.json records;
+    ``success_lifted`` (on target and off the table at the end) needs ``lifted``, recorded since
+    session 14.
+    """
+    derived = {}
+    if "success" in metrics and "lifted" in metrics:
+        derived["success_lifted"] = metrics["success"] * metrics["lifted"]
+    if "success" in metrics and "dropped" in metrics:
+        derived["success_dropped"] = metrics["success"] * metrics["dropped"]
+    return derived
+
+
 def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
     from experiments.report import best_cell
 
@@ -372,8 +389,7 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                 evaluation = {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
                                      for k, v in m.items()} for size, m in per_size.items()}
                 for m in evaluation.values():
-                    if "success" in m and "lifted" in m:  # on target and off the table (NaN stays NaN)
-                        m["success_lifted"] = m["success"] * m["lifted"]
+                    m.update(derived_outcomes(m))
                 cells.append({
                     "task": task, "variant": variant, "seed": int(seed),
                     "training": training,

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from experiments import plots, report, stats
+from experiments import plots, report, stats, sweep
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -327,17 +327,27 @@ def test_report_warns_where_variants_saw_different_episodes(tmp_path):
     assert len(note) == 1 and "+15%: PG-H-RL 80 / Linear Summed 60" in note[0] and "-5%" not in note[0]
 
 
+def test_derived_outcomes_keep_invalid_episodes_invalid_and_need_their_records():
+    success, lifted, dropped = np.array([1, 1, 0, np.nan]), np.array([1, 0, 0, np.nan]), np.array([0, 1, 1, np.nan])
+    both = sweep.derived_outcomes({"success": success, "lifted": lifted, "dropped": dropped})
+    np.testing.assert_array_equal(both["success_lifted"], [1, 0, 0, np.nan])
+    np.testing.assert_array_equal(both["success_dropped"], [0, 1, 0, np.nan])
+    # eval.json before session 14 has no `lifted`: only the drop-based outcome can be derived
+    assert set(sweep.derived_outcomes({"success": success, "dropped": dropped})) == {"success_dropped"}
+
+
 def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
     cells = synthetic_cells(tasks=("relocate",), variants=("pghrl", "linear"), seeds=(0, 1), n_episodes=20)
     rng = np.random.default_rng(3)
     for c in cells:
         m = c["eval"]["0%"]
         m["lifted"] = (rng.random(20) < 0.6).astype(float)
-        m["success_lifted"] = m["success"] * m["lifted"]  # as sweep.load_cells derives it
+        m["dropped"] = (rng.random(20) < 0.3).astype(float)
+        m.update(sweep.derived_outcomes(m))  # as sweep.load_cells derives them
         m["invalid"] = np.zeros(20)
         if c["variant"] == "linear" and c["seed"] == 1:
             m["invalid"][[2, 7]] = 1
-            for key in ("success", "lifted", "success_lifted", "task_error"):
+            for key in ("success", "lifted", "dropped", "success_lifted", "success_dropped", "task_error"):
                 m[key][[2, 7]] = np.nan
     md_path, js_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)
     t = json.loads(_read(js_path))["tasks"]["relocate"]
@@ -349,7 +359,11 @@ def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
     assert t["metrics"]["success_lifted"]["pghrl"]["mean"] == pytest.approx(np.mean(carried))
     assert t["success"]["0%"]["linear"]["episodes"] == 38  # the invalid episodes left out
     md = _read(md_path)
+    dropped_on_target = [np.nanmean(100 * c["eval"]["0%"]["success"] * c["eval"]["0%"]["dropped"])
+                         for c in cells if c["variant"] == "linear"]
+    assert t["metrics"]["success_dropped"]["linear"]["mean"] == pytest.approx(np.mean(dropped_on_target))
     assert "on target and lifted at the end [%]" in md
+    assert "on target, but dropped back on the table [%]" in md
     assert "non-finite physics, left out of every rate and mean: Linear Summed 2." in md
     assert "episodes ended by non-finite physics are left out), so" in md  # why the counts differ
 
