@@ -165,6 +165,27 @@ def test_pressing_the_cube_down_squeezes_little():
         assert squeeze < RewardConfig().squeeze_min - 0.15, (yaw, squeeze)
 
 
+def test_scripted_expert_ik_reaches_the_pose_the_short_way():
+    """benchmarks/scripted_expert.py's IK: the grasp point on target (1 mm), the hand down at the
+    asked yaw, and every joint within half a turn of its seed (a wrapped solution would swing the
+    arm through a full turn)."""
+    from benchmarks.scripted_expert import _hand_yaw, _ik, _wrap
+    from pghrl_jax.envs.kinematics import grasp_point_pose
+
+    m = load_mj_model()
+    rng = np.random.default_rng(7)
+    seed = np.array(READY_ARM_POSE)
+    for _ in range(6):
+        target = np.array([rng.uniform(-0.08, 0.08), rng.uniform(-0.48, -0.32), rng.uniform(0.04, 0.2)])
+        yaw = _hand_yaw(m, seed) + rng.uniform(-np.pi, np.pi)
+        q = _ik(m, target, seed, yaw)
+        p, rot = grasp_point_pose(m, q)
+        assert np.linalg.norm(p - target) < 1e-3
+        assert abs(_wrap(_hand_yaw(m, q) - yaw)) < 1e-2 and rot[2, 2] > 0.999  # hand axis vertical: fingers down
+        assert np.all(np.abs(q - seed) <= np.pi + 1e-9), q - seed
+        seed = q
+
+
 # --------------------------------------------------------------------------- scripted grasp
 @pytest.fixture(scope="module")
 def long_env():
