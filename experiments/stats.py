@@ -72,8 +72,8 @@ def anova(*groups: Any) -> tuple[float, float]:
 
     * fewer than 2 groups with data, or no within-group degrees of freedom (total count <= number of
       groups): ``(nan, nan)`` -- nothing can be concluded;
-    * zero spread inside every group: identical group means give ``(0, 1)`` (no difference at all),
-      different means give ``(inf, 0)`` (a difference with no noise).
+    * identical group means give ``(0, 1)`` (no difference at all), with or without spread;
+    * zero spread inside every group and different means give ``(inf, 0)`` (a difference with no noise).
     """
     cleaned = [finite(g) for g in groups]
     cleaned = [g for g in cleaned if g.size > 0]
@@ -84,10 +84,11 @@ def anova(*groups: Any) -> tuple[float, float]:
         return math.nan, math.nan
     within = sum(float(np.sum((g - g.mean()) ** 2)) for g in cleaned)
     means = np.array([g.mean() for g in cleaned])
+    scale = max(1.0, float(np.max(np.abs(means))))
+    if float(np.ptp(means)) <= 1e-12 * scale:
+        # Identical group means: F = 0, p = 1 (scipy's rounding gives F ~ -1e-31 and p = NaN).
+        return 0.0, 1.0
     if within <= 0.0:
-        scale = max(1.0, float(np.max(np.abs(means))))
-        if float(np.ptp(means)) <= 1e-12 * scale:
-            return 0.0, 1.0
         return math.inf, 0.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

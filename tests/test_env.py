@@ -165,7 +165,7 @@ def test_pressing_the_cube_down_squeezes_little():
         assert squeeze < RewardConfig().squeeze_min - 0.15, (yaw, squeeze)
 
 
-def test_scripted_expert_ik_reaches_the_pose_the_short_way():
+def test_scripted_expert_ik_reaches_the_pose_the_short_way(monkeypatch):
     """benchmarks/scripted_expert.py's IK: the grasp point on target (1 mm), the hand down at the
     asked yaw, and every joint within half a turn of its seed (a wrapped solution would swing the
     arm through a full turn)."""
@@ -184,6 +184,18 @@ def test_scripted_expert_ik_reaches_the_pose_the_short_way():
         assert abs(_wrap(_hand_yaw(m, q) - yaw)) < 1e-2 and rot[2, 2] > 0.999  # hand axis vertical: fingers down
         assert np.all(np.abs(q - seed) <= np.pi + 1e-9), q - seed
         seed = q
+    # A solver answer a whole turn away on a joint (the same pose) is brought back near the seed.
+    import benchmarks.scripted_expert as scripted
+
+    def turned(*args, **kwargs):
+        q = solve_hand_down(*args, **kwargs)
+        q[5] -= 2 * np.pi
+        return q
+
+    monkeypatch.setattr(scripted, "solve_hand_down", turned)
+    q = _ik(m, target, seed, yaw)
+    assert np.all(np.abs(q - seed) <= np.pi + 1e-9), q - seed
+    np.testing.assert_allclose(grasp_point_pose(m, q)[0], target, atol=1e-3)
 
 
 # --------------------------------------------------------------------------- scripted grasp

@@ -126,6 +126,10 @@ def test_anova_degenerate_cases_without_warnings():
         assert math.isnan(stats.anova_p([1.0], [2.0]))  # no within-group dof
         assert stats.anova([3.0, 3.0], [3.0, 3.0, 3.0]) == (0.0, 1.0)  # identical constants
         assert stats.anova([1.0, 1.0], [2.0, 2.0]) == (math.inf, 0.0)  # constants that differ
+        # equal means with spread (1 success in 500 each, as in a summary): scipy gives p = NaN
+        one_in_500 = np.zeros(500)
+        one_in_500[7] = 1.0
+        assert stats.anova(one_in_500, np.roll(one_in_500, 100)) == (0.0, 1.0)
 
 
 def test_n1_chi_square_by_hand():
