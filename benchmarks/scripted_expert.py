@@ -19,7 +19,6 @@ Prints a table and writes JSON (machine, versions, episodes, success and errors 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
@@ -37,17 +36,21 @@ from pghrl_jax.envs.registry import TASKS, make_env
 ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
 ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, 0.003, 0.055  # grasp point above the cube centre [m]
 OPEN, CLOSE = -1.0, 1.0  # finger velocity actions
-HAND_YAW_OFFSET = 0.0  # hand yaw relative to the cube's faces [rad]
 CORRECT_AT = (LIFT_END, 115, 135)  # control steps where relocation / alignment re-aim from the held cube
 
 
 def _wrap(angle: float) -> float:
+    """Angle in [-pi, pi): a host-side float twin of `mico._wrap_angle` (jnp, for traced code)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def _hand_yaw(m, q) -> float:
-    _, rot = grasp_point_pose(m, q)
+def _yaw(rot) -> float:
+    """Yaw about world z of a body's x axis, as the env measures the cube's."""
     return math.atan2(rot[1, 0], rot[0, 0])
+
+
+def _hand_yaw(m, q) -> float:
+    return _yaw(grasp_point_pose(m, q)[1])
 
 
 def _ik(m, target, seed, hand_yaw) -> np.ndarray:
@@ -72,9 +75,8 @@ class ScriptedExpert:
         self.env, self.task, self.max_delta = env, task, np.asarray(env._max_delta[:6])
         x, y, z = cube_pos
         # The hand's yaw is fixed (the wrist would otherwise spin freely), square to the cube's
-        # faces plus HAND_YAW_OFFSET, the nearest such yaw to the start's.
-        start_yaw = _hand_yaw(m, q_start)
-        yaw = cube_yaw + HAND_YAW_OFFSET + _wrap(4 * (start_yaw - cube_yaw - HAND_YAW_OFFSET)) / 4
+        # faces, the nearest such yaw to the start's.
+        yaw = cube_yaw + _wrap(4 * (_hand_yaw(m, q_start) - cube_yaw)) / 4
         self.q_above = _ik(m, [x, y, z + ABOVE_HEIGHT], q_start, yaw)
         self.q_grasp = _ik(m, [x, y, z + GRASP_HEIGHT], self.q_above, yaw)
         self.q_lift = _ik(m, [x, y, z + LIFT_HEIGHT], self.q_grasp, yaw)
@@ -129,11 +131,10 @@ def run_task(task: str, episodes: int, seed: int, batch: int) -> dict:
         experts = []
         for i in range(len(k)):
             obj = data.xpos[i, env._obj_body]
-            rot = data.xmat[i, env._obj_body].reshape(3, 3)
             try:
                 experts.append(ScriptedExpert(env, task, data.qpos[i, :6], obj,
                                               info["target_pos"][i], float(info["target_yaw"][i]),
-                                              math.atan2(rot[1, 0], rot[0, 0])))
+                                              _yaw(data.xmat[i, env._obj_body].reshape(3, 3))))
             except RuntimeError:  # a waypoint out of reach: the episode runs with zero actions
                 experts.append(None)
                 ik_failures += 1
@@ -145,7 +146,7 @@ def run_task(task: str, episodes: int, seed: int, batch: int) -> dict:
                 rot = np.asarray(state.data.xmat[:, env._obj_body]).reshape(-1, 3, 3)
                 for i, ex in enumerate(experts):
                     if ex is not None:
-                        ex.correct(q[i], grasp_pt[i], obj[i], math.atan2(rot[i, 1, 0], rot[i, 0, 0]))
+                        ex.correct(q[i], grasp_pt[i], obj[i], _yaw(rot[i]))
             actions = np.stack([ex.action(t, q[i]) if ex is not None else np.zeros(9, np.float32)
                                 for i, ex in enumerate(experts)])
             state = step(state, jnp.asarray(actions))
