@@ -35,6 +35,9 @@ class SweepConfig:
     num_envs: int = 16
     env_steps: int = 2048  # lift, per seed
     finetune_env_steps: int = 2048  # relocate / align, per seed, started from the lift policy
+    # relocate / align start from FOLDER/<task>/policy.msgpack (experiments.imitate: an actor
+    # cloned from the scripted expert; every variant from the same one) instead of the lift cells.
+    start_from: str | None = None
     episode_length: int | None = None  # None: the task's default (tasks.md)
     # Deterministic evaluation during training (learning curves); 0 turns it off, and the
     # curves then show the training episodes' own success (with exploration noise), saved as
@@ -202,6 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-envs", type=_parse_int)
     p.add_argument("--env-steps", type=_parse_int, help="lift budget per seed (env steps)")
     p.add_argument("--finetune-env-steps", type=_parse_int, help="relocate/align budget per seed")
+    p.add_argument("--start-from", metavar="FOLDER",
+                   help="relocate/align start from FOLDER/<task>/policy.msgpack (python -m experiments.imitate) "
+                   "instead of the lift cells")
     p.add_argument("--episode-length", type=_parse_int)
     p.add_argument("--eval-every-env-steps", type=_parse_int, help="0: no evaluation during training")
     p.add_argument("--log-every-env-steps", type=_parse_int)
@@ -231,7 +237,7 @@ def resolve(argv=None) -> SweepConfig:
     values = dict(PRESETS[args.preset], preset=args.preset)
     values.setdefault("out", f"runs/{args.preset}")
     for field in ("out", "tasks", "variants", "seeds", "first_seed", "td3_preset", "num_envs",
-                  "env_steps", "finetune_env_steps", "episode_length", "eval_every_env_steps", "log_every_env_steps",
+                  "env_steps", "finetune_env_steps", "start_from", "episode_length", "eval_every_env_steps", "log_every_env_steps",
                   "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
                   "checkpoint_every_env_steps", "max_train_seconds"):
         v = getattr(args, field)

@@ -1021,7 +1021,10 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                     notes.append(f"{_label(v)} was trained in {r['training_calls']} calls (resumed from checkpoints "
                                  "without the replay buffer); seconds are summed over them.")
                 lift = r.get("started_from_lift")
-                if lift:
+                if lift and lift.get("from") == "cloned policy":
+                    notes.append(f"{_label(v)} started from the actor cloned from the scripted expert "
+                                 f"(`{lift.get('path')}`; actors only: fresh critics).")
+                elif lift:
                     capped = " (stopped by the time cap)" if lift.get("capped") else ""
                     start = (" (actors only, from its policy file: fresh critics)" if lift.get("from") == "policy file"
                              else "")

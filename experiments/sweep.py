@@ -11,6 +11,7 @@ writes a results folder a person can read without code:
     <out>/<task>/<variant>/trace.json       per-step reward terms and gates of one episode per seed
     <out>/<task>/<variant>/done.json        what the run did: env steps, calls, seconds, code
     <out>/<task>/<variant>/started_from_lift.json   (relocate/align) the lift cell it started from
+                                            (or, with --start-from, the cloned policy)
     <out>/summary.md, summary.json, *.png   tables beside the paper's, plots
 
 Re-running the same command into the same folder skips finished cells and resumes unfinished
@@ -143,7 +144,8 @@ def describe(config: SweepConfig) -> str:
         f"  tasks {list(config.tasks)} x variants {list(config.variants)} x {config.seeds} seeds "
         f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}, trained together)",
         f"  budget per seed: lift {config.env_steps:,} env steps; relocate/align {config.finetune_env_steps:,} "
-        f"(fine-tuned from lift); {config.num_envs} envs; TD3 preset {config.td3_preset!r}",
+        f"(fine-tuned from {'the cloned policies in ' + config.start_from if config.start_from else 'lift'}); "
+        f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}",
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
         + ", ".join(size_label(s) for s in config.sizes_for("lift")) + " (lift)",
     ]
@@ -198,7 +200,12 @@ def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPl
         if not previous.get("capped"):
             return CellPlan(task, variant, skip=True)
     lift_done, init_from, start_kind = None, None, None
-    if task != "lift":
+    if task != "lift" and config.start_from:
+        try:
+            init_from, start_kind = cloned_start(config, task), "policy file"
+        except ValueError as exc:
+            raise RuntimeError(f"{task}/{variant} starts from --start-from {config.start_from}, but {exc}") from None
+    elif task != "lift":
         try:
             lift_done, (init_from, start_kind) = usable_lift_cell(config, out, variant)
         except ValueError as exc:
@@ -234,6 +241,8 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     if lift_done is not None and not plan.resuming:
         write_atomically(start_path, json.dumps(
             {**{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": plan.start_kind}))
+    elif init_from is not None and not plan.resuming:  # --start-from
+        write_atomically(start_path, json.dumps({"from": "cloned policy", "path": init_from}))
     t0 = time.time()
     result = td3.train(
         env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task),
@@ -298,7 +307,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             "training_calls": result.training_calls,
             "seeds": list(result.seeds), "success_at_training_size": success0,
             "scene_sha256": scene, "code": code_record()}
-    if lift_done is not None:
+    if task != "lift":
         done["started_from_lift"] = (json.loads(start_path.read_text()) if start_path.exists()
                                      else earlier.get("started_from_lift"))
     write_atomically(done_path, json.dumps(done, indent=2))
@@ -518,9 +527,39 @@ def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict
     return done, start
 
 
+def cloned_start(config: SweepConfig, task: str) -> str:
+    """The policy file relocate/align start from with --start-from; ValueError saying why it cannot:
+    missing, cloned for another scene (it would see observations it never saw) or with another
+    number of seeds than this call trains (one cloned seed would start every seed)."""
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    folder = Path(config.start_from) / task
+    policy, record = folder / "policy.msgpack", folder / "bc.json"
+    if not policy.exists() or not record.exists():
+        raise ValueError(f"{folder} holds no policy.msgpack and bc.json (make them with "
+                         f"`python -m experiments.imitate --task {task} --out {config.start_from}`)")
+    bc = json.loads(record.read_text())
+    if bc.get("scene_sha256") != scene_fingerprint():
+        raise ValueError(f"{record} was cloned on another MJCF scene than mjcf/ now holds (scene_sha256)")
+    if bc["config"]["seeds"] not in (1, config.seeds):
+        raise ValueError(f"{policy} holds {bc['config']['seeds']} seeds, this call trains {config.seeds}")
+    if bc["config"]["td3_preset"] != config.td3_preset:
+        raise ValueError(f"{policy} has the actor of TD3 preset {bc['config']['td3_preset']!r}, this call trains "
+                         f"{config.td3_preset!r}")
+    return str(policy)
+
+
 def lift_cell_problems(config: SweepConfig, out: Path) -> list[str]:
-    """relocate/align without lift in this call start from lift cells already in the folder:
-    what is wrong with them, before anything is compiled."""
+    """relocate/align without lift in this call start from lift cells already in the folder (or,
+    with --start-from, from cloned policies): what is wrong with them, before anything is compiled."""
+    if config.start_from:
+        problems = []
+        for task in {"relocate", "align"} & set(config.tasks):
+            try:
+                cloned_start(config, task)
+            except ValueError as exc:
+                problems.append(str(exc))
+        return problems
     if "lift" in config.tasks or not {"relocate", "align"} & set(config.tasks):
         return []
     problems = []
@@ -583,8 +622,10 @@ def main(argv=None) -> int:
         return 0
     problems = lift_cell_problems(config, out)
     if problems:
-        print("error: relocate and align start from the lift policy: include lift in --tasks, or train "
-              "lift into this folder first:\n  " + "\n  ".join(problems), file=sys.stderr)
+        print("error: relocate and align start from " + (
+            f"the cloned policies in --start-from {config.start_from}:" if config.start_from else
+            "the lift policy: include lift in --tasks, or train lift into this folder first:")
+            + "\n  " + "\n  ".join(problems), file=sys.stderr)
         return 2
     log(describe(config))
     if config.check_only:

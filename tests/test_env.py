@@ -166,10 +166,10 @@ def test_pressing_the_cube_down_squeezes_little():
 
 
 def test_scripted_expert_ik_reaches_the_pose_the_short_way(monkeypatch):
-    """benchmarks/scripted_expert.py's IK: the grasp point on target (1 mm), the hand down at the
+    """The scripted expert's IK (pghrl_jax/envs/scripted.py): the grasp point on target (1 mm), the hand down at the
     asked yaw, and every joint within half a turn of its seed (a wrapped solution would swing the
     arm through a full turn)."""
-    from benchmarks.scripted_expert import _hand_yaw, _ik, _wrap
+    from pghrl_jax.envs.scripted import _hand_yaw, _ik, _wrap
     from pghrl_jax.envs.kinematics import grasp_point_pose
 
     m = load_mj_model()
@@ -185,7 +185,7 @@ def test_scripted_expert_ik_reaches_the_pose_the_short_way(monkeypatch):
         assert np.all(np.abs(q - seed) <= np.pi + 1e-9), q - seed
         seed = q
     # A solver answer a whole turn away on a joint (the same pose) is brought back near the seed.
-    import benchmarks.scripted_expert as scripted
+    import pghrl_jax.envs.scripted as scripted
 
     def turned(*args, **kwargs):
         q = solve_hand_down(*args, **kwargs)

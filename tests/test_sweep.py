@@ -207,6 +207,40 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert "lift/pghrl in" in (err := capsys.readouterr().err) and "neither a checkpoint nor a policy file" in err
 
 
+def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
+    # --start-from: relocate starts from FOLDER/relocate/policy.msgpack (experiments.imitate's
+    # output; here the smoke lift actors stand in for a cloned one), not from a lift cell.
+    import shutil
+
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    clone = tmp_path / "clone"
+    (clone / "relocate").mkdir(parents=True)
+    shutil.copy(smoke_run[0] / "lift" / "pghrl" / "policy.msgpack", clone / "relocate" / "policy.msgpack")
+    bc = {"config": {"seeds": 2, "td3_preset": "smoke"}, "scene_sha256": scene_fingerprint()}
+    (clone / "relocate" / "bc.json").write_text(json.dumps(bc))
+    out = tmp_path / "run"
+    a = list(ARGS)
+    a[a.index("--tasks") + 1] = "relocate"
+    a += ["--out", str(out), "--no-render", "--td3", "critic_warmup_env_steps=64", "--finetune-env-steps", "256",
+          "--start-from", str(clone)]
+    for broken, needle in [({**bc, "scene_sha256": "0" * 16}, "another MJCF scene"),
+                           ({**bc, "config": {"seeds": 3, "td3_preset": "smoke"}}, "holds 3 seeds"),
+                           ({**bc, "config": {"seeds": 2, "td3_preset": "parallel"}}, "TD3 preset 'parallel'")]:
+        (clone / "relocate" / "bc.json").write_text(json.dumps(broken))
+        assert sweep.main(a + ["--check-only"]) == 2 and needle in capsys.readouterr().err
+    (clone / "relocate" / "bc.json").write_text(json.dumps(bc))
+    assert sweep.main(a) == 0  # no lift cell in the folder: none is needed
+    text = capsys.readouterr().out
+    assert f"starting from {clone / 'relocate' / 'policy.msgpack'} (actors only" in text
+    done = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
+    assert done["started_from_lift"] == {"from": "cloned policy", "path": str(clone / "relocate" / "policy.msgpack")}
+    assert "cloned from the scripted expert" in (out / "summary.md").read_text()
+    (clone / "relocate" / "policy.msgpack").unlink()
+    shutil.rmtree(out)
+    assert sweep.main(a) == 2 and "holds no policy.msgpack" in capsys.readouterr().err
+
+
 def _tree(root):
     """Paths under root, and each file's modification time (folders' change when the test renames)."""
     return sorted((str(p.relative_to(root)), p.stat().st_mtime_ns if p.is_file() else 0) for p in root.rglob("*"))

@@ -32,6 +32,8 @@
 # the GPU would resume from one, the check says it starts from the policy file), or
 # CHECK_ONLY=fresh: an empty folder, as a fresh device machine has. Exit 2 if a check fails:
 #   CHECK_ONLY=1 LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330 440 --final-eval-episodes 100
+# SWEEP_RUNS=runs/<name> trains into that folder instead of runs/gpu (a sweep with other options,
+# e.g. relocate/align started from cloned policies: ... 440 570 --start-from results/imitate_cpu).
 set -u -o pipefail
 JOBS=${1:?JOBS, e.g. lift or relocate,align or relocate,align,lift:pghrl_squeeze}
 TRAIN_SECONDS=${2:?TRAIN_SECONDS}
@@ -47,7 +49,8 @@ for job in ${JOBS//,/ }; do
   for v in $vs; do CELLS+=("$task/$v"); done
 done
 [ ${#CELLS[@]} -gt 0 ] || { echo "JOBS=$JOBS names no cell"; exit 2; }
-RUNS=runs/gpu
+RUNS=${SWEEP_RUNS:-runs/gpu}  # another folder for a sweep of other options (the folder's config must match)
+REAL_RUNS=$RUNS
 CHECK_ONLY=${CHECK_ONLY:-}
 case "$CHECK_ONLY" in
   ""|1|fresh) ;;
@@ -56,10 +59,10 @@ esac
 if [ -n "$CHECK_ONLY" ]; then
   tmp=$(mktemp -d) || exit 1
   trap 'rm -rf "$tmp"' EXIT  # also on the exits below and on Ctrl-C
-  RUNS=$tmp/gpu
+  RUNS=$tmp/$(basename "$REAL_RUNS")
   mkdir -p "$RUNS"
   # the contents, not a link: the LIFT_FROM copy below must never touch the real folder
-  if [ "$CHECK_ONLY" = 1 ] && [ -d runs/gpu ]; then cp -a runs/gpu/. "$RUNS"/; fi
+  if [ "$CHECK_ONLY" = 1 ] && [ -d "$REAL_RUNS" ]; then cp -a "$REAL_RUNS"/. "$RUNS"/; fi
 else
   source benchmarks/gpu/setup.sh || exit 1
   export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache

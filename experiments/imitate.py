@@ -1,0 +1,197 @@
+"""Behaviour cloning of the scripted expert: how much of its success does a TD3-shaped actor keep?
+
+The scripted expert (`pghrl_jax.envs.scripted`) relocates and aligns far more often than any
+learned policy (session 15). This clones it: the expert's episodes are recorded (observations
+and actions, as the policy would see and send them), the sweep's actor (`--td3-preset`, the GPU
+sweep's `parallel` by default: same network, same normaliser) is fitted to them by regression
+(`pghrl_jax.td3.imitation`), one per seed, and evaluated exactly as the sweep's final
+evaluation (same episodes, same success rules). The result is also a policy file in the sweep's
+format, a start for TD3 fine-tuning.
+
+    python -m experiments.imitate --task relocate --demos 256 --out runs/imitate
+
+Writes, under OUT/TASK: demos.npz (the recorded episodes; reused when a later call asks for the
+same task, count and seed), policy.msgpack, eval.json (per seed: per-episode outcomes, as the
+sweep's), bc.json (config, losses, success per seed, expert success on its demos, timings) and
+prints a table.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments.config import TRAINING_SIDE
+
+DEFAULT_OUT = Path("runs/imitate")
+EVAL_RNG = 20261213  # the sweep's final-evaluation key: the same episodes as its tables
+
+
+@dataclasses.dataclass(frozen=True)
+class ImitateConfig:
+    """One behaviour-cloning run; saved in bc.json and printed at the start."""
+
+    task: str = "relocate"
+    demos: int = 256  # scripted episodes recorded
+    demo_seed: int = 100  # their random starts (the sweep evaluates with another key)
+    successful_only: bool = True  # clone only the episodes the expert succeeded in
+    seeds: int = 5
+    first_seed: int = 0
+    td3_preset: str = "parallel"  # the actor's architecture and normaliser settings
+    steps: int = 20_000  # minibatches of regression
+    batch_size: int = 1024
+    learning_rate: float = 1e-3
+    eval_episodes: int = 100
+    expert_batch: int = 32  # envs the expert steps at once
+
+    def __post_init__(self):
+        from pghrl_jax.envs.registry import TASKS
+        from pghrl_jax.td3.config import PRESETS
+
+        if self.task not in TASKS:
+            raise ValueError(f"--task: unknown {self.task!r}; choose from {list(TASKS)}")
+        if self.td3_preset not in PRESETS:
+            raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(PRESETS)}")
+        for name in ("demos", "seeds", "steps", "batch_size", "eval_episodes", "expert_batch"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
+
+
+def record_demos(config: ImitateConfig, path: Path) -> dict[str, np.ndarray]:
+    """The expert's recorded episodes, from `path` when it holds the same task, count and seed."""
+    import jax
+    from tqdm import tqdm
+
+    from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.envs.scripted import rollout
+
+    meta = {"task": config.task, "demos": config.demos, "demo_seed": config.demo_seed}
+    if path.exists():
+        with np.load(path) as f:
+            if json.loads(str(f["meta"])) == meta:
+                print(f"demonstrations: reusing {path}")
+                return {k: f[k] for k in f.files if k != "meta"}
+    env = make_env(config.task, "task_only")  # rewards play no part in cloning
+    keys = jax.random.split(jax.random.PRNGKey(config.demo_seed), config.demos)
+    with tqdm(total=config.demos, desc=f"scripted {config.task} episodes", unit="ep") as bar:
+        got = rollout(env, keys, min(config.expert_batch, config.demos), record=True, progress=bar.update)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, meta=json.dumps(meta), **got)
+    tmp.replace(path)
+    return got
+
+
+def demonstration_pairs(demos: dict[str, np.ndarray], successful_only: bool) -> tuple[np.ndarray, np.ndarray, int]:
+    """(obs, actions) of the steps to clone: live steps of the episodes kept; and how many were kept."""
+    keep = ~demos["ik_failed"].astype(bool)
+    if successful_only:
+        keep &= demos["success"] > 0.5
+    if not keep.any():
+        raise ValueError("no demonstration episode to clone (the expert failed in every recorded episode)")
+    live = demos["alive"][keep] > 0.5
+    return demos["obs"][keep][live], demos["actions"][keep][live], int(keep.sum())
+
+
+def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> dict:
+    """The sweep's final evaluation of `params` (every seed), per seed the per-episode outcomes."""
+    import jax
+
+    from pghrl_jax import td3
+    from pghrl_jax.envs.registry import make_env
+
+    env = make_env(config.task, "task_only", cube_side_choices=(TRAINING_SIDE,))
+    res = jax.device_get(td3.evaluate(env, params, normalizer, num_episodes=config.eval_episodes,
+                                      rng=jax.random.PRNGKey(EVAL_RNG), config=td3_config))
+    keys = ("success", "success_strict", "task_error", "dropped", "object_table", "episode_invalid")
+    return {str(config.first_seed + i): {k: np.asarray(res[f"{k}/per_episode"][i], float).tolist() for k in keys}
+            for i in range(config.seeds)}
+
+
+def run(config: ImitateConfig, out: Path) -> dict:
+    from tqdm import tqdm
+
+    from pghrl_jax.td3.checkpoint import save_policy
+    from pghrl_jax.td3.config import td3_preset
+    from pghrl_jax.td3.imitation import behavior_cloning
+
+    print("pghrl_jax behaviour cloning of the scripted expert:", json.dumps(dataclasses.asdict(config)))
+    folder = out / config.task
+    t0 = time.perf_counter()
+    demos = record_demos(config, folder / "demos.npz")
+    demo_seconds = time.perf_counter() - t0
+    obs, actions, kept = demonstration_pairs(demos, config.successful_only)
+    print(f"demonstrations: {kept} of {config.demos} episodes kept ({obs.shape[0]:,} steps); "
+          f"the expert succeeded in {100 * demos['success'].mean():.1f} %")
+    td3_config = td3_preset(config.td3_preset)
+    from pghrl_jax.envs.registry import make_env
+
+    env = make_env(config.task, "task_only")
+    seeds = list(range(config.first_seed, config.first_seed + config.seeds))
+    t1 = time.perf_counter()
+    with tqdm(total=config.steps, desc="behaviour cloning", unit="step") as bar:
+        def progress(done, loss):
+            bar.update(done - bar.n)
+            bar.set_postfix(loss=f"{float(np.mean(loss)):.4f}")
+        params, normalizer, losses = behavior_cloning(
+            td3_config, env.observation_size, env.action_size, obs, actions, seeds, steps=config.steps, batch_size=config.batch_size,
+            learning_rate=config.learning_rate, progress=progress)
+    fit_seconds = time.perf_counter() - t1
+    evals = evaluate_policy(config, td3_config, params, normalizer)
+    folder.mkdir(parents=True, exist_ok=True)
+    save_policy(str(folder / "policy.msgpack"), params, normalizer)
+    (folder / "eval.json").write_text(json.dumps(evals))
+    rows = []
+    for seed, e in evals.items():
+        valid = np.asarray(e["episode_invalid"]) < 0.5
+        rows.append({"seed": int(seed), "success_pct": 100 * float(np.mean(np.asarray(e["success"])[valid])),
+                     "strict_success_pct": 100 * float(np.mean(np.asarray(e["success_strict"])[valid])),
+                     "dropped_pct": 100 * float(np.mean(np.asarray(e["dropped"])[valid])),
+                     "median_task_error": float(np.median(np.asarray(e["task_error"])[valid])),
+                     "invalid": int((~valid).sum()), "final_loss": float(losses[int(seed) - config.first_seed, -1])})
+    from benchmarks.common import code_record, environment_record, print_table
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    print_table(rows, list(rows[0]))
+    record = {"config": dataclasses.asdict(config), "td3_config": td3_config.to_dict(),
+              "scene_sha256": scene_fingerprint(), "code": code_record(),
+              "machine": environment_record(), "demo_steps": int(obs.shape[0]), "demo_episodes_kept": kept,
+              "expert_success_pct": 100 * float(demos["success"].mean()),
+              "expert_strict_success_pct": 100 * float(demos["success_strict"].mean()),
+              "seconds": {"demonstrations": demo_seconds, "cloning": fit_seconds},
+              "loss_per_chunk": losses.tolist(), "rows": rows,
+              "mean_success_pct": float(np.mean([r["success_pct"] for r in rows]))}
+    (folder / "bc.json").write_text(json.dumps(record, indent=2))
+    print(f"mean success over {config.seeds} seeds: {record['mean_success_pct']:.1f} % "
+          f"(the expert: {record['expert_success_pct']:.1f} % on its demonstrations); wrote {folder}")
+    return record
+
+
+def main(argv=None) -> dict:
+    defaults = ImitateConfig()
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    for f in dataclasses.fields(ImitateConfig):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in ("bool", bool):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=getattr(defaults, f.name))
+        else:
+            kind = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+            p.add_argument(flag, type=kind, default=getattr(defaults, f.name))
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    args = vars(p.parse_args(argv))
+    out = args.pop("out")
+    try:
+        config = ImitateConfig(**args)
+    except ValueError as exc:
+        p.error(str(exc))
+    return run(config, out)
+
+
+if __name__ == "__main__":
+    main()

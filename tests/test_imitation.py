@@ -1,0 +1,90 @@
+"""Behaviour cloning (pghrl_jax/td3/imitation.py), the expert's recording, and experiments/imitate.py's
+episode filter."""
+import jax
+import numpy as np
+import pytest
+
+from experiments.imitate import demonstration_pairs
+from pghrl_jax.td3.config import td3_preset
+from pghrl_jax.td3.evaluate import make_policy
+from pghrl_jax.td3.imitation import behavior_cloning
+from pghrl_jax.td3.networks import make_networks
+
+
+TEACHER = np.random.default_rng(0).normal(size=(6, 3))
+
+
+def teacher_data(n, seed=0):
+    """A nonlinear teacher in the actor's range; observations on another scale than 1 (the
+    normaliser must take it out) and one constant feature (std 0)."""
+    obs = np.random.default_rng(seed).normal(size=(n, 6)) * 5.0 + 3.0
+    obs[:, -1] = 2.0
+    actions = np.tanh(np.sin((obs - 3.0) / 5.0) @ TEACHER)
+    return obs.astype(np.float32), actions.astype(np.float32)
+
+
+def test_behavior_cloning_fits_a_teacher_on_held_out_inputs():
+    config = td3_preset("smoke", actor_hidden_sizes=(64, 64), normalize_observations=True)
+    obs, actions = teacher_data(4000)
+    test_obs, test_actions = teacher_data(500, seed=1)  # inputs not trained on
+    params, normalizer, losses = behavior_cloning(config, 6, 3, obs, actions, [0, 1], steps=1500, batch_size=256,
+                                                  learning_rate=3e-3, chunk=500)
+    assert losses.shape == (2, 3) and np.all(losses[:, -1] < 0.2 * losses[:, 0])
+    np.testing.assert_allclose(np.asarray(normalizer.mean[0]), obs.mean(0), rtol=1e-4, atol=1e-4)
+    policy = make_policy(make_networks(config, 6, 3), config)
+    baseline = np.mean(np.sum((test_actions - test_actions.mean(0)) ** 2, -1))  # predict the mean
+    for i in range(2):
+        p_i = jax.tree_util.tree_map(lambda x: x[i], params)
+        n_i = jax.tree_util.tree_map(lambda x: x[i], normalizer)
+        predicted = np.asarray(policy(p_i, n_i, test_obs))
+        assert np.mean(np.sum((predicted - test_actions) ** 2, -1)) < 0.05 * baseline
+    # Seeds differ in their initialisation and minibatches.
+    assert not np.allclose(jax.tree_util.tree_leaves(params)[0][0], jax.tree_util.tree_leaves(params)[0][1])
+
+
+@pytest.mark.parametrize("bad, match", [
+    (lambda o, a: (o[:, :5], a), "obs size 5"),
+    (lambda o, a: (o, a * 2.0), r"\[-1, 1\]"),
+    (lambda o, a: (np.where(o > 7, np.nan, o), a), "NaN"),
+    (lambda o, a: (o[:0], a[:0]), "no demonstration"),
+    (lambda o, a: (o, a[:-1]), "need obs"),
+])
+def test_behavior_cloning_rejects_bad_demonstrations(bad, match):
+    obs, actions = bad(*teacher_data(50))
+    with pytest.raises(ValueError, match=match):
+        behavior_cloning(td3_preset("smoke"), 6, 3, obs, actions, [0], steps=1)
+
+
+def test_demonstration_pairs_keep_live_steps_of_successful_episodes():
+    demos = {"obs": np.arange(3 * 4 * 2, dtype=np.float32).reshape(3, 4, 2),
+             "actions": np.zeros((3, 4, 1), np.float32),
+             "alive": np.array([[1, 1, 1, 1], [1, 1, 0, 0], [1, 1, 1, 1]], np.float32),
+             "success": np.array([1.0, 1.0, 0.0]), "ik_failed": np.array([False, False, False])}
+    obs, actions, kept = demonstration_pairs(demos, successful_only=True)
+    assert kept == 2 and obs.shape == (6, 2) and actions.shape == (6, 1)
+    np.testing.assert_array_equal(obs[-1], demos["obs"][1, 1])
+    assert demonstration_pairs(demos, successful_only=False)[2] == 3
+    demos["ik_failed"] = np.array([True, True, False])
+    with pytest.raises(ValueError, match="no demonstration"):
+        demonstration_pairs(demos, successful_only=True)
+
+
+def test_scripted_rollout_records_what_the_policy_saw_and_sent():
+    from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.envs.scripted import ABOVE_END, OPEN, batched_reset_and_step, rollout
+
+    env = make_env("relocate", "task_only", episode_length=8)
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    got = rollout(env, keys, batch=2, record=True)
+    assert got["obs"].shape == (2, 8, env.observation_size) and got["actions"].shape == (2, 8, env.action_size)
+    np.testing.assert_allclose(got["obs"][:, 0], np.asarray(batched_reset_and_step(env)[0](keys).obs), atol=1e-6)
+    assert np.all(got["alive"] == 1.0) and not got["ik_failed"].any()
+    assert np.all(np.abs(got["actions"]) <= 1.0) and np.all(got["actions"][:, :min(8, ABOVE_END), 6:] == OPEN)
+    assert np.any(np.abs(got["actions"][:, :, :6]) > 0.1)  # the arm moves towards its first waypoint
+    # The recorded actions replayed through the env reproduce the recorded observations.
+    reset, step = batched_reset_and_step(env)  # the functions rollout compiled
+    state = reset(keys)
+    for t in range(7):
+        state = step(state, got["actions"][:, t])
+        np.testing.assert_allclose(np.asarray(state.obs), got["obs"][:, t + 1], atol=1e-4)
+    assert got["success"].shape == (2,)
