@@ -26,9 +26,9 @@ Shipped variants (paper section IV.B):
 - ``pghrl_pbrs`` (ours, not in the paper): pghrl's terms and gates, but the gated approach and
   grasp terms (r_dist|lambda, r_graspable|mu, r_vew|nu) form a potential Phi and are paid as
   ``gamma * Phi(s') - Phi(s)`` (potential-based shaping, Ng et al. 1999), which leaves the optimal
-  policy of the remaining terms unchanged. Why: on the GPU lift sweep (results/gpu_lift) pghrl
-  and linear seeds stalled on a plateau worth ~1.8 per step (hand pressed on the table around the
-  cube, all three conditions met, never lifting); with shaping, holding any state earns
+  policy of the remaining terms unchanged. Why: on the GPU lift sweep (results/gpu_lift, in git
+  history) pghrl and linear seeds stalled on a plateau worth ~1.8 per step (hand pressed on the
+  table around the cube, all three conditions met, never lifting); with shaping, holding any state earns
   ``(gamma - 1) * Phi``, so only progress pays. Episode terminations keep Phi(s') (no terminal
   zeroing): a bias of at most gamma^T * max Phi at a failure.
 
