@@ -35,7 +35,7 @@ class SweepConfig:
     num_envs: int = 16
     env_steps: int = 2048  # lift, per seed
     finetune_env_steps: int = 2048  # relocate / align, per seed, started from the lift policy
-    # relocate / align start from FOLDER/<task>/policy.msgpack (experiments.imitate: an actor
+    # relocate / align start from FOLDER/<task>/cloned/policy.msgpack (experiments.imitate: an actor
     # cloned from the scripted expert; every variant from the same one) instead of the lift cells.
     start_from: str | None = None
     episode_length: int | None = None  # None: the task's default (tasks.md)
@@ -69,6 +69,8 @@ class SweepConfig:
             v = getattr(self, name)
             if isinstance(v, list):
                 object.__setattr__(self, name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
+        if self.start_from is not None:  # one spelling per folder: the saved config compares it
+            object.__setattr__(self, "start_from", os.path.normpath(self.start_from))
         bad = [t for t in self.tasks if t not in TASKS]
         if bad or not self.tasks:
             raise ValueError(f"--tasks: unknown task(s) {bad}; choose from {list(TASKS)}")
@@ -206,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-steps", type=_parse_int, help="lift budget per seed (env steps)")
     p.add_argument("--finetune-env-steps", type=_parse_int, help="relocate/align budget per seed")
     p.add_argument("--start-from", metavar="FOLDER",
-                   help="relocate/align start from FOLDER/<task>/policy.msgpack (python -m experiments.imitate) "
+                   help="relocate/align start from FOLDER/<task>/cloned/policy.msgpack (python -m experiments.imitate) "
                    "instead of the lift cells")
     p.add_argument("--episode-length", type=_parse_int)
     p.add_argument("--eval-every-env-steps", type=_parse_int, help="0: no evaluation during training")

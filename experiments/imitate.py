@@ -10,10 +10,12 @@ format, a start for TD3 fine-tuning.
 
     python -m experiments.imitate --task relocate --demos 256 --out runs/imitate
 
-Writes, under OUT/TASK: demos.npz (the recorded episodes; reused when a later call asks for the
-same task, count and seed), policy.msgpack, eval.json (per seed: per-episode outcomes, as the
-sweep's), bc.json (config, losses, success per seed, expert success on its demos, timings) and
-prints a table.
+Writes OUT/TASK/demos.npz (the recorded episodes; reused when a later call asks for the same
+task, count, seed, scene and episode length) and, laid out as a sweep cell (so that
+`python -m experiments.compare OUT/TASK/cloned <sweep folder>/TASK/<variant>` tests them),
+OUT/TASK/cloned/: policy.msgpack, eval.json (per seed and size, per-episode outcomes, as the
+sweep's) and, last, bc.json (config, scene, losses, success per seed, the expert's success on
+its demonstrations, timings); prints a table.
 """
 from __future__ import annotations
 
@@ -28,7 +30,12 @@ import numpy as np
 from experiments.config import TRAINING_SIDE
 
 DEFAULT_OUT = Path("runs/imitate")
+#: Evaluated as the sweep's final evaluation evaluates them (one size: the same episodes); the
+#: sweep evaluates lift at several sizes in turn, so lift is not offered.
+CLONED_TASKS = ("relocate", "align")
 EVAL_RNG = 20261213  # the sweep's final-evaluation key: the same episodes as its tables
+EVAL_METRICS = ("success", "success_strict", "task_error", "dropped", "lifted")
+CELL = "cloned"  # OUT/<task>/cloned/ is laid out as a sweep cell <folder>/<task>/<variant>/
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,11 +56,11 @@ class ImitateConfig:
     expert_batch: int = 32  # envs the expert steps at once
 
     def __post_init__(self):
-        from pghrl_jax.envs.registry import TASKS
         from pghrl_jax.td3.config import PRESETS
 
-        if self.task not in TASKS:
-            raise ValueError(f"--task: unknown {self.task!r}; choose from {list(TASKS)}")
+        if self.task not in CLONED_TASKS:
+            raise ValueError(f"--task: {self.task!r} is not cloned; choose from {list(CLONED_TASKS)} (lift's "
+                             "learned policies are what relocate/align fine-tune otherwise)")
         if self.td3_preset not in PRESETS:
             raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(PRESETS)}")
         for name in ("demos", "seeds", "steps", "batch_size", "eval_episodes", "expert_batch"):
@@ -71,13 +78,16 @@ def record_demos(config: ImitateConfig, path: Path) -> dict[str, np.ndarray]:
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.envs.scripted import rollout
 
-    meta = {"task": config.task, "demos": config.demos, "demo_seed": config.demo_seed}
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    env = make_env(config.task, "task_only")  # rewards play no part in cloning
+    meta = {"task": config.task, "demos": config.demos, "demo_seed": config.demo_seed, "scene_sha256": scene_fingerprint(),
+            "episode_length": env.episode_length, "observation_size": env.observation_size}
     if path.exists():
         with np.load(path) as f:
             if json.loads(str(f["meta"])) == meta:
                 print(f"demonstrations: reusing {path}")
                 return {k: f[k] for k in f.files if k != "meta"}
-    env = make_env(config.task, "task_only")  # rewards play no part in cloning
     keys = jax.random.split(jax.random.PRNGKey(config.demo_seed), config.demos)
     with tqdm(total=config.demos, desc=f"scripted {config.task} episodes", unit="ep") as bar:
         got = rollout(env, keys, min(config.expert_batch, config.demos), record=True, progress=bar.update)
@@ -100,18 +110,30 @@ def demonstration_pairs(demos: dict[str, np.ndarray], successful_only: bool) -> 
 
 
 def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> dict:
-    """The sweep's final evaluation of `params` (every seed), per seed the per-episode outcomes."""
+    """The sweep's final evaluation of `params`, per seed the per-episode outcomes. One seed per
+    call (each on the same episodes: the same key), with a progress bar: on a 2-core CPU a call
+    for all five seeds at once once hung with every thread idle (session 16)."""
     import jax
+    from tqdm import tqdm
 
     from pghrl_jax import td3
     from pghrl_jax.envs.registry import make_env
 
     env = make_env(config.task, "task_only", cube_side_choices=(TRAINING_SIDE,))
-    res = jax.device_get(td3.evaluate(env, params, normalizer, num_episodes=config.eval_episodes,
-                                      rng=jax.random.PRNGKey(EVAL_RNG), config=td3_config))
-    keys = ("success", "success_strict", "task_error", "dropped", "object_table", "episode_invalid")
-    return {str(config.first_seed + i): {k: np.asarray(res[f"{k}/per_episode"][i], float).tolist() for k in keys}
-            for i in range(config.seeds)}
+    evals = {}
+    for i in tqdm(range(config.seeds), desc="evaluating seeds", unit="seed"):
+        one = jax.tree_util.tree_map(lambda x: x[i:i + 1], (params, normalizer))
+        res = jax.device_get(td3.evaluate(env, *one, num_episodes=config.eval_episodes,
+                                          rng=jax.random.PRNGKey(EVAL_RNG), config=td3_config))
+        # The sweep's eval.json layout (per seed, per size; invalid episodes null), so
+        # `experiments.compare` tests this cell against the sweep's.
+        invalid = np.asarray(res["episode_invalid/per_episode"][0]) > 0.5
+        entry = {"invalid": invalid.astype(int).tolist()}
+        for k in EVAL_METRICS:
+            v = np.asarray(res[f"{k}/per_episode"][0], float)
+            entry[k] = [None if bad or not np.isfinite(x) else float(x) for x, bad in zip(v, invalid)]
+        evals[str(config.first_seed + i)] = {"0%": entry}
+    return evals
 
 
 def run(config: ImitateConfig, out: Path) -> dict:
@@ -122,9 +144,9 @@ def run(config: ImitateConfig, out: Path) -> dict:
     from pghrl_jax.td3.imitation import behavior_cloning
 
     print("pghrl_jax behaviour cloning of the scripted expert:", json.dumps(dataclasses.asdict(config)))
-    folder = out / config.task
+    folder = out / config.task / CELL
     t0 = time.perf_counter()
-    demos = record_demos(config, folder / "demos.npz")
+    demos = record_demos(config, out / config.task / "demos.npz")
     demo_seconds = time.perf_counter() - t0
     obs, actions, kept = demonstration_pairs(demos, config.successful_only)
     print(f"demonstrations: {kept} of {config.demos} episodes kept ({obs.shape[0]:,} steps); "
@@ -143,28 +165,33 @@ def run(config: ImitateConfig, out: Path) -> dict:
             td3_config, env.observation_size, env.action_size, obs, actions, seeds, steps=config.steps, batch_size=config.batch_size,
             learning_rate=config.learning_rate, progress=progress)
     fit_seconds = time.perf_counter() - t1
-    evals = evaluate_policy(config, td3_config, params, normalizer)
     folder.mkdir(parents=True, exist_ok=True)
-    save_policy(str(folder / "policy.msgpack"), params, normalizer)
+    for stale in ("bc.json", "eval.json"):  # bc.json, written last, marks a finished run (the sweep reads it)
+        (folder / stale).unlink(missing_ok=True)
+    save_policy(str(folder / "policy.msgpack"), params, normalizer)  # before the (long) evaluation
+    t2 = time.perf_counter()
+    evals = evaluate_policy(config, td3_config, params, normalizer)
+    eval_seconds = time.perf_counter() - t2
     (folder / "eval.json").write_text(json.dumps(evals))
     rows = []
-    for seed, e in evals.items():
-        valid = np.asarray(e["episode_invalid"]) < 0.5
-        rows.append({"seed": int(seed), "success_pct": 100 * float(np.mean(np.asarray(e["success"])[valid])),
-                     "strict_success_pct": 100 * float(np.mean(np.asarray(e["success_strict"])[valid])),
-                     "dropped_pct": 100 * float(np.mean(np.asarray(e["dropped"])[valid])),
-                     "median_task_error": float(np.median(np.asarray(e["task_error"])[valid])),
-                     "invalid": int((~valid).sum()), "final_loss": float(losses[int(seed) - config.first_seed, -1])})
+    for seed, per_size in evals.items():
+        e = {k: np.asarray([np.nan if x is None else x for x in v], float) for k, v in per_size["0%"].items()}
+        rows.append({"seed": int(seed), "success_pct": 100 * float(np.nanmean(e["success"])),
+                     "strict_success_pct": 100 * float(np.nanmean(e["success_strict"])),
+                     "dropped_pct": 100 * float(np.nanmean(e["dropped"])),
+                     "success_dropped_pct": 100 * float(np.nanmean(e["success"] * e["dropped"])),
+                     "median_task_error": float(np.nanmedian(e["task_error"])),
+                     "invalid": int(e["invalid"].sum()), "final_loss": float(losses[int(seed) - config.first_seed, -1])})
     from benchmarks.common import code_record, environment_record, print_table
     from pghrl_jax.envs.mico import scene_fingerprint
 
     print_table(rows, list(rows[0]))
     record = {"config": dataclasses.asdict(config), "td3_config": td3_config.to_dict(),
-              "scene_sha256": scene_fingerprint(), "code": code_record(),
+              "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length, "code": code_record(),
               "machine": environment_record(), "demo_steps": int(obs.shape[0]), "demo_episodes_kept": kept,
               "expert_success_pct": 100 * float(demos["success"].mean()),
               "expert_strict_success_pct": 100 * float(demos["success_strict"].mean()),
-              "seconds": {"demonstrations": demo_seconds, "cloning": fit_seconds},
+              "seconds": {"demonstrations": demo_seconds, "cloning": fit_seconds, "evaluation": eval_seconds},
               "loss_per_chunk": losses.tolist(), "rows": rows,
               "mean_success_pct": float(np.mean([r["success_pct"] for r in rows]))}
     (folder / "bc.json").write_text(json.dumps(record, indent=2))

@@ -112,8 +112,11 @@ def _check_or_write_config(out: Path, record: dict) -> None:
 
 
 def check_saved_config(out: Path, old: dict, record: dict) -> None:
-    """ValueError when ``record`` (this call) would not resume the sweep saved in ``out``."""
-    a = {k: v for k, v in old.get("sweep", {}).items() if k not in IGNORED_IN_CONFIG_MATCH}
+    """ValueError when ``record`` (this call) would not resume the sweep saved in ``out``. Fields
+    a folder's config.json lacks (added to SweepConfig after it was written) count at their
+    defaults, which is what the code that wrote it did."""
+    saved = {**_jsonable(SweepConfig().to_dict()), **old.get("sweep", {})}
+    a = {k: v for k, v in saved.items() if k not in IGNORED_IN_CONFIG_MATCH}
     b = {k: v for k, v in _jsonable(record["sweep"]).items() if k not in IGNORED_IN_CONFIG_MATCH}
     if a != b:
         diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
@@ -527,25 +530,43 @@ def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict
     return done, start
 
 
+#: TD3Config fields a cloned actor was fitted under that must hold for the fine-tuning too: the
+#: network (else the file does not load) and what the actor's inputs are (else it loads, and sees
+#: inputs it was not fitted on).
+CLONE_FIELDS = ("actor_hidden_sizes", "layer_norm", "normalize_observations", "normalizer_clip")
+
+
 def cloned_start(config: SweepConfig, task: str) -> str:
     """The policy file relocate/align start from with --start-from; ValueError saying why it cannot:
-    missing, cloned for another scene (it would see observations it never saw) or with another
-    number of seeds than this call trains (one cloned seed would start every seed)."""
+    missing, cloned for another scene or episode length (it would see observations it never saw:
+    the observation holds the episode's elapsed fraction), under another actor or normaliser, or
+    with another number of seeds than this call trains (one cloned seed would start every seed;
+    seed k of this call starts from the k-th cloned seed)."""
     from pghrl_jax.envs.mico import scene_fingerprint
 
-    folder = Path(config.start_from) / task
+    folder = Path(config.start_from) / task / "cloned"
     policy, record = folder / "policy.msgpack", folder / "bc.json"
     if not policy.exists() or not record.exists():
         raise ValueError(f"{folder} holds no policy.msgpack and bc.json (make them with "
                          f"`python -m experiments.imitate --task {task} --out {config.start_from}`)")
-    bc = json.loads(record.read_text())
-    if bc.get("scene_sha256") != scene_fingerprint():
+    try:
+        bc = json.loads(record.read_text())
+        scene, seeds, cloned_td3 = bc["scene_sha256"], bc["config"]["seeds"], bc["td3_config"]
+        length = bc["episode_length"]
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{record} is not a record of experiments.imitate ({exc!r})") from None
+    if scene != scene_fingerprint():
         raise ValueError(f"{record} was cloned on another MJCF scene than mjcf/ now holds (scene_sha256)")
-    if bc["config"]["seeds"] not in (1, config.seeds):
-        raise ValueError(f"{policy} holds {bc['config']['seeds']} seeds, this call trains {config.seeds}")
-    if bc["config"]["td3_preset"] != config.td3_preset:
-        raise ValueError(f"{policy} has the actor of TD3 preset {bc['config']['td3_preset']!r}, this call trains "
-                         f"{config.td3_preset!r}")
+    if length != config.env_config(task).horizon:
+        raise ValueError(f"{policy} was cloned on episodes of {length} steps, this call's {task} episodes have "
+                         f"{config.env_config(task).horizon}")
+    if seeds not in (1, config.seeds):
+        raise ValueError(f"{policy} holds {seeds} seeds, this call trains {config.seeds}")
+    ours = _jsonable(config.td3().to_dict())
+    differ = [f for f in CLONE_FIELDS if cloned_td3.get(f) != ours[f]]
+    if differ:
+        raise ValueError(f"{policy} was cloned under another actor or normaliser: "
+                         + ", ".join(f"{f} {cloned_td3.get(f)!r} (now {ours[f]!r})" for f in differ))
     return str(policy)
 
 
@@ -586,7 +607,7 @@ def check_only(config: SweepConfig, out: Path) -> int:
             problems.append(str(exc))
     lift_trained_here = set()  # variants whose lift cell this call trains (or resumes) first
     for task, variant in cells_in_training_order(config):
-        if task != "lift" and variant in lift_trained_here:
+        if task != "lift" and variant in lift_trained_here and not config.start_from:
             # what relocate/align start from is not there yet
             log(f"[{task}/{variant}] would fine-tune lift/{variant} once this call has trained it")
             continue

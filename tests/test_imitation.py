@@ -38,8 +38,9 @@ def test_behavior_cloning_fits_a_teacher_on_held_out_inputs():
         n_i = jax.tree_util.tree_map(lambda x: x[i], normalizer)
         predicted = np.asarray(policy(p_i, n_i, test_obs))
         assert np.mean(np.sum((predicted - test_actions) ** 2, -1)) < 0.05 * baseline
-    # Seeds differ in their initialisation and minibatches.
-    assert not np.allclose(jax.tree_util.tree_leaves(params)[0][0], jax.tree_util.tree_leaves(params)[0][1])
+    # Seeds differ (their initialisation and minibatches): compare a kernel, not a zero-initialised bias.
+    kernel = next(x for x in jax.tree_util.tree_leaves(params) if x.ndim == 3)
+    assert not np.allclose(kernel[0], kernel[1])
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -69,7 +70,7 @@ def test_demonstration_pairs_keep_live_steps_of_successful_episodes():
         demonstration_pairs(demos, successful_only=True)
 
 
-def test_scripted_rollout_records_what_the_policy_saw_and_sent():
+def test_scripted_rollout_records_what_the_policy_saw_and_sent(monkeypatch):
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.envs.scripted import ABOVE_END, OPEN, batched_reset_and_step, rollout
 
@@ -87,4 +88,22 @@ def test_scripted_rollout_records_what_the_policy_saw_and_sent():
     for t in range(7):
         state = step(state, got["actions"][:, t])
         np.testing.assert_allclose(np.asarray(state.obs), got["obs"][:, t + 1], atol=1e-4)
-    assert got["success"].shape == (2,)
+        if t == 2:
+            after_third = jax.device_get(state.metrics)
+    np.testing.assert_allclose(got["task_error"], np.asarray(step(state, got["actions"][:, 7]).metrics["task_error"]))
+    # An episode that ends early (env 0 after its third step): its later steps are not alive, and
+    # its final metrics are those of the step it ended at.
+    import jax.numpy as jnp
+
+    import pghrl_jax.envs.scripted as scripted
+
+    def ending_step(state, action):
+        new = step(state, action)
+        return new.replace(done=jnp.where((new.info["step"] == 3) & (jnp.arange(2) == 0), 1.0, new.done))
+
+    monkeypatch.setattr(scripted, "batched_reset_and_step", lambda env: (reset, ending_step))
+    ended = rollout(env, keys, batch=2, record=True)
+    assert ended["alive"].tolist() == [[1, 1, 1, 0, 0, 0, 0, 0], [1] * 8]
+    for key in ("task_error", "success", "dropped"):
+        assert ended[key][0] == pytest.approx(float(after_third[key][0])), key
+        assert ended[key][1] == pytest.approx(float(got[key][1])), key

@@ -208,17 +208,27 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
 
 
 def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
-    # --start-from: relocate starts from FOLDER/relocate/policy.msgpack (experiments.imitate's
-    # output; here the smoke lift actors stand in for a cloned one), not from a lift cell.
+    # --start-from: relocate starts from FOLDER/relocate/cloned/policy.msgpack (as experiments.imitate
+    # writes it: behavior_cloning's actors and normalisers, here fitted to random pairs in a few
+    # steps), not from a lift cell.
     import shutil
 
+    import numpy as np
+
     from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.td3.checkpoint import save_policy
+    from pghrl_jax.td3.config import td3_preset
+    from pghrl_jax.td3.imitation import behavior_cloning
 
     clone = tmp_path / "clone"
-    (clone / "relocate").mkdir(parents=True)
-    shutil.copy(smoke_run[0] / "lift" / "pghrl" / "policy.msgpack", clone / "relocate" / "policy.msgpack")
-    bc = {"config": {"seeds": 2, "td3_preset": "smoke"}, "scene_sha256": scene_fingerprint()}
-    (clone / "relocate" / "bc.json").write_text(json.dumps(bc))
+    (clone / "relocate" / "cloned").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    obs, actions = rng.normal(size=(64, 52)), rng.uniform(-1, 1, size=(64, 9))
+    params, normalizer, _ = behavior_cloning(td3_preset("smoke"), 52, 9, obs, actions, [0, 1], steps=2, batch_size=8)
+    save_policy(str(clone / "relocate" / "cloned" / "policy.msgpack"), params, normalizer)
+    bc = {"config": {"seeds": 2, "td3_preset": "smoke"}, "scene_sha256": scene_fingerprint(), "episode_length": 40,
+          "td3_config": json.loads(json.dumps(td3_preset("smoke").to_dict()))}
+    (clone / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
     out = tmp_path / "run"
     a = list(ARGS)
     a[a.index("--tasks") + 1] = "relocate"
@@ -226,19 +236,35 @@ def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
           "--start-from", str(clone)]
     for broken, needle in [({**bc, "scene_sha256": "0" * 16}, "another MJCF scene"),
                            ({**bc, "config": {"seeds": 3, "td3_preset": "smoke"}}, "holds 3 seeds"),
-                           ({**bc, "config": {"seeds": 2, "td3_preset": "parallel"}}, "TD3 preset 'parallel'")]:
-        (clone / "relocate" / "bc.json").write_text(json.dumps(broken))
+                           ({**bc, "episode_length": 150}, "episodes of 150 steps"),
+                           ({**bc, "td3_config": td3_preset("parallel").to_dict()}, "actor_hidden_sizes [512, 256, 128]"),
+                           ({"config": {}}, "not a record of experiments.imitate")]:
+        (clone / "relocate" / "cloned" / "bc.json").write_text(json.dumps(broken))
         assert sweep.main(a + ["--check-only"]) == 2 and needle in capsys.readouterr().err
-    (clone / "relocate" / "bc.json").write_text(json.dumps(bc))
+    (clone / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
     assert sweep.main(a) == 0  # no lift cell in the folder: none is needed
     text = capsys.readouterr().out
-    assert f"starting from {clone / 'relocate' / 'policy.msgpack'} (actors only" in text
+    assert f"starting from {clone / 'relocate' / 'cloned' / 'policy.msgpack'} (actors only" in text
     done = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
-    assert done["started_from_lift"] == {"from": "cloned policy", "path": str(clone / "relocate" / "policy.msgpack")}
+    assert done["started_from_lift"] == {"from": "cloned policy", "path": str(clone / "relocate" / "cloned" / "policy.msgpack")}
     assert "cloned from the scripted expert" in (out / "summary.md").read_text()
-    (clone / "relocate" / "policy.msgpack").unlink()
+    (clone / "relocate" / "cloned" / "policy.msgpack").unlink()
     shutil.rmtree(out)
     assert sweep.main(a) == 2 and "holds no policy.msgpack" in capsys.readouterr().err
+
+
+def test_a_folder_saved_before_a_new_option_still_resumes(smoke_run, tmp_path, capsys):
+    # config.json of folders written before `start_from` existed lack it: it counts at its default.
+    import shutil
+
+    copy = tmp_path / "old"
+    shutil.copytree(smoke_run[0], copy, ignore=shutil.ignore_patterns("checkpoints"))
+    saved = json.loads((copy / "config.json").read_text())
+    del saved["sweep"]["start_from"]
+    (copy / "config.json").write_text(json.dumps(saved))
+    assert sweep.main(ARGS + ["--out", str(copy), "--check-only"]) == 0
+    assert sweep.main(ARGS + ["--out", str(copy), "--check-only", "--start-from", "clones/"]) == 2
+    assert "start_from: saved None, now 'clones'" in capsys.readouterr().err  # one spelling: normpath
 
 
 def _tree(root):

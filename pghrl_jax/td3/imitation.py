@@ -76,23 +76,23 @@ def behavior_cloning(
     def features(o):
         return normalize(normalizer, o, config.normalizer_clip) if config.normalize_observations else o
 
-    def loss_fn(params, idx):
-        predicted = networks.act(params, features(data_obs[idx]))
-        return jnp.mean(jnp.sum((predicted - data_actions[idx]) ** 2, axis=-1))
+    def loss_fn(params, obs_batch, action_batch):
+        predicted = networks.act(params, features(obs_batch))
+        return jnp.mean(jnp.sum((predicted - action_batch) ** 2, axis=-1))
 
     def init(key):
         params = networks.init(key)[0]
         return params, tx.init(params)
 
-    def one_step(carry, key):
-        params, opt_state = carry
-        idx = jax.random.randint(key, (batch_size,), 0, data_obs.shape[0])
-        loss, grads = jax.value_and_grad(loss_fn)(params, idx)
-        updates, opt_state = tx.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state), loss
-
     @jax.jit
-    def run_chunk(carry, keys):  # keys (seeds, n, 2)
+    def run_chunk(carry, keys, all_obs, all_actions):  # keys (seeds, n, 2); the data as arguments, not constants
+        def one_step(carry, key):
+            params, opt_state = carry
+            idx = jax.random.randint(key, (batch_size,), 0, all_obs.shape[0])
+            loss, grads = jax.value_and_grad(loss_fn)(params, all_obs[idx], all_actions[idx])
+            updates, opt_state = tx.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), loss
+
         def per_seed(c, k):
             c, losses = jax.lax.scan(one_step, c, k)
             return c, jnp.mean(losses)
@@ -105,7 +105,7 @@ def behavior_cloning(
     while done < steps:
         n = min(chunk, steps - done)
         keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, done), n))(batch_keys)
-        carry, loss = run_chunk(carry, keys)
+        carry, loss = run_chunk(carry, keys, data_obs, data_actions)
         done += n
         losses.append(np.asarray(loss))
         if progress is not None:
