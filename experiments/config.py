@@ -239,8 +239,8 @@ def resolve(argv=None) -> SweepConfig:
     values = dict(PRESETS[args.preset], preset=args.preset)
     values.setdefault("out", f"runs/{args.preset}")
     for field in ("out", "tasks", "variants", "seeds", "first_seed", "td3_preset", "num_envs",
-                  "env_steps", "finetune_env_steps", "start_from", "episode_length", "eval_every_env_steps", "log_every_env_steps",
-                  "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
+                  "env_steps", "finetune_env_steps", "start_from", "episode_length", "eval_every_env_steps",
+                  "log_every_env_steps", "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
                   "checkpoint_every_env_steps", "max_train_seconds"):
         v = getattr(args, field)
         if v is not None:

@@ -49,7 +49,7 @@ class ImitateConfig:
     seeds: int = 5
     first_seed: int = 0
     td3_preset: str = "parallel"  # the actor's architecture and normaliser settings
-    steps: int = 20_000  # minibatches of regression
+    steps: int = 5_000  # minibatches of regression (the committed clones: their loss still fell slowly)
     batch_size: int = 1024
     learning_rate: float = 1e-3
     eval_episodes: int = 100
@@ -71,18 +71,19 @@ class ImitateConfig:
 
 
 def record_demos(config: ImitateConfig, path: Path) -> dict[str, np.ndarray]:
-    """The expert's recorded episodes, from `path` when it holds the same task, count and seed."""
+    """The expert's recorded episodes, from `path` when it holds the same task, count, seed, scene
+    and episode length."""
     import jax
     from tqdm import tqdm
 
+    from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.envs.scripted import rollout
 
-    from pghrl_jax.envs.mico import scene_fingerprint
-
     env = make_env(config.task, "task_only")  # rewards play no part in cloning
-    meta = {"task": config.task, "demos": config.demos, "demo_seed": config.demo_seed, "scene_sha256": scene_fingerprint(),
-            "episode_length": env.episode_length, "observation_size": env.observation_size}
+    meta = {"task": config.task, "demos": config.demos, "demo_seed": config.demo_seed,
+            "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length,
+            "observation_size": env.observation_size}
     if path.exists():
         with np.load(path) as f:
             if json.loads(str(f["meta"])) == meta:
@@ -139,6 +140,9 @@ def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> di
 def run(config: ImitateConfig, out: Path) -> dict:
     from tqdm import tqdm
 
+    from benchmarks.common import code_record, environment_record, print_table
+    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset
     from pghrl_jax.td3.imitation import behavior_cloning
@@ -152,8 +156,6 @@ def run(config: ImitateConfig, out: Path) -> dict:
     print(f"demonstrations: {kept} of {config.demos} episodes kept ({obs.shape[0]:,} steps); "
           f"the expert succeeded in {100 * demos['success'].mean():.1f} %")
     td3_config = td3_preset(config.td3_preset)
-    from pghrl_jax.envs.registry import make_env
-
     env = make_env(config.task, "task_only")
     seeds = list(range(config.first_seed, config.first_seed + config.seeds))
     t1 = time.perf_counter()
@@ -162,8 +164,8 @@ def run(config: ImitateConfig, out: Path) -> dict:
             bar.update(done - bar.n)
             bar.set_postfix(loss=f"{float(np.mean(loss)):.4f}")
         params, normalizer, losses = behavior_cloning(
-            td3_config, env.observation_size, env.action_size, obs, actions, seeds, steps=config.steps, batch_size=config.batch_size,
-            learning_rate=config.learning_rate, progress=progress)
+            td3_config, env.observation_size, env.action_size, obs, actions, seeds, steps=config.steps,
+            batch_size=config.batch_size, learning_rate=config.learning_rate, progress=progress)
     fit_seconds = time.perf_counter() - t1
     folder.mkdir(parents=True, exist_ok=True)
     for stale in ("bc.json", "eval.json"):  # bc.json, written last, marks a finished run (the sweep reads it)
@@ -182,9 +184,6 @@ def run(config: ImitateConfig, out: Path) -> dict:
                      "success_dropped_pct": 100 * float(np.nanmean(e["success"] * e["dropped"])),
                      "median_task_error": float(np.nanmedian(e["task_error"])),
                      "invalid": int(e["invalid"].sum()), "final_loss": float(losses[int(seed) - config.first_seed, -1])})
-    from benchmarks.common import code_record, environment_record, print_table
-    from pghrl_jax.envs.mico import scene_fingerprint
-
     print_table(rows, list(rows[0]))
     record = {"config": dataclasses.asdict(config), "td3_config": td3_config.to_dict(),
               "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length, "code": code_record(),

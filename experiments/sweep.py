@@ -575,7 +575,7 @@ def lift_cell_problems(config: SweepConfig, out: Path) -> list[str]:
     with --start-from, from cloned policies): what is wrong with them, before anything is compiled."""
     if config.start_from:
         problems = []
-        for task in {"relocate", "align"} & set(config.tasks):
+        for task in [t for t in ("relocate", "align") if t in config.tasks]:
             try:
                 cloned_start(config, task)
             except ValueError as exc:
