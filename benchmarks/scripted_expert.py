@@ -18,10 +18,26 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 from benchmarks.common import environment_record, print_table, write_json
 from pghrl_jax.envs.registry import TASKS, make_env
-from pghrl_jax.envs.scripted import ABOVE_END, CLOSE_END, DOWN_END, LIFT_END, rollout, summarize
+from pghrl_jax.envs.scripted import ABOVE_END, CLOSE_END, DOWN_END, LIFT_END, rollout
+
+
+def summarize(task: str, got: dict[str, np.ndarray], episode_length: int, seconds: float) -> dict:
+    """One table row of `rollout`'s outcomes."""
+    return {
+        "task": task, "episodes": len(got["success"]), "episode_length": episode_length,
+        "success_pct": 100.0 * float(got["success"].mean()),
+        "strict_success_pct": 100.0 * float(got["success_strict"].mean()),
+        "median_task_error": float(np.median(got["task_error"])),
+        "task_error_unit": {"lift": "m (height)", "relocate": "m (position)", "align": "deg (yaw)"}[task],
+        "dropped_pct": 100.0 * float(got["dropped"].mean()),
+        "on_table_at_end_pct": 100.0 * float(got["object_table"].mean()),
+        "ik_failures": int(got["ik_failed"].sum()),
+        "seconds": seconds,
+    }
 
 
 def run_task(task: str, episodes: int, seed: int, batch: int) -> dict:

@@ -70,17 +70,15 @@ class ImitateConfig:
             raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
 
 
-def record_demos(config: ImitateConfig, path: Path) -> dict[str, np.ndarray]:
+def record_demos(config: ImitateConfig, env, path: Path) -> dict[str, np.ndarray]:
     """The expert's recorded episodes, from `path` when it holds the same task, count, seed, scene
     and episode length."""
     import jax
     from tqdm import tqdm
 
     from pghrl_jax.envs.mico import scene_fingerprint
-    from pghrl_jax.envs.registry import make_env
     from pghrl_jax.envs.scripted import rollout
 
-    env = make_env(config.task, "task_only")  # rewards play no part in cloning
     meta = {"task": config.task, "demos": config.demos, "demo_seed": config.demo_seed,
             "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length,
             "observation_size": env.observation_size}
@@ -149,14 +147,14 @@ def run(config: ImitateConfig, out: Path) -> dict:
 
     print("pghrl_jax behaviour cloning of the scripted expert:", json.dumps(dataclasses.asdict(config)))
     folder = out / config.task / CELL
+    env = make_env(config.task, "task_only")  # rewards play no part in cloning
     t0 = time.perf_counter()
-    demos = record_demos(config, out / config.task / "demos.npz")
+    demos = record_demos(config, env, out / config.task / "demos.npz")
     demo_seconds = time.perf_counter() - t0
     obs, actions, kept = demonstration_pairs(demos, config.successful_only)
     print(f"demonstrations: {kept} of {config.demos} episodes kept ({obs.shape[0]:,} steps); "
           f"the expert succeeded in {100 * demos['success'].mean():.1f} %")
     td3_config = td3_preset(config.td3_preset)
-    env = make_env(config.task, "task_only")
     seeds = list(range(config.first_seed, config.first_seed + config.seeds))
     t1 = time.perf_counter()
     with tqdm(total=config.steps, desc="behaviour cloning", unit="step") as bar:

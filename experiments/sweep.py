@@ -542,9 +542,10 @@ def cloned_start(config: SweepConfig, task: str) -> str:
     the observation holds the episode's elapsed fraction), under another actor or normaliser, or
     with another number of seeds than this call trains (one cloned seed would start every seed;
     seed k of this call starts from the k-th cloned seed)."""
+    from experiments.imitate import CELL
     from pghrl_jax.envs.mico import scene_fingerprint
 
-    folder = Path(config.start_from) / task / "cloned"
+    folder = Path(config.start_from) / task / CELL
     policy, record = folder / "policy.msgpack", folder / "bc.json"
     if not policy.exists() or not record.exists():
         raise ValueError(f"{folder} holds no policy.msgpack and bc.json (make them with "

@@ -174,19 +174,3 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None) -> dict[
             progress(len(k))
     return {key: np.concatenate([f[key] for f in finals]) for key in finals[0]}
 
-
-def summarize(task: str, got: dict[str, np.ndarray], episode_length: int, seconds: float) -> dict:
-    """One table row of `rollout`'s outcomes."""
-    return {
-        "task": task, "episodes": len(got["success"]), "episode_length": episode_length,
-        "success_pct": 100.0 * float(got["success"].mean()),
-        "strict_success_pct": 100.0 * float(got["success_strict"].mean()),
-        "median_task_error": float(np.median(got["task_error"])),
-        "task_error_unit": {"lift": "m (height)", "relocate": "m (position)", "align": "deg (yaw)"}[task],
-        "dropped_pct": 100.0 * float(got["dropped"].mean()),
-        "on_table_at_end_pct": 100.0 * float(got["object_table"].mean()),
-        "ik_failures": int(got["ik_failed"].sum()),
-        "seconds": seconds,
-    }
-
-
