@@ -21,7 +21,8 @@ import optax
 
 from pghrl_jax.td3.config import TD3Config
 from pghrl_jax.td3.networks import make_networks
-from pghrl_jax.td3.normalizer import NormalizerState, normalize, normalizer_init, normalizer_update
+from pghrl_jax.td3.evaluate import make_policy
+from pghrl_jax.td3.normalizer import NormalizerState, normalizer_init, normalizer_update
 
 
 def _check_demonstrations(obs: np.ndarray, actions: np.ndarray, observation_size: int, action_size: int) -> None:
@@ -72,12 +73,10 @@ def behavior_cloning(
     normalizer = normalizer_update(normalizer_init(obs.shape[1]), jnp.asarray(obs))
     data_obs, data_actions = jnp.asarray(obs), jnp.asarray(actions)
     tx = optax.adam(optax.cosine_decay_schedule(learning_rate, steps))
-
-    def features(o):
-        return normalize(normalizer, o, config.normalizer_clip) if config.normalize_observations else o
+    policy = make_policy(networks, config)  # the evaluation's and the trainer's own obs -> action
 
     def loss_fn(params, obs_batch, action_batch):
-        predicted = networks.act(params, features(obs_batch))
+        predicted = policy(params, normalizer, obs_batch)
         return jnp.mean(jnp.sum((predicted - action_batch) ** 2, axis=-1))
 
     def init(key):
