@@ -10,8 +10,14 @@ format, a start for TD3 fine-tuning.
 
     python -m experiments.imitate --task relocate --demos 256 --out runs/imitate
 
+With `--dagger-rounds N` (DAgger, Ross et al. 2011) the clones then drive N rounds of
+`--dagger-episodes` new episodes (episode i by seed i mod seeds), the expert labels every state
+they reach with its own action, and the actors are refitted from scratch on all labels so far:
+the clones learn to correct the drift that plain cloning never shows them.
+
 Writes OUT/TASK/demos.npz (the recorded episodes; reused when a later call asks for the same
-task, count, seed, scene and episode length) and, laid out as a sweep cell (so that
+task, count, seed, scene and episode length), OUT/TASK/dagger_<k>.npz per DAgger round (reused
+likewise: a crashed run resumes at its first missing round) and, laid out as a sweep cell (so that
 `python -m experiments.compare OUT/TASK/cloned <sweep folder>/TASK/<variant>` tests them),
 OUT/TASK/cloned/: policy.msgpack, eval.json (per seed and size, per-episode outcomes, as the
 sweep's) and, last, bc.json (config, scene, losses, success per seed, the expert's success on
@@ -54,6 +60,8 @@ class ImitateConfig:
     learning_rate: float = 1e-3
     eval_episodes: int = 100
     expert_batch: int = 32  # envs the expert steps at once
+    dagger_rounds: int = 0  # DAgger rounds after cloning (0: plain behaviour cloning)
+    dagger_episodes: int = 256  # episodes the clones drive per round, labelled by the expert
 
     def __post_init__(self):
         from pghrl_jax.td3.config import PRESETS
@@ -63,37 +71,106 @@ class ImitateConfig:
                              "learned policies are what relocate/align fine-tune otherwise)")
         if self.td3_preset not in PRESETS:
             raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(PRESETS)}")
-        for name in ("demos", "seeds", "steps", "batch_size", "eval_episodes", "expert_batch"):
+        for name in ("demos", "seeds", "steps", "batch_size", "eval_episodes", "expert_batch", "dagger_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.dagger_rounds < 0:
+            raise ValueError(f"--dagger-rounds must be >= 0, got {self.dagger_rounds}")
         if not self.learning_rate > 0:
             raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
+
+
+#: ImitateConfig fields that do not change what is recorded (a DAgger round's data depends on
+#: every other one: the clones that drove it were fitted with them).
+NOT_RECORDED = ("eval_episodes", "expert_batch", "dagger_rounds")
+
+
+def _recording_meta(config: ImitateConfig, env, fields) -> dict:
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    return {**{f: getattr(config, f) for f in fields}, "scene_sha256": scene_fingerprint(),
+            "episode_length": env.episode_length, "observation_size": env.observation_size}
+
+
+def _saved(path: Path, meta: dict, desc: str) -> dict[str, np.ndarray] | None:
+    """The recording at `path` if it was made with `meta`, else None."""
+    if path.exists():
+        with np.load(path) as f:
+            if json.loads(str(f["meta"])) == meta:
+                print(f"{desc}: reusing {path}")
+                return {k: f[k] for k in f.files if k != "meta"}
+    return None
+
+
+def _record(env, path: Path, meta: dict, keys, batch: int, desc: str, policy=None) -> dict[str, np.ndarray]:
+    """`rollout(record=True)` from `keys`, saved at `path` (atomically) with `meta`."""
+    from tqdm import tqdm
+
+    from pghrl_jax.envs.scripted import rollout
+
+    with tqdm(total=len(keys), desc=desc, unit="ep") as bar:
+        got = rollout(env, keys, min(batch, len(keys)), record=True, progress=bar.update, policy=policy)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, meta=json.dumps(meta), **got)
+    tmp.replace(path)
+    return got
 
 
 def record_demos(config: ImitateConfig, env, path: Path) -> dict[str, np.ndarray]:
     """The expert's recorded episodes, from `path` when it holds the same task, count, seed, scene
     and episode length."""
     import jax
-    from tqdm import tqdm
 
-    from pghrl_jax.envs.mico import scene_fingerprint
-    from pghrl_jax.envs.scripted import rollout
+    meta = _recording_meta(config, env, ("task", "demos", "demo_seed"))
+    desc = f"scripted {config.task} episodes"
+    got = _saved(path, meta, desc)
+    if got is None:
+        keys = jax.random.split(jax.random.PRNGKey(config.demo_seed), config.demos)
+        got = _record(env, path, meta, keys, config.expert_batch, desc)
+    return got
 
-    meta = {"task": config.task, "demos": config.demos, "demo_seed": config.demo_seed,
-            "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length,
-            "observation_size": env.observation_size}
-    if path.exists():
-        with np.load(path) as f:
-            if json.loads(str(f["meta"])) == meta:
-                print(f"demonstrations: reusing {path}")
-                return {k: f[k] for k in f.files if k != "meta"}
-    keys = jax.random.split(jax.random.PRNGKey(config.demo_seed), config.demos)
-    with tqdm(total=config.demos, desc=f"scripted {config.task} episodes", unit="ep") as bar:
-        got = rollout(env, keys, min(config.expert_batch, config.demos), record=True, progress=bar.update)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, meta=json.dumps(meta), **got)
-    tmp.replace(path)
+
+def dagger_meta(config: ImitateConfig, env, round_: int) -> dict:
+    fields = [f.name for f in dataclasses.fields(ImitateConfig) if f.name not in NOT_RECORDED]
+    return {**_recording_meta(config, env, fields), "round": round_}
+
+
+def clone_driver(td3_config, env, params, normalizer):
+    """(obs, episode numbers) -> actions of the seeds' clones (leading seed axis of `params`),
+    episode i driven by seed i mod seeds: `rollout`'s `policy`."""
+    import jax
+    import jax.numpy as jnp
+
+    from pghrl_jax.td3.evaluate import make_policy
+    from pghrl_jax.td3.networks import make_networks
+
+    act = jax.jit(jax.vmap(make_policy(make_networks(td3_config, env.observation_size, env.action_size), td3_config),
+                           in_axes=(0, 0, None)))
+    num_seeds = jax.tree_util.tree_leaves(params)[0].shape[0]
+
+    def drive(obs, episodes):
+        every_seed = np.asarray(act(params, normalizer, jnp.asarray(obs)))  # (seeds, envs, actions)
+        return every_seed[episodes % num_seeds, np.arange(len(episodes))]
+    return drive
+
+
+def dagger_round(config: ImitateConfig, env, path: Path, round_: int, fitted) -> dict[str, np.ndarray]:
+    """DAgger round `round_` (from 0): `config.dagger_episodes` new episodes the clones drive and
+    the expert labels; from `path` when it holds this round of the same run. `fitted()` gives
+    (td3_config, params, normaliser) of the clones fitted on the rounds before: called only when
+    the round must be recorded."""
+    import jax
+
+    meta = dagger_meta(config, env, round_)
+    desc = f"DAgger round {round_ + 1}: clones drive"
+    got = _saved(path, meta, desc)
+    if got is None:
+        keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(config.demo_seed), round_ + 1),
+                                config.dagger_episodes)  # not the demonstrations' starts
+        td3_config, params, normalizer = fitted()
+        got = _record(env, path, meta, keys, config.expert_batch, desc,
+                      policy=clone_driver(td3_config, env, params, normalizer))
     return got
 
 
@@ -135,43 +212,80 @@ def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> di
     return evals
 
 
-def run(config: ImitateConfig, out: Path) -> dict:
+def fit(config: ImitateConfig, td3_config, env, obs: np.ndarray, actions: np.ndarray, desc: str):
+    """`behavior_cloning` of every seed on (obs, actions), with a progress bar."""
     from tqdm import tqdm
 
+    from pghrl_jax.td3.imitation import behavior_cloning
+
+    seeds = list(range(config.first_seed, config.first_seed + config.seeds))
+    with tqdm(total=config.steps, desc=desc, unit="step") as bar:
+        def progress(done, loss):
+            bar.update(done - bar.n)
+            bar.set_postfix(loss=f"{float(np.mean(loss)):.4f}")
+        return behavior_cloning(td3_config, env.observation_size, env.action_size, obs, actions, seeds,
+                                steps=config.steps, batch_size=config.batch_size,
+                                learning_rate=config.learning_rate, progress=progress)
+
+
+def round_record(config: ImitateConfig, round_: int, got: dict[str, np.ndarray], steps_added: int) -> dict:
+    """bc.json's row of a DAgger round: how the clones that drove it did on its episodes."""
+    ok = ~got["ik_failed"].astype(bool)
+    by_seed = np.arange(len(ok)) % config.seeds
+    return {"round": round_ + 1, "episodes": int(ok.sum()), "steps_added": steps_added,
+            "clone_success_pct": 100 * float(got["success"][ok].mean()),
+            "clone_success_pct_per_seed": [100 * float(got["success"][ok & (by_seed == i)].mean())
+                                           for i in range(config.seeds)]}
+
+
+def run(config: ImitateConfig, out: Path) -> dict:
     from benchmarks.common import code_record, environment_record, print_table
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset
-    from pghrl_jax.td3.imitation import behavior_cloning
 
     print("pghrl_jax behaviour cloning of the scripted expert:", json.dumps(dataclasses.asdict(config)))
     folder = out / config.task / CELL
     env = make_env(config.task, "task_only")  # rewards play no part in cloning
+    td3_config = td3_preset(config.td3_preset)
     t0 = time.perf_counter()
     demos = record_demos(config, env, out / config.task / "demos.npz")
     demo_seconds = time.perf_counter() - t0
     obs, actions, kept = demonstration_pairs(demos, config.successful_only)
     print(f"demonstrations: {kept} of {config.demos} episodes kept ({obs.shape[0]:,} steps); "
           f"the expert succeeded in {100 * demos['success'].mean():.1f} %")
-    td3_config = td3_preset(config.td3_preset)
-    seeds = list(range(config.first_seed, config.first_seed + config.seeds))
-    t1 = time.perf_counter()
-    with tqdm(total=config.steps, desc="behaviour cloning", unit="step") as bar:
-        def progress(done, loss):
-            bar.update(done - bar.n)
-            bar.set_postfix(loss=f"{float(np.mean(loss)):.4f}")
-        params, normalizer, losses = behavior_cloning(
-            td3_config, env.observation_size, env.action_size, obs, actions, seeds, steps=config.steps,
-            batch_size=config.batch_size, learning_rate=config.learning_rate, progress=progress)
-    fit_seconds = time.perf_counter() - t1
+    all_obs, all_actions, rounds = [obs], [actions], []
+    seconds = {"demonstrations": demo_seconds, "cloning": 0.0, "dagger_episodes": 0.0}
+
+    def fitted(desc="behaviour cloning"):
+        t = time.perf_counter()
+        params, normalizer, losses = fit(config, td3_config, env, np.concatenate(all_obs),
+                                         np.concatenate(all_actions), desc)
+        seconds["cloning"] += time.perf_counter() - t
+        return params, normalizer, losses
+
+    for k in range(config.dagger_rounds):
+        t = time.perf_counter()
+        cloning_before = seconds["cloning"]
+        got = dagger_round(config, env, out / config.task / f"dagger_{k}.npz", k,
+                           lambda: (td3_config, *fitted(f"fit for DAgger round {k + 1}")[:2]))
+        seconds["dagger_episodes"] += time.perf_counter() - t - (seconds["cloning"] - cloning_before)
+        round_obs, round_actions, _ = demonstration_pairs(got, successful_only=False)  # every labelled state
+        all_obs.append(round_obs)
+        all_actions.append(round_actions)
+        rounds.append(round_record(config, k, got, int(round_obs.shape[0])))
+        print(f"DAgger round {k + 1}: the clones succeeded in {rounds[-1]['clone_success_pct']:.1f} % of "
+              f"{rounds[-1]['episodes']} episodes; {round_obs.shape[0]:,} labelled steps added")
+    params, normalizer, losses = fitted("behaviour cloning" if not rounds else
+                                        f"fit on demonstrations + {len(rounds)} DAgger round(s)")
     folder.mkdir(parents=True, exist_ok=True)
     for stale in ("bc.json", "eval.json"):  # bc.json, written last, marks a finished run (the sweep reads it)
         (folder / stale).unlink(missing_ok=True)
     save_policy(str(folder / "policy.msgpack"), params, normalizer)  # before the (long) evaluation
     t2 = time.perf_counter()
     evals = evaluate_policy(config, td3_config, params, normalizer)
-    eval_seconds = time.perf_counter() - t2
+    seconds["evaluation"] = time.perf_counter() - t2
     (folder / "eval.json").write_text(json.dumps(evals))
     rows = []
     for seed, per_size in evals.items():
@@ -182,14 +296,16 @@ def run(config: ImitateConfig, out: Path) -> dict:
                      "success_dropped_pct": 100 * float(np.nanmean(e["success"] * e["dropped"])),
                      "median_task_error": float(np.nanmedian(e["task_error"])),
                      "invalid": int(e["invalid"].sum()), "final_loss": float(losses[int(seed) - config.first_seed, -1])})
+    if rounds:
+        print_table(rounds, ["round", "episodes", "steps_added", "clone_success_pct"])
     print_table(rows, list(rows[0]))
     record = {"config": dataclasses.asdict(config), "td3_config": td3_config.to_dict(),
               "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length, "code": code_record(),
               "machine": environment_record(), "demo_steps": int(obs.shape[0]), "demo_episodes_kept": kept,
+              "dagger_rounds": rounds, "trained_steps": int(sum(len(o) for o in all_obs)),
               "expert_success_pct": 100 * float(demos["success"].mean()),
               "expert_strict_success_pct": 100 * float(demos["success_strict"].mean()),
-              "seconds": {"demonstrations": demo_seconds, "cloning": fit_seconds, "evaluation": eval_seconds},
-              "loss_per_chunk": losses.tolist(), "rows": rows,
+              "seconds": seconds, "loss_per_chunk": losses.tolist(), "rows": rows,
               "mean_success_pct": float(np.mean([r["success_pct"] for r in rows]))}
     (folder / "bc.json").write_text(json.dumps(record, indent=2))
     print(f"mean success over {config.seeds} seeds: {record['mean_success_pct']:.1f} % "

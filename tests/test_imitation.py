@@ -14,6 +14,14 @@ from pghrl_jax.td3.networks import make_networks
 TEACHER = np.random.default_rng(0).normal(size=(6, 3))
 
 
+@pytest.fixture(scope="module")
+def short_relocate():
+    """One 8-step relocation env for the rollout tests: its compiled reset/step are shared."""
+    from pghrl_jax.envs.registry import make_env
+
+    return make_env("relocate", "task_only", episode_length=8)
+
+
 def teacher_data(n, seed=0):
     """A nonlinear teacher in the actor's range; observations on another scale than 1 (the
     normaliser must take it out) and one constant feature (std 0)."""
@@ -70,11 +78,10 @@ def test_demonstration_pairs_keep_live_steps_of_successful_episodes():
         demonstration_pairs(demos, successful_only=True)
 
 
-def test_scripted_rollout_records_what_the_policy_saw_and_sent(monkeypatch):
-    from pghrl_jax.envs.registry import make_env
+def test_scripted_rollout_records_what_the_policy_saw_and_sent(monkeypatch, short_relocate):
     from pghrl_jax.envs.scripted import ABOVE_END, OPEN, batched_reset_and_step, rollout
 
-    env = make_env("relocate", "task_only", episode_length=8)
+    env = short_relocate
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
     got = rollout(env, keys, batch=2, record=True)
     assert got["obs"].shape == (2, 8, env.observation_size) and got["actions"].shape == (2, 8, env.action_size)
@@ -107,3 +114,79 @@ def test_scripted_rollout_records_what_the_policy_saw_and_sent(monkeypatch):
     for key in ("task_error", "success", "dropped"):
         assert ended[key][0] == pytest.approx(float(after_third[key][0])), key
         assert ended[key][1] == pytest.approx(float(got[key][1])), key
+
+
+def test_dagger_rollout_follows_the_policy_and_records_the_experts_labels(short_relocate):
+    # rollout(policy=...): the policy drives (replaying its actions reproduces the observations),
+    # the recorded actions are the expert's labels, and episodes are numbered across batches.
+    from pghrl_jax.envs.scripted import OPEN, batched_reset_and_step, rollout
+
+    env = short_relocate
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)  # two batches of the size the other test compiled
+    seen = []
+
+    def drive(obs, episodes):
+        seen.append(episodes.tolist())
+        return np.tile(np.linspace(-0.3, 0.3, env.action_size, dtype=np.float32), (len(obs), 1)) * (1 + episodes[:, None])
+
+    got = rollout(env, keys, batch=2, record=True, policy=drive)
+    expert = rollout(env, keys, batch=2, record=True)
+    assert seen == [[0, 1]] * 8 + [[2, 3]] * 8
+    np.testing.assert_allclose(got["obs"][:, 0], expert["obs"][:, 0], atol=1e-6)
+    np.testing.assert_allclose(got["actions"][:, 0], expert["actions"][:, 0])  # same start, same expert
+    assert np.all(got["actions"][:, :, 6:] == OPEN)  # the expert's label, not the policy's finger actions
+    # the expert labels where the policy took the arm, not where it would have gone itself
+    assert not np.allclose(got["actions"][:, 1:, :6], expert["actions"][:, 1:, :6], atol=1e-3)
+    reset, step = batched_reset_and_step(env)
+    state = reset(keys[:2])
+    for t in range(7):
+        state = step(state, drive(np.asarray(state.obs), np.arange(2)))
+        np.testing.assert_allclose(np.asarray(state.obs), got["obs"][:2, t + 1], atol=1e-4)
+
+
+def test_clone_driver_drives_episode_i_with_seed_i_mod_seeds():
+    from types import SimpleNamespace
+
+    from experiments.imitate import clone_driver
+
+    config = td3_preset("smoke", actor_hidden_sizes=(16,), normalize_observations=True)
+    obs, actions = teacher_data(64)
+    params, normalizer, _ = behavior_cloning(config, 6, 3, obs, actions, [0, 1], steps=2, batch_size=8)
+    drive = clone_driver(config, SimpleNamespace(observation_size=6, action_size=3), params, normalizer)
+    got = drive(obs[:5], np.arange(3, 8))
+    policy = make_policy(make_networks(config, 6, 3), config)
+    for row, episode in enumerate(range(3, 8)):
+        p, n = jax.tree_util.tree_map(lambda x: x[episode % 2], (params, normalizer))
+        np.testing.assert_allclose(got[row], np.asarray(policy(p, n, obs[row:row + 1]))[0], rtol=1e-5, atol=1e-6)
+
+
+def test_dagger_round_is_recorded_once_and_reused_only_for_the_same_run(short_relocate, tmp_path):
+    import dataclasses
+
+    from experiments.imitate import ImitateConfig, dagger_round
+
+    env = short_relocate
+    config = ImitateConfig(task="relocate", demos=2, seeds=2, td3_preset="smoke", steps=2, dagger_episodes=4,
+                           expert_batch=2)
+    td3_config = td3_preset("smoke")
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(32, env.observation_size)).astype(np.float32)
+    actions = rng.uniform(-1, 1, size=(32, env.action_size)).astype(np.float32)
+    params, normalizer, _ = behavior_cloning(td3_config, env.observation_size, env.action_size, obs, actions, [0, 1],
+                                             steps=2, batch_size=8)
+    fits = []
+
+    def fitted():
+        fits.append(1)
+        return td3_config, params, normalizer
+
+    path = tmp_path / "dagger_0.npz"
+    first = dagger_round(config, env, path, 0, fitted)
+    assert len(fits) == 1 and first["obs"].shape == (4, 8, env.observation_size) and path.exists()
+    again = dagger_round(dataclasses.replace(config, eval_episodes=7, dagger_rounds=4), env, path, 0, fitted)
+    assert len(fits) == 1  # the same run's round: read back, no fit
+    np.testing.assert_array_equal(again["actions"], first["actions"])
+    dagger_round(dataclasses.replace(config, steps=3), env, path, 0, fitted)  # other clones drove it
+    assert len(fits) == 2
+    second = dagger_round(config, env, tmp_path / "dagger_1.npz", 1, fitted)  # other starts than round 0's
+    assert not np.allclose(second["obs"][:, 0], first["obs"][:, 0])

@@ -113,9 +113,14 @@ def batched_reset_and_step(env):
     return jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
 
 
-def rollout(env, keys, batch: int, record: bool = False, progress=None) -> dict[str, np.ndarray]:
+def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=None) -> dict[str, np.ndarray]:
     """Scripted episodes of `env`'s task from `env.reset(key)` for each of `keys`, `batch` envs
     stepped at once (the env does not auto-reset: each episode's final metrics are its own).
+
+    With `policy` ((obs (B, O), episode numbers (B,)) -> actions (B, A)) the policy drives the
+    env instead and the expert only labels (DAgger): its waypoints come from the same start and
+    re-aim at CORRECT_AT from the states the policy reached; `actions` are then the expert's,
+    the final metrics the policy's.
 
     Returns per episode the final `metrics` (success, success_strict, task_error, dropped,
     object_table) and `ik_failed` (a waypoint out of reach: that episode ran with zero actions).
@@ -157,6 +162,8 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None) -> dict[
                 obs.append(np.asarray(state.obs))
                 actions.append(actions_t)
                 alive.append(~ended)
+            if policy is not None:
+                actions_t = np.asarray(policy(np.asarray(state.obs), np.arange(lo, lo + len(k))), np.float32)
             state = step(state, jnp.asarray(actions_t))
             newly = (np.asarray(state.done) > 0) & ~ended  # keep each episode's metrics at its end
             if newly.any() or t == length - 1:
