@@ -39,8 +39,6 @@ DEFAULT_OUT = Path("runs/imitate")
 #: Evaluated as the sweep's final evaluation evaluates them (one size: the same episodes); the
 #: sweep evaluates lift at several sizes in turn, so lift is not offered.
 CLONED_TASKS = ("relocate", "align")
-EVAL_RNG = 20261213  # the sweep's final-evaluation key: the same episodes as its tables
-EVAL_METRICS = ("success", "success_strict", "task_error", "dropped", "lifted")
 CELL = "cloned"  # OUT/<task>/cloned/ is laid out as a sweep cell <folder>/<task>/<variant>/
 
 
@@ -192,6 +190,7 @@ def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> di
     import jax
     from tqdm import tqdm
 
+    from experiments.sweep import FINAL_EVAL_RNG, eval_entry
     from pghrl_jax import td3
     from pghrl_jax.envs.registry import make_env
 
@@ -200,14 +199,10 @@ def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> di
     for i in tqdm(range(config.seeds), desc="evaluating seeds", unit="seed"):
         one = jax.tree_util.tree_map(lambda x: x[i:i + 1], (params, normalizer))
         res = jax.device_get(td3.evaluate(env, *one, num_episodes=config.eval_episodes,
-                                          rng=jax.random.PRNGKey(EVAL_RNG), config=td3_config))
-        # The sweep's eval.json layout (per seed, per size; invalid episodes null), so
-        # `experiments.compare` tests this cell against the sweep's.
-        invalid = np.asarray(res["episode_invalid/per_episode"][0]) > 0.5
-        entry = {"invalid": invalid.astype(int).tolist()}
-        for k in EVAL_METRICS:
-            v = np.asarray(res[f"{k}/per_episode"][0], float)
-            entry[k] = [None if bad or not np.isfinite(x) else float(x) for x, bad in zip(v, invalid)]
+                                          rng=jax.random.PRNGKey(FINAL_EVAL_RNG), config=td3_config))
+        # The sweep's eval.json layout (per seed, per size), so `experiments.compare` tests this
+        # cell against the sweep's.
+        entry = eval_entry(res, 0, np.ones(config.eval_episodes, bool))
         evals[str(config.first_seed + i)] = {"0%": entry}
     return evals
 

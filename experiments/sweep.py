@@ -49,6 +49,25 @@ EVAL_METRICS = {
     "yaw_error_deg": "yaw_error_deg",
     "lifted": "lifted",  # off the table at the end: a relocation "carried", not pushed, to its target
 }
+FINAL_EVAL_RNG = 20261213  # the final evaluation's key: every cell (and experiments.imitate) on the same episodes
+
+
+def eval_entry(res: dict, seed_index: int, mask: np.ndarray) -> dict[str, list]:
+    """eval.json's per-episode outcomes of seed `seed_index` in `td3.evaluate`'s result `res`, for
+    the episodes in `mask`. Episodes ended by non-finite physics hold placeholders: null in every
+    metric (left out of rates and means) and counted under "invalid"."""
+    invalid = np.asarray(res["episode_invalid/per_episode"][seed_index], dtype=float)[mask] > 0.5
+    entry = {"invalid": invalid.astype(int).tolist()}
+    for src, dst in EVAL_METRICS.items():
+        key = f"{src}/per_episode"
+        if key in res:
+            v = np.asarray(res[key][seed_index], dtype=float)[mask]
+            if src == "q_vew_grasp_mean":  # NaN where the episode never grasped
+                steps = np.asarray(res["grasp_steps/per_episode"][seed_index], dtype=float)[mask]
+                v = np.where(steps > 0, v, np.nan)
+            v = np.where(invalid, np.nan, v)
+            entry[dst] = [None if not np.isfinite(x) else float(x) for x in v]
+    return entry
 TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
 IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
                            "check_only")
@@ -265,7 +284,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     eval_env = make_env(task, variant, episode_length=config.episode_length, cube_side_choices=in_turn)
     res = td3.evaluate(
         eval_env, result.policy_params, result.normalizer,
-        num_episodes=config.final_eval_episodes * len(sizes), rng=jax.random.PRNGKey(20261213),
+        num_episodes=config.final_eval_episodes * len(sizes), rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
         config=td3_config, return_trajectory=True,
     )
     res = jax.device_get(res)
@@ -275,20 +294,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
         per_size = {}
         for rel, side in zip(sizes, sides):
             mask = np.isclose(side_per_ep[i], side, atol=1e-5)
-            # Episodes ended by non-finite physics hold placeholders: null in every metric (left out
-            # of rates and means) and counted under "invalid".
-            invalid = np.asarray(res["episode_invalid/per_episode"][i], dtype=float)[mask] > 0.5
-            entry = {"invalid": invalid.astype(int).tolist()}
-            for src, dst in EVAL_METRICS.items():
-                key = f"{src}/per_episode"
-                if key in res:
-                    v = np.asarray(res[key][i], dtype=float)[mask]
-                    if src == "q_vew_grasp_mean":  # NaN where the episode never grasped
-                        steps = np.asarray(res["grasp_steps/per_episode"][i], dtype=float)[mask]
-                        v = np.where(steps > 0, v, np.nan)
-                    v = np.where(invalid, np.nan, v)
-                    entry[dst] = [None if not np.isfinite(x) else float(x) for x in v]
-            per_size[size_label(rel)] = entry
+            per_size[size_label(rel)] = eval_entry(res, i, mask)
         evals[str(seed)] = per_size
         traces[str(seed)] = {
             k[len("trajectory/"):]: np.asarray(v[i], dtype=float).tolist()
