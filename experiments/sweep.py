@@ -49,6 +49,9 @@ EVAL_METRICS = {
     "yaw_error_deg": "yaw_error_deg",
     "lifted": "lifted",  # off the table at the end: a relocation "carried", not pushed, to its target
 }
+TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
+IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
+                           "check_only")
 FINAL_EVAL_RNG = 20261213  # the final evaluation's key: every cell (and experiments.imitate) on the same episodes
 
 
@@ -68,9 +71,6 @@ def eval_entry(res: dict, seed_index: int, mask: np.ndarray) -> dict[str, list]:
             v = np.where(invalid, np.nan, v)
             entry[dst] = [None if not np.isfinite(x) else float(x) for x in v]
     return entry
-TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
-IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
-                           "check_only")
 
 
 def log(msg: str) -> None:

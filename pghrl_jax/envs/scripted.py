@@ -123,7 +123,8 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
     the final metrics the policy's.
 
     Returns per episode the final `metrics` (success, success_strict, task_error, dropped,
-    object_table) and `ik_failed` (a waypoint out of reach: that episode ran with zero actions).
+    object_table) and `ik_failed` (a waypoint out of reach: that episode ran with zero actions,
+    or, with `policy`, has zero labels).
     With `record`, also `obs` (episodes, steps, obs) seen before each action, `actions`
     (episodes, steps, actions) and `alive` (episodes, steps): 1 while the episode had not ended
     before that step (a terminated episode's later steps are no demonstration).
