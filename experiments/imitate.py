@@ -134,6 +134,11 @@ def dagger_meta(config: ImitateConfig, env, round_: int) -> dict:
     return {**_recording_meta(config, env, fields), "round": round_}
 
 
+def driving_seed(episodes: np.ndarray, num_seeds: int) -> np.ndarray:
+    """Which seed's clone drives each of the numbered episodes of a DAgger round."""
+    return episodes % num_seeds
+
+
 def clone_driver(td3_config, env, params, normalizer):
     """(obs, episode numbers) -> actions of the seeds' clones (leading seed axis of `params`),
     episode i driven by seed i mod seeds: `rollout`'s `policy`."""
@@ -149,7 +154,7 @@ def clone_driver(td3_config, env, params, normalizer):
 
     def drive(obs, episodes):
         every_seed = np.asarray(act(params, normalizer, jnp.asarray(obs)))  # (seeds, envs, actions)
-        return every_seed[episodes % num_seeds, np.arange(len(episodes))]
+        return every_seed[driving_seed(episodes, num_seeds), np.arange(len(episodes))]
     return drive
 
 
@@ -226,7 +231,7 @@ def fit(config: ImitateConfig, td3_config, env, obs: np.ndarray, actions: np.nda
 def round_record(config: ImitateConfig, round_: int, got: dict[str, np.ndarray], steps_added: int) -> dict:
     """bc.json's row of a DAgger round: how the clones that drove it did on its episodes."""
     ok = ~got["ik_failed"].astype(bool)
-    by_seed = np.arange(len(ok)) % config.seeds
+    by_seed = driving_seed(np.arange(len(ok)), config.seeds)
     return {"round": round_ + 1, "episodes": int(ok.sum()), "steps_added": steps_added,
             "clone_success_pct": 100 * float(got["success"][ok].mean()),
             "clone_success_pct_per_seed": [100 * float(got["success"][ok & (by_seed == i)].mean())
