@@ -22,7 +22,7 @@ import numpy as np
 
 from benchmarks.common import environment_record, print_table, write_json
 from pghrl_jax.envs.registry import TASKS, make_env
-from pghrl_jax.envs.scripted import ABOVE_END, CLOSE_END, DOWN_END, LIFT_END, rollout
+from pghrl_jax.envs.scripted import EXPERT_SETTINGS, rollout
 
 
 def summarize(task: str, got: dict[str, np.ndarray], episode_length: int, seconds: float) -> dict:
@@ -67,7 +67,7 @@ def main(argv=None) -> dict:
                        "task_error_unit", "dropped_pct", "on_table_at_end_pct", "ik_failures", "seconds"])
     machine = environment_record()
     result = {"benchmark": "scripted_expert", "machine": machine, "seed": args.seed, "batch": args.batch,
-              "phase_ends_steps": {"above": ABOVE_END, "down": DOWN_END, "close": CLOSE_END, "lift": LIFT_END},
+              "expert": EXPERT_SETTINGS,
               "rows": rows}
     out = args.out or Path(__file__).parent / "results" / f"scripted_expert_{machine['platform']}.json"
     print("wrote", write_json(out, result))

@@ -85,9 +85,11 @@ NOT_RECORDED = ("eval_episodes", "expert_batch", "dagger_rounds")
 
 def _recording_meta(config: ImitateConfig, env, fields) -> dict:
     from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.scripted import EXPERT_SETTINGS
 
     return {**{f: getattr(config, f) for f in fields}, "scene_sha256": scene_fingerprint(),
-            "episode_length": env.episode_length, "observation_size": env.observation_size}
+            "episode_length": env.episode_length, "observation_size": env.observation_size,
+            "expert": EXPERT_SETTINGS}
 
 
 def _saved(path: Path, meta: dict, desc: str) -> dict[str, np.ndarray] | None:

@@ -160,9 +160,10 @@ def test_clone_driver_drives_episode_i_with_seed_i_mod_seeds():
         np.testing.assert_allclose(got[row], np.asarray(policy(p, n, obs[row:row + 1]))[0], rtol=1e-5, atol=1e-6)
 
 
-def test_dagger_round_is_recorded_once_and_reused_only_for_the_same_run(short_relocate, tmp_path):
+def test_dagger_round_is_recorded_once_and_reused_only_for_the_same_run(short_relocate, tmp_path, monkeypatch):
     import dataclasses
 
+    import pghrl_jax.envs.scripted as scripted
     from experiments.imitate import ImitateConfig, dagger_round
 
     env = short_relocate
@@ -188,5 +189,8 @@ def test_dagger_round_is_recorded_once_and_reused_only_for_the_same_run(short_re
     np.testing.assert_array_equal(again["actions"], first["actions"])
     dagger_round(dataclasses.replace(config, steps=3), env, path, 0, fitted)  # other clones drove it
     assert len(fits) == 2
+    monkeypatch.setattr(scripted, "EXPERT_SETTINGS", {**scripted.EXPERT_SETTINGS, "correct_at": [1, 2, 3]})
+    dagger_round(dataclasses.replace(config, steps=3), env, path, 0, fitted)  # another expert labelled it
+    assert len(fits) == 3
     second = dagger_round(config, env, tmp_path / "dagger_1.npz", 1, fitted)  # other starts than round 0's
     assert not np.allclose(second["obs"][:, 0], first["obs"][:, 0])

@@ -24,10 +24,18 @@ from pghrl_jax.envs.kinematics import ARM_BOUNDS, grasp_point_pose, solve_hand_d
 #: Phase ends, in control steps (0.05 s each): above the cube, down around it, close, lift, then
 #: carry / turn until the episode ends.
 ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
-ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, 0.003, 0.055  # grasp point above the cube centre [m]
+# Grasp point above the cube centre [m]. The grasp is 15 mm below the centre (session 18; it was
+# 3 mm above): the fingers then close around the cube's lower half and keep it while carrying.
+# On relocation's 64 benchmark starts this took success from 84.4 to 95.3 % and drops from 18.8
+# to 9.4 % (12 and 20 mm below gave 93.8 %; slowing the carry instead made drops more frequent).
+ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, -0.015, 0.055
 OPEN, CLOSE = -1.0, 1.0  # finger velocity actions
 CORRECT_AT = (LIFT_END, 115, 135)  # control steps where relocation / alignment re-aim from the held cube
 FINAL_METRICS = ("success", "success_strict", "task_error", "dropped", "object_table")
+#: What defines the expert's behaviour, saved with every recording of it (a changed expert is not
+#: the one a saved recording came from).
+EXPERT_SETTINGS = {"phase_ends": [ABOVE_END, DOWN_END, CLOSE_END, LIFT_END], "correct_at": list(CORRECT_AT),
+                   "heights_m": {"above": ABOVE_HEIGHT, "grasp": GRASP_HEIGHT, "lift": LIFT_HEIGHT}}
 
 
 def _wrap(angle: float) -> float:
