@@ -4,7 +4,8 @@ No learning: `pghrl_jax.envs.scripted` (inverse-kinematics waypoints followed at
 limits through the env's own actions; it reads only what the policy observes) runs the same
 `MicoGraspEnv`, episode length, random episodes and success rules as training, so its success
 rate says how far the tasks are feasible here, and whether a learner's shortfall (e.g. the
-issue's 80 % relocation and alignment targets) is the learner's. A first, untuned script: a floor on what is possible, not a ceiling.
+issue's 80 % relocation and alignment targets) is the learner's. A simple script, tuned once (the
+grasp height, session 18): a floor on what is possible, not a ceiling.
 
     python -m benchmarks.scripted_expert --tasks lift,relocate,align --episodes 32
 

@@ -27,7 +27,8 @@ ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
 # Grasp point above the cube centre [m]. The grasp is 15 mm below the centre (session 18; it was
 # 3 mm above): the fingers then close around the cube's lower half and keep it while carrying.
 # On relocation's 64 benchmark starts this took success from 84.4 to 95.3 % and drops from 18.8
-# to 9.4 % (12 and 20 mm below gave 93.8 %; slowing the carry instead made drops more frequent).
+# to 9.4 % (12 and 20 mm below gave 93.8 %; slowing the carry instead made drops more frequent);
+# alignment's from 95.3 to 98.4 %.
 ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, -0.015, 0.055
 OPEN, CLOSE = -1.0, 1.0  # finger velocity actions
 CORRECT_AT = (LIFT_END, 115, 135)  # control steps where relocation / alignment re-aim from the held cube
@@ -78,7 +79,10 @@ class ScriptedExpert:
         yaw = cube_yaw + _wrap(4 * (_hand_yaw(m, q_start) - cube_yaw)) / 4
         self.q_above = _ik(m, [x, y, z + ABOVE_HEIGHT], q_start, yaw)
         self.q_grasp = _ik(m, [x, y, z + GRASP_HEIGHT], self.q_above, yaw)
-        self.q_lift = _ik(m, [x, y, z + LIFT_HEIGHT], self.q_grasp, yaw)
+        # Lift raises the cube by the task's own height (the grasp point moves with it); relocation
+        # and alignment lift the grasp point to LIFT_HEIGHT above the cube's start, clear of the table.
+        lift_z = z + GRASP_HEIGHT + env.config.lift_height if task == "lift" else z + LIFT_HEIGHT
+        self.q_lift = _ik(m, [x, y, lift_z], self.q_grasp, yaw)
         self.q_final, self.yaw = self.q_lift, yaw
         self.target_pos, self.target_yaw = np.asarray(target_pos), target_yaw
         if task == "relocate":
