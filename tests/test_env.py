@@ -198,6 +198,24 @@ def test_scripted_expert_ik_reaches_the_pose_the_short_way(monkeypatch):
     np.testing.assert_allclose(grasp_point_pose(m, q)[0], target, atol=1e-3)
 
 
+def test_scripted_expert_lifts_the_cube_by_the_lift_tasks_height():
+    """The expert's waypoints (pghrl_jax/envs/scripted.py): the grasp point GRASP_HEIGHT from the cube's centre; on
+    lift raised by the task's lift_height from there (the cube rises with it), elsewhere to LIFT_HEIGHT above the
+    centre."""
+    from types import SimpleNamespace
+
+    from pghrl_jax.envs.kinematics import grasp_point_pose
+    from pghrl_jax.envs.scripted import GRASP_HEIGHT, LIFT_HEIGHT, ScriptedExpert
+
+    m = load_mj_model()
+    env = SimpleNamespace(mj_model=m, _max_delta=np.ones(9), config=SimpleNamespace(lift_height=0.05))
+    cube = np.array([0.03, -0.42, 0.0325])
+    for task, lift_z in (("lift", cube[2] + GRASP_HEIGHT + 0.05), ("relocate", cube[2] + LIFT_HEIGHT)):
+        expert = ScriptedExpert(env, task, np.array(READY_ARM_POSE), cube, cube + [0.12, 0.0, 0.08], 0.0, 0.3)
+        assert abs(grasp_point_pose(m, expert.q_grasp)[0][2] - (cube[2] + GRASP_HEIGHT)) < 1e-3, task
+        assert abs(grasp_point_pose(m, expert.q_lift)[0][2] - lift_z) < 1e-3, task
+
+
 # --------------------------------------------------------------------------- scripted grasp
 @pytest.fixture(scope="module")
 def long_env():
