@@ -25,10 +25,11 @@ from pghrl_jax.envs.kinematics import ARM_BOUNDS, grasp_point_pose, solve_hand_d
 #: carry / turn until the episode ends.
 ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
 # Grasp point above the cube centre [m]. The grasp is 15 mm below the centre (session 18; it was
-# 3 mm above): the fingers then close around the cube's lower half and keep it while carrying.
-# On relocation's 64 benchmark starts this took success from 84.4 to 95.3 % and drops from 18.8
-# to 9.4 % (12 and 20 mm below gave 93.8 %; slowing the carry instead made drops more frequent);
-# alignment's from 95.3 to 98.4 %.
+# 3 mm above): the fingers close around the cube's lower half and drop it less while carrying.
+# Chosen on relocation's 64 benchmark starts (success 84.4 -> 92-95 %, drops 18.8 -> 9-13 %; 12 and
+# 20 mm below did as well; slowing the carry instead made drops more frequent), so those flatter
+# it: on imitate's 256 demonstration starts relocation went 79.7 -> 84.8 % (p = 0.13), alignment
+# 93.4 -> 93.0 %.
 ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, -0.015, 0.055
 OPEN, CLOSE = -1.0, 1.0  # finger velocity actions
 CORRECT_AT = (LIFT_END, 115, 135)  # control steps where relocation / alignment re-aim from the held cube
@@ -70,7 +71,8 @@ def _ik(m, target, seed, hand_yaw) -> np.ndarray:
 class ScriptedExpert:
     """Waypoints for one episode, from its start state; `action(step, q, ...)` follows them."""
 
-    def __init__(self, env, task: str, q_start, cube_pos, target_pos, target_yaw, cube_yaw):
+    def __init__(self, env, task: str, q_start, cube_pos, target_pos, target_yaw, cube_yaw,
+                 grasp_height: float = GRASP_HEIGHT):
         m = env.mj_model
         self.env, self.task, self.max_delta = env, task, np.asarray(env._max_delta[:6])
         x, y, z = cube_pos
@@ -78,10 +80,10 @@ class ScriptedExpert:
         # faces, the nearest such yaw to the start's.
         yaw = cube_yaw + _wrap(4 * (_hand_yaw(m, q_start) - cube_yaw)) / 4
         self.q_above = _ik(m, [x, y, z + ABOVE_HEIGHT], q_start, yaw)
-        self.q_grasp = _ik(m, [x, y, z + GRASP_HEIGHT], self.q_above, yaw)
+        self.q_grasp = _ik(m, [x, y, z + grasp_height], self.q_above, yaw)
         # Lift raises the cube by the task's own height (the grasp point moves with it); relocation
         # and alignment lift the grasp point to LIFT_HEIGHT above the cube's start, clear of the table.
-        lift_z = z + GRASP_HEIGHT + env.config.lift_height if task == "lift" else z + LIFT_HEIGHT
+        lift_z = z + grasp_height + env.config.lift_height if task == "lift" else z + LIFT_HEIGHT
         self.q_lift = _ik(m, [x, y, lift_z], self.q_grasp, yaw)
         self.q_final, self.yaw = self.q_lift, yaw
         self.target_pos, self.target_yaw = np.asarray(target_pos), target_yaw
@@ -125,14 +127,15 @@ def batched_reset_and_step(env):
     return jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
 
 
-def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=None) -> dict[str, np.ndarray]:
+def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=None,
+            grasp_height: float = GRASP_HEIGHT) -> dict[str, np.ndarray]:
     """Scripted episodes of `env`'s task from `env.reset(key)` for each of `keys`, `batch` envs
     stepped at once (the env does not auto-reset: each episode's final metrics are its own).
 
     With `policy` ((obs (B, O), episode numbers (B,)) -> actions (B, A)) the policy drives the
     env instead and the expert only labels (DAgger): its waypoints come from the same start and
     re-aim at CORRECT_AT from the states the policy reached; `actions` are then the expert's,
-    the final metrics the policy's.
+    the final metrics the policy's. `grasp_height` moves the expert's grasp (the benchmark's sweep).
 
     Returns per episode the final `metrics` (success, success_strict, task_error, dropped,
     object_table) and `ik_failed` (a waypoint out of reach: that episode ran with zero actions,
@@ -157,7 +160,7 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
             try:
                 experts.append(ScriptedExpert(env, task, data.qpos[i, :6], obj,
                                               info["target_pos"][i], float(info["target_yaw"][i]),
-                                              _yaw(data.xmat[i, env._obj_body].reshape(3, 3))))
+                                              _yaw(data.xmat[i, env._obj_body].reshape(3, 3)), grasp_height))
             except RuntimeError:  # a waypoint out of reach: the episode runs with zero actions
                 experts.append(None)
         for t in range(length):
