@@ -26,10 +26,10 @@ from pghrl_jax.envs.kinematics import ARM_BOUNDS, grasp_point_pose, solve_hand_d
 ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
 # Grasp point above the cube centre [m]. The grasp is 15 mm below the centre (session 18; it was
 # 3 mm above): the fingers close around the cube's lower half and drop it less while carrying.
-# Chosen on relocation's 64 benchmark starts (success 84.4 -> 92-95 %, drops 18.8 -> 9-13 %; 12 and
-# 20 mm below did as well; slowing the carry instead made drops more frequent), so those flatter
-# it: on imitate's 256 demonstration starts relocation went 79.7 -> 84.8 % (p = 0.13), alignment
-# 93.4 -> 93.0 %.
+# Chosen on relocation's 64 benchmark starts (3 mm above / 8 / 15 / 20 mm below: 82.8 / 93.8 /
+# 92.2 / 93.8 %, drops 18.8 / 9.4 / 12.5 / 9.4 %; benchmarks/results/scripted_expert_grasp_cpu.json;
+# slowing the carry instead, an untracked try, dropped more), so those starts flatter it: on
+# imitate's 256 demonstration starts relocation went 79.7 -> 84.8 % (p = 0.13), alignment 93.4 -> 93.0 %.
 ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, -0.015, 0.055
 OPEN, CLOSE = -1.0, 1.0  # finger velocity actions
 CORRECT_AT = (LIFT_END, 115, 135)  # control steps where relocation / alignment re-aim from the held cube
