@@ -9,7 +9,7 @@ grasp height, session 18): a floor on what is possible, not a ceiling.
 
     python -m benchmarks.scripted_expert --tasks lift,relocate,align --episodes 32
     python -m benchmarks.scripted_expert --tasks relocate --episodes 64 --batch 32 \
-        --grasp-heights 0.003,-0.008,-0.012,-0.015,-0.02 --out benchmarks/results/scripted_expert_grasp_cpu.json
+        --grasp-heights 0.003,-0.008,-0.015,-0.02 --out benchmarks/results/scripted_expert_grasp_cpu.json
 
 Prints a table and writes JSON (machine, versions, episodes, success and errors per task) to
 `benchmarks/results/scripted_expert_<platform>.json`.
