@@ -6,6 +6,8 @@ one of the batched auto-reset step (each costs ~15-30 s to compile on 2 CPU core
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -15,6 +17,7 @@ from mujoco import mjx
 
 from pghrl_jax.envs.base import State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
+from pghrl_jax.envs.contacts import ContactLayout
 from pghrl_jax.envs.kinematics import solve_hand_down
 from pghrl_jax.envs.mico import MicoGraspEnv, load_mj_model
 from pghrl_jax.envs.registry import make_env
@@ -321,6 +324,11 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
     d.qacc_warmstart[:] = np.asarray(s.data.qacc_warmstart)
     mujoco.mj_forward(m, d)
     dx = jax.jit(mjx.forward)(env.model_for(s.info["cube_half"]), s.data)
+    # The layout (read without running physics) is the one a full mjx.forward produces.
+    c = dx._impl.contact
+    full = ContactLayout.from_slots(m, np.asarray(c.geom), np.asarray(c.dim), np.asarray(c.efc_address))
+    for field in dataclasses.fields(ContactLayout):
+        np.testing.assert_array_equal(getattr(env.contacts, field.name), getattr(full, field.name), err_msg=field.name)
     summary, _ = env.contacts.summarize(dx)
     obj = g
     cpu = {}

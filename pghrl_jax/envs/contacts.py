@@ -45,11 +45,19 @@ class ContactLayout:
 
     @classmethod
     def from_model(cls, m: mujoco.MjModel, mx: mjx.Model) -> "ContactLayout":
+        """The layout of ``mx``'s slots. Which geoms each slot holds is set when MJX's collision
+        is traced; a program returning only that is all but empty once compiled (about 1 s on a
+        CPU, against 20 s for the mjx.forward this once compiled). ``make_data`` already holds
+        the slots' condims and constraint rows. tests/test_env.py checks all three against a
+        full mjx.forward."""
         d = mjx.make_data(mx)
-        d = jax.jit(mjx.forward)(mx, d)
-        geom = np.asarray(d._impl.contact.geom)
-        dim = np.asarray(d._impl.contact.dim)
-        efc_address = np.asarray(d._impl.contact.efc_address)
+        geom = np.asarray(jax.jit(lambda mx, d: mjx.collision(mx, d)._impl.contact.geom)(mx, d))
+        return cls.from_slots(m, geom, np.asarray(d._impl.contact.dim), np.asarray(d._impl.contact.efc_address))
+
+    @classmethod
+    def from_slots(cls, m: mujoco.MjModel, geom: np.ndarray, dim: np.ndarray,
+                   efc_address: np.ndarray) -> "ContactLayout":
+        """The layout from each slot's geom pair (nslot, 2), condim and first constraint row."""
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
         obj, table = gid("object"), gid("table")
         hand_ids = {gid(n): i for i, n in enumerate(HAND_GEOMS)}

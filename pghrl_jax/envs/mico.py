@@ -72,8 +72,7 @@ def load_mj_model(sim_dt: float = 0.01) -> mujoco.MjModel:
 
 @functools.lru_cache(maxsize=8)
 def _contact_layout(path: str, sim_dt: float) -> ContactLayout:
-    """The slot layout depends only on the scene file; computing it jits an mjx.forward
-    (~20 s on a CPU), so every env of one process shares it."""
+    """The slot layout depends only on the scene file, so every env of one process shares it."""
     m = load_mj_model(sim_dt)
     return ContactLayout.from_model(m, mjx.put_model(m, impl="jax"))
 
