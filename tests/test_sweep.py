@@ -140,7 +140,8 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
     def args(tasks):
         a = list(ARGS)
         a[a.index("--tasks") + 1] = tasks
-        return a + ["--out", str(out), "--no-render"]
+        # relocate's budget as lift's: resuming it is one epoch, not seven (same programs)
+        return a + ["--out", str(out), "--no-render", "--finetune-env-steps", "512"]
 
     # A time cap of 0 s stops each cell after its first epoch (256 of 512 env steps).
     assert sweep.main(args("lift,relocate") + ["--max-train-seconds", "0"]) == 0
