@@ -141,7 +141,8 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
         a = list(ARGS)
         a[a.index("--tasks") + 1] = tasks
         # relocate's budget as lift's: resuming it is one epoch, not seven (same programs)
-        return a + ["--out", str(out), "--no-render", "--finetune-env-steps", "512"]
+        lift_budget = a[a.index("--env-steps") + 1]
+        return a + ["--out", str(out), "--no-render", "--finetune-env-steps", lift_budget]
 
     # A time cap of 0 s stops each cell after its first epoch (256 of 512 env steps).
     assert sweep.main(args("lift,relocate") + ["--max-train-seconds", "0"]) == 0
