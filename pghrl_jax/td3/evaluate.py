@@ -33,30 +33,45 @@ def make_policy(networks: TD3Networks, config: TD3Config):
     return policy
 
 
-def evaluate_one_agent(
+def evaluate_agents(
     env: Env,
     policy,
     actor_params,
     normalizer: NormalizerState,
-    rng: jax.Array,
+    rngs: jax.Array,
     *,
     num_episodes: int,
     with_trajectory: bool = False,
 ) -> dict[str, jax.Array]:
-    """One agent's evaluation; jit/vmap-able. Keys: each metric and ``episode_return``,
-    ``episode_length``, ``episode_invalid`` as means over valid episodes plus
-    ``<key>/per_episode`` arrays; with ``with_trajectory``, ``trajectory/<key>`` per step of
-    episode 0 (metrics, ``reward``, ``alive``)."""
+    """Every agent's evaluation; jit-able. ``actor_params``, ``normalizer`` and ``rngs`` carry a
+    leading agent axis (S). Keys: each metric and ``episode_return``, ``episode_length``,
+    ``episode_invalid`` as means over valid episodes (S,) plus ``<key>/per_episode`` (S,
+    num_episodes); with ``with_trajectory``, ``trajectory/<key>`` (S, episode_length) per step of
+    episode 0 (metrics, ``reward``, ``alive``).
+
+    The time scan is outermost and the S x num_episodes envs step as one flat batch inside it:
+    vmapping a whole ``lax.scan`` over agents instead makes JAX re-batch the scanned env step,
+    which cost most of this program's trace time on the CPU (session 19's profile)."""
+    num_agents = rngs.shape[0]
+    total = num_agents * num_episodes
+
+    def per_agent(x):
+        return jnp.reshape(x, (num_agents, num_episodes) + x.shape[1:])
+
     # Numbered episodes: an env may spread them evenly over a discrete choice (Env.reset_episode).
-    state = jax.vmap(env.reset_episode)(jax.random.split(rng, num_episodes), jnp.arange(num_episodes))
+    # One flat vmap here too: nesting it (agents, then episodes) re-batches the reset's kinematics.
+    keys = jax.vmap(lambda k: jax.random.split(k, num_episodes))(rngs)
+    episodes = jnp.tile(jnp.arange(num_episodes), num_agents)
+    state = jax.vmap(env.reset_episode)(jnp.reshape(keys, (total,) + keys.shape[2:]), episodes)
     if "invalid" not in state.info:
         raise KeyError(f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)")
-    zeros = jnp.zeros((num_episodes,), jnp.float32)
-    carry = (state, jnp.ones((num_episodes,), jnp.float32), zeros, zeros, state.metrics, zeros)
+    zeros = jnp.zeros((total,), jnp.float32)
+    carry = (state, jnp.ones((total,), jnp.float32), zeros, zeros, state.metrics, zeros)
+    act = jax.vmap(policy)  # over agents; each agent's policy takes its episodes as a batch
 
     def step(carry, _):
         state, alive, ep_return, ep_length, final_metrics, ep_invalid = carry
-        action = policy(actor_params, normalizer, state.obs)
+        action = jnp.reshape(act(actor_params, normalizer, per_agent(state.obs)), (total, -1))
         nstate = jax.vmap(env.step)(state, action)
         live = alive > 0.5
 
@@ -74,9 +89,10 @@ def evaluate_one_agent(
         state = keep_live(nstate, state)
         trace = {}
         if with_trajectory:
-            trace = {k: v[0] for k, v in nstate.metrics.items()}
-            trace["reward"] = nstate.reward[0]
-            trace["alive"] = alive[0]
+            first = lambda x: per_agent(x)[:, 0]  # episode 0 of every agent
+            trace = {k: first(v) for k, v in nstate.metrics.items()}
+            trace["reward"] = first(nstate.reward)
+            trace["alive"] = first(alive)
         return (state, next_alive, ep_return, ep_length, final_metrics, ep_invalid), trace
 
     (_, _, ep_return, ep_length, final_metrics, ep_invalid), trace = jax.lax.scan(
@@ -85,18 +101,19 @@ def evaluate_one_agent(
     per_episode = dict(final_metrics)
     per_episode["episode_return"] = ep_return
     per_episode["episode_length"] = ep_length
+    ep_invalid = per_agent(ep_invalid)
     valid = 1.0 - ep_invalid
-    num_valid = jnp.sum(valid)
+    num_valid = jnp.sum(valid, axis=1)
     out: dict[str, jax.Array] = {}
     for key, values in per_episode.items():
-        values = values.astype(jnp.float32)
+        values = per_agent(values.astype(jnp.float32))
         # Invalid episodes hold placeholders; means are over valid episodes (NaN if none).
-        out[key] = jnp.sum(jnp.where(valid > 0, values, 0.0)) / jnp.where(num_valid > 0, num_valid, jnp.nan)
+        out[key] = jnp.sum(jnp.where(valid > 0, values, 0.0), axis=1) / jnp.where(num_valid > 0, num_valid, jnp.nan)
         out[key + PER_EPISODE_SUFFIX] = values
-    out["episode_invalid"] = jnp.mean(ep_invalid)
+    out["episode_invalid"] = jnp.mean(ep_invalid, axis=1)
     out["episode_invalid" + PER_EPISODE_SUFFIX] = ep_invalid
     for key, values in trace.items():
-        out[TRAJECTORY_PREFIX + key] = values
+        out[TRAJECTORY_PREFIX + key] = jnp.swapaxes(values, 0, 1)  # (steps, S) -> (S, steps)
     return out
 
 
@@ -104,10 +121,15 @@ def evaluate_one_agent(
 def _compiled_evaluate(env: Env, config: TD3Config, num_episodes: int, with_trajectory: bool):
     networks = make_networks(config, env.observation_size, env.action_size)
     policy = make_policy(networks, config)
-    one = functools.partial(
-        evaluate_one_agent, env, policy, num_episodes=num_episodes, with_trajectory=with_trajectory
+    agents = functools.partial(
+        evaluate_agents, env, policy, num_episodes=num_episodes, with_trajectory=with_trajectory
     )
-    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+
+    def same_episodes(actor_params, normalizer, rng):  # every agent gets the same key
+        num_agents = jax.tree_util.tree_leaves(actor_params)[0].shape[0]
+        return agents(actor_params, normalizer, jnp.broadcast_to(rng, (num_agents,) + rng.shape))
+
+    return jax.jit(same_episodes)
 
 
 def evaluate(

@@ -47,7 +47,7 @@ from pghrl_jax.envs.wrappers import BatchedAutoReset
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.config import HOST_ONLY_FIELDS, TD3Config, program_config
 from pghrl_jax.td3.errors import TrainingDiverged
-from pghrl_jax.td3.evaluate import PER_EPISODE_SUFFIX, TRAJECTORY_PREFIX, evaluate_one_agent, make_policy
+from pghrl_jax.td3.evaluate import PER_EPISODE_SUFFIX, TRAJECTORY_PREFIX, evaluate_agents, make_policy
 from pghrl_jax.td3.losses import actor_loss, critic_loss, td3_target
 from pghrl_jax.td3.networks import TD3Networks, make_networks
 from pghrl_jax.td3.normalizer import NormalizerState, normalize, normalizer_init, normalizer_refit_misfits, normalizer_reweight, normalizer_update
@@ -536,13 +536,13 @@ class TD3Program:
         return jax.jit(sharded)
 
     def evaluate_fn(self, env: Env, num_episodes: int, with_trajectory: bool = False):
-        """Jitted ``(actor_params, normalizer, keys) -> metrics`` vmapped over seeds."""
+        """Jitted ``(actor_params, normalizer, keys) -> metrics`` for every seed (leading axis) at once."""
         key = (id(env), num_episodes, with_trajectory)
         if key not in self._evals:
-            one = functools.partial(
-                evaluate_one_agent, env, self.policy, num_episodes=num_episodes, with_trajectory=with_trajectory
+            agents = functools.partial(
+                evaluate_agents, env, self.policy, num_episodes=num_episodes, with_trajectory=with_trajectory
             )
-            self._evals[key] = (env, jax.jit(jax.vmap(one)))
+            self._evals[key] = (env, jax.jit(agents))
         return self._evals[key][1]
 
 
