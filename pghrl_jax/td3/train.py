@@ -166,7 +166,6 @@ class TD3Program:
         self.policy = make_policy(self.networks, config)
         self.actor_optimizer = make_optimizer(config.actor_learning_rate, config)
         self.critic_optimizer = make_optimizer(config.critic_learning_rate, config)
-        self.local_env = BatchedAutoReset(env, self.local_envs)
         abstract = self._state_shapes(1)
         self._check_env_state(abstract.collect.env_state)
         self.specs = self._state_specs(abstract)
@@ -286,8 +285,8 @@ class TD3Program:
 
     # ----- one training step (device-local view, all seeds) -----------------------------
 
-    def _collect(self, agent: AgentState, collect: CollectState, replay: ReplayState, random_phase):
-        """All local envs of one seed act once; transitions enter that seed's local buffer."""
+    def _act(self, agent: AgentState, collect: CollectState, random_phase):
+        """One seed's exploration actions for all its local envs (and its updated normaliser)."""
         c = self.config
         rng, noise_key, random_key, scale_key = jax.random.split(agent.rng, 4)
         noise_key, random_key, scale_key = map(_device_key, (noise_key, random_key, scale_key))
@@ -300,8 +299,27 @@ class TD3Program:
         explore_action = jnp.clip(policy_action + noise, -1.0, 1.0)
         random_action = jax.random.uniform(random_key, policy_action.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(random_phase, random_action, explore_action)
+        return agent.replace(normalizer=normalizer, rng=rng), action, scale_key
 
-        nstate = self.local_env.step(collect.env_state, action)
+    def _step_envs(self, env_state: State, action: jax.Array) -> State:
+        """Every seed's local envs step as one flat batch: vmapping the batched env step over
+        seeds instead would make JAX re-batch MJX's inner scans twice when tracing."""
+        num_seeds = action.shape[0]
+        total = num_seeds * self.local_envs
+
+        def flat(x):
+            return jnp.reshape(x, (total,) + x.shape[2:])
+
+        def per_seed(x):
+            return jnp.reshape(x, (num_seeds, self.local_envs) + x.shape[1:])
+
+        nstate = BatchedAutoReset(self.env, total).step(jax.tree_util.tree_map(flat, env_state), flat(action))
+        return jax.tree_util.tree_map(per_seed, nstate)
+
+    def _record(self, collect: CollectState, replay: ReplayState, action, nstate: State, scale_key):
+        """One seed's transitions enter its local buffer; episode bookkeeping and metrics."""
+        c = self.config
+        obs = collect.env_state.obs
         done, truncated, invalid = nstate.done, nstate.info["truncated"], nstate.info["invalid"]
         terminated = done * (1.0 - truncated)
         transition = Transition(
@@ -339,7 +357,7 @@ class TD3Program:
             episode_return=jnp.where(ended, 0.0, episode_return),
             episode_length=jnp.where(ended, 0, episode_length),
         )
-        return agent.replace(normalizer=normalizer, rng=rng), collect, replay, metrics
+        return collect, replay, metrics
 
     def update(self, agent: AgentState, batch: Transition, key: jax.Array, is_delay_step, actor_frozen=False):
         """One TD3 gradient update of one seed from a (device-local) batch of raw transitions.
@@ -422,9 +440,10 @@ class TD3Program:
         cfg = self.config
         counters = state.counters
         random_phase = counters.train_steps < counters.random_action_train_steps
-        agent, collect, replay, collect_metrics = jax.vmap(self._collect, in_axes=(0, 0, 0, None))(
-            state.agent, state.collect, state.replay, random_phase
-        )
+        # All local envs of every seed act once; transitions enter each seed's local buffer.
+        agent, action, scale_key = jax.vmap(self._act, in_axes=(0, 0, None))(state.agent, state.collect, random_phase)
+        nstate = self._step_envs(state.collect.env_state, action)
+        collect, replay, collect_metrics = jax.vmap(self._record)(state.collect, state.replay, action, nstate, scale_key)
         buffer_train_steps = counters.buffer_train_steps + 1
         learning = buffer_train_steps >= self.warmup_train_steps
         num_seeds = jax.tree_util.tree_leaves(agent.rng)[0].shape[0]
