@@ -1,0 +1,151 @@
+"""Host cost of building the MICO programs: trace, lower and compile seconds of one training epoch
+and one evaluation, at the small batches the tests and the CPU sweeps use.
+
+On a CPU these seconds, not the physics, are most of a short run's wall time (the test suite, the
+smoke sweep); on the GPU host they are time the GPU idles. Each phase is timed on its own, in a
+fresh process (programs are cached per process):
+
+    python -m benchmarks.bench_compile                     # lift, 2 seeds x 8 envs, 4 eval episodes
+    python -m benchmarks.bench_compile --task relocate --seeds 5 --num-envs 16
+
+To compare two versions of the code (CPU speed drifts within a session: alternate them on one
+machine), give a checkout of the other:
+
+    git worktree add /tmp/old <commit> && python -m benchmarks.bench_compile --baseline /tmp/old
+
+Writes benchmarks/results/compile_<platform>.json (device, versions, code hashes, batch sizes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks.common import code_record, environment_record, print_table, write_json
+from pghrl_jax.envs.registry import make_env
+from pghrl_jax.td3 import TD3Config
+from pghrl_jax.td3.train import get_program
+
+
+def time_phases(name: str, jitted, *args) -> dict:
+    """Seconds to trace, lower, compile and run ``jitted(*args)`` once, each phase on its own."""
+    t0 = time.perf_counter()
+    traced = jitted.trace(*args)
+    t1 = time.perf_counter()
+    lowered = traced.lower()
+    t2 = time.perf_counter()
+    compiled = lowered.compile()
+    t3 = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    t4 = time.perf_counter()
+    return {"program": name, "trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "run_s": t4 - t3,
+            "total_s": t4 - t0}
+
+
+def sample(args) -> list[dict]:
+    """One sample of both programs, in this process."""
+    env = make_env(args.task, "pghrl", episode_length=args.episode_length)
+    config = TD3Config(batch_size=32, buffer_size=4096, learning_starts=64)
+    program = get_program(env, config, args.num_envs, tuple(jax.local_devices()))
+    state = program.init(list(range(args.seeds)))
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in range(args.seeds)])
+    eval_fn = program.evaluate_fn(env, args.eval_episodes)
+    return [
+        time_phases("evaluation", eval_fn, state.agent.actor_params, state.agent.normalizer, keys),
+        # Last: the epoch donates (consumes) the state.
+        time_phases("training epoch", program.epoch_fn(args.epoch_steps), state),
+    ]
+
+
+def sample_in_subprocess(root: Path, args) -> list[dict]:
+    """One sample in a fresh process running the code of the checkout at ``root`` (this file
+    drives it; its own imports resolve to that checkout's packages)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sample.json"
+        command = [sys.executable, str(Path(__file__).resolve()), "--sample-to", str(out),
+                   *(f"--{k.replace('_', '-')}={getattr(args, k)}" for k in SHAPE_ARGS)]
+        env = dict(os.environ, PYTHONPATH=str(root))
+        done = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise SystemExit(f"sample in {root} failed ({done.returncode}):\n{done.stderr[-3000:]}")
+        return json.loads(out.read_text())
+
+
+SHAPE_ARGS = ("task", "seeds", "num_envs", "epoch_steps", "eval_episodes", "episode_length")
+COLUMNS = ["code", "program", "trace_s", "lower_s", "compile_s", "run_s", "total_s"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", default="lift", choices=("lift", "relocate", "align"))
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--num-envs", type=int, default=8)
+    parser.add_argument("--epoch-steps", type=int, default=16, help="training steps in the epoch's scan")
+    parser.add_argument("--eval-episodes", type=int, default=4)
+    parser.add_argument("--episode-length", type=int, default=40)
+    parser.add_argument("--baseline", type=Path, default=None,
+                        help="a checkout of other code (e.g. `git worktree add /tmp/old <commit>`): "
+                        "samples alternate between it and this checkout, and the table gives ratios")
+    parser.add_argument("--rounds", type=int, default=2, help="samples of each version (with --baseline)")
+    parser.add_argument("--sample-to", type=Path, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    for name in (*SHAPE_ARGS[1:], "rounds"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.sample_to is not None:  # a child of sample_in_subprocess, in the checkout it is to time
+        import pghrl_jax
+
+        if not Path(pghrl_jax.__file__).resolve().is_relative_to(Path.cwd().resolve()):
+            raise SystemExit(f"pghrl_jax was imported from {pghrl_jax.__file__}, not from {Path.cwd()}")
+        args.sample_to.write_text(json.dumps(sample(args)))
+        return
+    here = Path(__file__).resolve().parents[1]
+    versions = [("current", here)]
+    if args.baseline is not None:
+        if not (args.baseline / "pghrl_jax").is_dir():
+            parser.error(f"--baseline {args.baseline} is not a checkout of this project (no pghrl_jax/)")
+        versions.insert(0, ("baseline", args.baseline.resolve()))
+    rounds = args.rounds if args.baseline is not None else 1
+    rows = []
+    for r in range(rounds):
+        for label, root in versions:
+            print(f"round {r + 1}/{rounds}: {label} ({root})", flush=True)
+            for row in sample_in_subprocess(root, args):
+                row.update(code=label, round=r, root=str(root), code_record=code_record(root))
+                rows.append(row)
+                print_table([row], COLUMNS)
+    shapes = {k: getattr(args, k) for k in SHAPE_ARGS}
+    summary = []
+    for program in dict.fromkeys(r["program"] for r in rows):
+        entry = {"program": program}
+        for label, _ in versions:
+            mine = [r for r in rows if r["program"] == program and r["code"] == label]
+            for phase in ("trace_s", "compile_s", "total_s"):
+                entry[f"{label}_{phase}"] = float(np.median([r[phase] for r in mine]))
+        if args.baseline is not None:
+            for phase in ("trace_s", "compile_s", "total_s"):
+                entry[f"ratio_{phase}"] = entry[f"current_{phase}"] / entry[f"baseline_{phase}"]
+        summary.append(entry)
+    print()
+    print_table(summary, list(summary[0]))
+    record = environment_record()
+    out = args.out or f"benchmarks/results/compile_{record['platform']}.json"
+    write_json(out, {"benchmark": "compile", "environment": record, "shapes": shapes, "summary": summary,
+                     "results": rows, "note": "each sample in a fresh process; with a baseline, the versions "
+                     "alternate on the same machine; medians over rounds"})
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
