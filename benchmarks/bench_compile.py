@@ -96,10 +96,13 @@ def main() -> None:
     parser.add_argument("--baseline", type=Path, default=None,
                         help="a checkout of other code (e.g. `git worktree add /tmp/old <commit>`): "
                         "samples alternate between it and this checkout, and the table gives ratios")
-    parser.add_argument("--rounds", type=int, default=2, help="samples of each version (with --baseline)")
+    parser.add_argument("--rounds", type=int, default=None,
+                        help="samples of each version (default: 2 with --baseline, else 1)")
     parser.add_argument("--sample-to", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    if args.rounds is None:
+        args.rounds = 2 if args.baseline is not None else 1
     for name in (*SHAPE_ARGS[1:], "rounds"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
@@ -116,13 +119,13 @@ def main() -> None:
         if not (args.baseline / "pghrl_jax").is_dir():
             parser.error(f"--baseline {args.baseline} is not a checkout of this project (no pghrl_jax/)")
         versions.insert(0, ("baseline", args.baseline.resolve()))
-    rounds = args.rounds if args.baseline is not None else 1
+    records = {label: code_record(root) for label, root in versions}  # the code, not its timing: once
     rows = []
-    for r in range(rounds):
+    for r in range(args.rounds):
         for label, root in versions:
-            print(f"round {r + 1}/{rounds}: {label} ({root})", flush=True)
+            print(f"round {r + 1}/{args.rounds}: {label} ({root})", flush=True)
             for row in sample_in_subprocess(root, args):
-                row.update(code=label, round=r, root=str(root), code_record=code_record(root))
+                row.update(code=label, round=r, root=str(root), code_record=records[label])
                 rows.append(row)
                 print_table([row], COLUMNS)
     shapes = {k: getattr(args, k) for k in SHAPE_ARGS}
