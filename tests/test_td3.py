@@ -555,6 +555,47 @@ def test_evaluate_freezes_finished_episodes(fast_run):
     np.testing.assert_array_equal(out["trajectory/alive"][0, 1:], 0)
 
 
+def test_seeds_batched_flat_match_one_seed_at_a_time(fast_program):
+    # Evaluation and the training step flatten (seed, env) into one env batch. Three seeds with
+    # different actors and normalisers on an env with NaN physics: each seed's outputs (means over
+    # valid episodes, per-episode rows, the trajectory) must equal an evaluation of that seed alone,
+    # and the flat training env step must equal each seed's own batched step.
+    import functools
+
+    from pghrl_jax.envs.wrappers import BatchedAutoReset
+    from pghrl_jax.td3.evaluate import evaluate_agents, make_policy
+    from pghrl_jax.td3.networks import make_networks
+
+    flaky = PointMassReach(PointMassConfig(nan_probability=0.03))
+    seeds, episodes = 3, 8
+    networks = make_networks(FAST, flaky.observation_size, flaky.action_size)
+    params = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(0), seeds))
+    norm = fast_program.init(list(range(seeds))).agent.normalizer
+    shift = lambda x: x + 0.3 * jnp.arange(seeds).reshape((seeds,) + (1,) * (x.ndim - 1)).astype(x.dtype)  # noqa: E731
+    norm = jax.tree_util.tree_map(shift, norm)
+    rngs = jax.random.split(jax.random.PRNGKey(7), seeds)
+    run = jax.jit(functools.partial(evaluate_agents, flaky, make_policy(networks, FAST), num_episodes=episodes,
+                                    with_trajectory=True))
+    together = run(params, norm, rngs)
+    invalid = np.asarray(together["episode_invalid/per_episode"])
+    assert invalid.any() and not invalid.all()  # the valid-only means are really exercised
+    assert len({tuple(row) for row in np.asarray(together["episode_return/per_episode"])}) == seeds
+    for i in range(seeds):
+        take = lambda t: jax.tree_util.tree_map(lambda x: x[i:i + 1], t)  # noqa: E731
+        alone = run(take(params), take(norm), rngs[i:i + 1])
+        assert set(alone) == set(together)
+        for key in together:
+            np.testing.assert_allclose(np.asarray(together[key][i]), np.asarray(alone[key][0]), atol=1e-5,
+                                       err_msg=f"seed {i}, {key}")
+    program = get_program(flaky, FAST, FAST_ENVS, tuple(jax.local_devices()))
+    per_seed = jax.jit(jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).step))
+    state = jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).reset)(jax.random.split(jax.random.PRNGKey(3), seeds))
+    for t in range(20):
+        action = jax.random.uniform(jax.random.PRNGKey(t), (seeds, FAST_ENVS, flaky.action_size), minval=-1, maxval=1)
+        flat = jax.jit(program._step_envs)(state, action)
+        assert leaves_equal(flat, per_seed(state, action)), f"step {t}"
+        state = flat
+
 def test_finetune_loads_params_with_fresh_buffer(fast_run):
     source = fast_run[0].state.agent
     # 256 env steps refill the fresh buffer; the last of them runs the first update, a critic-only
