@@ -677,16 +677,18 @@ def test_checkpoint_without_an_appended_field_restores_it_as_zero(tmp_path):
 def test_invalid_transitions_are_dropped_and_counted():
     flaky = PointMassReach(PointMassConfig(nan_probability=0.05))
     cfg = td3_preset("smoke", learning_starts=64, log_every_env_steps=1024)
-    result = train(flaky, cfg, num_envs=FAST_ENVS, total_env_steps=2048)
-    invalid = sum(r["invalid_transitions"] for r in result.history)
-    assert 40 < invalid < 180  # about 5 % of 2048
+    # Two seeds (their envs step as one flat batch): each seed's count and buffer are its own.
+    result = train(flaky, cfg, num_envs=FAST_ENVS, total_env_steps=2048, num_seeds=2)
     replay = result.state.replay
-    size = int(replay.size[0, 0])
-    assert size == 2048 - invalid
-    data = jax.tree_util.tree_map(lambda x: np.asarray(x[0, :size]), replay.data)
-    assert all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(data))
-    # Placeholders (all-zero next obs) never enter the buffer.
-    assert not np.any(np.all(data.next_obs == 0.0, axis=-1))
+    for s, seed in enumerate(result.seeds):
+        invalid = sum(r["invalid_transitions"] for r in result.history if r["seed"] == seed)
+        assert 40 < invalid < 180  # about 5 % of 2048
+        size = int(replay.size[s, 0])
+        assert size == 2048 - invalid
+        data = jax.tree_util.tree_map(lambda x: np.asarray(x[s, :size]), replay.data)
+        assert all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(data))
+        # Placeholders (all-zero next obs) never enter the buffer.
+        assert not np.any(np.all(data.next_obs == 0.0, axis=-1))
     assert all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(result.policy_params))
     assert result.history[-1]["train/nan_resets"] == 0.0  # stats cover valid episodes only
 
