@@ -68,6 +68,16 @@ def code_record(root: Path | None = None) -> dict:
     return record
 
 
+def code_since(started: dict, root: Path | None = None) -> dict:
+    """The code record a run took when it started (its modules were loaded then), for the files it
+    writes at the end; where the sources changed while it ran, the record says so under
+    ``changed_during_run`` (the code found at the end), instead of naming the later code alone."""
+    now = code_record(root)
+    if now["source_sha256"] == started["source_sha256"]:
+        return started
+    return {**started, "changed_during_run": now}
+
+
 def time_fn(fn, *args, repeats: int = 3) -> float:
     """Median wall seconds of a jitted call, after one warm-up (compile) call."""
     jax.block_until_ready(fn(*args))

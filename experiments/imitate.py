@@ -241,13 +241,14 @@ def round_record(config: ImitateConfig, round_: int, got: dict[str, np.ndarray],
 
 
 def run(config: ImitateConfig, out: Path) -> dict:
-    from benchmarks.common import code_record, environment_record, print_table
+    from benchmarks.common import code_record, code_since, environment_record, print_table
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset
 
     print("pghrl_jax behaviour cloning of the scripted expert:", json.dumps(dataclasses.asdict(config)))
+    code = code_record()  # the code this run loaded; bc.json is written an hour or more later
     folder = out / config.task / CELL
     env = make_env(config.task, "task_only")  # rewards play no part in cloning
     td3_config = td3_preset(config.td3_preset)
@@ -302,7 +303,7 @@ def run(config: ImitateConfig, out: Path) -> dict:
         print_table(rounds, ["round", "episodes", "steps_added", "clone_success_pct"])
     print_table(rows, list(rows[0]))
     record = {"config": dataclasses.asdict(config), "td3_config": td3_config.to_dict(),
-              "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length, "code": code_record(),
+              "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length, "code": code_since(code),
               "machine": environment_record(), "demo_steps": int(obs.shape[0]), "demo_episodes_kept": kept,
               "dagger_rounds": rounds, "trained_steps": int(sum(len(o) for o in all_obs)),
               "expert_success_pct": 100 * float(demos["success"].mean()),

@@ -244,9 +244,10 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     from pghrl_jax import td3
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
-    from benchmarks.common import code_record
+    from benchmarks.common import code_record, code_since
     from pghrl_jax.td3.checkpoint import save_policy
 
+    code = code_record()  # the code this call runs, before a long training in which files may change
     plan = plan_cell(config, task, variant, out)
     log(plan.describe(config))
     if plan.skip:
@@ -315,7 +316,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             "compile_seconds": result.compile_seconds,
             "training_calls": result.training_calls,
             "seeds": list(result.seeds), "success_at_training_size": success0,
-            "scene_sha256": scene, "code": code_record()}
+            "scene_sha256": scene, "code": code_since(code)}
     if task != "lift":
         done["started_from_lift"] = (json.loads(start_path.read_text()) if start_path.exists()
                                      else earlier.get("started_from_lift"))

@@ -407,7 +407,7 @@ def test_config_resolves_presets_and_overrides():
 
 
 def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
-    from benchmarks.common import code_record
+    from benchmarks.common import code_record, code_since
 
     out, _ = smoke_run
     done = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
@@ -419,5 +419,8 @@ def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
     first = code_record(tmp_path)
     (tmp_path / "pghrl_jax" / "a.pyc").write_bytes(b"cache")
     assert code_record(tmp_path) == first and first["git_commit"] is None
+    assert code_since(first, tmp_path) == first
     (tmp_path / "pghrl_jax" / "a.py").write_text("x = 2\n")
     assert code_record(tmp_path)["source_sha256"] != first["source_sha256"]
+    # A run whose sources changed while it trained keeps the code it started with and says so.
+    assert code_since(first, tmp_path) == {**first, "changed_during_run": code_record(tmp_path)}
