@@ -34,7 +34,7 @@
 #   CHECK_ONLY=1 LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330 440 --final-eval-episodes 100
 # SWEEP_RUNS=runs/<name> trains into that folder instead of runs/gpu (a sweep with other options,
 # e.g. relocation started from its cloned policy: relocate 270 350 --start-from results/imitate_dagger_lowgrasp_cpu;
-# alignment's is in results/imitate_dagger_cpu).
+# alignment's is in the same folder).
 set -u -o pipefail
 JOBS=${1:?JOBS, e.g. lift or relocate,align or relocate,align,lift:pghrl_squeeze}
 TRAIN_SECONDS=${2:?TRAIN_SECONDS}
