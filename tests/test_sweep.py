@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import subprocess
 
 import pytest
 
@@ -424,3 +425,23 @@ def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
     assert code_record(tmp_path)["source_sha256"] != first["source_sha256"]
     # A run whose sources changed while it trained keeps the code it started with and says so.
     assert code_since(first, tmp_path) == {**first, "changed_during_run": code_record(tmp_path)}
+
+
+def test_device_tree_size_counts_what_a_call_sends(tmp_path):
+    from benchmarks.gpu.tree_size import LIMIT_BYTES, main, tree_bytes
+
+    git = ["git", "-C", str(tmp_path)]
+    subprocess.run(git + ["init", "-q"], check=True)
+    (tmp_path / ".gitignore").write_text("/runs/\n/.whl/\n")
+    (tmp_path / "tracked.py").write_bytes(b"x" * 1000)
+    subprocess.run(git + ["add", "tracked.py", ".gitignore"], check=True)
+    (tmp_path / "untracked.md").write_bytes(b"y" * 300)  # not ignored: it travels too
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "big.npz").write_bytes(b"z" * 5000)  # ignored: stays
+    assert tree_bytes(str(tmp_path)) == 1000 + 300 + len("/runs/\n/.whl/\n")
+    (tmp_path / ".whl").mkdir()
+    (tmp_path / ".whl" / "a.whl").write_bytes(b"w" * 700)
+    assert main(["--root", str(tmp_path)]) == 0
+    with open(tmp_path / ".whl" / "a.whl", "r+b") as f:  # sparse: over the limit without writing it
+        f.truncate(LIMIT_BYTES)
+    assert main(["--root", str(tmp_path)]) == 2

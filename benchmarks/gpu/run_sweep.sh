@@ -30,7 +30,8 @@
 # fine-tune; --check-only) on a temporary copy of runs/gpu with LIFT_FROM applied: what earlier
 # calls brought back and you unpacked there (a warm machine's folder, less its checkpoints: where
 # the GPU would resume from one, the check says it starts from the policy file), or
-# CHECK_ONLY=fresh: an empty folder, as a fresh device machine has. Exit 2 if a check fails:
+# CHECK_ONLY=fresh: an empty folder, as a fresh device machine has. It also sums what the call
+# would send against the device tool's 64 MiB (benchmarks/gpu/tree_size.py). Exit 2 if a check fails:
 #   CHECK_ONLY=1 LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330 440 --final-eval-episodes 100
 # SWEEP_RUNS=runs/<name> trains into that folder instead of runs/gpu (a sweep with other options,
 # e.g. relocation started from its cloned policy: relocate 270 350 --start-from results/imitate_dagger_lowgrasp_cpu;
@@ -102,7 +103,8 @@ if [ -n "$CHECK_ONLY" ]; then
     said=$("${SWEEP[@]}" --check-only "$@" 2>&1) || status=2
     printf '%s\n' "$said" | grep -v "Failed to import"
   done
-  echo "CHECK_ONLY: $([ $status = 0 ] && echo "all ${#CELLS[@]} cell(s) pass" || echo "refused, see the errors above")"
+  python3 benchmarks/gpu/tree_size.py --carry .whl || status=2  # what the call would send
+  echo "CHECK_ONLY: $([ $status = 0 ] && echo "all ${#CELLS[@]} cell(s) pass and the tree fits" || echo "refused, see the errors above")"
   exit $status
 fi
 mkdir -p "$OUTDIR" "$LOGDIR"
