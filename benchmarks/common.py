@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -35,7 +36,7 @@ def environment_record() -> dict:
         "versions": versions,
         "matmul_precision": os.environ.get("JAX_DEFAULT_MATMUL_PRECISION"),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "code": code_record(),
+        "code": code_at_start(),
     }
 
 
@@ -66,6 +67,17 @@ def code_record(root: Path | None = None) -> dict:
     except (OSError, subprocess.SubprocessError):
         pass  # no git on this machine: the source hash stands alone
     return record
+
+
+@functools.lru_cache(maxsize=None)
+def _first_code_record() -> dict:
+    return code_record()
+
+
+def code_at_start() -> dict:
+    """This process's code: the record taken at the first call (a run makes it before it trains,
+    when its modules are loaded), so files written hours later name the code that produced them."""
+    return dict(_first_code_record())
 
 
 def code_since(started: dict, root: Path | None = None) -> dict:

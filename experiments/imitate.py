@@ -241,14 +241,14 @@ def round_record(config: ImitateConfig, round_: int, got: dict[str, np.ndarray],
 
 
 def run(config: ImitateConfig, out: Path) -> dict:
-    from benchmarks.common import code_record, code_since, environment_record, print_table
+    from benchmarks.common import code_at_start, code_since, environment_record, print_table
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset
 
     print("pghrl_jax behaviour cloning of the scripted expert:", json.dumps(dataclasses.asdict(config)))
-    code = code_record()  # the code this run loaded; bc.json is written an hour or more later
+    code = code_at_start()  # the code this run loaded; bc.json is written an hour or more later
     folder = out / config.task / CELL
     env = make_env(config.task, "task_only")  # rewards play no part in cloning
     td3_config = td3_preset(config.td3_preset)

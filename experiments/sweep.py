@@ -244,10 +244,10 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
     from pghrl_jax import td3
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
-    from benchmarks.common import code_record, code_since
+    from benchmarks.common import code_at_start, code_since
     from pghrl_jax.td3.checkpoint import save_policy
 
-    code = code_record()  # the code this call runs, before a long training in which files may change
+    code = code_at_start()  # the code this process loaded, before the cells train (files may change meanwhile)
     plan = plan_cell(config, task, variant, out)
     log(plan.describe(config))
     if plan.skip:
