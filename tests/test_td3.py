@@ -596,6 +596,7 @@ def test_seeds_batched_flat_match_one_seed_at_a_time(fast_program):
         assert leaves_equal(flat, per_seed(state, action)), f"step {t}"
         state = flat
 
+
 def test_finetune_loads_params_with_fresh_buffer(fast_run):
     source = fast_run[0].state.agent
     # 256 env steps refill the fresh buffer; the last of them runs the first update, a critic-only
