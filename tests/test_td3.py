@@ -555,7 +555,7 @@ def test_evaluate_freezes_finished_episodes(fast_run):
     np.testing.assert_array_equal(out["trajectory/alive"][0, 1:], 0)
 
 
-def test_seeds_batched_flat_match_one_seed_at_a_time(fast_program):
+def test_seeds_batched_flat_match_one_seed_at_a_time():
     # Evaluation and the training step flatten (seed, env) into one env batch. Three seeds with
     # different actors and normalisers on an env with NaN physics: each seed's outputs (means over
     # valid episodes, per-episode rows, the trajectory) must equal an evaluation of that seed alone,
@@ -568,13 +568,13 @@ def test_seeds_batched_flat_match_one_seed_at_a_time(fast_program):
 
     flaky = PointMassReach(PointMassConfig(nan_probability=0.03))
     seeds, episodes = 3, 8
-    networks = make_networks(FAST, flaky.observation_size, flaky.action_size)
+    normalizing = dataclasses.replace(FAST, normalize_observations=True)  # so each seed's normaliser counts
+    networks = make_networks(normalizing, flaky.observation_size, flaky.action_size)
     params = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(0), seeds))
-    norm = fast_program.init(list(range(seeds))).agent.normalizer
-    shift = lambda x: x + 0.3 * jnp.arange(seeds).reshape((seeds,) + (1,) * (x.ndim - 1)).astype(x.dtype)  # noqa: E731
-    norm = jax.tree_util.tree_map(shift, norm)
+    shift = lambda x: x + 0.3 * jnp.arange(seeds).reshape((seeds,) + (1,) * x.ndim).astype(x.dtype)  # noqa: E731
+    norm = jax.tree_util.tree_map(shift, normalizer_init(flaky.observation_size))
     rngs = jax.random.split(jax.random.PRNGKey(7), seeds)
-    run = jax.jit(functools.partial(evaluate_agents, flaky, make_policy(networks, FAST), num_episodes=episodes,
+    run = jax.jit(functools.partial(evaluate_agents, flaky, make_policy(networks, normalizing), num_episodes=episodes,
                                     with_trajectory=True))
     together = run(params, norm, rngs)
     invalid = np.asarray(together["episode_invalid/per_episode"])
@@ -589,10 +589,11 @@ def test_seeds_batched_flat_match_one_seed_at_a_time(fast_program):
                                        err_msg=f"seed {i}, {key}")
     program = get_program(flaky, FAST, FAST_ENVS, tuple(jax.local_devices()))
     per_seed = jax.jit(jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).step))
+    step_flat = jax.jit(program._step_envs)
     state = jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).reset)(jax.random.split(jax.random.PRNGKey(3), seeds))
     for t in range(20):
         action = jax.random.uniform(jax.random.PRNGKey(t), (seeds, FAST_ENVS, flaky.action_size), minval=-1, maxval=1)
-        flat = jax.jit(program._step_envs)(state, action)
+        flat = step_flat(state, action)
         assert leaves_equal(flat, per_seed(state, action)), f"step {t}"
         state = flat
 
