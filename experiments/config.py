@@ -212,7 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "instead of the lift cells")
     p.add_argument("--episode-length", type=_parse_int)
     p.add_argument("--eval-every-env-steps", type=_parse_int, help="0: no evaluation during training")
-    p.add_argument("--log-every-env-steps", type=_parse_int)
+    p.add_argument("--log-every-env-steps", type=_parse_int,
+                   help="a metrics row per seed this often (more often where the evaluation or checkpoint "
+                   "interval is shorter)")
     p.add_argument("--eval-episodes", type=_parse_int)
     p.add_argument("--final-eval-episodes", type=_parse_int)
     p.add_argument("--eval-sizes", type=_parse_floats, help="relative sizes, e.g. -0.05,0,0.05")

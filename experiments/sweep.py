@@ -5,7 +5,7 @@ are vmapped into one compiled program), evaluates the final policies at fixed cu
 writes a results folder a person can read without code:
 
     <out>/config.json                       resolved config, versions, device
-    <out>/<task>/<variant>/metrics.jsonl    learning curve rows, one per seed and log interval
+    <out>/<task>/<variant>/metrics.jsonl    learning curve rows, one per seed and epoch (log/eval/checkpoint)
     <out>/<task>/<variant>/checkpoints/     orbax checkpoints (resume, fine-tuning)
     <out>/<task>/<variant>/eval.json        per seed, per size: per-episode metrics
     <out>/<task>/<variant>/trace.json       per-step reward terms and gates of one episode per seed

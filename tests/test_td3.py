@@ -401,6 +401,16 @@ def test_wall_cap_stops_before_an_epoch_that_would_pass_it(monkeypatch):
     assert ends == {25.0: 128, 40.0: 256, 45.0: 288}
 
 
+def test_evaluations_and_checkpoints_more_often_than_the_log_interval_still_happen(tmp_path):
+    # Both happen between compiled epochs; an epoch as long as the log interval (4096 here)
+    # would have evaluated and saved only at the end.
+    cfg = dataclasses.replace(FAST, log_every_env_steps=4096, checkpoint_every_env_steps=256)
+    result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=1024, seed=0, eval_every_env_steps=512,
+                   eval_episodes=4, checkpoint_dir=str(tmp_path / "ckpt"))
+    assert sorted({r["env_steps"] for r in result.history if "eval/success" in r}) == [512, 1024]
+    assert ckpt.CheckpointStore(str(tmp_path / "ckpt"), keep=2).all_steps() == [768, 1024]
+
+
 @pytest.fixture(scope="module")
 def fast_run(tmp_path_factory):
     """2048 env steps straight through, with metrics, eval and a checkpoint."""

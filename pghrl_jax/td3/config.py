@@ -80,7 +80,9 @@ class TD3Config:
     normalizer_clip: float = 10.0  # normalised observations are clipped to +-this
 
     # Bookkeeping.
-    log_every_env_steps: int = 10_000  # one compiled epoch; metrics, eval and checkpoints at its end
+    # One compiled epoch (shortened to the evaluation or checkpoint interval where shorter);
+    # metrics, evaluation and checkpoints at its end.
+    log_every_env_steps: int = 10_000
     checkpoint_every_env_steps: int | None = None  # None: only at the end of training
     keep_checkpoints: int = 2
     save_replay: bool = False  # include the replay buffer in checkpoints (needed for bit-exact resume)
