@@ -25,7 +25,7 @@ from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.point_mass import PointMassConfig, PointMassReach
 from pghrl_jax.td3 import TD3Config, TrainingDiverged, evaluate, td3_preset, train
 from pghrl_jax.td3 import checkpoint as ckpt
-from pghrl_jax.td3.losses import td3_target
+from pghrl_jax.td3.losses import actor_loss, td3_target
 from pghrl_jax.td3.normalizer import (NormalizerState, normalizer_init, normalizer_refit_misfits, normalizer_reweight,
                                        normalizer_update)
 from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
@@ -107,6 +107,7 @@ def test_presets_match_paper_table():
         ({"actor_learning_rate": float("nan")}, "actor_learning_rate"),
         ({"batch_size": 512, "buffer_size": 256}, "batch_size"),
         ({"max_grad_norm": -1.0}, "max_grad_norm"),
+        ({"bc_alpha": 0.0}, "bc_alpha"),
         ({"finetune_refit_rms": 0.0}, "finetune_refit_rms"),
         ({"finetune_normalizer_count": -1}, "finetune_normalizer_count"),
     ],
@@ -236,6 +237,39 @@ def test_clipped_double_q_target(fast_program, one_agent):
         b.next_obs, jax.random.PRNGKey(0), gamma=0.9, target_noise=100.0, target_noise_clip=0.05,
     )
     assert np.all(np.isfinite(noisy)) and not np.allclose(noisy, target)
+
+
+class _ScaledQ:
+    """Networks whose Q values are ``scale`` times those of ``networks``."""
+
+    def __init__(self, networks, scale: float):
+        self.networks, self.scale = networks, scale
+
+    def act(self, params, obs):
+        return self.networks.act(params, obs)
+
+    def q_values(self, params, obs, action):
+        return self.scale * self.networks.q_values(params, obs, action)
+
+
+def test_td3_bc_actor_loss(fast_program, one_agent):
+    nets, actor, critic = fast_program.networks, one_agent.actor_params, one_agent.critic_params
+    b = random_batch(64)
+    pi = np.asarray(nets.act(actor, b.obs), np.float64)
+    q = np.asarray(nets.q_values(critic, b.obs, nets.act(actor, b.obs))[0], np.float64)
+    assert float(actor_loss(actor, critic, nets, b.obs)) == pytest.approx(-q.mean(), rel=1e-5)
+    # -alpha/mean|Q| mean Q + mean squared distance to the batch's actions (float64 reference).
+    expected = -2.5 / np.abs(q).mean() * q.mean() + np.mean((pi - np.asarray(b.action, np.float64)) ** 2)
+    loss = lambda p, c: actor_loss(p, c, nets, b.obs, b.action, 2.5)  # noqa: E731
+    assert float(loss(actor, critic)) == pytest.approx(expected, rel=1e-5)
+    # The Q term does not depend on Q's scale: a critic 1000 times larger changes nothing.
+    scaled = _ScaledQ(nets, 1000.0)
+    assert float(actor_loss(actor, critic, scaled, b.obs, b.action, 2.5)) == pytest.approx(expected, rel=1e-5)
+    # No gradient through lambda: the gradient is that of the loss with lambda held constant.
+    lam = 2.5 / np.abs(q).mean()
+    fixed = lambda p: (-lam * jnp.mean(nets.q_values(critic, b.obs, nets.act(p, b.obs))[0])  # noqa: E731
+                       + jnp.mean((nets.act(p, b.obs) - b.action) ** 2))
+    assert max_abs_diff(jax.grad(loss)(actor, critic), jax.grad(fixed)(actor)) < 1e-6
 
 
 def test_delayed_actor_and_exact_polyak(fast_program, one_agent):

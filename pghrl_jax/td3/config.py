@@ -61,6 +61,13 @@ class TD3Config:
     finetune_refit_rms: float | None = None
     finetune_normalizer_count: int | None = 65_536
 
+    # TD3+BC (Fujimoto & Gu 2021): the actor also regresses onto the buffer's actions, weighted so
+    # that bc_alpha / mean|Q| scales the Q term (their alpha 2.5; larger: less pull). None: plain
+    # TD3. Why: fine-tuning a cloned actor with plain TD3 lost its grasp (relocation seed 0,
+    # 95 % -> 7 % in 131k env steps, CPU, session 22); the pull keeps the actor near the
+    # behaviour that filled the buffer while the critic's gradient moves it.
+    bc_alpha: float | None = None
+
     # Optimisation extras (off in ``paper``).
     reward_scale: float = 1.0
     max_grad_norm: float | None = None  # global-norm gradient clipping; None disables
@@ -179,6 +186,8 @@ def _validate(c: TD3Config) -> None:
         fail("exploration_noise_max", f"must be >= exploration_noise_min ({c.exploration_noise_min})")
     if c.batch_size > c.buffer_size:
         fail("batch_size", f"must be <= buffer_size ({c.buffer_size})")
+    if c.bc_alpha is not None and not (is_real(c.bc_alpha) and c.bc_alpha > 0):
+        fail("bc_alpha", "must be None or a finite number > 0")
     if c.max_grad_norm is not None and not (is_real(c.max_grad_norm) and c.max_grad_norm > 0):
         fail("max_grad_norm", "must be None or a finite number > 0")
     if c.checkpoint_every_env_steps is not None and not (

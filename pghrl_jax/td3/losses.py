@@ -46,7 +46,19 @@ def critic_loss(
     return loss, jnp.mean(q[0])
 
 
-def actor_loss(actor_params, critic_params, networks: TD3Networks, obs: jax.Array) -> jax.Array:
-    """Deterministic policy gradient through the first critic: -mean Q_1(s, pi(s))."""
-    action = networks.act(actor_params, obs)
-    return -jnp.mean(networks.q_values(critic_params, obs, action)[0])
+def actor_loss(
+    actor_params, critic_params, networks: TD3Networks, obs: jax.Array,
+    action: jax.Array | None = None, bc_alpha: float | None = None,
+) -> jax.Array:
+    """Deterministic policy gradient through the first critic: -mean Q_1(s, pi(s)).
+
+    With ``bc_alpha`` (TD3+BC, Fujimoto & Gu 2021): -lambda mean Q_1(s, pi(s)) + mean (pi(s) - a)^2
+    over the batch's actions ``a``, lambda = bc_alpha / mean |Q_1(s, pi(s))| (no gradient through
+    lambda), so the pull towards the actions in the buffer does not depend on the scale of Q.
+    """
+    pi = networks.act(actor_params, obs)
+    q = networks.q_values(critic_params, obs, pi)[0]
+    if bc_alpha is None:
+        return -jnp.mean(q)
+    lam = bc_alpha / jax.lax.stop_gradient(jnp.mean(jnp.abs(q)) + 1e-8)
+    return -lam * jnp.mean(q) + jnp.mean((pi - action) ** 2)

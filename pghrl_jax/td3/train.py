@@ -394,7 +394,8 @@ class TD3Program:
 
         def actor_step(operands):
             actor_params, actor_opt_state, target_actor = operands
-            a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, critic_params, self.networks, obs)
+            a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, critic_params, self.networks, obs,
+                                                             batch.action, c.bc_alpha)
             a_grads, a_loss = jax.lax.pmean((a_grads, a_loss), AXIS)
             a_updates, actor_opt_state = self.actor_optimizer.update(a_grads, actor_opt_state, actor_params)
             actor_params = optax.apply_updates(actor_params, a_updates)
