@@ -256,6 +256,39 @@ def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
     assert sweep.main(a) == 2 and "holds no policy.msgpack" in capsys.readouterr().err
 
 
+def test_a_clone_folder_of_some_seeds_starts_a_call_of_that_many(tmp_path):
+    # experiments.clone_seeds: seeds [1] of a two-seed clone folder start a one-seed call.
+    import numpy as np
+
+    from experiments import clone_seeds
+    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.td3.checkpoint import save_policy
+    from pghrl_jax.td3.config import td3_preset
+    from pghrl_jax.td3.imitation import behavior_cloning
+
+    source, out = tmp_path / "clone", tmp_path / "seed1"
+    (source / "relocate" / "cloned").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    obs, actions = rng.normal(size=(64, 52)), rng.uniform(-1, 1, size=(64, 9))
+    params, normalizer, _ = behavior_cloning(td3_preset("smoke"), 52, 9, obs, actions, [0, 1], steps=2, batch_size=8)
+    save_policy(str(source / "relocate" / "cloned" / "policy.msgpack"), params, normalizer)
+    bc = {"config": {"seeds": 2, "td3_preset": "smoke"}, "scene_sha256": scene_fingerprint(), "episode_length": 40,
+          "td3_config": json.loads(json.dumps(td3_preset("smoke").to_dict())),
+          "rows": [{"seed": 0, "success_pct": 10.0}, {"seed": 1, "success_pct": 20.0}]}
+    (source / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
+    a = ARGS[:ARGS.index("--tasks")] + ["--tasks", "relocate"] + ARGS[ARGS.index("--tasks") + 2:]
+    a[a.index("--seeds") + 1] = "1"
+    with pytest.raises(ValueError, match="holds 2 seeds, this call trains 1"):
+        sweep.cloned_start(resolve(a + ["--start-from", str(source)]), "relocate")
+    assert clone_seeds.main([str(source), str(out), "--tasks", "relocate", "--seeds", "1"]) == 0
+    record = json.loads((out / "relocate" / "cloned" / "bc.json").read_text())
+    assert record["config"]["seeds"] == 1 and record["rows"] == [bc["rows"][1]]
+    assert record["selected_from"] == {"folder": str(source), "seeds": [1]}
+    assert sweep.cloned_start(resolve(a + ["--start-from", str(out)]), "relocate") == str(
+        out / "relocate" / "cloned" / "policy.msgpack")
+    assert clone_seeds.main([str(source), str(out), "--tasks", "align", "--seeds", "0"]) == 2
+
+
 def test_a_folder_saved_before_a_new_option_still_resumes(smoke_run, tmp_path, capsys):
     # config.json of folders written before `start_from` existed lack it: it counts at its default.
     import shutil

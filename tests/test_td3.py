@@ -701,6 +701,25 @@ def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_pat
             train(ENV, dataclasses.replace(FAST, **changed), num_envs=FAST_ENVS, total_env_steps=8, init_from=path)
 
 
+def test_policy_seeds_are_selected_in_the_order_asked(tmp_path):
+    from pghrl_jax.td3.networks import make_networks
+
+    nets = make_networks(FAST, ENV.observation_size, ENV.action_size)
+    template = ckpt.policy_template(nets, ENV.observation_size, num_seeds=3)
+    # Every leaf holds its seed's number plus a per-element ramp: seeds are told apart everywhere.
+    numbered = lambda t: jax.tree_util.tree_map(  # noqa: E731
+        lambda x: (jnp.arange(3).reshape(-1, *[1] * (x.ndim - 1)) + jnp.linspace(0, 0.5, int(np.prod(x.shape[1:])))
+                   .reshape(x.shape[1:])).astype(x.dtype), t)
+    actor, norm = numbered(template[0]), numbered(template[1])
+    ckpt.save_policy(str(tmp_path / "all.msgpack"), actor, norm)
+    ckpt.select_policy_seeds(str(tmp_path / "all.msgpack"), str(tmp_path / "two.msgpack"), [2, 0])
+    got_actor, got_norm = ckpt.load_policy(str(tmp_path / "two.msgpack"), *template)
+    pick = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x)[[2, 0]], t)  # noqa: E731
+    assert leaves_equal(got_actor, pick(actor)) and leaves_equal(got_norm, pick(norm))
+    with pytest.raises(ValueError, match="holds seeds 0..2"):
+        ckpt.select_policy_seeds(str(tmp_path / "all.msgpack"), str(tmp_path / "bad.msgpack"), [3])
+
+
 def test_checkpoint_without_an_appended_field_restores_it_as_zero(tmp_path):
     # A checkpoint written before a field was appended to an item (Counters gained
     # actor_frozen_train_steps) still resumes, the new leaf as zero (never frozen).

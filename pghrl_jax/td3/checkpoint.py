@@ -28,6 +28,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 from pghrl_jax.td3.config import TD3Config
@@ -196,6 +197,24 @@ def save_policy(path: str, actor_params, normalizer) -> None:
     from flax import serialization
 
     _write_atomically(path, serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})))
+
+
+def select_policy_seeds(path: str, out_path: str, seeds) -> None:
+    """Write the policy file ``path``'s seeds ``seeds`` (indices on its seed axis, in that order)
+    to ``out_path``. Why: a fine-tuning run takes one source seed per seed it trains (or one for
+    all), so a short check of a few seeds starts from a file holding just those."""
+    from flax import serialization
+
+    with open(path, "rb") as f:
+        stored = serialization.msgpack_restore(f.read())
+    held = {int(np.shape(x)[0]) for x in jax.tree_util.tree_leaves(stored)}
+    if len(held) != 1:
+        raise ValueError(f"{path}: leaves disagree on the seed count ({sorted(held)}): not a policy file")
+    count, seeds = held.pop(), [int(s) for s in seeds]
+    if not seeds or any(not 0 <= s < count for s in seeds):
+        raise ValueError(f"{path} holds seeds 0..{count - 1}; asked for {seeds}")
+    picked = jax.tree_util.tree_map(lambda x: np.asarray(x)[seeds], stored)
+    _write_atomically(out_path, serialization.msgpack_serialize(picked))
 
 
 def policy_template(networks, observation_size: int, num_seeds: int = 1):
