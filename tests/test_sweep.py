@@ -210,12 +210,9 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert "lift/pghrl in" in (err := capsys.readouterr().err) and "neither a checkpoint nor a policy file" in err
 
 
-def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
-    # --start-from: relocate starts from FOLDER/relocate/cloned/policy.msgpack (as experiments.imitate
-    # writes it: behavior_cloning's actors and normalisers, here fitted to random pairs in a few
-    # steps), not from a lift cell.
-    import shutil
-
+def write_clone_folder(folder, **record) -> dict:
+    """A folder as experiments.imitate writes it for relocate: two seeds of behavior_cloning's
+    actors and normalisers (fitted to random pairs in a few steps) and a bc.json (returned)."""
     import numpy as np
 
     from pghrl_jax.envs.mico import scene_fingerprint
@@ -223,15 +220,27 @@ def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
     from pghrl_jax.td3.config import td3_preset
     from pghrl_jax.td3.imitation import behavior_cloning
 
-    clone = tmp_path / "clone"
-    (clone / "relocate" / "cloned").mkdir(parents=True)
+    (folder / "relocate" / "cloned").mkdir(parents=True)
     rng = np.random.default_rng(0)
     obs, actions = rng.normal(size=(64, 52)), rng.uniform(-1, 1, size=(64, 9))
     params, normalizer, _ = behavior_cloning(td3_preset("smoke"), 52, 9, obs, actions, [0, 1], steps=2, batch_size=8)
-    save_policy(str(clone / "relocate" / "cloned" / "policy.msgpack"), params, normalizer)
+    save_policy(str(folder / "relocate" / "cloned" / "policy.msgpack"), params, normalizer)
     bc = {"config": {"seeds": 2, "td3_preset": "smoke"}, "scene_sha256": scene_fingerprint(), "episode_length": 40,
-          "td3_config": json.loads(json.dumps(td3_preset("smoke").to_dict()))}
-    (clone / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
+          "td3_config": json.loads(json.dumps(td3_preset("smoke").to_dict())), **record}
+    (folder / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
+    return bc
+
+
+def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
+    # --start-from: relocate starts from FOLDER/relocate/cloned/policy.msgpack (as experiments.imitate
+    # writes it: behavior_cloning's actors and normalisers, here fitted to random pairs in a few
+    # steps), not from a lift cell.
+    import shutil
+
+    from pghrl_jax.td3.config import td3_preset
+
+    clone = tmp_path / "clone"
+    bc = write_clone_folder(clone)
     out = tmp_path / "run"
     a = list(ARGS)
     a[a.index("--tasks") + 1] = "relocate"
@@ -258,24 +267,10 @@ def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
 
 def test_a_clone_folder_of_some_seeds_starts_a_call_of_that_many(tmp_path):
     # experiments.clone_seeds: seeds [1] of a two-seed clone folder start a one-seed call.
-    import numpy as np
-
     from experiments import clone_seeds
-    from pghrl_jax.envs.mico import scene_fingerprint
-    from pghrl_jax.td3.checkpoint import save_policy
-    from pghrl_jax.td3.config import td3_preset
-    from pghrl_jax.td3.imitation import behavior_cloning
 
     source, out = tmp_path / "clone", tmp_path / "seed1"
-    (source / "relocate" / "cloned").mkdir(parents=True)
-    rng = np.random.default_rng(0)
-    obs, actions = rng.normal(size=(64, 52)), rng.uniform(-1, 1, size=(64, 9))
-    params, normalizer, _ = behavior_cloning(td3_preset("smoke"), 52, 9, obs, actions, [0, 1], steps=2, batch_size=8)
-    save_policy(str(source / "relocate" / "cloned" / "policy.msgpack"), params, normalizer)
-    bc = {"config": {"seeds": 2, "td3_preset": "smoke"}, "scene_sha256": scene_fingerprint(), "episode_length": 40,
-          "td3_config": json.loads(json.dumps(td3_preset("smoke").to_dict())),
-          "rows": [{"seed": 0, "success_pct": 10.0}, {"seed": 1, "success_pct": 20.0}]}
-    (source / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
+    bc = write_clone_folder(source, rows=[{"seed": 0, "success_pct": 10.0}, {"seed": 1, "success_pct": 20.0}])
     a = ARGS[:ARGS.index("--tasks")] + ["--tasks", "relocate"] + ARGS[ARGS.index("--tasks") + 2:]
     a[a.index("--seeds") + 1] = "1"
     with pytest.raises(ValueError, match="holds 2 seeds, this call trains 1"):
