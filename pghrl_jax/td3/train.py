@@ -726,12 +726,13 @@ def _finetune_normalizer(normalizer: NormalizerState, config: TD3Config, first_o
     return normalizer
 
 
-def _epoch_env_steps(config: TD3Config, eval_every_env_steps: int | None) -> int:
-    """Env steps per compiled epoch: the log interval, or the evaluation or checkpoint interval
-    where that is shorter. Why: both happen only between epochs, so an epoch longer than their
-    interval would skip some of them without a word (an evaluation every 16k env steps under the
-    gpu preset's 262k log interval came only at the end)."""
-    return min(i for i in (config.log_every_env_steps, eval_every_env_steps, config.checkpoint_every_env_steps) if i)
+def _epoch_env_steps(config: TD3Config, eval_every_env_steps: int | None, checkpointing: bool) -> int:
+    """Env steps per compiled epoch: the log interval, or the evaluation or (when checkpointing)
+    checkpoint interval where that is shorter. Why: both happen only between epochs, so an epoch
+    longer than their interval would skip some of them without a word (an evaluation every 16k env
+    steps under the gpu preset's 262k log interval came only at the end)."""
+    checkpoint_every = config.checkpoint_every_env_steps if checkpointing else None
+    return min(i for i in (config.log_every_env_steps, eval_every_env_steps, checkpoint_every) if i)
 
 
 def _check_source_seeds(init_from: str, source_seeds: int, num_seeds: int) -> None:
@@ -856,7 +857,7 @@ def train(
 
     train_steps = int(state.counters.train_steps)
     total_train_steps = math.ceil(total_env_steps / num_envs)
-    steps_per_epoch = max(1, math.ceil(_epoch_env_steps(config, eval_every_env_steps) / num_envs))
+    steps_per_epoch = max(1, math.ceil(_epoch_env_steps(config, eval_every_env_steps, store is not None) / num_envs))
     history: list[dict[str, Any]] = []
     final_eval = None
     compile_seconds = 0.0
