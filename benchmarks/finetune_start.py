@@ -64,10 +64,8 @@ def main(argv=None) -> int:
         for variant in variants:
             path = Path(args.lift_from) / "lift" / variant / "policy.msgpack"
             if not path.is_file():
-                moved = ("session 22 moved gpu_h200_session4's lift policies to git history (device tree limit):"
-                         " `git checkout 0c82a16 -- results/gpu_h200_session4/lift/{pghrl,linear,task_only}/policy.msgpack`"
-                         " restores them")
-                raise SystemExit(f"no lift policy file {path}" + (f" ({moved})" if "gpu_h200_session4" in str(path) else ""))
+                raise SystemExit(f"no lift policy file {path} (committed results' policy files may be in git history:"
+                                 " results/README.md's last column says how to restore each folder's)")
             env = make_env(task, variant, cube_side_choices=(CUBE_SIDE,))
             actor, stored = lift_policy(path, env, config, args.seeds)
             refit = jax.vmap(lambda n: normalizer_refit_misfits(n, obs, args.refit_rms))(stored)

@@ -271,8 +271,8 @@ def test_a_clone_folder_of_some_seeds_starts_a_call_of_that_many(tmp_path):
 
     source, out = tmp_path / "clone", tmp_path / "seed1"
     bc = write_clone_folder(source, rows=[{"seed": 0, "success_pct": 10.0}, {"seed": 1, "success_pct": 20.0}])
-    a = ARGS[:ARGS.index("--tasks")] + ["--tasks", "relocate"] + ARGS[ARGS.index("--tasks") + 2:]
-    a[a.index("--seeds") + 1] = "1"
+    a = list(ARGS)
+    a[a.index("--tasks") + 1], a[a.index("--seeds") + 1] = "relocate", "1"
     with pytest.raises(ValueError, match="holds 2 seeds, this call trains 1"):
         sweep.cloned_start(resolve(a + ["--start-from", str(source)]), "relocate")
     assert clone_seeds.main([str(source), str(out), "--tasks", "relocate", "--seeds", "1"]) == 0

@@ -199,14 +199,25 @@ def save_policy(path: str, actor_params, normalizer) -> None:
     _write_atomically(path, serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})))
 
 
+def _read_policy_file(path: str) -> dict:
+    """The nested dict of arrays a policy file holds; ValueError for a file that is not msgpack."""
+    from flax import serialization
+
+    with open(path, "rb") as f:
+        raw = f.read()
+    try:
+        return serialization.msgpack_restore(raw)
+    except Exception as exc:  # msgpack raises several types for a file that is not msgpack
+        raise ValueError(f"{path}: not a policy file ({exc})") from None
+
+
 def select_policy_seeds(path: str, out_path: str, seeds) -> None:
     """Write the policy file ``path``'s seeds ``seeds`` (indices on its seed axis, in that order)
     to ``out_path``. Why: a fine-tuning run takes one source seed per seed it trains (or one for
     all), so a short check of a few seeds starts from a file holding just those."""
     from flax import serialization
 
-    with open(path, "rb") as f:
-        stored = serialization.msgpack_restore(f.read())
+    stored = _read_policy_file(path)
     held = {int(np.shape(x)[0]) for x in jax.tree_util.tree_leaves(stored)}
     if len(held) != 1:
         raise ValueError(f"{path}: leaves disagree on the seed count ({sorted(held)}): not a policy file")
@@ -235,12 +246,7 @@ def load_policy(path: str, template_actor, template_normalizer):
 
     template = {"actor": template_actor, "normalizer": template_normalizer}
     zeros = jax.tree_util.tree_map(lambda t: jnp.zeros(t.shape, t.dtype), template)
-    with open(path, "rb") as f:
-        raw = f.read()
-    try:
-        stored = serialization.msgpack_restore(raw)
-    except Exception as exc:  # msgpack raises several types for a file that is not msgpack
-        raise ValueError(f"{path}: not a policy file ({exc})") from None
+    stored = _read_policy_file(path)
     # from_bytes drops entries the template lacks (a LayerNorm, say): require the same entries.
     have = {jax.tree_util.keystr(k) for k, _ in jax.tree_util.tree_flatten_with_path(stored)[0]}
     want = {jax.tree_util.keystr(k) for k, _ in
