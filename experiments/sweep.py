@@ -55,6 +55,19 @@ IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants"
 FINAL_EVAL_RNG = 20261213  # the final evaluation's key: every cell (and experiments.imitate) on the same episodes
 
 
+def float32_tolist(values) -> list:
+    """`values` (nested lists) as the float32s the evaluation computed, each in the fewest digits
+    that read back as that float32 (0.065, not float64's 0.06499999761581421): eval.json and
+    trace.json at about half the bytes, nothing lost (the device tool's 64 MiB holds the results
+    tree). NaN stays NaN; callers that want null map it first."""
+    a = np.asarray(values, dtype=np.float32)
+    if a.ndim == 0:
+        return float(str(a[()]))
+    if a.ndim == 1:
+        return [float(str(x)) for x in a]
+    return [float32_tolist(x) for x in a]
+
+
 def eval_entry(res: dict, seed_index: int, mask: np.ndarray) -> dict[str, list]:
     """eval.json's per-episode outcomes of seed `seed_index` in `td3.evaluate`'s result `res`, for
     the episodes in `mask`. Episodes ended by non-finite physics hold placeholders: null in every
@@ -69,7 +82,7 @@ def eval_entry(res: dict, seed_index: int, mask: np.ndarray) -> dict[str, list]:
                 steps = np.asarray(res["grasp_steps/per_episode"][seed_index], dtype=float)[mask]
                 v = np.where(steps > 0, v, np.nan)
             v = np.where(invalid, np.nan, v)
-            entry[dst] = [None if not np.isfinite(x) else float(x) for x in v]
+            entry[dst] = [None if not np.isfinite(x) else x for x in float32_tolist(v)]
     return entry
 
 
@@ -305,7 +318,7 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             per_size[size_label(rel)] = eval_entry(res, i, mask)
         evals[str(seed)] = per_size
         traces[str(seed)] = {
-            k[len("trajectory/"):]: np.asarray(v[i], dtype=float).tolist()
+            k[len("trajectory/"):]: float32_tolist(v[i])
             for k, v in res.items()
             if k.startswith("trajectory/") and k[len("trajectory/"):].startswith(TRACE_KEYS_PREFIX)
         }

@@ -331,6 +331,23 @@ def test_report_warns_where_variants_saw_different_episodes(tmp_path):
     assert len(note) == 1 and "+15%: PG-H-RL 80 / Linear Summed 60" in note[0] and "-5%" not in note[0]
 
 
+def test_float32_lists_read_back_exactly_in_fewer_bytes():
+    rng = np.random.default_rng(0)
+    bits = rng.integers(0, 2**32, size=(3, 4000), dtype=np.uint64).astype(np.uint32)
+    values = bits.view(np.float32)  # every float32 pattern: subnormals, huge, inf, nan
+    values[0, :500] = rng.uniform(0, 0.1, 500).astype(np.float32)  # eval.json's typical range
+    text = json.dumps(sweep.float32_tolist(values))
+    back = np.asarray(json.loads(text), dtype=np.float32)
+    assert back.shape == values.shape
+    finite = np.isfinite(values)
+    np.testing.assert_array_equal(back.view(np.uint32)[finite], values.view(np.uint32)[finite])
+    np.testing.assert_array_equal(np.isnan(back), np.isnan(values))
+    np.testing.assert_array_equal(back[np.isinf(values)], values[np.isinf(values)])
+    typical = values[0, :500]
+    assert len(json.dumps(sweep.float32_tolist(typical))) < 0.7 * len(json.dumps(typical.astype(float).tolist()))
+    assert json.dumps(sweep.float32_tolist(np.float32(0.065))) == "0.065"
+
+
 def test_derived_outcomes_keep_invalid_episodes_invalid_and_need_their_records():
     success, lifted, dropped = np.array([1, 1, 0, np.nan]), np.array([1, 0, 0, np.nan]), np.array([0, 1, 1, np.nan])
     both = sweep.derived_outcomes({"success": success, "lifted": lifted, "dropped": dropped})
