@@ -334,7 +334,7 @@ def test_report_warns_where_variants_saw_different_episodes(tmp_path):
 def test_float32_lists_read_back_exactly_in_fewer_bytes():
     rng = np.random.default_rng(0)
     bits = rng.integers(0, 2**32, size=(3, 4000), dtype=np.uint64).astype(np.uint32)
-    values = bits.view(np.float32)  # every float32 pattern: subnormals, huge, inf, nan
+    values = bits.view(np.float32)  # random bit patterns: subnormals, huge values, inf, nan among them
     values[0, :500] = rng.uniform(0, 0.1, 500).astype(np.float32)  # eval.json's typical range
     text = json.dumps(sweep.float32_tolist(values))
     back = np.asarray(json.loads(text), dtype=np.float32)
