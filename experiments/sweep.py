@@ -58,8 +58,8 @@ FINAL_EVAL_RNG = 20261213  # the final evaluation's key: every cell (and experim
 def float32_tolist(values) -> list:
     """`values` (nested lists) as the float32s the evaluation computed, each in the fewest digits
     that read back as that float32 (0.065, not float64's 0.06499999761581421): eval.json and
-    trace.json at about half the bytes, nothing lost (the device tool's 64 MiB holds the results
-    tree). NaN stays NaN; callers that want null map it first."""
+    trace.json a third smaller (10.8 -> 6.9 MiB committed), nothing lost (the device tool's
+    64 MiB holds the results tree). NaN stays NaN; callers that want null map it first."""
     a = np.asarray(values, dtype=np.float32)
     if a.ndim == 0:
         return float(str(a[()]))
