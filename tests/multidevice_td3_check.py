@@ -106,8 +106,44 @@ def main() -> None:
     assert same
     assert full.history[-1]["critic_updates"] > 0
 
+    # 4. The sharded training step steps every seed's local envs as one flat batch and writes each
+    #    device's envs into its own buffer slice. Replaying the buffer's actions through the plain,
+    #    unsharded env from the same initial state must give the buffer's observations and rewards:
+    #    a mix-up of envs, seeds or devices in that reshape would not.
+    replay_env_steps_match(env, cfg, full.state.replay, len(devices), out)
+
     print(json.dumps(out))
     print("OK")
+
+
+def replay_env_steps_match(env, cfg, replay, num_devices: int, out: dict) -> None:
+    from pghrl_jax.envs.wrappers import BatchedAutoReset
+
+    num_envs, num_seeds = 8, 2
+    local_envs = num_envs // num_devices
+    program = get_program(env, cfg, num_envs, tuple(jax.devices()[:1]))
+    env_state = jax.device_get(program.init(list(range(num_seeds))).collect.env_state)
+    data = jax.device_get(replay.data)
+    sizes = np.asarray(replay.size)  # (seeds, devices), transitions per device slice
+    local_capacity = data.obs.shape[1] // num_devices
+    steps = int(sizes[0, 0]) // local_envs
+
+    def buffer_rows(leaf, step):
+        """(seeds, num_envs, ...) rows of ``step``: env d * local_envs + i is row step * local_envs + i
+        of device d's slice."""
+        rows = [d * local_capacity + step * local_envs + i for d in range(num_devices) for i in range(local_envs)]
+        return np.asarray(leaf)[:, rows]
+
+    step_fn = jax.jit(jax.vmap(BatchedAutoReset(env, num_envs).step))
+    for step in range(steps):
+        obs, action, reward, next_obs = (buffer_rows(x, step) for x in (data.obs, data.action, data.reward, data.next_obs))
+        np.testing.assert_allclose(obs, np.asarray(env_state.obs), rtol=1e-5, atol=1e-5, err_msg=f"obs, step {step}")
+        env_state = step_fn(env_state, jnp.asarray(action))
+        np.testing.assert_allclose(next_obs, np.asarray(env_state.info["final_obs"]), rtol=1e-5, atol=1e-5,
+                                   err_msg=f"next_obs, step {step}")
+        np.testing.assert_allclose(reward, np.asarray(env_state.reward), rtol=1e-5, atol=1e-5, err_msg=f"reward, step {step}")
+    out["replayed_env_steps"] = steps * num_envs * num_seeds
+    assert steps * num_envs == 1088, steps  # the whole run was replayed
 
 
 if __name__ == "__main__":
