@@ -11,6 +11,12 @@ the same tests on cells from different folders; this command makes them from the
 The first cell is compared with each of the others, at every cube size both were evaluated at:
 success pooled over episodes (N-1 chi-square, the paper's test) and the per-seed success rates
 (one-way ANOVA on seed means: the test to read between runs, where the seed is what varies).
+
+Cells joined by ``+`` form one group whose seeds are all of theirs, for one configuration run
+from several starts in separate folders (e.g. fine-tuning from two seeds of a clone):
+
+    python -m experiments.compare runs/a/relocate/pghrl+runs/b/relocate/pghrl \
+        runs/c/relocate/task_only+runs/d/relocate/task_only
 """
 
 from __future__ import annotations
@@ -40,6 +46,29 @@ def load_cell(path: Path) -> dict[str, Any]:
                       for s in evals if size in evals[s]] for size in sizes}
     return {"path": str(path), "task": path.parent.name, "variant": path.name, "seeds": list(evals),
             "env_steps": done.get("env_steps"), "scene_sha256": done.get("scene_sha256"), "success": success}
+
+
+def load_group(spec: str) -> dict[str, Any]:
+    """``spec`` is one cell, or cells joined by ``+``: their seeds pooled into one group, at the sizes
+    every one of them has (seeds renamed ``<cell path>:<seed>``)."""
+    parts = [Path(p) for p in spec.split("+")]
+    if any(str(p) in ("", ".") for p in parts):
+        raise ValueError(f"'{spec}': an empty cell path around '+'")
+    cells = [load_cell(p) for p in parts]
+    if len(cells) == 1:
+        return cells[0]
+    tasks = sorted({c["task"] for c in cells})
+    if len(tasks) > 1:
+        raise ValueError(f"'{spec}' joins cells of different tasks {tasks}: success means different things")
+    sizes = [s for s in cells[0]["success"] if all(s in c["success"] for c in cells)]
+    variants = sorted({c["variant"] for c in cells})
+    scenes = {c["scene_sha256"] for c in cells}
+    steps = {c["env_steps"] for c in cells}
+    return {"path": spec, "task": tasks[0], "variant": "+".join(variants),
+            "seeds": [f"{c['path']}:{s}" for c in cells for s in c["seeds"]],
+            "env_steps": steps.pop() if len(steps) == 1 else sorted(steps, key=str),
+            "scene_sha256": scenes.pop() if len(scenes) == 1 else sorted(scenes, key=str),
+            "success": {size: [x for c in cells for x in c["success"][size]] for size in sizes}}
 
 
 def compare(first: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
@@ -76,15 +105,15 @@ def table(first: dict[str, Any], other: dict[str, Any], rows: Sequence[dict[str,
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments.compare", description=__doc__.split("\n\n")[0])
-    parser.add_argument("cells", nargs="+", type=Path, help="cell folders <folder>/<task>/<variant>; the first "
-                        "is compared with each of the others")
+    parser.add_argument("cells", nargs="+", help="cell folders <folder>/<task>/<variant>, or several joined by "
+                        "'+' (one group, their seeds pooled); the first is compared with each of the others")
     parser.add_argument("--json", type=Path, help="write the comparison here")
     args = parser.parse_args(argv)
     if len(args.cells) < 2:
         print("error: give at least two cells to compare", file=sys.stderr)
         return 2
     try:
-        cells = [load_cell(c) for c in args.cells]
+        cells = [load_group(c) for c in args.cells]
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -93,7 +122,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: the cells belong to different tasks {sorted(tasks)}: success means different things",
               file=sys.stderr)
         return 2
-    scenes = {c["scene_sha256"] for c in cells if c["scene_sha256"] is not None}  # None: not recorded
+    as_list = lambda v: v if isinstance(v, list) else [v]  # noqa: E731  (a group may list several)
+    scenes = {s for c in cells for s in as_list(c["scene_sha256"]) if s is not None}  # None: not recorded
     if len(scenes) > 1:
         print(f"note: the cells were trained on different MJCF scenes {sorted(map(str, scenes))}")
     first, comparisons = cells[0], []

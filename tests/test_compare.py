@@ -58,3 +58,26 @@ def test_compare_refuses_bad_input(tmp_path, capsys):
     assert "not a finished cell" in capsys.readouterr().err
     assert compare.main([str(a)]) == 2
     assert "at least two" in capsys.readouterr().err
+
+
+def test_cells_joined_by_plus_pool_their_seeds(tmp_path, capsys):
+    a1, ev_a1 = _write_cell(tmp_path / "s0", "relocate", "pghrl", {"0%": [0.9], "+5%": [0.4]}, [60], seed=3)
+    a2, ev_a2 = _write_cell(tmp_path / "s1", "relocate", "pghrl", {"0%": [0.7]}, [50], seed=4)
+    b1, ev_b1 = _write_cell(tmp_path / "s0", "relocate", "task_only", {"0%": [0.6]}, [60], seed=5)
+    b2, ev_b2 = _write_cell(tmp_path / "s1", "relocate", "task_only", {"0%": [0.5]}, [50], seed=6)
+    out = tmp_path / "cmp.json"
+    assert compare.main([f"{a1}+{a2}", f"{b1}+{b2}", "--json", str(out)]) == 0
+    record = json.loads(out.read_text())
+    (row,) = record["comparisons"][0]["rows"]  # +5% is in one of the joined cells only
+    a = [np.array(ev["0"]["0%"]["success"]) for ev in (ev_a1, ev_a2)]
+    b = [np.array(ev["0"]["0%"]["success"]) for ev in (ev_b1, ev_b2)]
+    assert row["first_episodes"] == 110 and row["first_successes"] == int(sum(x.sum() for x in a))
+    assert row["first_seed_means_pct"] == pytest.approx([100 * x.mean() for x in a])
+    expected = sps.f_oneway([x.mean() for x in a], [x.mean() for x in b]).pvalue
+    assert row["p_seed_means"] == pytest.approx(expected, rel=1e-9)
+    assert record["cells"][0]["seeds"] == [f"{a1}:0", f"{a2}:0"] and record["cells"][0]["variant"] == "pghrl"
+    other_task, _ = _write_cell(tmp_path / "s2", "align", "pghrl", {"0%": [0.5]}, [10], seed=7)
+    assert compare.main([f"{a1}+{other_task}", str(b1)]) == 2
+    assert "different tasks" in capsys.readouterr().err
+    assert compare.main([f"{a1}+", str(b1)]) == 2
+    assert "empty cell path" in capsys.readouterr().err
