@@ -17,6 +17,7 @@ import numpy as np  # noqa: E402
 from jax.sharding import PartitionSpec as P  # noqa: E402
 
 from pghrl_jax.envs.point_mass import PointMassReach  # noqa: E402
+from pghrl_jax.envs.wrappers import BatchedAutoReset  # noqa: E402
 from pghrl_jax.td3 import td3_preset, train  # noqa: E402
 from pghrl_jax.td3.normalizer import normalizer_init, normalizer_update  # noqa: E402
 from pghrl_jax.td3.replay import Transition  # noqa: E402
@@ -110,21 +111,22 @@ def main() -> None:
     #    device's envs into its own buffer slice. Replaying the buffer's actions through the plain,
     #    unsharded env from the same initial state must give the buffer's observations and rewards:
     #    a mix-up of envs, seeds or devices in that reshape would not.
-    replay_env_steps_match(env, cfg, full.state.replay, len(devices), out)
+    out["replayed_env_steps"] = replay_env_steps_match(env, cfg, full.state.replay, num_envs=8, num_devices=len(devices))
+    assert out["replayed_env_steps"] == 2 * 1088, out  # the whole run, both seeds
 
     print(json.dumps(out))
     print("OK")
 
 
-def replay_env_steps_match(env, cfg, replay, num_devices: int, out: dict) -> None:
-    from pghrl_jax.envs.wrappers import BatchedAutoReset
-
-    num_envs, num_seeds = 8, 2
+def replay_env_steps_match(env, cfg, replay, num_envs: int, num_devices: int) -> int:
+    """Steps the buffer's actions through the unsharded env, asserting it reproduces the buffer;
+    returns how many env steps (all seeds) were replayed."""
     local_envs = num_envs // num_devices
+    sizes = np.asarray(replay.size)  # (seeds, devices), transitions per device slice
+    num_seeds = sizes.shape[0]
     program = get_program(env, cfg, num_envs, tuple(jax.devices()[:1]))
     env_state = jax.device_get(program.init(list(range(num_seeds))).collect.env_state)
     data = jax.device_get(replay.data)
-    sizes = np.asarray(replay.size)  # (seeds, devices), transitions per device slice
     local_capacity = data.obs.shape[1] // num_devices
     steps = int(sizes[0, 0]) // local_envs
 
@@ -142,8 +144,7 @@ def replay_env_steps_match(env, cfg, replay, num_devices: int, out: dict) -> Non
         np.testing.assert_allclose(next_obs, np.asarray(env_state.info["final_obs"]), rtol=1e-5, atol=1e-5,
                                    err_msg=f"next_obs, step {step}")
         np.testing.assert_allclose(reward, np.asarray(env_state.reward), rtol=1e-5, atol=1e-5, err_msg=f"reward, step {step}")
-    out["replayed_env_steps"] = steps * num_envs * num_seeds
-    assert steps * num_envs == 1088, steps  # the whole run was replayed
+    return steps * num_envs * num_seeds
 
 
 if __name__ == "__main__":
