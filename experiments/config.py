@@ -180,6 +180,8 @@ def _parse_override(text: str) -> tuple[str, Any]:
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"--td3 expects FIELD=VALUE, got {text!r}")
     key, value = text.split("=", 1)
+    if value.strip() in ("None", "none"):  # Python's spelling of JSON's null (Optional fields)
+        return key.strip(), None
     try:
         parsed = json.loads(value)
     except json.JSONDecodeError:
@@ -203,7 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--first-seed", type=_parse_int)
     p.add_argument("--td3-preset", help=f"one of {sorted(TD3_PRESETS)}")
     p.add_argument("--td3", type=_parse_override, action="append", metavar="FIELD=VALUE",
-                   help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512")
+                   help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512; "
+                   "values are JSON (null or None for an unset optional field)")
     p.add_argument("--num-envs", type=_parse_int)
     p.add_argument("--env-steps", type=_parse_int, help="lift budget per seed (env steps)")
     p.add_argument("--finetune-env-steps", type=_parse_int, help="relocate/align budget per seed")

@@ -433,6 +433,11 @@ def test_config_resolves_presets_and_overrides():
     c = resolve(["--preset", "gpu", "--seeds", "7", "--env-steps", "2e7", "--td3", "batch_size=1024"])
     assert c.seeds == 7 and c.env_steps == 20_000_000 and c.td3().batch_size == 1024
     assert c.td3().normalize_observations  # the parallel preset
+    # Optional fields take JSON's null or Python's None; the string 'None' never reaches the config.
+    for spelling in ("null", "None", "none"):
+        c = resolve(["--preset", "gpu", "--td3", f"finetune_normalizer_count={spelling}"])
+        assert c.td3().finetune_normalizer_count is None
+    assert resolve(["--preset", "gpu", "--td3", "finetune_normalizer_count=4096"]).td3().finetune_normalizer_count == 4096
 
 
 def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
