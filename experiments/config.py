@@ -100,6 +100,9 @@ class SweepConfig:
         if shaped and abs(gamma - RewardConfig().shaping_gamma) > 1e-12:
             raise ValueError(f"{shaped} shape with gamma {RewardConfig().shaping_gamma} (RewardConfig.shaping_gamma);"
                              f" TD3's gamma {gamma} must equal it, or the shaping changes the optimal policy")
+        if self.td3().finetune_freeze_normalizer and "lift" in self.tasks:
+            raise ValueError("--td3 finetune_freeze_normalizer=true keeps an inherited normaliser fixed, and lift"
+                             " trains from scratch: run it without lift (relocate/align)")
         # The evaluation env's sides, checked by the env's own rule now rather than after training.
         self.env_config("lift", cube_side_choices=self.eval_sides("lift"))
 

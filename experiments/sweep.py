@@ -191,6 +191,8 @@ def describe(config: SweepConfig) -> str:
     elif bc_alpha is not None:
         lines.append(f"  TD3+BC: the actor also regresses onto the buffer's actions (bc_alpha {bc_alpha}),"
                      " every task of this call")
+    if config.td3().finetune_freeze_normalizer:
+        lines.append("  the inherited observation normaliser stays fixed while fine-tuning (finetune_freeze_normalizer)")
     return "\n".join(lines)
 
 

@@ -420,6 +420,7 @@ def test_drop_rows_after(tmp_path):
     (["--lift-extra-eval-sizes", "0.4"], "cube_side_choices"),  # 0.091 m: beyond the hand's span
     (["--max-train-seconds", "-1"], "max-train-seconds"),
     (["--variants", "pghrl_pbrs", "--td3", "gamma=0.95"], "optimal policy"),
+    (["--td3", "finetune_freeze_normalizer=true"], "lift trains from scratch"),
 ])
 def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):
     blocker = tmp_path / "a_file"

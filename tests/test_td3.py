@@ -110,6 +110,7 @@ def test_presets_match_paper_table():
         ({"bc_alpha": 0.0}, "bc_alpha"),
         ({"finetune_refit_rms": 0.0}, "finetune_refit_rms"),
         ({"finetune_normalizer_count": -1}, "finetune_normalizer_count"),
+        ({"finetune_freeze_normalizer": 1}, "finetune_freeze_normalizer"),
     ],
 )
 def test_config_errors_name_the_field(overrides, field):
@@ -699,6 +700,28 @@ def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_pat
     for changed in (dict(actor_hidden_sizes=(16,)), dict(layer_norm=True)):
         with pytest.raises(ValueError, match="other network sizes"):
             train(ENV, dataclasses.replace(FAST, **changed), num_envs=FAST_ENVS, total_env_steps=8, init_from=path)
+
+
+def test_finetune_can_keep_the_inherited_normaliser_fixed(fast_run, tmp_path):
+    source = fast_run[0].state.agent
+    path = str(tmp_path / "policy.msgpack")
+    n = source.normalizer
+    seen = NormalizerState(count=jnp.full_like(n.count, 1e3), mean=jnp.full_like(n.mean, 0.5), m2=jnp.full_like(n.m2, 4e3))
+    ckpt.save_policy(path, source.actor_params, seen)
+    base = dataclasses.replace(FAST, normalize_observations=True, finetune_normalizer_count=None)
+    normalizers = {
+        freeze: train(ENV, dataclasses.replace(base, finetune_freeze_normalizer=freeze), num_envs=FAST_ENVS,
+                      total_env_steps=64, seed=3, num_seeds=2, init_from=path).state.agent.normalizer
+        for freeze in (False, True)
+    }
+    kept, moved = normalizers[True], normalizers[False]
+    np.testing.assert_array_equal(kept.count, [1e3, 1e3])
+    np.testing.assert_array_equal(kept.mean, np.full(kept.mean.shape, 0.5, np.float32))
+    np.testing.assert_array_equal(kept.m2, np.full(kept.m2.shape, 4e3, np.float32))
+    # Without the flag the same run adds its observations (the env's are nowhere near mean 0.5).
+    assert np.all(moved.count > 1e3) and not np.allclose(moved.mean, 0.5)
+    with pytest.raises(ValueError, match="needs init_from"):
+        train(ENV, dataclasses.replace(base, finetune_freeze_normalizer=True), num_envs=FAST_ENVS, total_env_steps=8)
 
 
 def test_policy_seeds_are_selected_in_the_order_asked(tmp_path):

@@ -60,6 +60,12 @@ class TD3Config:
     # normaliser.
     finetune_refit_rms: float | None = None
     finetune_normalizer_count: int | None = 65_536
+    # Fine-tuning only: the inherited normaliser (after the two rules above) stays fixed, as
+    # TD3+BC fixes its states' statistics. Why: on the GPU (session 25, 2,048 envs) the frozen
+    # cloned actor read 42-59 % relocation at the end of the critic warm-up against the clone's
+    # 93-95 %, with only the re-weighted normaliser changed by then (262k new observations, 80 %
+    # of its weight, all from the first 128 steps of every env's first episode).
+    finetune_freeze_normalizer: bool = False
 
     # TD3+BC (Fujimoto & Gu 2021): the actor also regresses onto the buffer's actions, weighted so
     # that bc_alpha / mean|Q| scales the Q term (their alpha 2.5; larger: less pull). None: plain
@@ -155,7 +161,7 @@ def _validate(c: TD3Config) -> None:
                   "learning_starts", "num_critics", "log_every_env_steps", "keep_checkpoints"):
         if not is_int(getattr(c, field)):
             fail(field, "must be an int")
-    for field in ("layer_norm", "normalize_observations", "save_replay"):
+    for field in ("layer_norm", "normalize_observations", "save_replay", "finetune_freeze_normalizer"):
         if not isinstance(getattr(c, field), bool):
             fail(field, "must be a bool")
 

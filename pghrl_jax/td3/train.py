@@ -292,7 +292,7 @@ class TD3Program:
         noise_key, random_key, scale_key = map(_device_key, (noise_key, random_key, scale_key))
         obs = collect.env_state.obs
         normalizer = agent.normalizer
-        if c.normalize_observations:
+        if c.normalize_observations and not c.finetune_freeze_normalizer:
             normalizer = normalizer_update(normalizer, obs, axis_name=AXIS)
         policy_action = self.policy(agent.actor_params, normalizer, obs)
         noise = jax.random.normal(noise_key, policy_action.shape) * collect.noise_scale[:, None]
@@ -798,6 +798,9 @@ def train(
     """
     if total_env_steps < 1:
         raise ValueError(f"total_env_steps must be >= 1, got {total_env_steps}")
+    if config.finetune_freeze_normalizer and init_from is None:
+        raise ValueError("finetune_freeze_normalizer keeps an inherited normaliser fixed: it needs init_from "
+                         "(a run from scratch would never normalise)")
     if num_seeds < 1:
         raise ValueError(f"num_seeds must be >= 1, got {num_seeds}")
     if eval_every_env_steps is not None and eval_every_env_steps < 1:
