@@ -75,7 +75,7 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
 def test_rerun_skips_finished_cells(smoke_run, capsys):
     out, _ = smoke_run
     before = (out / "lift" / "pghrl" / "metrics.jsonl").read_text()
-    assert sweep.main(ARGS + ["--out", str(out), "--no-render"]) == 0
+    assert sweep.main(ARGS + ["--out", str(out), "--no-render", "--no-report"]) == 0
     text = capsys.readouterr().out
     assert text.count("finished earlier: skipped") == 1
     assert (out / "lift" / "pghrl" / "metrics.jsonl").read_text() == before
@@ -143,7 +143,8 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
         a[a.index("--tasks") + 1] = tasks
         # relocate's budget as lift's: resuming it is one epoch, not seven (same programs)
         lift_budget = a[a.index("--env-steps") + 1]
-        return a + ["--out", str(out), "--no-render", "--finetune-env-steps", lift_budget]
+        # no summary: nothing here reads it, and each costs ~14 s of plotting on 2 cores
+        return a + ["--out", str(out), "--no-render", "--no-report", "--finetune-env-steps", lift_budget]
 
     # A time cap of 0 s stops each cell after its first epoch (256 of 512 env steps).
     assert sweep.main(args("lift,relocate") + ["--max-train-seconds", "0"]) == 0
@@ -182,7 +183,8 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
                     ignore=shutil.ignore_patterns("checkpoints"))
     a = list(ARGS)
     a[a.index("--tasks") + 1] = "relocate"
-    a += ["--out", str(out), "--no-render", "--td3", "critic_warmup_env_steps=64", "--finetune-env-steps", "256"]
+    a += ["--out", str(out), "--no-render", "--no-report", "--td3", "critic_warmup_env_steps=64",
+          "--finetune-env-steps", "256"]
     assert sweep.main(a) == 0
     text = capsys.readouterr().out
     assert "policy.msgpack (actors only: fresh critics learn alone for 64 env steps)" in text
