@@ -95,12 +95,13 @@ class SweepConfig:
         if self.max_train_seconds is not None and self.max_train_seconds < 0:
             raise ValueError(f"--max-train-seconds must be >= 0 (0: stop after the first epoch; leave it out for"
                              f" no cap), got {self.max_train_seconds}")
-        gamma = self.td3().gamma  # validates the overrides now, before any work
+        td3 = self.td3()  # validates the overrides now, before any work
+        gamma = td3.gamma
         shaped = [v for v in self.variants if VARIANTS[v].potential_terms]
         if shaped and abs(gamma - RewardConfig().shaping_gamma) > 1e-12:
             raise ValueError(f"{shaped} shape with gamma {RewardConfig().shaping_gamma} (RewardConfig.shaping_gamma);"
                              f" TD3's gamma {gamma} must equal it, or the shaping changes the optimal policy")
-        if self.td3().finetune_freeze_normalizer and "lift" in self.tasks:
+        if td3.finetune_freeze_normalizer and "lift" in self.tasks:
             raise ValueError("--td3 finetune_freeze_normalizer=true keeps an inherited normaliser fixed, and lift"
                              " trains from scratch: run it without lift (relocate/align)")
         # The evaluation env's sides, checked by the env's own rule now rather than after training.

@@ -184,14 +184,15 @@ def describe(config: SweepConfig) -> str:
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
         + ", ".join(size_label(s) for s in config.sizes_for("lift")) + " (lift)",
     ]
-    bc_alpha = config.td3().bc_alpha
+    td3 = config.td3()
+    bc_alpha = td3.bc_alpha
     if config.start_from and bc_alpha is None and {"relocate", "align"} & set(config.tasks):
         lines.append("  note: plain TD3 undid the cloned relocation grasp in session 22's CPU check"
                      " (95 % -> 7 %, one seed); --td3 bc_alpha=2.5 (TD3+BC) kept it")
     elif bc_alpha is not None:
         lines.append(f"  TD3+BC: the actor also regresses onto the buffer's actions (bc_alpha {bc_alpha}),"
                      " every task of this call")
-    if config.td3().finetune_freeze_normalizer:
+    if td3.finetune_freeze_normalizer:
         lines.append("  the inherited observation normaliser stays fixed while fine-tuning (finetune_freeze_normalizer)")
     return "\n".join(lines)
 
