@@ -8,7 +8,7 @@ fresh process (programs are cached per process):
     python -m benchmarks.bench_compile                     # lift, 2 seeds x 8 envs, 4 eval episodes
     python -m benchmarks.bench_compile --task relocate --seeds 5 --num-envs 16
 
-To compare two versions of the code (CPU speed drifts within a session: alternate them on one
+To compare two versions of the code (a shared CPU's speed drifts by the minute: alternate them on one
 machine), give a checkout of the other:
 
     git worktree add /tmp/old <commit> && python -m benchmarks.bench_compile --baseline /tmp/old
@@ -34,7 +34,7 @@ import numpy as np
 from benchmarks.common import code_record, environment_record, print_table, write_json
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.td3 import TD3Config
-from pghrl_jax.td3.train import get_program
+from pghrl_jax.td3.program import get_program
 
 
 def time_phases(name: str, jitted, *args) -> dict:

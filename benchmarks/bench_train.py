@@ -23,7 +23,7 @@ import numpy as np
 
 from benchmarks.common import compile_concurrently, environment_record, print_table, write_json
 from pghrl_jax.td3 import td3_preset
-from pghrl_jax.td3.train import get_program
+from pghrl_jax.td3.program import get_program
 
 
 def make_env_by_name(name: str):

@@ -7,3 +7,8 @@ statistics, tables, plots).
 """
 
 __version__ = "0.1.0"
+
+from pghrl_jax.compile_cache import enable_compile_cache
+
+# Persistent compilation cache (PGHRL_COMPILE_CACHE=off disables it; see compile_cache.py).
+COMPILE_CACHE_DIR = enable_compile_cache()

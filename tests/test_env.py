@@ -24,7 +24,7 @@ from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 
 
-def simple_reward(inputs):
+def simple_reward(inputs, params=None):
     """A reward that depends only on env outputs, so env tests do not depend on reward code."""
     r = -inputs.dist_obj_hand
     # A potential (for shaping variants) the env must hand back as the next step's prev_potential.
@@ -323,7 +323,7 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
     d.mocap_pos[:] = np.asarray(s.data.mocap_pos)
     d.qacc_warmstart[:] = np.asarray(s.data.qacc_warmstart)
     mujoco.mj_forward(m, d)
-    dx = jax.jit(mjx.forward)(env.model_for(s.info["cube_half"]), s.data)
+    dx = jax.jit(mjx.forward)(env.model_for(s.info), s.data)
     # The layout (read without running physics) is the one a full mjx.forward produces.
     c = dx._impl.contact
     full = ContactLayout.from_slots(m, np.asarray(c.geom), np.asarray(c.dim), np.asarray(c.efc_address))
@@ -445,7 +445,7 @@ def test_fixed_cube_side_sets_consistent_model(batched):
     benv, _, _ = batched
     env = benv.env
     half = jnp.asarray(0.065 * 1.05 / 2)
-    mx = env.model_for(half)
+    mx = env.model_for({"cube_half": half})
     g, b = env._obj_geom, env._obj_body
     np.testing.assert_allclose(np.asarray(mx.geom_size[g]), [half] * 3, rtol=1e-6)
     np.testing.assert_allclose(float(mx.body_mass[b]), 0.1 * 1.05**3, rtol=1e-5)

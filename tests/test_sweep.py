@@ -342,7 +342,7 @@ def test_run_sweep_sh_check_only(smoke_run, tmp_path):
     import subprocess
     import sys
 
-    # a results folder linking the cell of an earlier run, as results/gpu_h100_session9 does
+    # a folder linking the cell of an earlier run, as results/2026-12-relocate-align-pbrs-h100 does
     shutil.copytree(smoke_run[0] / "lift" / "pghrl", tmp_path / "earlier" / "lift" / "pghrl",
                     ignore=shutil.ignore_patterns("checkpoints"))
     lift_from = tmp_path / "results"
@@ -400,7 +400,7 @@ def test_capped_cell_without_checkpoints_says_it_starts_over(tmp_path):
 
 
 def test_drop_rows_after(tmp_path):
-    from pghrl_jax.td3.train import _drop_rows_after
+    from pghrl_jax.td3.resume import drop_rows_after as _drop_rows_after
 
     path = tmp_path / "m.jsonl"
     path.write_text("".join(json.dumps({"env_steps": s, "seed": 0}) + "\n" for s in (256, 512, 768)))

@@ -29,7 +29,7 @@ from pghrl_jax.td3.losses import actor_loss, td3_target
 from pghrl_jax.td3.normalizer import (NormalizerState, normalizer_init, normalizer_refit_misfits, normalizer_reweight,
                                        normalizer_update)
 from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
-from pghrl_jax.td3.train import TD3Program, _epoch_key, get_program, polyak_update
+from pghrl_jax.td3.program import TD3Program, _epoch_key, get_program, polyak_update
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -791,8 +791,8 @@ class NaNReward(Env):
     action_size = property(lambda self: self.inner.action_size)
     episode_length = property(lambda self: self.inner.episode_length)
 
-    def reset(self, rng) -> State:
-        return self.inner.reset(rng)
+    def reset(self, rng, params=None) -> State:
+        return self.inner.reset(rng, params)
 
     def step(self, state, action) -> State:
         nstate = self.inner.step(state, action)

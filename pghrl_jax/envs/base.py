@@ -15,6 +15,9 @@ Conventions every env follows (the trainer depends on them, nothing else):
 - ``info["rng"]`` is the env's own key, consumed by resets.
 - ``metrics`` holds per-step scalars (floats); tasks put success flags, errors, reward terms
   and gates there.
+- ``info["params"]`` holds the episode's runtime parameters (``reset``'s ``params``, by default
+  ``default_params``; MICO: the reward variant as arrays). The trainer treats them as opaque data
+  and keeps them across auto-resets, so one compiled program trains several variants at once.
 """
 
 from __future__ import annotations
@@ -40,14 +43,20 @@ class Env(abc.ABC):
     """One environment; pure functions of explicit state, jit- and vmap-able."""
 
     @abc.abstractmethod
-    def reset(self, rng: jax.Array) -> State: ...
+    def reset(self, rng: jax.Array, params: Any = None) -> State:
+        """A fresh episode; ``params`` (None: ``default_params``) go to ``info["params"]``."""
 
-    def reset_episode(self, rng: jax.Array, episode: jax.Array) -> State:
+    @property
+    def default_params(self) -> Any:
+        """Runtime parameters of an episode (a pytree of arrays); none by default."""
+        return {}
+
+    def reset_episode(self, rng: jax.Array, episode: jax.Array, params: Any = None) -> State:
         """Episode number `episode` of a numbered evaluation set (jit- and vmap-able). Envs whose
         episodes come from a discrete choice may use the number to spread a set evenly over it
         (MICO: cube sizes, so that "N episodes per size" is exact); by default a plain reset."""
         del episode
-        return self.reset(rng)
+        return self.reset(rng, params)
 
     @abc.abstractmethod
     def step(self, state: State, action: jax.Array) -> State: ...

@@ -67,7 +67,7 @@ class PointMassReach(Env):
     def episode_length(self) -> int:
         return self.config.episode_length
 
-    def reset(self, rng: jax.Array) -> State:
+    def reset(self, rng: jax.Array, params=None) -> State:
         c = self.config
         rng, pos_key, goal_key = jax.random.split(rng, 3)
         data = PointMassData(
@@ -83,7 +83,7 @@ class PointMassReach(Env):
             "success": (distance < c.success_threshold).astype(jnp.float32),
             "nan_resets": zero,
         }
-        info = {"rng": rng, "truncated": zero, "invalid": zero}
+        info = {"rng": rng, "truncated": zero, "invalid": zero, "params": {} if params is None else params}
         return State(data=data, obs=self._obs(data), reward=zero, done=zero, metrics=metrics, info=info)
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -119,7 +119,8 @@ class PointMassReach(Env):
             "success": f(reached & ~invalid),
             "nan_resets": f(invalid),
         }
-        info = {"rng": rng, "truncated": f(time_up & ~terminated), "invalid": f(invalid)}
+        info = {"rng": rng, "truncated": f(time_up & ~terminated), "invalid": f(invalid),
+                "params": state.info["params"]}
         return State(data=data, obs=obs, reward=reward, done=f(done), metrics=metrics, info=info)
 
     @staticmethod

@@ -13,6 +13,8 @@ ENV_NAMES = TASKS + ("point_mass",)
 
 def make_env(task: str, variant: str = "pghrl", reward_config=None, **env_overrides) -> Env:
     """A single (unbatched) env. `env_overrides` are `EnvConfig` fields (validated there).
+    `variant` only sets the env's `default_params`; `train`/`evaluate` take any variant's
+    `rewards.variant_params` as `env_params`, so `make_env(task)` serves every variant.
 
     Envs are immutable, so equal arguments return the same MICO env object: compiled training
     and evaluation programs (cached per env) are then shared, e.g. by a sweep's cells and the
@@ -31,7 +33,13 @@ def make_env(task: str, variant: str = "pghrl", reward_config=None, **env_overri
 @functools.lru_cache(maxsize=16)
 def _mico_env(task: str, variant: str, reward_config, overrides: tuple) -> Env:
     from pghrl_jax.envs.mico import MicoGraspEnv
-    from pghrl_jax.rewards import make_reward_fn
+    from pghrl_jax.rewards import RewardConfig, compute_reward, variant_params
 
     config = EnvConfig(task=task, **dict(overrides))
-    return MicoGraspEnv(config, make_reward_fn(variant, reward_config))
+    reward_config = RewardConfig() if reward_config is None else reward_config
+
+    def reward_fn(inputs, params):
+        return compute_reward(params, inputs, reward_config)
+
+    # The variant is data (info["params"]): a program traced for one variant trains any other.
+    return MicoGraspEnv(config, reward_fn, variant_params(variant, reward_config))

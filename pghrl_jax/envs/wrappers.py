@@ -49,9 +49,13 @@ class BatchedAutoReset:
     def episode_length(self) -> int:
         return self.env.episode_length
 
-    def reset(self, rng: jax.Array) -> State:
+    def reset(self, rng: jax.Array, params=None) -> State:
+        """Fresh envs; ``params`` (unbatched, None: the env's defaults) are every env's."""
         keys = jax.random.split(rng, self.num_envs)
-        state = jax.vmap(self.env.reset)(keys)
+        params = self.env.default_params if params is None else params
+        batched = jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(jnp.asarray(x), (self.num_envs,) + jnp.shape(x)), params)
+        state = jax.vmap(self.env.reset)(keys, batched)
         info = dict(state.info)
         info["final_obs"] = state.obs
         return state.replace(info=info)
@@ -67,7 +71,8 @@ class BatchedAutoReset:
         nstate = jax.vmap(self.env.step)(state.replace(info=info), action)
         keys = jax.vmap(lambda k: jax.random.split(k))(nstate.info["rng"])
         step_keys, reset_keys = keys[:, 0], keys[:, 1]
-        fresh = jax.vmap(self.env.reset)(reset_keys)
+        # A finished env starts its next episode with the same runtime params (e.g. reward variant).
+        fresh = jax.vmap(self.env.reset)(reset_keys, state.info["params"])
         ninfo = dict(nstate.info)
         ninfo["rng"] = step_keys
         nstate = nstate.replace(info=ninfo)

@@ -1,7 +1,8 @@
 """Reward terms, gates and variants: pure functions of ``pghrl_jax.types.RewardInputs``.
 
-The env calls ``make_reward_fn(variant_name, config)(inputs) -> (reward, metrics)``; the grasp
-quality in ``inputs.quality`` is the env's, computed once per step. Modules: ``config`` (constants), ``terms`` (components and their
+The env calls ``compute_reward(params, inputs, config) -> (reward, metrics)`` with the episode's
+``RewardParams`` (a variant as arrays: ``variant_params(name)``); the grasp quality in
+``inputs.quality`` is the env's, computed once per step. Modules: ``config`` (constants), ``terms`` (components and their
 normalisations), ``gates`` (the hierarchy, eqs. 5-7, and the stage), ``variants`` (variants as data,
 one evaluator).
 """
@@ -14,10 +15,12 @@ from pghrl_jax.rewards.variants import (
     GateSpec,
     RewardFn,
     RewardVariant,
+    RewardParams,
     compute_reward,
-    gate_value,
     get_variant,
     make_reward_fn,
+    stack_params,
+    variant_params,
 )
 
 __all__ = [
@@ -28,12 +31,14 @@ __all__ = [
     "GateSpec",
     "RewardConfig",
     "RewardFn",
+    "RewardParams",
     "RewardVariant",
     "compute_gates",
     "compute_reward",
     "compute_terms",
-    "gate_value",
     "get_variant",
     "make_reward_fn",
+    "stack_params",
     "stage",
+    "variant_params",
 ]

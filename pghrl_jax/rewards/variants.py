@@ -53,6 +53,8 @@ from typing import Union
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from flax import struct
 
 from pghrl_jax.rewards.config import RewardConfig
 from pghrl_jax.rewards.gates import GATE_NAMES, compute_gates, stage
@@ -123,15 +125,6 @@ class RewardVariant:
     @property
     def term_names(self) -> tuple[str, ...]:
         return tuple(t for t, _, _ in self.terms)
-
-
-def gate_value(spec: GateSpec, gates: dict[str, jax.Array]) -> jax.Array:
-    """Evaluate a gate spec against computed gates."""
-    if spec is None:
-        return gates["always"]
-    if isinstance(spec, str):
-        return gates[spec]
-    return sum(w * gates[name] for name, w in spec)
 
 
 _PGHRL_TERMS = (
@@ -209,64 +202,102 @@ def get_variant(name: str) -> RewardVariant:
         ) from None
 
 
+@struct.dataclass
+class RewardParams:
+    """A variant as arrays, so that one compiled program evaluates any variant (vmap over them).
+
+    ``weight[t]`` is ``scale(t) * weight`` for the variant's terms and 0 for the others,
+    ``gate[t, g]`` the weight of gate ``GATE_NAMES[g]`` in term t's gate (one-hot for a named gate,
+    ``always`` for None) and ``potential[t]`` 1 where the term is paid as shaping. Leading axes
+    batch variants.
+    """
+
+    weight: jax.Array  # (..., T)
+    gate: jax.Array  # (..., T, G)
+    potential: jax.Array  # (..., T)
+
+
+def _gate_row(spec: GateSpec) -> np.ndarray:
+    row = np.zeros(len(GATE_NAMES), np.float32)
+    parts = ((("always", 1.0),) if spec is None else ((spec, 1.0),) if isinstance(spec, str) else spec)
+    for name, w in parts:
+        row[GATE_NAMES.index(name)] += w
+    return row
+
+
+def variant_params(variant: RewardVariant | str, config: RewardConfig | None = None) -> RewardParams:
+    """``variant`` (a value or a registered name) as ``RewardParams`` (numpy float32)."""
+    variant = get_variant(variant) if isinstance(variant, str) else variant
+    config = RewardConfig() if config is None else config
+    used = {t: (w, g) for t, w, g in variant.terms}
+    weight = np.zeros(len(TERM_NAMES), np.float32)
+    gate = np.zeros((len(TERM_NAMES), len(GATE_NAMES)), np.float32)
+    potential = np.zeros(len(TERM_NAMES), np.float32)
+    for i, name in enumerate(TERM_NAMES):
+        if name in used:
+            w, g = used[name]
+            weight[i] = config.scale(name) * w
+            gate[i] = _gate_row(g)
+            potential[i] = float(name in variant.potential_terms)
+    return RewardParams(weight=weight, gate=gate, potential=potential)
+
+
+def stack_params(params: list[RewardParams]) -> RewardParams:
+    """Several variants' params along a new leading axis."""
+    return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *params)
+
+
 def compute_reward(
-    variant: RewardVariant | str, inputs: RewardInputs, config: RewardConfig | None = None
+    variant: RewardParams | RewardVariant | str, inputs: RewardInputs, config: RewardConfig | None = None
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Reward of one env step and its breakdown (float32 scalars; vmap for batches).
 
-    ``variant`` is a ``RewardVariant`` or a registered name.
+    ``variant`` is ``RewardParams`` (runtime data: one program for every variant), a
+    ``RewardVariant`` or a registered name.
 
     Metrics: ``reward/<term>`` (raw) and ``reward_w/<term>`` (contribution to the reward, 0 for
-    terms the variant does not use) for every term, ``gate/<gate>`` for every gate,
-    ``reward/total`` and ``stage``. The keys are the same for every variant, so runs compare. The
-    grasp measures (``inputs.quality``) are the env's to report: it computed them.
+    terms the variant does not use or pays as shaping) for every term, ``gate/<gate>`` for every
+    gate, ``reward_w/shaping``, ``potential``, ``reward/total`` and ``stage``. The keys are the same
+    for every variant, so runs compare. The grasp measures (``inputs.quality``) are the env's.
     """
-    variant = get_variant(variant) if isinstance(variant, str) else variant
     config = RewardConfig() if config is None else config
-    quality = inputs.quality
-    terms = compute_terms(inputs, quality, config)
-    gates = compute_gates(inputs, quality, config)
-    used = {t: (w, g) for t, w, g in variant.terms}
+    params = variant if isinstance(variant, RewardParams) else variant_params(variant, config)
+    terms = compute_terms(inputs, inputs.quality, config)
+    gates = compute_gates(inputs, inputs.quality, config)
+    raw = jnp.stack([jnp.asarray(terms[n], F32) for n in TERM_NAMES])
+    gate_vec = jnp.stack([jnp.asarray(gates[n], F32) for n in GATE_NAMES])
+    weight = jnp.asarray(params.weight, F32)
+    # Elementwise, not a matmul: exact float32 on every backend (no TF32).
+    gate_value = jnp.sum(jnp.asarray(params.gate, F32) * gate_vec, axis=-1)
+    contribution = jnp.where(weight != 0, weight * gate_value * raw, 0.0)
+    is_potential = jnp.asarray(params.potential, F32)
+    potential = jnp.sum(contribution * is_potential)
+    direct = contribution * (1.0 - is_potential)
+    has_potential = jnp.max(is_potential)
+    shaping = has_potential * (config.shaping_gamma * potential - jnp.asarray(inputs.prev_potential, F32))
+    reward = jnp.sum(direct) + shaping
     metrics: dict[str, jax.Array] = {}
-    reward = jnp.zeros((), F32)
-    potential = jnp.zeros((), F32)
-    for name in TERM_NAMES:
-        raw = jnp.asarray(terms[name], F32)
-        if name in used:
-            weight, gate = used[name]
-            contribution = (config.scale(name) * weight) * gate_value(gate, gates) * raw
-        else:
-            contribution = jnp.zeros((), F32)
-        if name in variant.potential_terms:
-            potential = potential + contribution
-            contribution = jnp.zeros((), F32)  # paid through the shaping term below
-        reward = reward + contribution
-        metrics[f"reward/{name}"] = raw
-        metrics[f"reward_w/{name}"] = jnp.asarray(contribution, F32)
-    shaping = jnp.zeros((), F32)
-    if variant.potential_terms:
-        shaping = config.shaping_gamma * potential - jnp.asarray(inputs.prev_potential, F32)
-    reward = reward + shaping
+    for i, name in enumerate(TERM_NAMES):
+        metrics[f"reward/{name}"] = raw[i]
+        metrics[f"reward_w/{name}"] = direct[i]
     metrics["reward_w/shaping"] = shaping
     metrics["potential"] = potential  # the env hands it back as the next step's prev_potential
-    for name in GATE_NAMES:
-        metrics[f"gate/{name}"] = jnp.asarray(gates[name], F32)
+    for i, name in enumerate(GATE_NAMES):
+        metrics[f"gate/{name}"] = gate_vec[i]
     metrics["reward/total"] = reward
     metrics["stage"] = stage(gates)
     return reward, metrics
 
 
 def make_reward_fn(variant_name: str, config: RewardConfig | None = None) -> RewardFn:
-    """The env's reward: ``fn(inputs) -> (reward, metrics)`` for a registered variant.
+    """``fn(inputs) -> (reward, metrics)`` for a registered variant (its params baked in).
 
     The name is checked now (ValueError listing the choices), not at the first traced step.
     """
-    variant = get_variant(variant_name)
     config = RewardConfig() if config is None else config
-    for term in variant.term_names:
-        config.scale(term)  # every used term has a scale
+    params = variant_params(variant_name, config)
 
     def reward_fn(inputs: RewardInputs) -> tuple[jax.Array, dict[str, jax.Array]]:
-        return compute_reward(variant, inputs, config)
+        return compute_reward(params, inputs, config)
 
     return reward_fn

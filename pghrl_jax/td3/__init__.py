@@ -1,12 +1,13 @@
 """TD3 learner: config, networks, losses, replay, normaliser, compiled training, evaluation.
 
 Public entry points: ``td3_preset`` / ``TD3Config``, ``train`` -> ``TrainResult``,
-``evaluate``, and ``TrainingDiverged``.
+``evaluate``, ``MemberGroup`` (several variants in one program) and ``TrainingDiverged``.
 """
 
 from pghrl_jax.td3.config import PRESETS, TD3Config, td3_preset
 from pghrl_jax.td3.errors import TrainingDiverged
 from pghrl_jax.td3.evaluate import evaluate
-from pghrl_jax.td3.train import TrainResult, train
+from pghrl_jax.td3.state import TrainResult
+from pghrl_jax.td3.train import MemberGroup, train
 
-__all__ = ["PRESETS", "TD3Config", "TrainResult", "TrainingDiverged", "evaluate", "td3_preset", "train"]
+__all__ = ["PRESETS", "MemberGroup", "TD3Config", "TrainResult", "TrainingDiverged", "evaluate", "td3_preset", "train"]

@@ -33,25 +33,35 @@ def make_policy(networks: TD3Networks, config: TD3Config):
     return policy
 
 
+def broadcast_params(env: Env, env_params, num_agents: int):
+    """``env_params`` with a leading agent axis: the env's defaults for every agent when None."""
+    if env_params is not None:
+        return jax.tree_util.tree_map(jnp.asarray, env_params)
+    return jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), env.default_params)
+
+
 def evaluate_agents(
     env: Env,
     policy,
     actor_params,
     normalizer: NormalizerState,
     rngs: jax.Array,
+    env_params=None,
     *,
     num_episodes: int,
     with_trajectory: bool = False,
 ) -> dict[str, jax.Array]:
-    """Every agent's evaluation; jit-able. ``actor_params``, ``normalizer`` and ``rngs`` carry a
-    leading agent axis (S). Keys: each metric and ``episode_return``, ``episode_length``,
+    """Every agent's evaluation; jit-able. ``actor_params``, ``normalizer``, ``rngs`` and
+    ``env_params`` (each agent's env runtime params, e.g. its reward variant; None: the env's
+    defaults) carry a leading agent axis (S). Keys: each metric and ``episode_return``, ``episode_length``,
     ``episode_invalid`` as means over valid episodes (S,) plus ``<key>/per_episode`` (S,
     num_episodes); with ``with_trajectory``, ``trajectory/<key>`` (S, episode_length) per step of
     episode 0 (metrics, ``reward``, ``alive``).
 
     The time scan is outermost and the S x num_episodes envs step as one flat batch inside it:
     vmapping a whole ``lax.scan`` over agents instead makes JAX re-batch the scanned env step,
-    which cost most of this program's trace time on the CPU (session 19's profile)."""
+    which cost most of this program's trace time on the CPU (profiled)."""
     num_agents = rngs.shape[0]
     total = num_agents * num_episodes
 
@@ -62,7 +72,9 @@ def evaluate_agents(
     # One flat vmap here too: nesting it (agents, then episodes) re-batches the reset's kinematics.
     keys = jax.vmap(lambda k: jax.random.split(k, num_episodes))(rngs)
     episodes = jnp.tile(jnp.arange(num_episodes), num_agents)
-    state = jax.vmap(env.reset_episode)(jnp.reshape(keys, (total,) + keys.shape[2:]), episodes)
+    params = broadcast_params(env, env_params, num_agents)
+    params = jax.tree_util.tree_map(lambda x: jnp.repeat(x, num_episodes, axis=0), params)
+    state = jax.vmap(env.reset_episode)(jnp.reshape(keys, (total,) + keys.shape[2:]), episodes, params)
     if "invalid" not in state.info:
         raise KeyError(f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)")
     zeros = jnp.zeros((total,), jnp.float32)
@@ -125,9 +137,10 @@ def _compiled_evaluate(env: Env, config: TD3Config, num_episodes: int, with_traj
         evaluate_agents, env, policy, num_episodes=num_episodes, with_trajectory=with_trajectory
     )
 
-    def same_episodes(actor_params, normalizer, rng):  # every agent gets the same key
+    def same_episodes(actor_params, normalizer, rng, env_params):  # every agent gets the same key
         num_agents = jax.tree_util.tree_leaves(actor_params)[0].shape[0]
-        return agents(actor_params, normalizer, jnp.broadcast_to(rng, (num_agents,) + rng.shape))
+        return agents(actor_params, normalizer, jnp.broadcast_to(rng, (num_agents,) + rng.shape),
+                      broadcast_params(env, env_params, num_agents))
 
     return jax.jit(same_episodes)
 
@@ -141,8 +154,12 @@ def evaluate(
     rng: jax.Array,
     config: TD3Config,
     return_trajectory: bool = False,
+    env_params=None,
 ) -> dict[str, jax.Array]:
     """Evaluate every seed's deterministic policy on the same ``num_episodes`` fresh episodes.
+
+    ``env_params``: each seed's env runtime params (leading seed axis; e.g. stacked
+    ``rewards.variant_params``), so several variants evaluate in one program; None: the env's.
 
     ``policy_params`` and ``normalizer_state`` carry a leading seed axis (as in ``TrainResult``).
     All seeds see the same initial states (common random numbers), so differences between
@@ -154,7 +171,10 @@ def evaluate(
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     _check_seed_axis(env, config, policy_params)
     fn = _compiled_evaluate(env, program_config(config), int(num_episodes), bool(return_trajectory))
-    return fn(policy_params, normalizer_state, rng)
+    if env_params is None:
+        num = jax.tree_util.tree_leaves(policy_params)[0].shape[0]
+        env_params = broadcast_params(env, None, num)
+    return fn(policy_params, normalizer_state, rng, env_params)
 
 
 def _check_seed_axis(env: Env, config: TD3Config, policy_params) -> None:
