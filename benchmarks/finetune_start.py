@@ -7,7 +7,7 @@ task, deterministically, under the stored normaliser and under the refit of the 
 (normalizer_refit_misfits on the new task's reset observations), and reports the fraction of
 episodes that end lifted / held, success, and the hand-object distance.
 
-    python -m benchmarks.finetune_start --lift-from results/gpu_h200_session4 --tasks relocate,align \\
+    python -m benchmarks.finetune_start --lift-from results/2026-12-lift-paper-h200 --tasks relocate,align \\
         --variants pghrl,task_only --seeds 3 --episodes 16
 """
 
@@ -44,7 +44,7 @@ def lift_policy(path: Path, env, config, seeds: int):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--lift-from", default="results/gpu_h200_session4", help="results folder with lift/<variant>/policy.msgpack")
+    p.add_argument("--lift-from", default="results/2026-12-lift-paper-h200", help="results folder with lift/<variant>/policy.msgpack")
     p.add_argument("--tasks", default="relocate,align")
     p.add_argument("--variants", default="pghrl,task_only")
     p.add_argument("--seeds", type=int, default=3, help="first N seeds of each policy file")
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
             path = Path(args.lift_from) / "lift" / variant / "policy.msgpack"
             if not path.is_file():
                 raise SystemExit(f"no lift policy file {path} (committed results' policy files may be in git history:"
-                                 " results/README.md's last column says how to restore each folder's)")
+                                 " results/README.md says which commit holds each folder's)")
             env = make_env(task, variant, cube_side_choices=(CUBE_SIDE,))
             actor, stored = lift_policy(path, env, config, args.seeds)
             refit = jax.vmap(lambda n: normalizer_refit_misfits(n, obs, args.refit_rms))(stored)

@@ -4,7 +4,7 @@ For each cell: env steps/s of all seeds together (median over logged epochs, com
 per seed, gradient steps/s per seed, compile seconds, and the device from the folder's
 config.json. Processes that shared the GPU appear slower; say so with --note.
 
-    python -m benchmarks.sweep_throughput results/gpu_h100_session9 --note "six processes at once"
+    python -m benchmarks.sweep_throughput results/2026-12-relocate-align-pbrs-h100 --note "six at once"
 """
 
 from __future__ import annotations

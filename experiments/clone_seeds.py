@@ -18,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments.imitate import CELL
+from experiments.common import CELL
 from pghrl_jax.td3.checkpoint import select_policy_seeds
 
 

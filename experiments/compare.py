@@ -1,12 +1,13 @@
 """Compare finished cells of one task from any results folders: ``python -m experiments.compare``.
 
 A sweep's summary tests its variants against each other inside one folder. Claims across runs
-(a cell retrained on another card, a variant against a baseline trained in another session) need
+(a cell retrained on another card, a variant against a baseline trained in another run) need
 the same tests on cells from different folders; this command makes them from the cells' own
 ``eval.json`` and writes what it found, so a number quoted in the README has a file behind it.
 
-    python -m experiments.compare results/gpu_h200_session10/lift/pghrl_squeeze \
-        results/gpu_h100_session8/lift/pghrl_squeeze --json results/comparisons/squeeze_lift_runs.json
+    python -m experiments.compare results/2026-12-lift-squeeze-h200/lift/pghrl_squeeze \
+        results/2026-12-refit-and-squeeze-h100/lift/pghrl_squeeze \
+        --json results/comparisons/squeeze_lift_runs.json
 
 The first cell is compared with each of the others, at every cube size both were evaluated at:
 success pooled over episodes (N-1 chi-square, the paper's test) and the per-seed success rates

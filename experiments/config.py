@@ -35,6 +35,7 @@ class SweepConfig:
     num_envs: int = 16
     env_steps: int = 2048  # lift, per seed
     finetune_env_steps: int = 2048  # relocate / align, per seed, started from the lift policy
+    align_env_steps: int | None = None  # align's own budget (None: finetune_env_steps)
     # relocate / align start from FOLDER/<task>/cloned/policy.msgpack (experiments.imitate: an actor
     # cloned from the scripted expert; every variant from the same one) instead of the lift cells.
     start_from: str | None = None
@@ -52,7 +53,7 @@ class SweepConfig:
     checkpoint_every_env_steps: int | None = None
     render: bool = True
     progress: bool = True
-    # Wall-clock cap per cell's training call (the GPU's 10-minute commands); None: no cap.
+    # Wall-clock cap per task's training call (all its variants train together); None: no cap.
     # A capped cell records the env steps it reached; re-running resumes it.
     max_train_seconds: float | None = None
     # Only (re)write summary.md/json and the plots from the cells already in --out; train nothing.
@@ -63,6 +64,10 @@ class SweepConfig:
     # Train and evaluate only, no summary (several processes training into one folder; one
     # --report-only run summarises them afterwards).
     report: bool = True
+    # TensorBoard event files beside each cell's metrics.jsonl (<cell>/tensorboard/).
+    tensorboard: bool = True
+    # End a task's training early once its training success has plateaued (experiments.sweep.plateau_rule).
+    stop_on_plateau: bool = False
 
     def __post_init__(self):
         for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides"):
@@ -127,6 +132,8 @@ class SweepConfig:
         return tuple(sorted(set(self.eval_sizes + self.lift_extra_eval_sizes)))
 
     def budget(self, task: str) -> int:
+        if task == "align" and self.align_env_steps is not None:
+            return self.align_env_steps
         return self.env_steps if task == "lift" else self.finetune_env_steps
 
     def to_dict(self) -> dict:
@@ -154,11 +161,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         eval_episodes=20, final_eval_episodes=100, lift_extra_eval_sizes=(-0.15, 0.15),
         checkpoint_every_env_steps=100_000,
     ),
-    # One GPU: thousands of envs, the parallel TD3 preset; each task's cell fits a 10-minute
-    # command (resumed from checkpoints across commands if needed).
+    # One GPU: thousands of envs, the parallel TD3 preset, the three paper variants and the
+    # squeeze-gated hierarchy trained together per task. Budgets from measured curves (H200,
+    # squeeze-gated, 5 seeds): lift reaches 90 % within 1-2M and holds by 6M; relocation 55.6 % at
+    # 4M, 99.4 % at 12M; alignment 67.8 % at 12M and still rising. Plateau stopping ends early.
     "gpu": dict(
         out="runs/gpu", tasks=("lift", "relocate", "align"), seeds=5, td3_preset="parallel",
-        num_envs=2048, env_steps=6_000_000, finetune_env_steps=4_000_000,
+        variants=("pghrl", "linear", "task_only", "pghrl_squeeze"),
+        num_envs=2048, env_steps=6_000_000, finetune_env_steps=12_000_000, align_env_steps=24_000_000,
+        stop_on_plateau=True,
         eval_every_env_steps=0, log_every_env_steps=262_144, eval_episodes=64, final_eval_episodes=200,
         lift_extra_eval_sizes=(-0.15, 0.15), checkpoint_every_env_steps=1_000_000,
     ),
@@ -214,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-envs", type=_parse_int)
     p.add_argument("--env-steps", type=_parse_int, help="lift budget per seed (env steps)")
     p.add_argument("--finetune-env-steps", type=_parse_int, help="relocate/align budget per seed")
+    p.add_argument("--align-env-steps", type=_parse_int, help="align's budget per seed (default: --finetune-env-steps)")
     p.add_argument("--start-from", metavar="FOLDER",
                    help="relocate/align start from FOLDER/<task>/cloned/policy.msgpack (python -m experiments.imitate) "
                    "instead of the lift cells")
@@ -229,6 +241,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every-env-steps", type=_parse_int)
     p.add_argument("--max-train-seconds", type=float, help="wall-clock cap per cell's training")
     p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
+    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
+    p.add_argument("--stop-on-plateau", action=argparse.BooleanOptionalAction, default=None,
+                   help="end a task early once its training success has plateaued (gpu preset: on)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-report", action="store_true",
                    help="train and evaluate, but leave summary and plots to a later --report-only run")
@@ -248,7 +263,7 @@ def resolve(argv=None) -> SweepConfig:
     values = dict(PRESETS[args.preset], preset=args.preset)
     values.setdefault("out", f"runs/{args.preset}")
     for field in ("out", "tasks", "variants", "seeds", "first_seed", "td3_preset", "num_envs",
-                  "env_steps", "finetune_env_steps", "start_from", "episode_length", "eval_every_env_steps",
+                  "env_steps", "finetune_env_steps", "align_env_steps", "start_from", "episode_length", "eval_every_env_steps",
                   "log_every_env_steps", "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
                   "checkpoint_every_env_steps", "max_train_seconds"):
         v = getattr(args, field)
@@ -258,6 +273,10 @@ def resolve(argv=None) -> SweepConfig:
         values["td3_overrides"] = tuple(dict(values.get("td3_overrides", ())) .items()) + tuple(args.td3)
     if args.no_render:
         values["render"] = False
+    if args.no_tensorboard:
+        values["tensorboard"] = False
+    if args.stop_on_plateau is not None:
+        values["stop_on_plateau"] = args.stop_on_plateau
     if args.no_progress:
         values["progress"] = False
     if args.report_only:

@@ -1,7 +1,7 @@
 """Behaviour cloning of the scripted expert: how much of its success does a TD3-shaped actor keep?
 
 The scripted expert (`pghrl_jax.envs.scripted`) relocates and aligns far more often than any
-learned policy (session 15). This clones it: the expert's episodes are recorded (observations
+learned policy (docs/results.md). This clones it: the expert's episodes are recorded (observations
 and actions, as the policy would see and send them), the sweep's actor (`--td3-preset`, the GPU
 sweep's `parallel` by default: same network, same normaliser) is fitted to them by regression
 (`pghrl_jax.td3.imitation`), one per seed, and evaluated exactly as the sweep's final
@@ -33,13 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, print_table
 from experiments.config import TRAINING_SIDE
 
 DEFAULT_OUT = Path("runs/imitate")
 #: Evaluated as the sweep's final evaluation evaluates them (one size: the same episodes); the
 #: sweep evaluates lift at several sizes in turn, so lift is not offered.
 CLONED_TASKS = ("relocate", "align")
-CELL = "cloned"  # OUT/<task>/cloned/ is laid out as a sweep cell <folder>/<task>/<variant>/
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,11 +193,10 @@ def demonstration_pairs(demos: dict[str, np.ndarray], successful_only: bool) -> 
 def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> dict:
     """The sweep's final evaluation of `params`, per seed the per-episode outcomes. One seed per
     call (each on the same episodes: the same key), with a progress bar: on a 2-core CPU a call
-    for all five seeds at once once hung with every thread idle (session 16)."""
+    for all five seeds at once once hung with every thread idle (2026-12-17)."""
     import jax
     from tqdm import tqdm
 
-    from experiments.sweep import FINAL_EVAL_RNG, eval_entry
     from pghrl_jax import td3
     from pghrl_jax.envs.registry import make_env
 
@@ -241,7 +240,7 @@ def round_record(config: ImitateConfig, round_: int, got: dict[str, np.ndarray],
 
 
 def run(config: ImitateConfig, out: Path) -> dict:
-    from benchmarks.common import code_at_start, code_since, environment_record, print_table
+    from pghrl_jax.provenance import code_at_start, code_since, environment_record
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import save_policy

@@ -730,8 +730,9 @@ def _fmt_success_cell(entry: Mapping[str, Any] | None) -> str:
 
 def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]], any_invalid: bool = False) -> list[str]:
     """A warning where variants were evaluated on different numbers of episodes at a size: such
-    cells cannot have seen the same numbered episodes (evaluations before session 6 drew each
-    episode's size at random), so comparisons there are not on common episodes."""
+    cells cannot have seen the same numbered episodes (evaluations before 2026-12-16, commit
+    8e80d08, drew each episode's size at random), so comparisons there are not on common
+    episodes."""
     uneven = {size: {v: e["episodes"] for v, e in row.items() if e and e.get("episodes")}
               for size, row in success_by_size.items()}
     uneven = {size: counts for size, counts in uneven.items() if len(set(counts.values())) > 1}
@@ -740,7 +741,7 @@ def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]], a
     sizes = ", ".join(f"{size}: " + " / ".join(f"{_label(v)} {n}" for v, n in counts.items())
                       for size, counts in uneven.items())
     return [f"Episode counts differ between variants ({sizes}): those cells were not evaluated on the "
-            "same numbered episodes (evaluations before session 6 drew each episode's cube size at "
+            "same numbered episodes (evaluations before 2026-12-16 drew each episode's cube size at "
             f"random{'; episodes ended by non-finite physics are left out' if any_invalid else ''}), so "
             "their comparisons at those sizes are not on common episodes.", ""]
 

@@ -31,69 +31,21 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 
 import numpy as np
 
+from experiments.common import (CELL, FINAL_EVAL_RNG, eval_entry, float32_tolist, jsonable, log,
+                                write_atomically)
 from experiments.config import TRAINING_SIDE, SweepConfig, resolve, size_label
 from pghrl_jax.envs.config import TASKS
 from pghrl_jax.rewards import VARIANTS
 
-# Per-episode metrics kept for the report (env metric name -> report name).
-EVAL_METRICS = {
-    "success": "success",
-    "success_strict": "success_strict",
-    "task_error": "task_error",
-    "height_error": "height_error",
-    "dist_obj_hand": "dist_obj_hand",
-    "q_vew_grasp_mean": "q_vew",
-    "dropped": "dropped",
-    "episode_return": "episode_return",
-    "position_error": "position_error",
-    "yaw_error_deg": "yaw_error_deg",
-    "lifted": "lifted",  # off the table at the end: a relocation "carried", not pushed, to its target
-}
 TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
 IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
-                           "check_only")
-FINAL_EVAL_RNG = 20261213  # the final evaluation's key: every cell (and experiments.imitate) on the same episodes
-
-
-def float32_tolist(values) -> list:
-    """`values` (nested lists) as the float32s the evaluation computed, each in the fewest digits
-    that read back as that float32 (0.065, not float64's 0.06499999761581421): eval.json and
-    trace.json a third smaller (10.8 -> 6.9 MiB committed), nothing lost (the device tool's
-    64 MiB holds the results tree). NaN stays NaN; callers that want null map it first."""
-    a = np.asarray(values, dtype=np.float32)
-    if a.ndim == 0:
-        return float(str(a[()]))
-    if a.ndim == 1:
-        return [float(str(x)) for x in a]
-    return [float32_tolist(x) for x in a]
-
-
-def eval_entry(res: dict, seed_index: int, mask: np.ndarray) -> dict[str, list]:
-    """eval.json's per-episode outcomes of seed `seed_index` in `td3.evaluate`'s result `res`, for
-    the episodes in `mask`. Episodes ended by non-finite physics hold placeholders: null in every
-    metric (left out of rates and means) and counted under "invalid"."""
-    invalid = np.asarray(res["episode_invalid/per_episode"][seed_index], dtype=float)[mask] > 0.5
-    entry = {"invalid": invalid.astype(int).tolist()}
-    for src, dst in EVAL_METRICS.items():
-        key = f"{src}/per_episode"
-        if key in res:
-            v = np.asarray(res[key][seed_index], dtype=float)[mask]
-            if src == "q_vew_grasp_mean":  # NaN where the episode never grasped
-                steps = np.asarray(res["grasp_steps/per_episode"][seed_index], dtype=float)[mask]
-                v = np.where(steps > 0, v, np.nan)
-            v = np.where(invalid, np.nan, v)
-            entry[dst] = [None if not np.isfinite(x) else x for x in float32_tolist(v)]
-    return entry
-
-
-def log(msg: str) -> None:
-    print(msg, flush=True)
+                           "check_only", "tensorboard", "stop_on_plateau")
 
 
 def run_record(config: SweepConfig) -> dict:
     import jax
 
-    from benchmarks.common import environment_record
+    from pghrl_jax.provenance import environment_record
     from pghrl_jax.envs.mico import scene_fingerprint, scene_path
     from pghrl_jax.rewards import RewardConfig
 
@@ -101,15 +53,11 @@ def run_record(config: SweepConfig) -> dict:
         "sweep": config.to_dict(),
         "scene": {"path": scene_path().name, "sha256": scene_fingerprint()},
         "td3": config.td3().to_dict(),
-        "env": {t: _jsonable(config.env_config(t).__dict__) for t in config.tasks},
-        "reward": _jsonable(dataclasses.asdict(RewardConfig())),
+        "env": {t: jsonable(config.env_config(t).__dict__) for t in config.tasks},
+        "reward": jsonable(dataclasses.asdict(RewardConfig())),
         "machine": environment_record(),
         "jax_devices": [str(d) for d in jax.devices()],
     }
-
-
-def _jsonable(d):
-    return json.loads(json.dumps(d, default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
 
 
 def check_or_write_config(out: Path, record: dict) -> None:
@@ -147,9 +95,9 @@ def check_saved_config(out: Path, old: dict, record: dict) -> None:
     """ValueError when ``record`` (this call) would not resume the sweep saved in ``out``. Fields
     a folder's config.json lacks (added to SweepConfig after it was written) count at their
     defaults, which is what the code that wrote it did."""
-    saved = {**_jsonable(SweepConfig().to_dict()), **old.get("sweep", {})}
+    saved = {**jsonable(SweepConfig().to_dict()), **old.get("sweep", {})}
     a = {k: v for k, v in saved.items() if k not in IGNORED_IN_CONFIG_MATCH}
-    b = {k: v for k, v in _jsonable(record["sweep"]).items() if k not in IGNORED_IN_CONFIG_MATCH}
+    b = {k: v for k, v in jsonable(record["sweep"]).items() if k not in IGNORED_IN_CONFIG_MATCH}
     if a != b:
         diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
         values = ", ".join(f"{k}: saved {a.get(k)!r}, now {b.get(k)!r}" for k in diff)
@@ -163,13 +111,6 @@ def check_saved_config(out: Path, old: dict, record: dict) -> None:
             f"{out} holds a sweep trained on another MJCF scene (sha256 {old_scene or 'not recorded'}, "
             f"now {new_scene}): its checkpoints would resume on a different model; use another --out"
         )
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Readers (other processes training into the same folder) never see a half-written file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def describe(config: SweepConfig) -> str:
@@ -187,7 +128,7 @@ def describe(config: SweepConfig) -> str:
     td3 = config.td3()
     bc_alpha = td3.bc_alpha
     if config.start_from and bc_alpha is None and {"relocate", "align"} & set(config.tasks):
-        lines.append("  note: plain TD3 undid the cloned relocation grasp in session 22's CPU check"
+        lines.append("  note: plain TD3 undid the cloned relocation grasp in the 2026-12-18 CPU check"
                      " (95 % -> 7 %, one seed); --td3 bc_alpha=2.5 (TD3+BC) kept it")
     elif bc_alpha is not None:
         lines.append(f"  TD3+BC: the actor also regresses onto the buffer's actions (bc_alpha {bc_alpha}),"
@@ -261,60 +202,128 @@ def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPl
                     lift_done=lift_done, init_from=init_from, start_kind=start_kind)
 
 
-def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
-    import jax
+def resume_step(config: SweepConfig, plan: CellPlan, out: Path) -> int:
+    """The env step a cell continues from (0: fresh): cells train together only from one step."""
+    from pghrl_jax.td3.checkpoint import latest_checkpoint_step
 
+    return latest_checkpoint_step(str(out / plan.task / plan.variant / "checkpoints")) if plan.resuming else 0
+
+
+def train_task(config: SweepConfig, task: str, out: Path) -> None:
+    """Every unfinished cell of ``task``: cells at the same resume point (and, fine-tuning, from
+    the same kind of start) train as one program, each cell its own group of members."""
+    from pghrl_jax.provenance import code_at_start
+
+    code = code_at_start()  # the code this process loaded, before the cells train
+    plans = [plan_cell(config, task, v, out) for v in config.variants]
+    for plan in plans:
+        log(plan.describe(config))
+    batches: dict[tuple, list[CellPlan]] = {}
+    for plan in plans:
+        if not plan.skip:
+            key = (resume_step(config, plan, out), plan.start_kind if not plan.resuming else None)
+            batches.setdefault(key, []).append(plan)
+    for (step, _), batch in sorted(batches.items(), key=lambda kv: -kv[0][0]):
+        if len(batches) > 1:
+            log(f"[{task}] training {', '.join(p.variant for p in batch)} together"
+                + (f" from env step {step:,}" if step else ""))
+        train_cells(config, task, batch, out, code)
+
+
+def _tensorboard(config: SweepConfig, out: Path, task: str, plans: list[CellPlan]):
+    """records_fn writing each cell's rows to <cell>/tensorboard (None when turned off)."""
+    if not config.tensorboard:
+        return None, []
+    from experiments.tensorboard import TensorBoardLogger
+
+    loggers = [TensorBoardLogger(str(out / task / p.variant / "tensorboard")) for p in plans]
+
+    def write(records):
+        for i, logger in enumerate(loggers):
+            logger.write([r for r in records if r["group"] == i])
+
+    return write, loggers
+
+
+def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path, code: dict) -> None:
     from pghrl_jax import td3
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
-    from benchmarks.common import code_at_start, code_since
-    from pghrl_jax.td3.checkpoint import save_policy
+    from pghrl_jax.rewards import variant_params
 
-    code = code_at_start()  # the code this process loaded, before the cells train (files may change meanwhile)
-    plan = plan_cell(config, task, variant, out)
-    log(plan.describe(config))
-    if plan.skip:
-        return
     td3_config = config.td3()
-    previous, lift_done, init_from = plan.previous, plan.lift_done, plan.init_from
-    cell = out / task / variant
-    done_path = cell / "done.json"
     scene = scene_fingerprint()
-    cell.mkdir(parents=True, exist_ok=True)
-    env = make_env(task, variant, episode_length=config.episode_length)
-    ckpt_dir = cell / "checkpoints"
-    start_path = cell / "started_from_lift.json"  # what the first call started from
-    if lift_done is not None and not plan.resuming:
-        write_atomically(start_path, json.dumps(
-            {**{k: lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")}, "from": plan.start_kind}))
-    elif init_from is not None and not plan.resuming:  # --start-from
-        write_atomically(start_path, json.dumps({"from": "cloned policy", "path": init_from}))
+    seeds = tuple(range(config.first_seed, config.first_seed + config.seeds))
+    groups = []
+    for plan in plans:
+        cell = out / task / plan.variant
+        cell.mkdir(parents=True, exist_ok=True)
+        start_path = cell / "started_from_lift.json"  # what the first call started from
+        if plan.lift_done is not None and not plan.resuming:
+            write_atomically(start_path, json.dumps(
+                {**{k: plan.lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")},
+                 "from": plan.start_kind}))
+        elif plan.init_from is not None and not plan.resuming:  # --start-from
+            write_atomically(start_path, json.dumps({"from": "cloned policy", "path": plan.init_from}))
+        groups.append(td3.MemberGroup(seeds, variant_params(plan.variant), str(cell / "checkpoints"),
+                                      str(cell / "metrics.jsonl"), plan.init_from))
+    # One env for every variant: the variant is data (env_params), so one program trains them all.
+    env = make_env(task, episode_length=config.episode_length)
+    records_fn, loggers = _tensorboard(config, out, task, plans)
     t0 = time.time()
-    result = td3.train(
-        env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task),
-        seed=config.first_seed, num_seeds=config.seeds, eval_env=env,
-        eval_every_env_steps=config.eval_every_env_steps or None, eval_episodes=config.eval_episodes,
-        checkpoint_dir=str(ckpt_dir), resume=True, init_from=init_from,
-        metrics_path=str(cell / "metrics.jsonl"), progress=config.progress,
-        max_wall_seconds=config.max_train_seconds,
-    )
+    try:
+        result = td3.train(
+            env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task), groups=groups,
+            eval_env=env, eval_every_env_steps=config.eval_every_env_steps or None,
+            eval_episodes=config.eval_episodes, resume=True, progress=config.progress,
+            records_fn=records_fn, max_wall_seconds=config.max_train_seconds,
+            should_stop=plateau_rule(config.budget(task)) if config.stop_on_plateau else None,
+        )
+    finally:
+        for logger in loggers:
+            logger.close()
     train_seconds = time.time() - t0
+    res = final_evaluation(config, task, result)
+    for plan, (a, b) in zip(plans, result.group_slices):
+        write_cell(config, plan, out, result, res, a, b, scene, code, train_seconds,
+                   [p.variant for p in plans])
 
-    sizes = config.sizes_for(task)
+
+def final_evaluation(config: SweepConfig, task: str, result) -> dict:
+    """Every member's final evaluation in one program: the same numbered episodes for all."""
+    import jax
+
+    from pghrl_jax import td3
+    from pghrl_jax.envs.registry import make_env
+
     sides = config.eval_sides(task)
     # Numbered episodes take the sizes in turn (equal counts), training size first: episode 0 is the
     # one traced for the reward-evolution plots.
     in_turn = tuple(sorted(sides, key=lambda side: side != TRAINING_SIDE))
-    eval_env = make_env(task, variant, episode_length=config.episode_length, cube_side_choices=in_turn)
+    eval_env = make_env(task, episode_length=config.episode_length, cube_side_choices=in_turn)
     res = td3.evaluate(
         eval_env, result.policy_params, result.normalizer,
-        num_episodes=config.final_eval_episodes * len(sizes), rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
-        config=td3_config, return_trajectory=True,
+        num_episodes=config.final_eval_episodes * len(sides), rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
+        config=config.td3(), return_trajectory=True, env_params=result.env_params,
     )
-    res = jax.device_get(res)
-    side_per_ep = np.asarray(res["cube_side/per_episode"])  # (seeds, episodes)
+    return jax.device_get(res)
+
+
+def write_cell(config: SweepConfig, plan: CellPlan, out: Path, result, res: dict, a: int, b: int,
+               scene: str, code: dict, train_seconds: float, together: list[str]) -> None:
+    """One cell's files from members [a, b) of a (possibly joint) training call."""
+    import jax
+
+    from pghrl_jax.provenance import code_since
+    from pghrl_jax.td3.checkpoint import save_policy
+
+    task, variant = plan.task, plan.variant
+    cell = out / task / variant
+    sizes, sides = config.sizes_for(task), config.eval_sides(task)
+    side_per_ep = np.asarray(res["cube_side/per_episode"])  # (members, episodes)
+    seeds = result.seeds[a:b]
     evals, traces = {}, {}
-    for i, seed in enumerate(result.seeds):
+    for i, seed in zip(range(a, b), seeds):
         per_size = {}
         for rel, side in zip(sizes, sides):
             mask = np.isclose(side_per_ep[i], side, atol=1e-5)
@@ -325,30 +334,61 @@ def run_cell(config: SweepConfig, task: str, variant: str, out: Path) -> None:
             for k, v in res.items()
             if k.startswith("trajectory/") and k[len("trajectory/"):].startswith(TRACE_KEYS_PREFIX)
         }
-    save_policy(str(cell / "policy.msgpack"), result.policy_params, result.normalizer)
+    members = lambda tree: jax.tree_util.tree_map(lambda x: x[a:b], tree)
+    save_policy(str(cell / "policy.msgpack"), members(result.policy_params), members(result.normalizer))
     write_atomically(cell / "eval.json", json.dumps(evals))
     write_atomically(cell / "trace.json", json.dumps(traces))
     success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
-    earlier = previous or {}
+    earlier = plan.previous or {}
+    reached_budget = result.env_steps >= config.budget(task)
     done = {"env_steps": result.env_steps, "budget_env_steps": config.budget(task),
-            "capped": result.env_steps < config.budget(task),
+            "capped": not reached_budget and not result.stopped_early,
+            "stopped_on_plateau": bool(result.stopped_early),
             # Summed over the training calls this cell took (resumes lose the replay buffer), from
             # the checkpoints: a call killed by a hard time limit after one left no done.json.
-            # Training-loop wall, each earlier call up to its last checkpoint.
+            # Training-loop wall, each earlier call up to its last checkpoint; shared by the cells
+            # that trained together (trained_with).
             "train_seconds": result.wall_seconds,
             "compile_seconds": result.compile_seconds,
             "training_calls": result.training_calls,
-            "seeds": list(result.seeds), "success_at_training_size": success0,
+            "trained_with": [v for v in together if v != variant],
+            "seeds": list(seeds), "success_at_training_size": success0,
             "scene_sha256": scene, "code": code_since(code)}
     if task != "lift":
+        start_path = cell / "started_from_lift.json"
         done["started_from_lift"] = (json.loads(start_path.read_text()) if start_path.exists()
                                      else earlier.get("started_from_lift"))
-    write_atomically(done_path, json.dumps(done, indent=2))
+    write_atomically(cell / "done.json", json.dumps(done, indent=2))
     # A capped cell says so here: its log line is often all a user reads of a GPU call.
     reached = (f"stopped by the time cap at {done['env_steps']:,} of {done['budget_env_steps']:,} env steps"
-               f" per seed (re-run to resume)" if done["capped"] else f"{done['env_steps']:,} env steps per seed")
+               f" per seed (re-run to resume)" if done["capped"] else f"{done['env_steps']:,} env steps per seed"
+               + (" (training success had plateaued)" if done["stopped_on_plateau"] else ""))
     log(f"[{task}/{variant}] done in {train_seconds:.0f} s, {reached}; success at 0% per seed: "
         + ", ".join(f"{x:.2f}" for x in success0))
+
+
+def plateau_rule(budget: int):
+    """Stop once the training success (mean over members) has not beaten its earlier best by
+    PLATEAU_DELTA over the last PLATEAU_WINDOW log rows, and at least PLATEAU_MIN_FRACTION of the
+    budget ran."""
+
+    def should_stop(history: list[dict]) -> bool:
+        steps = sorted({r["env_steps"] for r in history})
+        if not steps or len(steps) <= PLATEAU_WINDOW:
+            return False
+        if steps[-1] < PLATEAU_MIN_FRACTION * budget:
+            return False
+        curve = [np.mean([r["train/success"] for r in history if r["env_steps"] == s
+                          and r.get("train/success") is not None] or [np.nan]) for s in steps]
+        before, window = np.nanmax(curve[:-PLATEAU_WINDOW]), np.nanmax(curve[-PLATEAU_WINDOW:])
+        return bool(np.isfinite(before) and window < before + PLATEAU_DELTA)
+
+    return should_stop
+
+
+PLATEAU_WINDOW = 8  # log rows (the gpu preset: 8 x 262k = 2.1M env steps per seed)
+PLATEAU_DELTA = 0.01
+PLATEAU_MIN_FRACTION = 0.25
 
 
 def load_policy(path: Path, template_actor, template_normalizer, seed_index: int):
@@ -392,7 +432,7 @@ def derived_outcomes(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     under a low target counts: ``success_dropped`` (on target, lifted once, on the table at the
     end) names those episodes from ``dropped``, which every eval.json records;
     ``success_lifted`` (on target and off the table at the end) needs ``lifted``, recorded since
-    session 14.
+    2026-12-16 (commit fecb501).
     """
     derived = {}
     if "success" in metrics and "lifted" in metrics:
@@ -572,7 +612,6 @@ def cloned_start(config: SweepConfig, task: str) -> str:
     the observation holds the episode's elapsed fraction), under another actor or normaliser, or
     with another number of seeds than this call trains (one cloned seed would start every seed;
     seed k of this call starts from the k-th cloned seed)."""
-    from experiments.imitate import CELL
     from pghrl_jax.envs.mico import scene_fingerprint
 
     folder = Path(config.start_from) / task / CELL
@@ -593,7 +632,7 @@ def cloned_start(config: SweepConfig, task: str) -> str:
                          f"{config.env_config(task).horizon}")
     if seeds not in (1, config.seeds):
         raise ValueError(f"{policy} holds {seeds} seeds, this call trains {config.seeds}")
-    ours = _jsonable(config.td3().to_dict())
+    ours = jsonable(config.td3().to_dict())
     differ = [f for f in CLONE_FIELDS if cloned_td3.get(f) != ours[f]]
     if differ:
         raise ValueError(f"{policy} was cloned under another actor or normaliser: "
@@ -690,8 +729,8 @@ def main(argv=None) -> int:
         return 2
     log(json.dumps({"sweep": config.to_dict(), "td3": config.td3().to_dict()}, indent=1, default=str))
     try:
-        for task, variant in cells_in_training_order(config):
-            run_cell(config, task, variant, out)
+        for task in [t for t in ("lift", "relocate", "align") if t in config.tasks]:
+            train_task(config, task, out)
     except KeyboardInterrupt:
         log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
         return 130

@@ -353,7 +353,7 @@ def test_derived_outcomes_keep_invalid_episodes_invalid_and_need_their_records()
     both = sweep.derived_outcomes({"success": success, "lifted": lifted, "dropped": dropped})
     np.testing.assert_array_equal(both["success_lifted"], [1, 0, 0, np.nan])
     np.testing.assert_array_equal(both["success_dropped"], [0, 1, 0, np.nan])
-    # eval.json before session 14 has no `lifted`: only the drop-based outcome can be derived
+    # eval.json before 2026-12-16 has no `lifted`: only the drop-based outcome can be derived
     assert set(sweep.derived_outcomes({"success": success, "dropped": dropped})) == {"success_dropped"}
 
 
@@ -495,9 +495,9 @@ def test_headline_runs_note_names_cells_trained_in_other_runs():
 
     here = [{"linked_from": None}]
     assert _runs_note({"pghrl": here, "linear": here}) is None
-    one_elsewhere = {"pghrl": here, "task_only": [{"linked_from": "../gpu_h200_session4/lift/task_only"}]}
+    one_elsewhere = {"pghrl": here, "task_only": [{"linked_from": "../2026-12-lift-paper-h200/lift/task_only"}]}
     note = _runs_note(one_elsewhere)
-    assert "different runs" in note and "Task Only from `../gpu_h200_session4/lift/task_only`" in note
+    assert "different runs" in note and "Task Only from `../2026-12-lift-paper-h200/lift/task_only`" in note
     assert "lift/task_only`; PG-H-RL here)" in note  # the cells of this folder are named too
     # All linked from one other folder's run: one run, no note.
     assert _runs_note({"pghrl": [{"linked_from": "../a/lift/pghrl"}],

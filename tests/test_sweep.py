@@ -320,7 +320,7 @@ def test_check_only_makes_the_checks_and_writes_nothing(smoke_run, tmp_path, cap
     copied = _tree(copy)
     assert sweep.main(relocate) == 0
     assert "policy.msgpack (actors only" in capsys.readouterr().out
-    # Session 10's refused call: the folder's saved config was evaluated on other episode counts.
+    # A refused call (2026-12-16): the folder's saved config was evaluated on other episode counts.
     assert sweep.main(relocate + ["--final-eval-episodes", "5"]) == 2
     assert "final_eval_episodes: saved 3, now 5" in capsys.readouterr().err
     (copy / "lift" / "pghrl" / "done.json").rename(copy / "lift" / "pghrl" / "done.moved")
@@ -444,7 +444,7 @@ def test_config_resolves_presets_and_overrides():
 
 
 def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
-    from benchmarks.common import code_record, code_since
+    from pghrl_jax.provenance import code_record, code_since
 
     out, _ = smoke_run
     done = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
@@ -461,23 +461,3 @@ def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
     assert code_record(tmp_path)["source_sha256"] != first["source_sha256"]
     # A run whose sources changed while it trained keeps the code it started with and says so.
     assert code_since(first, tmp_path) == {**first, "changed_during_run": code_record(tmp_path)}
-
-
-def test_device_tree_size_counts_what_a_call_sends(tmp_path):
-    from benchmarks.gpu.tree_size import LIMIT_BYTES, main, tree_bytes
-
-    git = ["git", "-C", str(tmp_path)]
-    subprocess.run(git + ["init", "-q"], check=True)
-    (tmp_path / ".gitignore").write_text("/runs/\n/.whl/\n")
-    (tmp_path / "tracked.py").write_bytes(b"x" * 1000)
-    subprocess.run(git + ["add", "tracked.py", ".gitignore"], check=True)
-    (tmp_path / "untracked.md").write_bytes(b"y" * 300)  # not ignored: it travels too
-    (tmp_path / "runs").mkdir()
-    (tmp_path / "runs" / "big.npz").write_bytes(b"z" * 5000)  # ignored: stays
-    assert tree_bytes(str(tmp_path)) == 1000 + 300 + len("/runs/\n/.whl/\n")
-    (tmp_path / ".whl").mkdir()
-    (tmp_path / ".whl" / "a.whl").write_bytes(b"w" * 700)
-    assert main(["--root", str(tmp_path)]) == 0
-    with open(tmp_path / ".whl" / "a.whl", "r+b") as f:  # sparse: over the limit without writing it
-        f.truncate(LIMIT_BYTES)
-    assert main(["--root", str(tmp_path)]) == 2

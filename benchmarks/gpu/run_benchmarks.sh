@@ -1,15 +1,14 @@
 #!/usr/bin/env bash
 # GPU benchmarks of the MICO lift env, each alone on the GPU (programs compile concurrently on the
-# host's cores, then run one at a time). Each part is one <= 10-minute command:
+# host's cores, then run one at a time). Each part takes at most 10 minutes:
 #   bash benchmarks/gpu/run_benchmarks.sh env     # env throughput (1k-32k envs) + reward cost, ~6 min
 #   bash benchmarks/gpu/run_benchmarks.sh train   # training SPS: parallel 1 / 5 seeds, TF32 vs fp32, paper
 #   bash benchmarks/gpu/run_benchmarks.sh large   # 16k/32k env, parallel training SPS (1, 5 seeds): <= 9 min
 #   bash benchmarks/gpu/run_benchmarks.sh train-parallel  # only the second half of `large`: <= 5 min
 #   bash benchmarks/gpu/run_benchmarks.sh reward-large    # env 16k/32k + reward cost beside it, one run: <= 6 min
 #   bash benchmarks/gpu/run_benchmarks.sh reward-16k      # the same at 16k only, no CPU MuJoCo: <= 4 min
-#     (for a short budget: device timeout 250; the tool refused to start a machine with 359 s of
-#     budget left in session 12, so call it with more than that)
-# (device tool, carry .whl). JSON lands in $OUT; copy it to benchmarks/results/ on the CPU machine.
+# (on the GPU host, with the wheels of download_wheels.sh in .whl/). JSON lands in $OUT; copy it
+# to benchmarks/results/.
 # Measured on an H200 (2026-12-13): compiling the 8 env-benchmark programs takes ~140 s; one MICO
 # training program ~70-110 s (several at once take longer each).
 set -u -o pipefail
@@ -50,18 +49,18 @@ case "$PART" in
       --out "$OUTDIR/train_gpu_lift.json" ;;
   reward-large)
     # The reward's cost as a fraction of the env step at the large batches, both timed in this
-    # run (the README's 16k/32k fraction combines two runs on two machines).
+    # run (the 2026-12-13/16 H200 fraction at 16k/32k combined two runs on two machines).
     env_then_reward ", large batches" 16384,32768 "${LARGE_ENV_S:-260}" 90 _large ;;
   reward-16k)
     # reward-large for a short budget: one batch, the GPU rows only (no CPU MuJoCo rollout).
     env_then_reward ", 16k" 16384 170 70 _16k --no-cpu-mujoco ;;
   large|train-parallel)
-    # One call for what a short device budget leaves: env throughput at the large batches only
+    # A short run: env throughput at the large batches only
     # (1k/4k are in benchmarks/results/env_gpu.json; reward_gpu.json already has the reward cost
     # at 16k/32k, whose fraction of an env step needs these env rows) and MICO training SPS of the
     # parallel preset, 1 and 5 seeds (<= 9 min by the timeouts; both write JSON after every row).
     # `train-parallel` runs the training half alone (the env half is in env_gpu_large.json).
-    # (LARGE_ENV_S / LARGE_TRAIN_S shorten the two timeouts when less device time is left.)
+    # (LARGE_ENV_S / LARGE_TRAIN_S shorten the two timeouts.)
     if [ "$PART" = large ]; then
       echo "== env throughput, large batches $(date +%T)"
       bench bench_env "${LARGE_ENV_S:-260}" --batches 16384,32768 --steps 20 --repeats 3 \

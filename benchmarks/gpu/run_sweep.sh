@@ -1,41 +1,41 @@
 #!/usr/bin/env bash
-# One GPU command (<= 10 min) of the sweep's `gpu` preset: one process per task x variant, all
-# training into one folder (runs/gpu) on the one GPU at once (their compiles overlap on the
-# host's cores), each capped in wall time; finished and capped cells and the processes' logs are
-# packed (without checkpoints) into $OUT as runs_gpu_<tasks>.tgz.partaa, ...ab (15 MB pieces: the
-# device tool brings back files of at most 16 MB, 8 files). On the CPU machine:
+# The sweep's `gpu` preset as one process per task x variant, all training into one folder
+# (runs/gpu) on one GPU at once (their compiles overlap on the host's cores), each capped in wall
+# time; finished and capped cells and the processes' logs are packed (without checkpoints) into
+# $OUT as runs_gpu_<tasks>.tgz.partaa, ...ab (15 MB pieces), for a GPU host whose files are
+# copied back rather than shared. Where the results come back:
 #   cat runs_gpu_<tasks>.tgz.part* | tar xzf -      # -> runs/gpu (logs in runs/gpu/logs)
 #   python -m experiments.sweep --report-only --out runs/gpu
-# usage (device tool, carry .whl):
+# usage (on the GPU host, with the wheels of download_wheels.sh in .whl/):
 #   bash benchmarks/gpu/run_sweep.sh JOBS TRAIN_SECONDS [HARD_TIMEOUT] [extra sweep args...]
 #   (whole seconds; give HARD_TIMEOUT whenever extra sweep args follow). TRAIN_SECONDS caps each
 #   process's training (compile included; training ends before an epoch that would pass it);
 #   HARD_TIMEOUT must also cover start-up, the final checkpoint and the final evaluation (whose
-#   compile is slow with many processes): keep it >= TRAIN_SECONDS + 100 with 6 processes, and
-#   the device command's timeout a little above it. A process the hard limit kills keeps its last
-#   checkpoint and resumes from it, but its call's evaluation is lost.
+#   compile is slow with many processes): keep it >= TRAIN_SECONDS + 100 with 6 processes. A
+#   process the hard limit kills keeps its last checkpoint and resumes from it, but its call's
+#   evaluation is lost.
 #   JOBS: comma-separated tasks, each trained with every variant in $VARIANTS, or task:v1+v2 for
 #   a task with its own variants, e.g. relocate,align,lift:pghrl_squeeze (one process per cell;
 #   the GPU's throughput is shared evenly between processes, so mixing jobs in one call loses
 #   nothing and saves a call's start-up and compile)
-#   e.g. bash benchmarks/gpu/run_sweep.sh lift 330            (then, on the same warm machine)
+#   e.g. bash benchmarks/gpu/run_sweep.sh lift 330            (then, on the same host)
 #        bash benchmarks/gpu/run_sweep.sh relocate,align 330  (fine-tunes runs/gpu/lift)
-# Re-running the same command resumes capped cells from their checkpoints (same machine only:
-# checkpoints stay on it). On a fresh machine relocate/align can start from committed lift
+# Re-running the same command resumes capped cells from their checkpoints (same host only:
+# checkpoints stay on it). On another host relocate/align can start from committed lift
 # results instead (their policy files: actors only, the critics warm up first), if they were
 # trained on the scene mjcf/ holds now (done.json scene_sha256; the sweep refuses others):
 #   LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330
-# CHECK_ONLY=1 (on the CPU machine with the project installed, before spending device time): the
-# same command trains nothing and makes the sweep's checks (saved config, scene, lift cells to
-# fine-tune; --check-only) on a temporary copy of runs/gpu with LIFT_FROM applied: what earlier
-# calls brought back and you unpacked there (a warm machine's folder, less its checkpoints: where
-# the GPU would resume from one, the check says it starts from the policy file), or
-# CHECK_ONLY=fresh: an empty folder, as a fresh device machine has. It also sums what the call
-# would send against the device tool's 64 MiB (benchmarks/gpu/tree_size.py). Exit 2 if a check fails:
-#   CHECK_ONLY=1 LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate,align 330 440 --final-eval-episodes 100
+# (results/README.md says which folders keep their lift policies).
+# CHECK_ONLY=1 (on a CPU machine with the project installed): the same command trains nothing
+# and makes the sweep's checks (saved config, scene, lift cells to fine-tune; --check-only) on a
+# temporary copy of runs/gpu with LIFT_FROM applied (where the GPU would resume from a
+# checkpoint, the check says it starts from the policy file), or CHECK_ONLY=fresh: on an empty
+# folder. Exit 2 if a
+# check fails:
+#   CHECK_ONLY=fresh LIFT_FROM=results/<folder> bash benchmarks/gpu/run_sweep.sh relocate 330 440
 # SWEEP_RUNS=runs/<name> trains into that folder instead of runs/gpu (a sweep with other options,
-# e.g. relocation started from its cloned policy: relocate 270 350 --start-from results/imitate_dagger_lowgrasp_cpu;
-# alignment's is in the same folder).
+# e.g. relocation and alignment started from their cloned policies:
+# relocate,align 440 570 --start-from results/imitate_dagger_lowgrasp_cpu --td3 bc_alpha=2.5).
 set -u -o pipefail
 JOBS=${1:?JOBS, e.g. lift or relocate,align or relocate,align,lift:pghrl_squeeze}
 TRAIN_SECONDS=${2:?TRAIN_SECONDS}
@@ -103,7 +103,6 @@ if [ -n "$CHECK_ONLY" ]; then
     said=$("${SWEEP[@]}" --check-only "$@" 2>&1) || status=2
     printf '%s\n' "$said" | grep -v "Failed to import"
   done
-  python3 benchmarks/gpu/tree_size.py --carry .whl || status=2  # what the call would send
   echo "CHECK_ONLY: $([ $status = 0 ] && echo "all ${#CELLS[@]} cell(s) pass and the tree fits" || echo "refused, see the errors above")"
   exit $status
 fi

@@ -106,6 +106,15 @@ def has_checkpoint(directory: str) -> bool:
         n.isdigit() and os.path.isdir(os.path.join(directory, n)) for n in os.listdir(directory))
 
 
+def latest_checkpoint_step(directory: str) -> int:
+    """The env step of the newest finished checkpoint in ``directory`` (0 when there is none),
+    read off the folder names without opening Orbax."""
+    if not os.path.isdir(directory):
+        return 0
+    steps = [int(n) for n in os.listdir(directory) if n.isdigit() and os.path.isdir(os.path.join(directory, n))]
+    return max(steps, default=0)
+
+
 def _pack(tree) -> dict[str, Any]:
     """Non-empty leaves by flat index: Orbax refuses zero-size arrays, which MJX data holds
     (e.g. ``act`` for a model without actuator state)."""

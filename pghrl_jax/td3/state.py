@@ -79,3 +79,4 @@ class TrainResult:
     # Members [a, b) of each MemberGroup, in order; the members' env params (leading member axis).
     group_slices: tuple[tuple[int, int], ...] = ()
     env_params: Any = None
+    stopped_early: bool = False  # ended by train's should_stop before the budget

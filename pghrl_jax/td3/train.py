@@ -172,6 +172,7 @@ def train(
     records_fn: Callable[[list[dict[str, Any]]], None] | None = None,
     devices: Sequence[jax.Device] | None = None,
     max_wall_seconds: float | None = None,
+    should_stop: Callable[[list[dict[str, Any]]], bool] | None = None,
 ) -> TrainResult:
     """Train TD3 agents in one program: seeds ``seed .. seed+num_seeds-1``, or the members of
     ``groups`` (each group its seeds, env params, checkpoints, metrics file and start).
@@ -189,7 +190,8 @@ def train(
     checkpoint directory gives actors, critics and targets; a policy file
     (``checkpoint.save_policy``) gives actors and normalisers only, and the fresh critics then
     learn alone for ``config.critic_warmup_env_steps`` before the actors move. ``records_fn``
-    gets every epoch's metric rows (one per member, with its ``group``), e.g. for TensorBoard.
+    gets every epoch's metric rows (one per member, with its ``group``), e.g. for TensorBoard;
+    ``should_stop(rows so far)`` True ends training there as at the budget (``stopped_early``).
     """
     if total_env_steps < 1:
         raise ValueError(f"total_env_steps must be >= 1, got {total_env_steps}")
@@ -266,6 +268,7 @@ def train(
     remainder = (total_train_steps - train_steps) % steps_per_epoch
     last_epoch_pending = bool(remainder) and total_train_steps - train_steps > steps_per_epoch
     seconds_per_step = 0.0  # the last epoch's pace
+    stopped_early = False
 
     def passes_cap(steps: int) -> bool:
         """Whether ``steps`` more training steps at the last epoch's pace would end past the cap."""
@@ -353,6 +356,9 @@ def train(
             if progress_fn is not None:
                 progress_fn(env_steps, summary)
             _update_bar(bar, length * num_envs, summary, config.success_metric)
+            if train_steps < total_train_steps and should_stop is not None and should_stop(history):
+                stopped_early = True  # the final checkpoint and evaluation follow, as at the budget
+                break
         if store is not None and last_saved != train_steps:
             save(store, state, config, train_steps * num_envs, prior, _now() - start_wall, compile_seconds)
         if evaluating:
@@ -391,6 +397,7 @@ def train(
         prior_compile_seconds=prior.compile_seconds,
         group_slices=tuple(slices),
         env_params=env_params,
+        stopped_early=stopped_early,
     )
 
 

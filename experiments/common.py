@@ -1,0 +1,90 @@
+"""Names shared by the experiment scripts (sweep, imitate, play): the final evaluation's
+episodes, eval.json's per-episode layout, and small file helpers."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+CELL = "cloned"  # experiments.imitate lays OUT/<task>/cloned/ out as a sweep cell <folder>/<task>/<variant>/
+
+# Per-episode metrics kept for the report (env metric name -> report name).
+EVAL_METRICS = {
+    "success": "success",
+    "success_strict": "success_strict",
+    "task_error": "task_error",
+    "height_error": "height_error",
+    "dist_obj_hand": "dist_obj_hand",
+    "q_vew_grasp_mean": "q_vew",
+    "dropped": "dropped",
+    "episode_return": "episode_return",
+    "position_error": "position_error",
+    "yaw_error_deg": "yaw_error_deg",
+    "lifted": "lifted",  # off the table at the end: a relocation "carried", not pushed, to its target
+}
+FINAL_EVAL_RNG = 20261213  # the final evaluation's key: every cell (and experiments.imitate) on the same episodes
+
+
+def float32_tolist(values) -> list:
+    """`values` (nested lists) as the float32s the evaluation computed, each in the fewest digits
+    that read back as that float32 (0.065, not float64's 0.06499999761581421): eval.json and
+    trace.json a third smaller, nothing lost. NaN stays NaN; callers that want null map it first."""
+    a = np.asarray(values, dtype=np.float32)
+    if a.ndim == 0:
+        return float(str(a[()]))
+    if a.ndim == 1:
+        return [float(str(x)) for x in a]
+    return [float32_tolist(x) for x in a]
+
+
+def eval_entry(res: dict, seed_index: int, mask: np.ndarray) -> dict[str, list]:
+    """eval.json's per-episode outcomes of seed `seed_index` in `td3.evaluate`'s result `res`, for
+    the episodes in `mask`. Episodes ended by non-finite physics hold placeholders: null in every
+    metric (left out of rates and means) and counted under "invalid"."""
+    invalid = np.asarray(res["episode_invalid/per_episode"][seed_index], dtype=float)[mask] > 0.5
+    entry = {"invalid": invalid.astype(int).tolist()}
+    for src, dst in EVAL_METRICS.items():
+        key = f"{src}/per_episode"
+        if key in res:
+            v = np.asarray(res[key][seed_index], dtype=float)[mask]
+            if src == "q_vew_grasp_mean":  # NaN where the episode never grasped
+                steps = np.asarray(res["grasp_steps/per_episode"][seed_index], dtype=float)[mask]
+                v = np.where(steps > 0, v, np.nan)
+            v = np.where(invalid, np.nan, v)
+            entry[dst] = [None if not np.isfinite(x) else x for x in float32_tolist(v)]
+    return entry
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Readers (other processes training into the same folder) never see a half-written file."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+
+
+def jsonable(d):
+    return json.loads(json.dumps(d, default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def print_table(rows: list[dict], columns: list[str]) -> None:
+    widths = [max(len(c), *(len(_fmt(r.get(c))) for r in rows)) for c in columns]
+    print("  ".join(c.rjust(w) for c, w in zip(columns, widths)))
+    for r in rows:
+        print("  ".join(_fmt(r.get(c)).rjust(w) for c, w in zip(columns, widths)))
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
+    return str(v)
