@@ -1,11 +1,14 @@
 """Host cost of building the MICO programs: trace, lower and compile seconds of one training epoch
-and one evaluation, at the small batches the tests and the CPU sweeps use.
+and one evaluation, at the small batches the tests and the CPU sweeps use, for 1 and 3 reward
+variants in one program (the sweep trains a task's variants together), with the persistent
+compilation cache cold (empty) and warm (the same programs compiled once before, in another process).
 
 On a CPU these seconds, not the physics, are most of a short run's wall time (the test suite, the
 smoke sweep); on the GPU host they are time the GPU idles. Each phase is timed on its own, in a
 fresh process (programs are cached per process):
 
     python -m benchmarks.bench_compile                     # lift, 2 seeds x 8 envs, 4 eval episodes
+    python -m benchmarks.bench_compile --variants 1,3 --cache cold,warm
     python -m benchmarks.bench_compile --task relocate --seeds 5 --num-envs 16
 
 To compare two versions of the code (a shared CPU's speed drifts by the minute: alternate them on one
@@ -53,42 +56,52 @@ def time_phases(name: str, jitted, *args) -> dict:
 
 
 def sample(args) -> list[dict]:
-    """One sample of both programs, in this process."""
-    env = make_env(args.task, "pghrl", episode_length=args.episode_length)
+    """One sample of both programs, in this process: ``args.variants`` variants x ``args.seeds``."""
+    from pghrl_jax.rewards import VARIANTS, stack_params, variant_params
+
+    env = make_env(args.task, episode_length=args.episode_length)
     config = TD3Config(batch_size=32, buffer_size=4096, learning_starts=64)
     program = get_program(env, config, args.num_envs, tuple(jax.local_devices()))
-    state = program.init(list(range(args.seeds)))
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in range(args.seeds)])
+    names = list(VARIANTS)[: args.variants]
+    members = [s for _ in names for s in range(args.seeds)]
+    params = stack_params([variant_params(n) for n in names for _ in range(args.seeds)])
+    state = program.init(members, params)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in members])
     eval_fn = program.evaluate_fn(env, args.eval_episodes)
     return [
-        time_phases("evaluation", eval_fn, state.agent.actor_params, state.agent.normalizer, keys),
+        time_phases("evaluation", eval_fn, state.agent.actor_params, state.agent.normalizer, keys, params),
         # Last: the epoch donates (consumes) the state.
         time_phases("training epoch", program.epoch_fn(args.epoch_steps), state),
     ]
 
 
-def sample_in_subprocess(root: Path, args) -> list[dict]:
+def sample_in_subprocess(root: Path, args, cache: Path | None = None) -> list[dict]:
     """One sample in a fresh process running the code of the checkout at ``root`` (this file
-    drives it; its own imports resolve to that checkout's packages)."""
+    drives it; its own imports resolve to that checkout's packages), with the compile cache at
+    ``cache`` (None: off)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "sample.json"
         command = [sys.executable, str(Path(__file__).resolve()), "--sample-to", str(out),
                    *(f"--{k.replace('_', '-')}={getattr(args, k)}" for k in SHAPE_ARGS)]
-        env = dict(os.environ, PYTHONPATH=str(root))
+        env = dict(os.environ, PYTHONPATH=str(root), PGHRL_COMPILE_CACHE=str(cache) if cache else "off")
         done = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True)
         if done.returncode != 0:
             raise SystemExit(f"sample in {root} failed ({done.returncode}):\n{done.stderr[-3000:]}")
         return json.loads(out.read_text())
 
 
-SHAPE_ARGS = ("task", "seeds", "num_envs", "epoch_steps", "eval_episodes", "episode_length")
-COLUMNS = ["code", "program", "trace_s", "lower_s", "compile_s", "run_s", "total_s"]
+SHAPE_ARGS = ("task", "seeds", "variants", "num_envs", "epoch_steps", "eval_episodes", "episode_length")
+COLUMNS = ["code", "variants", "cache", "program", "trace_s", "lower_s", "compile_s", "run_s", "total_s"]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="lift", choices=("lift", "relocate", "align"))
     parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--variants", type=int, default=1, help=argparse.SUPPRESS)  # one sample's count
+    parser.add_argument("--variant-counts", default="1,3", help="reward variants per program, e.g. 1,3")
+    parser.add_argument("--cache", default="off", help="comma list of off, cold, warm (cold then warm "
+                        "share one fresh cache folder)")
     parser.add_argument("--num-envs", type=int, default=8)
     parser.add_argument("--epoch-steps", type=int, default=16, help="training steps in the epoch's scan")
     parser.add_argument("--eval-episodes", type=int, default=4)
@@ -120,20 +133,32 @@ def main() -> None:
             parser.error(f"--baseline {args.baseline} is not a checkout of this project (no pghrl_jax/)")
         versions.insert(0, ("baseline", args.baseline.resolve()))
     records = {label: code_record(root) for label, root in versions}  # the code, not its timing: once
+    counts = [int(x) for x in args.variant_counts.split(",")]
+    modes = [m.strip() for m in args.cache.split(",")]
+    if any(m not in ("off", "cold", "warm") for m in modes) or ("warm" in modes and "cold" not in modes):
+        parser.error("--cache: off, cold, warm (warm needs cold first)")
     rows = []
     for r in range(args.rounds):
         for label, root in versions:
-            print(f"round {r + 1}/{args.rounds}: {label} ({root})", flush=True)
-            for row in sample_in_subprocess(root, args):
-                row.update(code=label, round=r, root=str(root), code_record=records[label])
-                rows.append(row)
-                print_table([row], COLUMNS)
-    shapes = {k: getattr(args, k) for k in SHAPE_ARGS}
+            for n in counts:
+                args.variants = n
+                with tempfile.TemporaryDirectory() as cache_dir:
+                    for mode in modes:
+                        print(f"round {r + 1}/{args.rounds}: {label} ({root}), {n} variant(s), cache {mode}",
+                              flush=True)
+                        cache = None if mode == "off" else Path(cache_dir)
+                        for row in sample_in_subprocess(root, args, cache):
+                            row.update(code=label, round=r, root=str(root), code_record=records[label],
+                                       variants=n, cache=mode)
+                            rows.append(row)
+                            print_table([row], COLUMNS)
+    shapes = {k: getattr(args, k) for k in SHAPE_ARGS if k != "variants"}
     summary = []
-    for program in dict.fromkeys(r["program"] for r in rows):
-        entry = {"program": program}
+    for program, n, mode in dict.fromkeys((r["program"], r["variants"], r["cache"]) for r in rows):
+        entry = {"program": program, "variants": n, "cache": mode}
         for label, _ in versions:
-            mine = [r for r in rows if r["program"] == program and r["code"] == label]
+            mine = [r for r in rows if (r["program"], r["variants"], r["cache"]) == (program, n, mode)
+                    and r["code"] == label]
             for phase in ("trace_s", "compile_s", "total_s"):
                 entry[f"{label}_{phase}"] = float(np.median([r[phase] for r in mine]))
         if args.baseline is not None:

@@ -103,6 +103,9 @@ def make_benchmarks(variant: str, friction: float):
         "grasp_quality": jax.jit(jax.vmap(quality)),
         "ferrari_canny": jax.jit(jax.vmap(ferrari)),
         f"reward_{variant}": jax.jit(jax.vmap(full_reward)),
+        # The reward alone, as the env calls it: the grasp quality comes with its inputs (the env
+        # computes it once per step for its own metrics too).
+        f"reward_{variant}_given_quality": jax.jit(jax.vmap(reward_fn)),
     }
 
 

@@ -66,11 +66,23 @@ class SweepConfig:
     report: bool = True
     # TensorBoard event files beside each cell's metrics.jsonl (<cell>/tensorboard/).
     tensorboard: bool = True
+    # EnvConfig fields of the training envs (e.g. per-episode physics randomisation ranges); the
+    # final evaluation runs the nominal env (the scene's own physics, no observation noise).
+    env_overrides: tuple[tuple[str, Any], ...] = ()
+    # Lift's held-out physics in the final evaluation, at the training size: "friction=0.5" fixes
+    # the hand-cube friction scale, "mass=2" the cube mass scale.
+    heldout_physics: tuple[str, ...] = ()
+    # Physics engines of the final evaluation: "mjx" (training's) and "mujoco" (MuJoCo's C engine,
+    # the same episodes at the training size, paired against MJX), for the tasks in the second field.
+    final_eval_physics: tuple[str, ...] = ("mjx",)
+    final_eval_physics_tasks: tuple[str, ...] = TASKS
+    mujoco_eval_episodes: int = 50  # per seed, at the training size
     # End a task's training early once its training success has plateaued (experiments.sweep.plateau_rule).
     stop_on_plateau: bool = False
 
     def __post_init__(self):
-        for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides"):
+        for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides", "env_overrides",
+                     "heldout_physics", "final_eval_physics", "final_eval_physics_tasks"):
             v = getattr(self, name)
             if isinstance(v, list):
                 object.__setattr__(self, name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
@@ -111,6 +123,15 @@ class SweepConfig:
                              " trains from scratch: run it without lift (relocate/align)")
         # The evaluation env's sides, checked by the env's own rule now rather than after training.
         self.env_config("lift", cube_side_choices=self.eval_sides("lift"))
+        self.env_config("lift", **dict(self.env_overrides))  # unknown or bad fields fail now
+        for spec in self.heldout_physics:
+            self.env_config("lift", fixed_cube_side=TRAINING_SIDE, **heldout_fields(spec))
+        bad = [p for p in self.final_eval_physics if p not in ("mjx", "mujoco")]
+        if bad or "mjx" not in self.final_eval_physics:
+            raise ValueError(f"--final-eval-physics: a comma list of mjx (required) and mujoco, got "
+                             f"{list(self.final_eval_physics)}")
+        if self.mujoco_eval_episodes < 1:
+            raise ValueError(f"--mujoco-eval-episodes must be >= 1, got {self.mujoco_eval_episodes}")
 
     def eval_sides(self, task: str) -> tuple[float, ...]:
         """Cube sides [m] of the final evaluation, in the order of ``sizes_for``."""
@@ -124,6 +145,7 @@ class SweepConfig:
         return td3_preset(self.td3_preset, **over)
 
     def env_config(self, task: str, **overrides) -> EnvConfig:
+        overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
         return EnvConfig(task=task, episode_length=self.episode_length, **overrides)
 
     def sizes_for(self, task: str) -> tuple[float, ...]:
@@ -139,7 +161,26 @@ class SweepConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["td3_overrides"] = dict(self.td3_overrides)
+        d["env_overrides"] = dict(self.env_overrides)
         return d
+
+    def train_env_overrides(self) -> dict[str, Any]:
+        """EnvConfig fields of the training envs (JSON lists as the tuples EnvConfig holds)."""
+        return {k: tuple(v) if isinstance(v, list) else v for k, v in self.env_overrides}
+
+
+HELDOUT_FIELDS = {"friction": "fixed_friction_scale", "mass": "fixed_mass_scale"}
+
+
+def heldout_fields(spec: str) -> dict[str, float]:
+    """"friction=0.5" -> {"fixed_friction_scale": 0.5}; ValueError naming the choices."""
+    name, _, value = spec.partition("=")
+    if name not in HELDOUT_FIELDS or not value:
+        raise ValueError(f"held-out physics {spec!r}: use NAME=SCALE with NAME in {sorted(HELDOUT_FIELDS)}")
+    try:
+        return {HELDOUT_FIELDS[name]: float(value)}
+    except ValueError:
+        raise ValueError(f"held-out physics {spec!r}: the scale must be a number") from None
 
 
 def size_label(rel: float) -> str:
@@ -172,6 +213,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         stop_on_plateau=True,
         eval_every_env_steps=0, log_every_env_steps=262_144, eval_episodes=64, final_eval_episodes=200,
         lift_extra_eval_sizes=(-0.15, 0.15), checkpoint_every_env_steps=1_000_000,
+        # Moderate per-episode randomisation (after MuJoCo Playground's LEAP hand: x U(0.8, 1.2);
+        # friction narrower, where the scripted grasp still holds in both engines).
+        env_overrides=(("friction_scale_range", (0.8, 1.1)), ("mass_scale_range", (0.8, 1.2)),
+                       ("actuator_gain_scale_range", (0.8, 1.2)), ("joint_damping_scale_range", (0.8, 1.2)),
+                       ("obs_noise_std", 0.01)),
+        heldout_physics=("friction=0.5", "friction=1.5", "mass=2"),
+        final_eval_physics=("mjx", "mujoco"), final_eval_physics_tasks=("lift",),
     ),
 }
 
@@ -242,9 +290,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-train-seconds", type=float, help="wall-clock cap per cell's training")
     p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
+    p.add_argument("--env", type=_parse_override, action="append", metavar="FIELD=VALUE",
+                   help="an EnvConfig field of the training envs (repeatable), e.g. --env "
+                   "friction_scale_range=[0.8,1.1]; values are JSON")
+    p.add_argument("--heldout-physics", type=_parse_list, help="lift's held-out physics, e.g. friction=0.5,mass=2")
+    p.add_argument("--final-eval-physics", type=_parse_list,
+                   help="mjx or mjx,mujoco (also MuJoCo's C engine, paired with MJX, every task of the call)")
+    p.add_argument("--mujoco-eval-episodes", type=_parse_int, help="C-engine episodes per seed (training size)")
     p.add_argument("--stop-on-plateau", action=argparse.BooleanOptionalAction, default=None,
                    help="end a task early once its training success has plateaued (gpu preset: on)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="jax.distributed: process 0's address, the same for every process of one "
+                   "run (auto: the cluster's, as JAX detects it; docs/gpu.md)")
+    p.add_argument("--num-processes", type=_parse_int,
+                   help="jax.distributed: processes of the run (1: one)")
+    p.add_argument("--process-id", type=_parse_int,
+                   help="jax.distributed: this process's rank, 0..N-1")
     p.add_argument("--no-report", action="store_true",
                    help="train and evaluate, but leave summary and plots to a later --report-only run")
     p.add_argument("--report-only", action="store_true",
@@ -275,6 +337,15 @@ def resolve(argv=None) -> SweepConfig:
         values["render"] = False
     if args.no_tensorboard:
         values["tensorboard"] = False
+    if args.env:
+        values["env_overrides"] = tuple(dict(values.get("env_overrides", ())).items()) + tuple(args.env)
+    if args.heldout_physics is not None:
+        values["heldout_physics"] = args.heldout_physics
+    if args.final_eval_physics is not None:
+        values["final_eval_physics"] = args.final_eval_physics
+        values["final_eval_physics_tasks"] = TASKS
+    if args.mujoco_eval_episodes is not None:
+        values["mujoco_eval_episodes"] = args.mujoco_eval_episodes
     if args.stop_on_plateau is not None:
         values["stop_on_plateau"] = args.stop_on_plateau
     if args.no_progress:

@@ -141,6 +141,17 @@ def n1_chi_square(success_a: int, n_a: int, success_b: int, n_b: int) -> tuple[f
 # --------------------------------------------------------------------------------------------------
 
 
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """Two-sided exact McNemar p-value of paired binary outcomes from the discordant counts (a
+    success only under A, only under B): a binomial test of only_a in only_a + only_b at 1/2."""
+    if only_a < 0 or only_b < 0:
+        raise ValueError(f"discordant counts must be >= 0, got {only_a}, {only_b}")
+    n = only_a + only_b
+    if n == 0:
+        return 1.0
+    return float(_sps.binomtest(only_a, n, 0.5).pvalue)
+
+
 def episode_stats(values: Any) -> dict[str, float | int]:
     """Mean, sample std (ddof=1) and count over one set of episodes, NaNs dropped.
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from experiments.common import (CELL, FINAL_EVAL_RNG, eval_entry, float32_tolist, jsonable, log,
                                 write_atomically)
-from experiments.config import TRAINING_SIDE, SweepConfig, resolve, size_label
+from experiments.config import TRAINING_SIDE, SweepConfig, heldout_fields, resolve, size_label
 from pghrl_jax.envs.config import TASKS
 from pghrl_jax.rewards import VARIANTS
 
@@ -69,6 +69,12 @@ def check_or_write_config(out: Path, record: dict) -> None:
     folder share them: the check below)."""
     import fcntl
 
+    from pghrl_jax.distributed import is_main_process
+
+    if not is_main_process():  # process 0 of a jax.distributed run writes; the others check
+        if (out / "config.json").exists():
+            check_saved_config(out, json.loads((out / "config.json").read_text()), record)
+        return
     with open(out / ".config.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
         _check_or_write_config(out, record)
@@ -268,7 +274,7 @@ def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path
         groups.append(td3.MemberGroup(seeds, variant_params(plan.variant), str(cell / "checkpoints"),
                                       str(cell / "metrics.jsonl"), plan.init_from))
     # One env for every variant: the variant is data (env_params), so one program trains them all.
-    env = make_env(task, episode_length=config.episode_length)
+    env = make_env(task, episode_length=config.episode_length, **config.train_env_overrides())
     records_fn, loggers = _tensorboard(config, out, task, plans)
     t0 = time.time()
     try:
@@ -287,6 +293,7 @@ def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path
     for plan, (a, b) in zip(plans, result.group_slices):
         write_cell(config, plan, out, result, res, a, b, scene, code, train_seconds,
                    [p.variant for p in plans])
+    physics_checks(config, task, plans, out, result)
 
 
 def final_evaluation(config: SweepConfig, task: str, result) -> dict:
@@ -309,11 +316,78 @@ def final_evaluation(config: SweepConfig, task: str, result) -> dict:
     return jax.device_get(res)
 
 
+def physics_checks(config: SweepConfig, task: str, plans: list[CellPlan], out: Path, result) -> None:
+    """Lift's held-out physics (eval_heldout.json) and the C-engine check (eval_mujoco.json) of
+    every cell, at the training size, on the final evaluation's episodes."""
+    import jax
+
+    from pghrl_jax import td3
+    from pghrl_jax.envs.registry import make_env
+
+    heldout = config.heldout_physics if task == "lift" else ()
+    use_mujoco = "mujoco" in config.final_eval_physics and task in config.final_eval_physics_tasks
+    if not heldout and not use_mujoco:
+        return
+    rng = jax.random.PRNGKey(FINAL_EVAL_RNG)
+    n = config.final_eval_episodes
+    per_cell = {p.variant: {} for p in plans}
+    for spec in heldout:
+        env = make_env(task, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE,
+                       **heldout_fields(spec))
+        log(f"[{task}] final evaluation under held-out physics {spec}")
+        res = jax.device_get(td3.evaluate(env, result.policy_params, result.normalizer, num_episodes=n, rng=rng,
+                                          config=config.td3(), env_params=result.env_params))
+        for plan, (a, b) in zip(plans, result.group_slices):
+            per_cell[plan.variant][spec] = {str(result.seeds[i]): eval_entry(res, i, np.ones(n, bool))
+                                            for i in range(a, b)}
+    for plan in plans:
+        if heldout:
+            write_atomically(out / task / plan.variant / "eval_heldout.json", json.dumps(per_cell[plan.variant]))
+    if use_mujoco:
+        for plan, (a, b) in zip(plans, result.group_slices):
+            check = engine_check(config, task, plan.variant, result, a, b)
+            write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
+            log(f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
+                f"{check['mjx_success']:.3f} on the same {check['episodes']} episodes per seed "
+                f"(paired exact McNemar p = {check['p_value']:.3g})")
+
+
+def engine_check(config: SweepConfig, task: str, variant: str, result, a: int, b: int) -> dict:
+    """Members [a, b) on the same episodes (training size) in MJX and in MuJoCo's C engine."""
+    import jax
+
+    from experiments.stats import mcnemar_exact
+    from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.rewards import variant_params
+    from pghrl_jax.td3.evaluate_engine import evaluate_with_physics
+
+    env = make_env(task, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE)
+    n, rng = config.mujoco_eval_episodes, jax.random.PRNGKey(FINAL_EVAL_RNG)
+    members = lambda tree: jax.tree_util.tree_map(lambda x: x[a:b], tree)
+    actor, normalizer = members(result.policy_params), members(result.normalizer)
+    params = variant_params(variant)
+    out = {}
+    for physics in ("mjx", "mujoco"):
+        log(f"[{task}/{variant}] {physics}: {n} episodes per seed at the training size")
+        res = jax.device_get(evaluate_with_physics(env, actor, normalizer, num_episodes=n, rng=rng,
+                                                    config=config.td3(), physics=physics, env_params=params,
+                                                    progress=config.progress))
+        out[physics] = {str(result.seeds[a + j]): eval_entry(res, j, np.ones(n, bool)) for j in range(b - a)}
+    pairs = [(x, y) for s in out["mjx"] for x, y in zip(out["mjx"][s]["success"], out["mujoco"][s]["success"])
+             if x is not None and y is not None]
+    mjx, mujoco = (np.array([p[i] for p in pairs], float) for i in (0, 1))
+    return {"episodes": n, "physics": out, "mjx_success": float(mjx.mean()), "mujoco_success": float(mujoco.mean()),
+            "difference": float(mujoco.mean() - mjx.mean()),
+            "p_value": mcnemar_exact(int(np.sum((mjx > 0.5) & (mujoco < 0.5))), int(np.sum((mjx < 0.5) & (mujoco > 0.5)))),
+            "test": "exact McNemar on the paired episodes, pooled over seeds"}
+
+
 def write_cell(config: SweepConfig, plan: CellPlan, out: Path, result, res: dict, a: int, b: int,
                scene: str, code: dict, train_seconds: float, together: list[str]) -> None:
     """One cell's files from members [a, b) of a (possibly joint) training call."""
     import jax
 
+    from pghrl_jax.distributed import barrier, host_values, is_main_process
     from pghrl_jax.provenance import code_since
     from pghrl_jax.td3.checkpoint import save_policy
 
@@ -335,9 +409,13 @@ def write_cell(config: SweepConfig, plan: CellPlan, out: Path, result, res: dict
             if k.startswith("trajectory/") and k[len("trajectory/"):].startswith(TRACE_KEYS_PREFIX)
         }
     members = lambda tree: jax.tree_util.tree_map(lambda x: x[a:b], tree)
-    save_policy(str(cell / "policy.msgpack"), members(result.policy_params), members(result.normalizer))
-    write_atomically(cell / "eval.json", json.dumps(evals))
-    write_atomically(cell / "trace.json", json.dumps(traces))
+    # Every process of a jax.distributed run reads the members; process 0 writes the files.
+    actor, normalizer = host_values((members(result.policy_params), members(result.normalizer)))
+    writer = is_main_process()
+    if writer:
+        save_policy(str(cell / "policy.msgpack"), actor, normalizer)
+        write_atomically(cell / "eval.json", json.dumps(evals))
+        write_atomically(cell / "trace.json", json.dumps(traces))
     success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
     earlier = plan.previous or {}
     reached_budget = result.env_steps >= config.budget(task)
@@ -358,7 +436,9 @@ def write_cell(config: SweepConfig, plan: CellPlan, out: Path, result, res: dict
         start_path = cell / "started_from_lift.json"
         done["started_from_lift"] = (json.loads(start_path.read_text()) if start_path.exists()
                                      else earlier.get("started_from_lift"))
-    write_atomically(cell / "done.json", json.dumps(done, indent=2))
+    if writer:
+        write_atomically(cell / "done.json", json.dumps(done, indent=2))
+    barrier(f"cell {task}/{variant}")  # the next task plans from these files, on every process
     # A capped cell says so here: its log line is often all a user reads of a GPU call.
     reached = (f"stopped by the time cap at {done['env_steps']:,} of {done['budget_env_steps']:,} env steps"
                f" per seed (re-run to resume)" if done["capped"] else f"{done['env_steps']:,} env steps per seed"
@@ -489,6 +569,10 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
 
 def write_results(config: SweepConfig, out: Path) -> None:
     from experiments import report
+    from pghrl_jax.distributed import is_main_process
+
+    if not is_main_process():  # process 0 of a jax.distributed run writes the summary
+        return
 
     cells, traces = load_cells(config, out)
     if not cells:
@@ -511,6 +595,9 @@ def write_results(config: SweepConfig, out: Path) -> None:
     # Several processes may have trained into this folder: show what the summary covers.
     record["sweep"] = dict(record.get("sweep", {}), tasks=list(config.tasks), variants=list(config.variants))
     md, js = report.write_summary(str(out), cells, config=record, figures=figures)
+    from experiments.physics_report import append_to_summary
+
+    append_to_summary(out, config.tasks, config.variants)
     log(f"wrote {md} and {js}")
 
 
@@ -558,6 +645,7 @@ def saved_config(out: Path, render: bool) -> SweepConfig:
     """The sweep config saved in ``out``, covering every finished cell found there."""
     saved = json.loads((out / "config.json").read_text())["sweep"]
     saved["td3_overrides"] = tuple(saved.get("td3_overrides", {}).items())
+    saved["env_overrides"] = tuple(saved.get("env_overrides", {}).items())
     known = {f.name for f in dataclasses.fields(SweepConfig)}
     values = {k: v for k, v in saved.items() if k in known}
     values.update(render=render, progress=False, report_only=True, report=True)
@@ -696,7 +784,11 @@ def check_only(config: SweepConfig, out: Path) -> int:
 
 
 def main(argv=None) -> int:
+    from experiments.config import build_parser
+    from pghrl_jax.distributed import initialize_from
+
     try:
+        initialize_from(build_parser().parse_args(argv), log=log)  # before anything asks JAX for devices
         config = resolve(argv)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -738,6 +830,12 @@ def main(argv=None) -> int:
         write_results(with_found_cells(config, out), out)
     else:
         log(f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`")
+    finished = [(t, v) for t, v in cells_in_training_order(config) if (out / t / v / "policy.msgpack").exists()]
+    if finished:
+        task, variant = finished[0]
+        log(f"watch a trained policy: python -m experiments.play {out / task / variant} --video {task}_{variant}.gif"
+            + (f"
+learning curves: tensorboard --logdir {out}" if config.tensorboard else ""))
     return 0
 
 

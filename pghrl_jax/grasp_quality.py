@@ -149,6 +149,15 @@ def _singular_values_six_jvp(primals, tangents):
     return s, ds
 
 
+def no_contact_quality(dtype=jnp.float32) -> GraspQuality:
+    """``grasp_quality`` of a contact set with no active contact (every field 0 / False), without
+    the SVD: an env's reset, where nothing touches, needs no decomposition."""
+    zero_i, zero_f = jnp.zeros((), jnp.int32), jnp.zeros((), dtype)
+    return GraspQuality(n_contacts=zero_i, rank=zero_i, nullspace_dim=zero_i, graspable=jnp.zeros((), bool),
+                        q_vew=zero_f, sigma=jnp.zeros((6,), dtype), sigma_min=zero_f, sigma_max=zero_f,
+                        isotropy=zero_f)
+
+
 def grasp_quality(
     pos, frame, active, center, length_scale, rank_rtol: float = DEFAULT_RANK_RTOL
 ) -> GraspQuality:

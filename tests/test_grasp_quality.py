@@ -547,3 +547,16 @@ def test_squeeze_ratio_physical_cases():
     # touching without force, or no contact at all: 0
     assert float(squeeze_ratio(frames, f((0, 0, 0), (0, 0, 0), (0, 0, 0)), act(0, 1))) == 0.0
     assert float(squeeze_ratio(frames, f((5, 0, 0), (5, 0, 0), (0, 0, 0)), act())) == 0.0
+
+
+def test_no_contact_quality_is_grasp_quality_of_no_active_contact():
+    from pghrl_jax.grasp_quality import no_contact_quality
+
+    rng = np.random.default_rng(3)
+    pos, frame = rng.normal(size=(7, 3)), np.stack([np.eye(3)] * 7)
+    ref = grasp_quality(pos, frame, np.zeros(7, bool), np.zeros(3), 0.03)
+    fast = no_contact_quality()
+    for field in ("n_contacts", "rank", "nullspace_dim", "graspable", "q_vew", "sigma", "sigma_min",
+                  "sigma_max", "isotropy"):
+        a, b = np.asarray(getattr(ref, field)), np.asarray(getattr(fast, field))
+        assert a.dtype == b.dtype and np.array_equal(a, b), field

@@ -502,3 +502,18 @@ def test_headline_runs_note_names_cells_trained_in_other_runs():
     # All linked from one other folder's run: one run, no note.
     assert _runs_note({"pghrl": [{"linked_from": "../a/lift/pghrl"}],
                        "linear": [{"linked_from": "../a/lift/linear"}]}) is None
+
+
+def test_mcnemar_exact_matches_the_binomial_tail():
+    from math import comb
+
+    from experiments.stats import mcnemar_exact
+
+    # 27 drops against 0 recoveries: p = 2 * 0.5**27 (the two-sided exact test).
+    assert mcnemar_exact(27, 0) == pytest.approx(2 * 0.5**27)
+    for a, b in ((3, 7), (10, 10), (0, 0), (1, 12)):
+        n, k = a + b, min(a, b)
+        ref = min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2**n) if n else 1.0
+        assert mcnemar_exact(a, b) == pytest.approx(ref), (a, b)
+    with pytest.raises(ValueError):
+        mcnemar_exact(-1, 2)

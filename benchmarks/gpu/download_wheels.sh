@@ -5,6 +5,8 @@
 # mujoco-studio and pyopengl are left out although mujoco's metadata names them: setup.sh installs
 # with --no-deps and MUJOCO_GL=disable, and `import mujoco` / mujoco.rollout / mjx work without
 # them (checked with mujoco 4.0.1). They were 12 MB of the 64 MiB the device tool copies.
+# tensorboardX writes the training runs' event files; protobuf is its one compiled dependency,
+# pinned to the pair that runs beside orbax-checkpoint on the CPU machines (0.4 MB together).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 grep -qx "/.whl/" .git/info/exclude 2>/dev/null || echo "/.whl/" >> .git/info/exclude
@@ -12,7 +14,8 @@ mkdir -p .whl
 PLAT=(--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64
       --platform manylinux2014_x86_64 --platform manylinux_2_34_x86_64 --platform manylinux_2_35_x86_64
       --platform manylinux_2_31_x86_64 --platform manylinux_2_24_x86_64)
-for pkg in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0 glfw trimesh tqdm absl-py; do
+for pkg in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0 glfw trimesh tqdm absl-py \
+           tensorboardX==2.6.5 protobuf==7.37.1; do
   python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${PLAT[@]}" -d .whl "$pkg"
 done
 ls -la .whl

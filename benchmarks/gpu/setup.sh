@@ -16,7 +16,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python3 - <<'PY'
 import importlib.metadata as md, jax
 print("jax", jax.__version__, jax.devices())
-for p in ("mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint", "numpy", "scipy", "matplotlib", "tqdm"):
+for p in ("mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint", "numpy", "scipy", "matplotlib", "tqdm",
+          "tensorboardX", "protobuf"):
     try:
         print(p, md.version(p))
     except md.PackageNotFoundError:

@@ -18,6 +18,12 @@ DEFAULT_EPISODE_LENGTH = {"lift": 100, "relocate": 150, "align": 150}
 # (found by IK on the model; tests check the grasp point lands there).
 READY_ARM_POSE = (4.5557, 4.0176, 1.9598, 5.928, 1.2759, 1.3233)
 
+# Per-episode physics scales (EnvConfig fields, each a (lo, hi) range) and their allowed span:
+# beyond 0.1x-10x a scale is a typo, not a robustness test.
+PHYSICS_SCALE_RANGES = ("friction_scale_range", "mass_scale_range", "actuator_gain_scale_range",
+                        "joint_damping_scale_range")
+MIN_PHYSICS_SCALE, MAX_PHYSICS_SCALE = 0.1, 10.0
+
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
@@ -57,6 +63,20 @@ class EnvConfig:
     grasp_rank_rtol: float = DEFAULT_RANK_RTOL
     # Robustness: a state with non-finite numbers or |qvel| above this is reset.
     max_abs_qvel: float = 200.0
+    # Physics randomisation: each episode draws one scale per range, U(lo, hi); (1, 1) = off.
+    # Sliding friction of the hand-cube contact pairs (the scene's <pair> friction, 1.5).
+    friction_scale_range: tuple[float, float] = (1.0, 1.0)
+    # Cube density: mass and inertia together, on top of the size's constant-density mass.
+    mass_scale_range: tuple[float, float] = (1.0, 1.0)
+    # Position servos' stiffness kp (gain and bias together, so each stays a servo).
+    actuator_gain_scale_range: tuple[float, float] = (1.0, 1.0)
+    # Passive damping of the arm and finger joints.
+    joint_damping_scale_range: tuple[float, float] = (1.0, 1.0)
+    # Evaluation at one physics setting: override the friction / mass ranges.
+    fixed_friction_scale: float | None = None
+    fixed_mass_scale: float | None = None
+    # Gaussian noise (std, observation units) on the observation the policy sees; not on metrics.
+    obs_noise_std: float = 0.0
     # Success thresholds (tasks.md).
     lift_success_error: float = 0.05
     lift_strict_error: float = 0.01
@@ -90,17 +110,53 @@ class EnvConfig:
                 f"got {self.fixed_cube_side}"
             )
         if self.cube_side_choices is not None:
-            if len(self.cube_side_choices) == 0 or not all(0.02 <= c <= 0.09 for c in self.cube_side_choices):
+            sides = self.cube_side_choices
+            if len(sides) == 0 or not all(0.02 <= c <= 0.09 for c in sides):
                 raise ValueError(
-                    f"EnvConfig.cube_side_choices must be a non-empty tuple of sides in [0.02, 0.09] m, "
-                    f"got {self.cube_side_choices}"
+                    f"EnvConfig.cube_side_choices must be a non-empty tuple of sides in "
+                    f"[0.02, 0.09] m, got {self.cube_side_choices}"
                 )
         if len(self.arm_speed) != 6:
             raise ValueError(f"EnvConfig.arm_speed needs 6 values, got {len(self.arm_speed)}")
         if any(h < 0 for h in self.cube_region_half):
-            raise ValueError(f"EnvConfig.cube_region_half must be >= 0, got {self.cube_region_half}")
+            raise ValueError(
+                f"EnvConfig.cube_region_half must be >= 0, got {self.cube_region_half}"
+            )
         if self.arm_start_noise < 0:
             raise ValueError(f"EnvConfig.arm_start_noise must be >= 0, got {self.arm_start_noise}")
+        self._check_physics_randomisation()
+
+    def _check_physics_randomisation(self):
+        """Scale ranges within [MIN, MAX]_PHYSICS_SCALE, fixed scales too, noise std >= 0."""
+        for name in PHYSICS_SCALE_RANGES:
+            value = getattr(self, name)
+            ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(
+                isinstance(v, (int, float)) and math.isfinite(v) for v in value)
+            if not (ok and MIN_PHYSICS_SCALE <= value[0] <= value[1] <= MAX_PHYSICS_SCALE):
+                raise ValueError(
+                    f"EnvConfig.{name} must be (lo, hi) with {MIN_PHYSICS_SCALE} <= lo <= hi <= "
+                    f"{MAX_PHYSICS_SCALE}, got {value}"
+                )
+        for name in ("fixed_friction_scale", "fixed_mass_scale"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            number = isinstance(value, (int, float))
+            if not (number and MIN_PHYSICS_SCALE <= value <= MAX_PHYSICS_SCALE):
+                raise ValueError(
+                    f"EnvConfig.{name} must be None or in [{MIN_PHYSICS_SCALE}, "
+                    f"{MAX_PHYSICS_SCALE}], got {value}"
+                )
+        std = self.obs_noise_std
+        if not (isinstance(std, (int, float)) and math.isfinite(std) and std >= 0):
+            raise ValueError(f"EnvConfig.obs_noise_std must be finite and >= 0, got {std}")
+
+    @property
+    def scales_physics(self) -> bool:
+        """Whether an episode may run other than the scene's friction, cube density, servo kp or
+        joint damping (else the env steps the scene's model fields untouched)."""
+        ranged = any(tuple(getattr(self, n)) != (1.0, 1.0) for n in PHYSICS_SCALE_RANGES)
+        return ranged or self.fixed_friction_scale is not None or self.fixed_mass_scale is not None
 
     @property
     def n_substeps(self) -> int:

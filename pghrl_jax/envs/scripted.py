@@ -24,7 +24,7 @@ from pghrl_jax.envs.kinematics import ARM_BOUNDS, grasp_point_pose, solve_hand_d
 #: Phase ends, in control steps (0.05 s each): above the cube, down around it, close, lift, then
 #: carry / turn until the episode ends.
 ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
-# Grasp point above the cube centre [m]. The grasp is 15 mm below the centre (session 18; it was
+# Grasp point above the cube centre [m]. The grasp is 15 mm below the centre (2026-12-17; it was
 # 3 mm above): the fingers close around the cube's lower half and drop it less while carrying.
 # Chosen on relocation's 64 benchmark starts (3 mm above / 8 / 15 / 20 mm below: 82.8 / 93.8 /
 # 92.2 / 93.8 %, drops 18.8 / 9.4 / 12.5 / 9.4 %; benchmarks/results/scripted_expert_grasp_cpu.json;
@@ -128,7 +128,7 @@ def batched_reset_and_step(env):
 
 
 def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=None,
-            grasp_height: float = GRASP_HEIGHT) -> dict[str, np.ndarray]:
+            grasp_height: float = GRASP_HEIGHT, step_fn=None) -> dict[str, np.ndarray]:
     """Scripted episodes of `env`'s task from `env.reset(key)` for each of `keys`, `batch` envs
     stepped at once (the env does not auto-reset: each episode's final metrics are its own).
 
@@ -136,6 +136,8 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
     env instead and the expert only labels (DAgger): its waypoints come from the same start and
     re-aim at CORRECT_AT from the states the policy reached; `actions` are then the expert's,
     the final metrics the policy's. `grasp_height` moves the expert's grasp (the benchmark's sweep).
+    `step_fn` ((states, actions) -> states, as `jax.vmap(env.step)`) steps the batch instead of
+    MJX, e.g. `env.batched_stepper("mujoco").step` for MuJoCo's C engine.
 
     Returns per episode the final `metrics` (success, success_strict, task_error, dropped,
     object_table) and `ik_failed` (a waypoint out of reach: that episode ran with zero actions,
@@ -146,6 +148,7 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
     """
     task = env.config.task
     reset, step = batched_reset_and_step(env)
+    step = step if step_fn is None else step_fn
     length = env.episode_length
     finals = []
     for lo in range(0, len(keys), batch):

@@ -1,0 +1,460 @@
+"""Play a trained policy: deterministic episodes, success per cube size, and a video.
+
+    python -m experiments.play results/<folder>/lift/pghrl_squeeze --episodes 16 --video lift.gif
+
+The argument is a cell folder (``<results>/<task>/<variant>/`` with ``policy.msgpack``; TD3 and
+env settings come from ``<results>/config.json``) or a policy file (then ``--task`` and
+``--td3-preset`` unless such a config lies beside it or two folders up). A policy trained on
+another MJCF scene is refused. The episodes are ``td3.evaluate``'s (numbered: the sizes take
+turns, the training size first), with the sweep's final-evaluation key unless ``--rng``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.config import TRAINING_SIDE, size_label
+
+POLICY_FILE = "policy.msgpack"
+CONFIG_FILE = "config.json"
+FINAL_EVAL_RNG = 20261213  # experiments.sweep's final-evaluation key: the same episodes
+TABLE_METRICS = (("success", "success %"), ("success_strict", "strict %"), ("dropped", "dropped %"))
+# Set by the evaluation, not taken from the saved env config.
+ENV_FIELDS_SET_HERE = ("task", "cube_side_choices", "fixed_cube_side")
+
+
+class PlayError(ValueError):
+    """A bad argument or a policy that cannot be played here: one line for the user."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Source:
+    """Where the policy came from and what it was trained with."""
+
+    policy_path: Path
+    task: str
+    variant: str
+    td3: Any  # TD3Config
+    env_fields: dict[str, Any]  # the saved EnvConfig, less ENV_FIELDS_SET_HERE
+    scene_sha256: str | None  # None: no config recorded the scene
+    seeds: tuple[int, ...] | None  # the trained seeds' numbers, when done.json names them
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    env: Any
+    td3: Any
+    policy: Callable
+    actor: Any  # leading seed axis: the seeds played
+    normalizer: Any
+    seed_labels: tuple[str, ...]
+    film_index: int  # which of the played seeds the video shows
+
+
+@dataclasses.dataclass(frozen=True)
+class Played:
+    outcomes: dict[str, np.ndarray]  # metric -> (seeds, episodes), cube_side included
+    invalid: np.ndarray  # (seeds, episodes): ended by non-finite physics, left out of the rates
+    films: list  # render.Trajectory per filmed episode, of seed Setup.film_index
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.play", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument(
+        "source", type=Path, help="a cell folder <results>/<task>/<variant> or a policy file"
+    )
+    p.add_argument("--task", help="the task (default: the cell's)")
+    p.add_argument(
+        "--variant",
+        help="the reward variant for the episode returns (default: the cell's, "
+        "else task_only; success does not depend on it)",
+    )
+    p.add_argument(
+        "--td3-preset", help="TD3 preset of a policy file without a config (network sizes)"
+    )
+    p.add_argument("--episodes", type=int, default=16, help="episodes per cube size (default 16)")
+    p.add_argument(
+        "--seed-index",
+        type=int,
+        default=0,
+        help="which trained seed of the file to play and film (default 0)",
+    )
+    p.add_argument(
+        "--all-seeds",
+        action="store_true",
+        help="play every seed of the file (the table pools them; the video shows --seed-index)",
+    )
+    p.add_argument(
+        "--sizes",
+        type=_percentages,
+        default=(-5.0, 0.0, 5.0),
+        help="cube sizes in percent of 0.065 m, comma-separated (default -5,0,5)",
+    )
+    p.add_argument(
+        "--rng", type=int, default=FINAL_EVAL_RNG, help="episode key (default: the sweep's)"
+    )
+    p.add_argument("--video", type=Path, help="write a video (.mp4 or .gif) of the chosen episodes")
+    p.add_argument(
+        "--video-episodes",
+        type=_indices,
+        default=(0,),
+        help="episode numbers to film, comma-separated (default 0, at the first size)",
+    )
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--camera", default="front")
+    p.add_argument(
+        "--shadows",
+        action="store_true",
+        help="draw shadows and reflections (6x slower frames with software GL)",
+    )
+    p.add_argument(
+        "--physics", choices=tuple(PHYSICS), default="mjx", help="which engine steps the episodes"
+    )
+    args = p.parse_args(argv)
+    if args.episodes < 1 or args.width < 1 or args.height < 1:
+        p.error("--episodes, --width and --height must be >= 1")
+    if args.seed_index < 0:
+        p.error(f"--seed-index must be >= 0, got {args.seed_index}")
+    return args
+
+
+def _percentages(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not comma-separated numbers: {text!r}") from None
+    bad = [v for v in values if not -50 < v < 50]
+    if bad or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(
+            f"sizes must be distinct percentages in (-50, 50), got {text!r}"
+        )
+    return values
+
+
+def _indices(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not comma-separated integers: {text!r}") from None
+    if any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"episode numbers must be >= 0, got {text!r}")
+    return values
+
+
+# ----------------------------------------------------------------- what was trained
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PlayError(f"cannot read {path}: {exc}") from None
+
+
+def _find_config(policy_path: Path) -> Path | None:
+    """The results folder's config.json of a cell's policy file, or one beside the file."""
+    for folder in (policy_path.parent, policy_path.parent.parent.parent):
+        if (folder / CONFIG_FILE).is_file():
+            return folder / CONFIG_FILE
+    return None
+
+
+def resolve_source(args: argparse.Namespace) -> Source:
+    from pghrl_jax.rewards import VARIANTS
+    from pghrl_jax.td3.config import TD3Config, td3_preset
+
+    path = args.source / POLICY_FILE if args.source.is_dir() else args.source
+    if not path.is_file():
+        raise PlayError(
+            f"{args.source}: no policy file ({POLICY_FILE} in a cell folder, or a file)"
+        )
+    config_path = _find_config(path)
+    record = _read_json(config_path) if config_path is not None else {}
+    cell_task, cell_variant = path.parent.parent.name, path.parent.name
+    task = args.task or (cell_task if cell_task in record.get("env", {}) else None)
+    if task is None:
+        raise PlayError(f"{path}: which task? pass --task (no {CONFIG_FILE} names the cell's)")
+    variant = args.variant or (cell_variant if cell_variant in VARIANTS else "task_only")
+    if variant not in VARIANTS:
+        raise PlayError(f"--variant: unknown {variant!r}; choose from {sorted(VARIANTS)}")
+    try:
+        td3 = td3_preset(args.td3_preset) if args.td3_preset else TD3Config.from_dict(record["td3"])
+    except KeyError:
+        raise PlayError(
+            f"{path}: no {CONFIG_FILE} with TD3 settings found: pass --td3-preset"
+        ) from None
+    except (TypeError, ValueError) as exc:
+        raise PlayError(f"{config_path}: TD3 settings this code cannot use ({exc})") from None
+    env_fields = dict(record.get("env", {}).get(task, {}))
+    for name in ENV_FIELDS_SET_HERE:
+        env_fields.pop(name, None)
+    done_path = path.parent / "done.json"
+    done = _read_json(done_path) if done_path.is_file() else {}
+    scenes = {s for s in (record.get("scene", {}).get("sha256"), done.get("scene_sha256")) if s}
+    if len(scenes) > 1:
+        raise PlayError(
+            f"{path}: {config_path} and {done_path} name different scenes {sorted(scenes)}"
+        )
+    seeds = tuple(done["seeds"]) if isinstance(done.get("seeds"), list) else None
+    return Source(path, task, variant, td3, env_fields, scenes.pop() if scenes else None, seeds)
+
+
+def check_scene(source: Source) -> str:
+    """The scene fingerprint here; PlayError when the policy was trained on another scene."""
+    from pghrl_jax.envs.mico import scene_fingerprint
+
+    here = scene_fingerprint()
+    if source.scene_sha256 is not None and source.scene_sha256 != here:
+        raise PlayError(
+            f"{source.policy_path} was trained on MJCF scene {source.scene_sha256}, the scene "
+            f"here is {here}: its observations would mean something else"
+        )
+    return here
+
+
+def sides_in_turn(sizes: Sequence[float]) -> tuple[float, ...]:
+    """Cube sides [m] of sizes in percent, the training size first (the sweep's order)."""
+    sides = [round(TRAINING_SIDE * (1 + s / 100), 6) for s in sizes]
+    return tuple(sorted(sides, key=lambda side: side != TRAINING_SIDE))
+
+
+def build(source: Source, args: argparse.Namespace, sides: tuple[float, ...]) -> Setup:
+    import jax
+
+    from pghrl_jax.envs.config import EnvConfig
+    from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.td3.checkpoint import load_policy, policy_template
+    from pghrl_jax.td3.evaluate import make_policy
+    from pghrl_jax.td3.networks import make_networks
+
+    known = {f.name for f in dataclasses.fields(EnvConfig)}
+    unknown = sorted(set(source.env_fields) - known)
+    if unknown:
+        raise PlayError(
+            f"the saved env settings have fields this code lacks {unknown}: trained with "
+            f"another version"
+        )
+    try:
+        env = make_env(source.task, source.variant, cube_side_choices=sides, **source.env_fields)
+    except ValueError as exc:
+        raise PlayError(f"env settings rejected: {exc}") from None
+    networks = make_networks(source.td3, env.observation_size, env.action_size)
+    try:
+        actor, normalizer = load_policy(
+            str(source.policy_path), *policy_template(networks, env.observation_size)
+        )
+    except ValueError as exc:
+        raise PlayError(str(exc).splitlines()[0]) from None
+    count = jax.tree_util.tree_leaves(actor)[0].shape[0]
+    numbers = source.seeds if source.seeds and len(source.seeds) == count else tuple(range(count))
+    if args.seed_index >= count:
+        raise PlayError(
+            f"--seed-index {args.seed_index}: {source.policy_path} holds seeds 0..{count - 1}"
+        )
+    picked = list(range(count)) if args.all_seeds else [args.seed_index]
+
+    def take(tree):
+        return jax.tree_util.tree_map(lambda x: x[np.asarray(picked)], tree)
+
+    labels = tuple(f"seed {numbers[i]}" for i in picked)
+    return Setup(
+        env,
+        source.td3,
+        make_policy(networks, source.td3),
+        take(actor),
+        take(normalizer),
+        labels,
+        picked.index(args.seed_index) if args.seed_index in picked else 0,
+    )
+
+
+# ----------------------------------------------------------------- the episodes, per physics
+
+
+def play_mjx(setup: Setup, num_episodes: int, rng: int, film: Sequence[int]) -> Played:
+    """``td3.evaluate``'s episodes in MJX; the filmed ones replayed for their states, in a second
+    program compiled beside the first (XLA compiles with the GIL released)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import jax
+
+    from experiments.render import rollout_episodes
+    from pghrl_jax import td3
+
+    key = jax.random.PRNGKey(rng)
+    one = jax.tree_util.tree_map(lambda x: x[setup.film_index], (setup.actor, setup.normalizer))
+    films = []
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        args = (setup.env, setup.policy, *one, key, num_episodes, list(film))
+        filming = pool.submit(rollout_episodes, *args) if film else None
+        res = td3.evaluate(
+            setup.env,
+            setup.actor,
+            setup.normalizer,
+            num_episodes=num_episodes,
+            rng=key,
+            config=setup.td3,
+        )
+        res = jax.device_get(res)
+        if filming is not None:
+            films = filming.result()
+    outcomes = {
+        k[: -len("/per_episode")]: np.asarray(v, float)
+        for k, v in res.items()
+        if k.endswith("/per_episode")
+    }
+    invalid = outcomes.pop("episode_invalid") > 0.5
+    return Played(outcomes, invalid, films)
+
+
+# One function per engine: (setup, episodes, rng, episodes to film) -> Played.
+PHYSICS: dict[str, Callable[[Setup, int, int, Sequence[int]], Played]] = {"mjx": play_mjx}
+
+
+# ----------------------------------------------------------------- report and video
+
+
+def size_table(played: Played, sides: tuple[float, ...], sizes: Sequence[float]) -> str:
+    """Rates per size over every played seed's valid episodes (percent)."""
+    side_of = played.outcomes["cube_side"]
+    lines = [
+        f"{'size':>6} {'side mm':>8} {'episodes':>9} {'invalid':>8} "
+        + " ".join(f"{label:>10}" for _, label in TABLE_METRICS)
+    ]
+    by_side = {round(TRAINING_SIDE * (1 + s / 100), 6): s for s in sizes}
+    for side in sorted(sides):
+        mask = np.isclose(side_of, side, atol=1e-5)
+        valid = mask & ~played.invalid
+        cells = []
+        for key, _ in TABLE_METRICS:
+            v = played.outcomes[key][valid] if key in played.outcomes else np.array([])
+            cells.append(f"{100 * v.mean():10.1f}" if v.size else f"{'-':>10}")
+        lines.append(
+            f"{size_label(by_side[side] / 100):>6} {1000 * side:8.2f} {int(mask.sum()):9d} "
+            f"{int((mask & ~valid).sum()):8d} " + " ".join(cells)
+        )
+    return "\n".join(lines)
+
+
+def _caption(frame: np.ndarray, text: str) -> np.ndarray:
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(frame)
+    ImageDraw.Draw(image).text((4, 2), text, fill=(255, 255, 255))
+    return np.asarray(image)
+
+
+def write_film(setup: Setup, played: Played, args: argparse.Namespace, renderer) -> str:
+    from tqdm import tqdm
+
+    from experiments.render import render_frames, write_video
+
+    ctrl_dt = setup.env.config.ctrl_dt
+    fps = 1.0 / ctrl_dt
+    seed = setup.seed_labels[setup.film_index]
+    frames = []
+    with tqdm(total=sum(t.length + 1 for t in played.films), desc="rendering", unit="frame") as bar:
+        for number, traj in zip(args.video_episodes, played.films):
+            images = render_frames(renderer, traj, range(traj.length + 1), args.camera, bar)
+            outcome = "success" if traj.final_success else "no success"
+            for i, image in enumerate(images):
+                end = f", {outcome}" if i == len(images) - 1 else ""
+                side = f"{2000 * traj.half:.1f} mm"
+                text = f"{seed} episode {number}, {side}, t={i * ctrl_dt:.2f} s{end}"
+                frames.append(_caption(image, text))
+            frames += [frames[-1]] * round(fps / 2)  # half a second on the outcome
+    return write_video(frames, args.video, fps)
+
+
+def run(args: argparse.Namespace) -> int:
+    from experiments.render import (
+        RenderUnavailable,
+        VideoWriterMissing,
+        check_video_path,
+        open_renderer,
+    )
+
+    source = resolve_source(args)
+    check_scene(source)
+    num_episodes = args.episodes * len(args.sizes)
+    film = args.video_episodes if args.video is not None else ()
+    if any(e >= num_episodes for e in film):
+        raise PlayError(
+            f"--video-episodes {list(film)}: the episodes are numbered 0..{num_episodes - 1}"
+        )
+    sides = sides_in_turn(args.sizes)
+    setup = build(source, args, sides)
+    if args.video is None:
+        return play(setup, source, args, sides, film, renderer=None)
+    # Before the long part: a missing video writer or GL backend stops here.
+    try:
+        check_video_path(args.video)
+    except VideoWriterMissing as exc:
+        raise PlayError(str(exc)) from None
+    try:
+        renderer = open_renderer(setup.env.mj_model, args.width, args.height, shadows=args.shadows)
+    except RenderUnavailable as exc:
+        raise PlayError(f"{exc}; set MUJOCO_GL=egl or osmesa, or leave out --video") from None
+    try:
+        return play(setup, source, args, sides, film, renderer)
+    finally:
+        renderer.close()
+
+
+def play(setup: Setup, source: Source, args, sides, film, renderer) -> int:
+    """Plays the episodes, prints the table and writes the video when ``renderer`` is given."""
+    import jax
+
+    platform = jax.devices()[0].platform
+    print(
+        f"{source.task}/{source.variant} from {source.policy_path}: "
+        f"{', '.join(setup.seed_labels)}, {args.episodes} episodes per size, "
+        f"{args.physics} on {platform}",
+        flush=True,
+    )
+    t0 = time.time()
+    played = PHYSICS[args.physics](
+        setup, num_episodes=len(sides) * args.episodes, rng=args.rng, film=film
+    )
+    print(f"episodes played in {time.time() - t0:.1f} s (compile included)")
+    print(size_table(played, sides, args.sizes))
+    for number, traj in zip(film, played.films):
+        said = "success" if traj.final_success else "no success"
+        evaluated = bool(played.outcomes["success"][setup.film_index, number] > 0.5)
+        if evaluated != traj.final_success:  # the replay is a second program: say if it differs
+            said += f" (in the evaluation: {'success' if evaluated else 'no success'})"
+        print(f"filmed episode {number}: {said} after {traj.length} steps")
+    if renderer is not None:
+        t0 = time.time()
+        path = write_film(setup, played, args, renderer)
+        print(f"wrote {path} in {time.time() - t0:.1f} s")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        return run(args)
+    except PlayError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

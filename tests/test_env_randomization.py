@@ -1,0 +1,259 @@
+"""Per-episode physics randomisation and observation noise of the MICO env (EnvConfig fields).
+
+One batched env with every range on is compiled once (reset and auto-reset step) and shared;
+a default env's reset and a batched `reset_to` cost one compile each. References come from the
+scene's MuJoCo C model (float64) and `mj_setConst`.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
+from pghrl_jax.envs.kinematics import solve_hand_down
+from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS, MicoGraspEnv
+from pghrl_jax.envs.wrappers import BatchedAutoReset
+
+RANGES = {
+    "friction_scale_range": (0.6, 1.4),
+    "mass_scale_range": (0.8, 1.5),
+    "actuator_gain_scale_range": (0.8, 1.2),
+    "joint_damping_scale_range": (0.7, 1.3),
+}
+SCALE_OF_RANGE = {"friction": "friction_scale_range", "mass": "mass_scale_range",
+                  "gain": "actuator_gain_scale_range", "damping": "joint_damping_scale_range"}
+NOISE = 0.02
+HORIZON = 120  # long enough for the scripted grasp below (85 steps) without a truncation
+NUM_ENVS = 6
+HAND_OBJECT_PAIRS = ("palm_object", "prox_1_object", "prox_2_object", "prox_3_object",
+                     "dist_1_object", "dist_2_object", "dist_3_object")
+
+
+def simple_reward(inputs, params=None):
+    """A reward of env outputs only, so these tests do not depend on reward code."""
+    r = -inputs.dist_obj_hand
+    return r, {"reward/dist": r}
+
+
+def _one(tree, i):
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
+
+
+@pytest.fixture(scope="module")
+def randomized():
+    config = EnvConfig(episode_length=HORIZON, obs_noise_std=NOISE, **RANGES)
+    benv = BatchedAutoReset(MicoGraspEnv(config, simple_reward), NUM_ENVS)
+    reset, step = jax.jit(benv.reset), jax.jit(benv.step)
+    s0 = reset(jax.random.PRNGKey(7))
+    return benv, reset, step, s0
+
+
+# --------------------------------------------------------------------------- config
+@pytest.mark.parametrize("field, value", [
+    ("friction_scale_range", (1.2, 0.8)),
+    ("friction_scale_range", (0.0, 1.0)),
+    ("mass_scale_range", (1.0, 20.0)),
+    ("mass_scale_range", (1.0,)),
+    ("actuator_gain_scale_range", (float("nan"), 1.0)),
+    ("joint_damping_scale_range", 1.0),
+    ("fixed_friction_scale", 0.0),
+    ("fixed_mass_scale", float("inf")),
+    ("obs_noise_std", -0.01),
+    ("obs_noise_std", float("nan")),
+])
+def test_bad_randomisation_config_raises_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=f"EnvConfig.{field}"):
+        EnvConfig(**{field: value})
+
+
+def test_scales_physics_only_when_a_range_or_fixed_value_is_set():
+    assert not EnvConfig().scales_physics
+    assert EnvConfig(joint_damping_scale_range=(0.9, 1.1)).scales_physics
+    assert EnvConfig(fixed_mass_scale=1.0).scales_physics  # fixed, even at 1: the program scales
+
+
+def _config_only_env(**config) -> MicoGraspEnv:
+    """A MICO env without its model: enough for the samplers, which read only the config."""
+    env = MicoGraspEnv.__new__(MicoGraspEnv)
+    env.config = EnvConfig(**config)
+    return env
+
+
+def test_fixed_values_override_the_ranges():
+    env = _config_only_env(fixed_friction_scale=0.5, fixed_mass_scale=2.0, **RANGES)
+    keys = jax.random.split(jax.random.PRNGKey(0), 200)
+    drawn = jax.vmap(env.sample_physics)(keys)
+    np.testing.assert_array_equal(np.asarray(drawn["friction"]), 0.5)
+    np.testing.assert_array_equal(np.asarray(drawn["mass"]), 2.0)
+    for name in ("gain", "damping"):  # no fixed value: still drawn from their ranges
+        lo, hi = RANGES[SCALE_OF_RANGE[name]]
+        values = np.asarray(drawn[name])
+        assert values.min() >= lo and values.max() <= hi and values.std() > 0.05 * (hi - lo)
+
+
+def test_reset_to_refuses_scales_the_config_does_not_apply():
+    with pytest.raises(ValueError, match="scales none"):
+        _config_only_env()._episode_physics({"friction": 0.5})
+    with pytest.raises(ValueError, match="unknown scales"):
+        _config_only_env(**RANGES)._episode_physics({"frictoin": 0.5})
+
+
+# --------------------------------------------------------------------------- per episode
+def test_scales_are_drawn_per_episode_and_redrawn_on_auto_reset(randomized):
+    benv, _, step, s0 = randomized
+    first = {k: np.asarray(v) for k, v in s0.info["physics"].items()}
+    for name, values in first.items():
+        lo, hi = RANGES[SCALE_OF_RANGE[name]]
+        assert values.shape == (NUM_ENVS,)
+        assert np.all((values >= lo) & (values <= hi)), (name, values)
+        assert np.unique(values).size == NUM_ENVS, (name, values)  # one draw per episode
+    # Independent streams: the four scales of an episode are not one draw.
+    assert not np.allclose(first["gain"], first["damping"])
+    # Every episode at its last step: one step truncates all, the auto-reset draws afresh.
+    info = dict(s0.info)
+    info["step"] = jnp.full((NUM_ENVS,), HORIZON - 1, jnp.int32)
+    s1 = step(s0.replace(info=info), jnp.zeros((NUM_ENVS, 9)))
+    assert np.all(np.asarray(s1.done) == 1.0)
+    for name, values in s1.info["physics"].items():
+        lo, hi = RANGES[SCALE_OF_RANGE[name]]
+        values = np.asarray(values)
+        assert np.all((values >= lo) & (values <= hi)), (name, values)
+        assert not np.any(np.isclose(values, first[name])), (name, values, first[name])
+
+
+def test_model_fields_follow_the_scales(randomized):
+    """model_for's fields against the scene's C model (float64), and the friction MJX actually
+    gave the hand-cube contacts it stepped."""
+    benv, _, step, s0 = randomized
+    env = benv.env
+    m = env.mj_model
+    pairs = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_PAIR, n) for n in HAND_OBJECT_PAIRS]
+    others = np.setdiff1d(np.arange(m.npair), pairs)
+    b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    servo_dofs = [m.jnt_dofadr[m.actuator_trnid[i, 0]] for i in range(m.nu)]
+    for i in range(NUM_ENVS):
+        info = _one(s0.info, i)
+        f, k, d, ms = (float(info["physics"][n]) for n in ("friction", "gain", "damping", "mass"))
+        mx = env.model_for(info)
+        pf = np.asarray(mx.pair_friction, np.float64)
+        np.testing.assert_allclose(pf[pairs, :2], m.pair_friction[pairs, :2] * f, rtol=1e-6)
+        np.testing.assert_allclose(pf[pairs, 2:], m.pair_friction[pairs, 2:], rtol=1e-6)
+        np.testing.assert_allclose(pf[others], m.pair_friction[others], rtol=1e-6)  # the table's
+        np.testing.assert_allclose(np.asarray(mx.actuator_gainprm)[:, 0], m.actuator_gainprm[:, 0] * k,
+                                   rtol=1e-6)
+        bias = np.asarray(mx.actuator_biasprm)
+        np.testing.assert_allclose(bias[:, 1], m.actuator_biasprm[:, 1] * k, rtol=1e-6)
+        np.testing.assert_allclose(bias[:, 2], m.actuator_biasprm[:, 2], rtol=1e-6)  # kv kept
+        damping = m.dof_damping.copy()
+        damping[servo_dofs] *= d
+        np.testing.assert_allclose(np.asarray(mx.dof_damping), damping, rtol=1e-6)
+        # Cube density: mass x scale at this size; inertia of that solid cube; invweight0 as
+        # MuJoCo's mj_setConst derives it for the same cube.
+        half = float(info["cube_half"])
+        mass = 0.1 * (2 * half / 0.065) ** 3 * ms
+        np.testing.assert_allclose(float(mx.body_mass[b]), mass, rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(mx.body_inertia[b]), [mass * (2 * half) ** 2 / 6] * 3,
+                                   rtol=1e-5)
+        ref = copy.deepcopy(m)
+        ref.geom_size[g], ref.body_mass[b] = half, mass
+        ref.body_inertia[b] = mass * (2 * half) ** 2 / 6
+        mujoco.mj_setConst(ref, mujoco.MjData(ref))
+        np.testing.assert_allclose(np.asarray(mx.body_invweight0[b]), ref.body_invweight0[b], rtol=1e-4)
+    # Whatever steps the physics copies EPISODE_MODEL_FIELDS: every field model_for changes.
+    arrays = [fl.name for fl in dataclasses.fields(mx) if isinstance(getattr(mx, fl.name), jax.Array)]
+    changed = {n for n in arrays if not np.array_equal(getattr(mx, n), getattr(env.mjx_model, n))}
+    assert {"pair_friction", "actuator_gainprm", "actuator_biasprm", "dof_damping"} <= changed
+    assert changed <= set(EPISODE_MODEL_FIELDS), changed - set(EPISODE_MODEL_FIELDS)
+    # The contacts MJX stepped carry the episode's friction (pair contacts: pair_friction).
+    s1 = step(s0, jnp.zeros((NUM_ENVS, 9)))
+    assert np.all(np.asarray(s1.done) == 0.0)
+    friction = np.asarray(s1.data._impl.contact.friction)[:, env.contacts.hand_object, :2]
+    scale = np.asarray(s0.info["physics"]["friction"])
+    np.testing.assert_allclose(friction, 1.5 * scale[:, None, None] * np.ones_like(friction), rtol=1e-6)
+
+
+# --------------------------------------------------------------------------- noise, defaults
+@pytest.fixture(scope="module")
+def default_reset():
+    env = MicoGraspEnv(EnvConfig(episode_length=HORIZON), simple_reward)
+    return env, jax.jit(BatchedAutoReset(env, NUM_ENVS).reset)(jax.random.PRNGKey(7))
+
+
+def test_defaults_keep_the_draws_and_the_scene(randomized, default_reset):
+    """On the same keys the randomised env draws the same episodes (its extra streams leave the
+    pose draws alone) and starts from the same state; its observation differs by noise of the
+    asked std and zero mean. The default env steps the scene's own model fields."""
+    benv, _, _, s0 = randomized
+    default_env, d0 = default_reset
+    for key in ("cube_half", "target_pos", "target_yaw"):
+        np.testing.assert_array_equal(np.asarray(s0.info[key]), np.asarray(d0.info[key]), err_msg=key)
+    np.testing.assert_array_equal(np.asarray(s0.data.qpos), np.asarray(d0.data.qpos))
+    np.testing.assert_array_equal(np.asarray(s0.data.site_xpos), np.asarray(d0.data.site_xpos))
+    noise = (np.asarray(s0.obs) - np.asarray(d0.obs)).ravel()
+    assert abs(noise.std() / NOISE - 1) < 0.2, noise.std()
+    assert abs(noise.mean()) < 4 * NOISE / np.sqrt(noise.size), noise.mean()
+    for value in d0.info["physics"].values():
+        np.testing.assert_array_equal(np.asarray(value), 1.0)
+    env = benv.env
+    # Even scales other than 1 in info leave a default env's model as the scene's.
+    info = dict(_one(s0.info, 0))
+    mx = default_env.model_for(info)
+    for name in ("pair_friction", "actuator_gainprm", "actuator_biasprm", "dof_damping"):
+        np.testing.assert_array_equal(np.asarray(getattr(mx, name)),
+                                      np.asarray(getattr(env.mjx_model, name)), err_msg=name)
+    size_only = default_env.model_for({"cube_half": info["cube_half"]})
+    np.testing.assert_array_equal(np.asarray(mx.body_mass), np.asarray(size_only.body_mass))
+
+
+def test_obs_noise_does_not_touch_physics_reward_or_metrics(randomized):
+    """The same step from the same state with another episode key: only the observation moves."""
+    _, _, step, s0 = randomized
+    other = dict(s0.info)
+    other["rng"] = jax.random.split(jax.random.PRNGKey(99), NUM_ENVS)
+    action = jnp.full((NUM_ENVS, 9), 0.3, jnp.float32)  # not weakly typed: no second compile
+    a, b = step(s0, action), step(s0.replace(info=other), action)
+    assert np.all(np.asarray(a.done) == 0.0)
+    np.testing.assert_array_equal(np.asarray(a.data.qpos), np.asarray(b.data.qpos))
+    np.testing.assert_array_equal(np.asarray(a.reward), np.asarray(b.reward))
+    for key in a.metrics:
+        np.testing.assert_array_equal(np.asarray(a.metrics[key]), np.asarray(b.metrics[key]), err_msg=key)
+    diff = (np.asarray(a.obs) - np.asarray(b.obs)).ravel()
+    assert abs(diff.std() / (np.sqrt(2) * NOISE) - 1) < 0.2, diff.std()
+
+
+# --------------------------------------------------------------------------- physics
+def test_low_friction_grasp_holds_worse(randomized):
+    """The scripted grasp of tests/test_env.py (close 1.25 s, lift 2 s, hold 1 s) at the scene's
+    hand-cube friction holds the cube up; at 0.3 x that friction the cube ends on the table."""
+    benv, _, step, _ = randomized
+    env = benv.env
+    m = env.mj_model
+    half, xy = 0.0325, np.array([0.02, -0.41])
+    q_grasp = solve_hand_down(m, np.array([*xy, half + 0.003]), np.array(READY_ARM_POSE))
+    q_lift = solve_hand_down(m, np.array([*xy, half + 0.09]), q_grasp)
+    scales = jnp.array([0.3, 1.0] * (NUM_ENVS // 2))
+    start = jax.jit(jax.vmap(lambda f: env.reset_to(
+        jax.random.PRNGKey(0), half, np.array([*xy, half]), 0.3, q_grasp, np.full(3, 0.2),
+        np.array([*xy, half + 0.05]), 0.0, physics={"friction": f})))
+    s = start(scales)
+
+    def toward(q_goal):
+        q = np.asarray(s.data.qpos[:, :6])
+        arm = np.clip((q_goal - q) / np.asarray(env._max_delta[:6]), -1, 1)
+        return jnp.asarray(np.concatenate([arm, np.ones((NUM_ENVS, 3))], 1), jnp.float32)
+
+    for t in range(85):
+        s = step(s, toward(q_grasp if t < 25 else q_lift))
+    assert np.all(np.asarray(s.done) == 0.0)
+    height, held = np.asarray(s.metrics["object_height"]), np.asarray(s.metrics["held"])
+    low, nominal = np.asarray(scales) == 0.3, np.asarray(scales) == 1.0
+    assert np.all(height[nominal] > 0.05) and np.all(held[nominal] == 1.0), height
+    assert np.all(height[low] < 0.01) and np.all(held[low] == 0.0), height

@@ -1,0 +1,114 @@
+"""experiments.play on the committed squeeze-gated lift policy: the table, the video, and the
+one-line refusals (another scene, no GL backend)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from experiments import play
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def committed_lift_cell() -> Path:
+    """The committed squeeze-gated lift cell, wherever its results folder is named."""
+    cells = sorted(ROOT.glob("results/*/lift/pghrl_squeeze/policy.msgpack"))
+    if not cells:
+        pytest.fail("no committed results/*/lift/pghrl_squeeze/policy.msgpack to play")
+    return cells[0].parent
+
+
+def copied_cell(tmp_path: Path, edit_config=None) -> Path:
+    """The committed cell in a results folder of its own under tmp_path (its config edited)."""
+    cell = committed_lift_cell()
+    config = json.loads((cell.parent.parent / "config.json").read_text())
+    if edit_config is not None:
+        edit_config(config)
+    (tmp_path / "res").mkdir()
+    (tmp_path / "res" / "config.json").write_text(json.dumps(config))
+    dest = tmp_path / "res" / "lift" / "pghrl_squeeze"
+    dest.mkdir(parents=True)
+    for name in ("policy.msgpack", "done.json"):
+        shutil.copy(cell / name, dest / name)
+    return dest
+
+
+def test_plays_the_committed_lift_cell_with_a_gif(tmp_path, capsys):
+    from PIL import Image
+
+    video = tmp_path / "lift.gif"
+    argv = [str(committed_lift_cell()), "--episodes", "4", "--sizes", "0", "--video", str(video)]
+    assert play.main(argv + ["--width", "64", "--height", "48"]) == 0
+    out = capsys.readouterr().out
+    row = re.search(r"^\s*0%\s+65\.00\s+4\s+0\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$", out, re.M)
+    assert row is not None, out
+    success, strict, dropped = map(float, row.groups())
+    assert 0 <= strict <= success <= 100 and 0 <= dropped <= 100
+    assert re.search(r"^filmed episode 0: (success|no success)", out, re.M), out
+    with Image.open(video) as gif:
+        assert gif.size == (64, 48) and gif.n_frames > 1
+
+
+def test_refuses_a_policy_trained_on_another_scene(tmp_path, capsys):
+    def other_scene(config):
+        config["scene"]["sha256"] = "0123456789abcdef"
+
+    cell = copied_cell(tmp_path, other_scene)
+    (cell / "done.json").unlink()  # the config alone names the scene here
+    assert play.main([str(cell), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "0123456789abcdef" in err[0], err
+
+
+def test_refuses_bad_arguments_in_one_line(tmp_path, capsys):
+    cell = copied_cell(tmp_path)
+    assert play.main([str(tmp_path / "nothing")]) == 2
+    assert "no policy file" in capsys.readouterr().err
+    assert (
+        play.main(
+            [
+                str(cell),
+                "--episodes",
+                "2",
+                "--sizes",
+                "0",
+                "--video-episodes",
+                "2",
+                "--video",
+                str(tmp_path / "v.gif"),
+            ]
+        )
+        == 2
+    )
+    assert "numbered 0..1" in capsys.readouterr().err
+    assert play.main([str(cell / "policy.msgpack"), "--task", "lift", "--td3-preset", "smoke"]) == 2
+    assert "network sizes" in capsys.readouterr().err  # the smoke preset's networks are smaller
+
+
+def test_without_a_gl_backend_says_so_in_one_line(tmp_path):
+    """No display for GLFW: the renderer cannot start, and play stops before any compile."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env.update(MUJOCO_GL="glfw", JAX_PLATFORMS="cpu", PYTHONWARNINGS="ignore")
+    argv = [
+        sys.executable,
+        "-m",
+        "experiments.play",
+        str(committed_lift_cell()),
+        "--episodes",
+        "1",
+        "--video",
+        str(tmp_path / "v.gif"),
+    ]
+    done = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "MUJOCO_GL=egl" in errors[0], done.stderr
+    assert not (tmp_path / "v.gif").exists()
