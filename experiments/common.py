@@ -72,7 +72,11 @@ def jsonable(d):
 
 
 def log(msg: str) -> None:
-    print(msg, flush=True)
+    """Print on process 0 only (a multi-process run's other processes stay quiet)."""
+    import jax
+
+    if jax.process_index() == 0:
+        print(msg, flush=True)
 
 
 def print_table(rows: list[dict], columns: list[str]) -> None:

@@ -124,13 +124,24 @@ def describe(config: SweepConfig) -> str:
         f"pghrl_jax sweep, preset {config.preset!r}: "
         f"{'checking (--check-only)' if config.check_only else 'writing to'} {Path(config.out).resolve()}",
         f"  tasks {list(config.tasks)} x variants {list(config.variants)} x {config.seeds} seeds "
-        f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}, trained together)",
-        f"  budget per seed: lift {config.env_steps:,} env steps; relocate/align {config.finetune_env_steps:,} "
-        f"(fine-tuned from {'the cloned policies in ' + config.start_from if config.start_from else 'lift'}); "
+        f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}; a task's variants and seeds train "
+        "in one program)",
+        f"  budget per seed: lift {config.env_steps:,} env steps; relocate {config.budget('relocate'):,}, "
+        f"align {config.budget('align'):,}"
+        f" (fine-tuned from {'the cloned policies in ' + config.start_from if config.start_from else 'lift'})"
+        + (", each ending early once its training success plateaus" if config.stop_on_plateau else "") + "; "
         f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}",
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
         + ", ".join(size_label(s) for s in config.sizes_for("lift")) + " (lift)",
     ]
+    if config.env_overrides:
+        lines.append("  training envs: " + ", ".join(f"{k}={v}" for k, v in config.env_overrides)
+                     + " (the final evaluation uses the scene's own physics)")
+    if config.heldout_physics:
+        lines.append(f"  lift's held-out physics: {', '.join(config.heldout_physics)} (training size)")
+    if "mujoco" in config.final_eval_physics:
+        lines.append(f"  MuJoCo's C engine beside MJX: {config.mujoco_eval_episodes} episodes per seed for "
+                     + ", ".join(config.final_eval_physics_tasks))
     td3 = config.td3()
     bc_alpha = td3.bc_alpha
     if config.start_from and bc_alpha is None and {"relocate", "align"} & set(config.tasks):
@@ -340,13 +351,16 @@ def physics_checks(config: SweepConfig, task: str, plans: list[CellPlan], out: P
         for plan, (a, b) in zip(plans, result.group_slices):
             per_cell[plan.variant][spec] = {str(result.seeds[i]): eval_entry(res, i, np.ones(n, bool))
                                             for i in range(a, b)}
+    from pghrl_jax.distributed import is_main_process
+
     for plan in plans:
-        if heldout:
+        if heldout and is_main_process():
             write_atomically(out / task / plan.variant / "eval_heldout.json", json.dumps(per_cell[plan.variant]))
     if use_mujoco:
         for plan, (a, b) in zip(plans, result.group_slices):
             check = engine_check(config, task, plan.variant, result, a, b)
-            write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
+            if is_main_process():
+                write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
             log(f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
                 f"{check['mjx_success']:.3f} on the same {check['episodes']} episodes per seed "
                 f"(paired exact McNemar p = {check['p_value']:.3g})")
@@ -788,7 +802,7 @@ def main(argv=None) -> int:
     from pghrl_jax.distributed import initialize_from
 
     try:
-        initialize_from(build_parser().parse_args(argv), log=log)  # before anything asks JAX for devices
+        initialize_from(build_parser().parse_args(argv), log=log)  # before JAX picks devices
         config = resolve(argv)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -834,8 +848,7 @@ def main(argv=None) -> int:
     if finished:
         task, variant = finished[0]
         log(f"watch a trained policy: python -m experiments.play {out / task / variant} --video {task}_{variant}.gif"
-            + (f"
-learning curves: tensorboard --logdir {out}" if config.tensorboard else ""))
+            + (f"\nlearning curves: tensorboard --logdir {out}" if config.tensorboard else ""))
     return 0
 
 

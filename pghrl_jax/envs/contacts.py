@@ -50,7 +50,7 @@ class ContactLayout:
         CPU, against 20 s for the mjx.forward this once compiled). ``make_data`` already holds
         the slots' condims and constraint rows. tests/test_env.py checks all three against a
         full mjx.forward."""
-        d = mjx.make_data(mx)
+        d = mjx.make_data(mx, device=jax.local_devices()[0])
         geom = np.asarray(jax.jit(lambda mx, d: mjx.collision(mx, d)._impl.contact.geom)(mx, d))
         return cls.from_slots(m, geom, np.asarray(d._impl.contact.dim), np.asarray(d._impl.contact.efc_address))
 

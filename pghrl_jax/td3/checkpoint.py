@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from pghrl_jax.distributed import barrier, is_main_process
 from pghrl_jax.td3.config import TD3Config
 from pghrl_jax.td3.errors import TrainingDiverged
 
@@ -137,11 +138,18 @@ def _unpack(abstract, restored: dict[str, Any]):
 
 
 class CheckpointStore:
-    """An Orbax CheckpointManager keyed by env steps (per seed)."""
+    """An Orbax CheckpointManager keyed by env steps (per seed).
+
+    Under several processes (``pghrl_jax.distributed``) every process opens the same (shared)
+    directory and takes part in every save and restore: each writes and reads the shards of its
+    own devices, process 0 the metadata. A checkpoint restores onto any process count that has
+    the same devices along the env axis (``run.json``'s ``num_devices``)."""
 
     def __init__(self, directory: str, *, keep: int):
         self.directory = os.path.abspath(directory)
-        remove_incomplete_steps(self.directory)
+        if is_main_process():  # one process deletes, the others wait for it
+            remove_incomplete_steps(self.directory)
+        barrier(f"checkpoint store {self.directory}")
         options = ocp.CheckpointManagerOptions(
             max_to_keep=keep,
             create=True,

@@ -1,4 +1,4 @@
-"""Deterministic-policy evaluation through a batched stepper the env supplies, stepped from the host.
+"""Deterministic-policy evaluation through a batched stepper (the env's), stepped from the host.
 
 `evaluate` compiles the whole evaluation into one program around `jax.vmap(env.step)`. This runs
 the same episodes (same keys, `Env.reset_episode`, the same bookkeeping and result layout) but
@@ -31,13 +31,18 @@ def resolve_stepper(env: Env, physics: str | BatchedStepper) -> BatchedStepper:
     knows ("mjx" works for every env: its jitted ``jax.vmap(env.step)``)."""
     if not isinstance(physics, str):
         if not callable(getattr(physics, "step", None)):
-            raise TypeError(f"physics must be a name or have step(states, actions); got {type(physics).__name__}")
+            raise TypeError(
+                "physics must be a name or have step(states, actions); "
+                f"got {type(physics).__name__}"
+            )
         return physics
     if hasattr(env, "batched_stepper"):
         return env.batched_stepper(physics)
     if physics == "mjx":
         return _VmapStepper(env)
-    raise ValueError(f"{type(env).__name__} has no batched_stepper: physics {physics!r} unavailable (only 'mjx')")
+    raise ValueError(
+        f"{type(env).__name__} has no batched_stepper: physics {physics!r} unavailable (only 'mjx')"
+    )
 
 
 class _VmapStepper:
@@ -74,7 +79,11 @@ def evaluate_with_physics(
     if progress:
         from tqdm.auto import tqdm
 
-        steps = tqdm(steps, desc=f"evaluating ({physics if isinstance(physics, str) else 'stepper'})", unit="step")
+        steps = tqdm(
+            steps,
+            desc=f"evaluating ({physics if isinstance(physics, str) else 'stepper'})",
+            unit="step",
+        )
     for _ in steps:
         action = fns.act(policy_params, normalizer_state, carry[0].obs)
         carry = fns.advance(carry, stepper.step(carry[0], action))
@@ -103,12 +112,18 @@ def _reset(env: Env, num_episodes: int, rng, num_agents: int, params) -> State:
     """Every agent's episodes from the same ``rng``, numbered as `evaluate_agents` numbers them."""
     total = num_agents * num_episodes
     keys = jax.random.split(rng, num_episodes)
-    keys = jnp.reshape(jnp.broadcast_to(keys, (num_agents,) + keys.shape), (total,) + keys.shape[1:])
+    keys = jnp.reshape(
+        jnp.broadcast_to(keys, (num_agents,) + keys.shape), (total,) + keys.shape[1:]
+    )
     episodes = jnp.tile(jnp.arange(num_episodes), num_agents)
-    batched = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (total,) + jnp.shape(x)), params)
+    batched = jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (total,) + jnp.shape(x)), params
+    )
     state = jax.vmap(env.reset_episode)(keys, episodes, batched)
     if "invalid" not in state.info:
-        raise KeyError(f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)")
+        raise KeyError(
+            f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)"
+        )
     return state
 
 
@@ -120,7 +135,9 @@ def _start(state: State):
 def _act(policy, num_episodes: int, actor_params, normalizer, obs):
     num_agents = jax.tree_util.tree_leaves(actor_params)[0].shape[0]
     obs = jnp.reshape(obs, (num_agents, num_episodes) + obs.shape[1:])
-    return jnp.reshape(jax.vmap(policy)(actor_params, normalizer, obs), (num_agents * num_episodes, -1))
+    return jnp.reshape(
+        jax.vmap(policy)(actor_params, normalizer, obs), (num_agents * num_episodes, -1)
+    )
 
 
 def _advance(carry, nstate: State):
@@ -130,13 +147,23 @@ def _advance(carry, nstate: State):
 
     def keep_live(new, old):
         return jax.tree_util.tree_map(
-            lambda n, o: jnp.where(jnp.reshape(live, live.shape + (1,) * (n.ndim - 1)), n, o), new, old)
+            lambda n, o: jnp.where(jnp.reshape(live, live.shape + (1,) * (n.ndim - 1)), n, o),
+            new,
+            old,
+        )
 
     ep_return = ep_return + alive * nstate.reward
     ep_length = ep_length + alive
     final_metrics = keep_live(nstate.metrics, final_metrics)
     ep_invalid = jnp.where(live, nstate.info["invalid"], ep_invalid)
-    return keep_live(nstate, state), alive * (1.0 - nstate.done), ep_return, ep_length, final_metrics, ep_invalid
+    return (
+        keep_live(nstate, state),
+        alive * (1.0 - nstate.done),
+        ep_return,
+        ep_length,
+        final_metrics,
+        ep_invalid,
+    )
 
 
 def _results(num_episodes: int, carry, num_agents: int) -> dict[str, jax.Array]:
@@ -149,7 +176,9 @@ def _results(num_episodes: int, carry, num_agents: int) -> dict[str, jax.Array]:
     out = {}
     for key, values in per_episode.items():
         values = per_agent(values.astype(jnp.float32))
-        out[key] = jnp.sum(jnp.where(valid > 0, values, 0.0), axis=1) / jnp.where(num_valid > 0, num_valid, jnp.nan)
+        out[key] = jnp.sum(jnp.where(valid > 0, values, 0.0), axis=1) / jnp.where(
+            num_valid > 0, num_valid, jnp.nan
+        )
         out[key + PER_EPISODE_SUFFIX] = values
     out["episode_invalid"] = jnp.mean(ep_invalid, axis=1)
     out["episode_invalid" + PER_EPISODE_SUFFIX] = ep_invalid

@@ -19,6 +19,12 @@ Layout of the state (``TrainingState``), and why:
 
 Device-local randomness is the replicated key folded with the device index, so a run on one
 device draws the same numbers for device 0 as a run with more devices.
+
+The devices may be those of several processes (``pghrl_jax.distributed``): the mesh is global
+and each process steps its own devices' envs. With ``member_shards`` > 1 the mesh is 2-D
+(``MEMBERS`` x ``AXIS``): the members are split over ``member_shards`` device groups, each
+group data-parallel over its devices as above, with no collectives between groups; put one
+group per host and only the hosts' own devices average gradients.
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ from pghrl_jax.td3.replay import ReplayState, Transition, replay_init, replay_in
 from pghrl_jax.td3.state import AgentState, CollectState, Counters, TrainingState
 
 AXIS = "data"
+MEMBERS = "members"  # the mesh axis members are split over (member_shards > 1 only)
 EPISODE_END_PREFIX = "episode_end/"
 REQUIRED_INFO_KEYS = ("truncated", "invalid", "rng", "params")
 
@@ -79,9 +86,14 @@ class TD3Program:
     cached, so repeated ``train`` calls (tests, sweeps) reuse compiled executables.
     """
 
-    def __init__(self, env: Env, config: TD3Config, num_envs: int, devices: Sequence[jax.Device]):
-        num_devices = len(devices)
+    def __init__(self, env: Env, config: TD3Config, num_envs: int, devices: Sequence[jax.Device],
+                 member_shards: int = 1):
+        if member_shards < 1 or len(devices) % member_shards:
+            raise ValueError(f"member_shards ({member_shards}) must divide the number of devices "
+                             f"({len(devices)})")
+        num_devices = len(devices) // member_shards  # along the env / buffer axis
         _check_divisible(num_envs, config, num_devices)
+        self.member_shards = member_shards
         self.env = env
         self.config = config
         self.num_envs = num_envs
@@ -91,7 +103,7 @@ class TD3Program:
         self.local_capacity = config.buffer_size // num_devices
         self.random_action_train_steps = math.ceil(config.learning_starts / num_envs)
         self.warmup_train_steps = max(1, math.ceil(config.learning_starts / num_envs))
-        self.mesh = Mesh(np.asarray(devices), (AXIS,))
+        self.mesh = _mesh(devices, member_shards)
         self.networks: TD3Networks = make_networks(config, env.observation_size, env.action_size)
         self.policy = make_policy(self.networks, config)
         self.actor_optimizer = make_optimizer(config.actor_learning_rate, config)
@@ -99,9 +111,7 @@ class TD3Program:
         abstract = self._state_shapes(1)
         self._check_env_state(abstract.collect.env_state)
         self.specs = self._state_specs(abstract)
-        self.shardings = jax.tree_util.tree_map(
-            lambda spec: NamedSharding(self.mesh, spec), self.specs, is_leaf=lambda x: isinstance(x, P)
-        )
+        self.shardings = self._shardings(self.specs)
         self._init_jit = jax.jit(self._init_state, out_shardings=self.shardings)
         self._epoch_jits: dict[int, Any] = {}
         self._compiled_epochs: dict[tuple, Any] = {}
@@ -170,6 +180,7 @@ class TD3Program:
         actions until learning starts (off when fine-tuning: the inherited policy fills the
         buffer). ``critic_warmup_env_steps`` > 0: the actor stays frozen for that many env steps
         after learning starts (a fresh critic)."""
+        self.check_members(len(seeds))
         params = broadcast_params(self.env, env_params, len(seeds))
         random_steps = self.random_action_train_steps if random_warmup else 0
         # Updates start at step warmup_train_steps - 1 (see _train_step's ``learning``).
@@ -185,25 +196,64 @@ class TD3Program:
         return fn()
 
     def abstract_state(self, num_seeds: int) -> TrainingState:
-        """ShapeDtypeStructs with shardings, the restore target for checkpoints."""
+        """ShapeDtypeStructs with shardings, the restore target for checkpoints. Members are split
+        over the member axis only where ``num_seeds`` divides into it (a group of a joint run may
+        not): ``place`` then moves the joined members onto ``shardings``."""
         shapes = self._state_shapes(num_seeds)
+        shardings = self.shardings
+        if num_seeds % self.member_shards:
+            shardings = self._shardings(self._state_specs(shapes, split_members=False))
         return jax.tree_util.tree_map(
-            lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), shapes, self.shardings
+            lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), shapes, shardings
         )
+
+    def check_members(self, num_members: int) -> None:
+        if num_members % self.member_shards:
+            raise ValueError(f"{num_members} members do not split over member_shards="
+                             f"{self.member_shards}: train a multiple of it")
+
+    def replicated(self, tree):
+        """``tree`` on every device of the mesh (every process can read it); as is without a
+        member axis, where members are replicated already."""
+        if self.member_shards == 1:
+            return tree
+        everywhere = NamedSharding(self.mesh, P())
+        return jax.tree_util.tree_map(lambda x: jax.device_put(x, everywhere), tree)
+
+    def conform(self, state: TrainingState) -> TrainingState:
+        """``state`` with the shardings the compiled epochs take. Why: a compiled epoch returns
+        zero-size leaves (MJX data holds some) replicated whatever its out_specs (JAX 0.10.2), and
+        on more than one device the next call refuses them; they hold nothing to move."""
+        if self.mesh.size == 1:
+            return state
+
+        def put(x, sharding):
+            return jax.device_put(x, sharding) if x.size == 0 and x.sharding != sharding else x
+
+        return jax.tree_util.tree_map(put, state, self.shardings)
+
+    def _shardings(self, specs):
+        return jax.tree_util.tree_map(lambda spec: NamedSharding(self.mesh, spec), specs,
+                                      is_leaf=lambda x: isinstance(x, P))
 
     def place(self, tree, shardings):
         return jax.tree_util.tree_map(jax.device_put, tree, shardings)
 
-    def _state_specs(self, abstract: TrainingState) -> TrainingState:
+    def _state_specs(self, abstract: TrainingState, split_members: bool = True) -> TrainingState:
+        members = MEMBERS if self.member_shards > 1 and split_members else None
+
         def everywhere(tree):
             return jax.tree_util.tree_map(lambda _: P(), tree)
 
+        def per_member(tree):
+            return jax.tree_util.tree_map(lambda _: P(members) if members else P(), tree)
+
         def split(tree):
-            return jax.tree_util.tree_map(lambda _: P(None, AXIS), tree)
+            return jax.tree_util.tree_map(lambda _: P(members, AXIS), tree)
 
         return TrainingState(
             counters=everywhere(abstract.counters),
-            agent=everywhere(abstract.agent),
+            agent=per_member(abstract.agent),
             collect=split(abstract.collect),
             replay=split(abstract.replay),
         )
@@ -435,7 +485,7 @@ class TD3Program:
                 functools.partial(self._local_epoch, length=length),
                 mesh=self.mesh,
                 in_specs=(self.specs,),
-                out_specs=(self.specs, P()),
+                out_specs=(self.specs, P(None, MEMBERS) if self.member_shards > 1 else P()),
                 check_vma=False,
             )
             self._epoch_jits[length] = jax.jit(sharded, donate_argnums=0)
@@ -533,10 +583,20 @@ def _check_divisible(num_envs: int, config: TD3Config, num_devices: int) -> None
         )
 
 
-def get_program(env: Env, config: TD3Config, num_envs: int, devices: tuple) -> TD3Program:
-    return _cached_program(env, program_config(config), num_envs, tuple(devices))
+def _mesh(devices: Sequence[jax.Device], member_shards: int) -> Mesh:
+    """1-D over the env axis; 2-D (member groups x env axis) with member_shards > 1. Devices come
+    process by process (jax.devices()), so a member group spans consecutive processes' devices."""
+    if member_shards == 1:
+        return Mesh(np.asarray(devices), (AXIS,))
+    return Mesh(np.asarray(devices).reshape(member_shards, -1), (MEMBERS, AXIS))
+
+
+def get_program(env: Env, config: TD3Config, num_envs: int, devices: tuple,
+                member_shards: int = 1) -> TD3Program:
+    return _cached_program(env, program_config(config), num_envs, tuple(devices), member_shards)
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_program(env: Env, config: TD3Config, num_envs: int, devices: tuple) -> TD3Program:
-    return TD3Program(env, config, num_envs, devices)
+def _cached_program(env: Env, config: TD3Config, num_envs: int, devices: tuple,
+                    member_shards: int) -> TD3Program:
+    return TD3Program(env, config, num_envs, devices, member_shards)

@@ -15,6 +15,7 @@ import os
 import jax
 import jax.numpy as jnp
 
+from pghrl_jax.distributed import is_main_process
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.config import HOST_ONLY_FIELDS, TD3Config
 from pghrl_jax.td3.state import TrainingState
@@ -59,6 +60,8 @@ class GroupStores:
             store.save(step, member_slice(state, a, b), save_replay=save_replay, meta=meta)
 
     def write_config(self, config: TD3Config, run_infos: list[dict] | None = None) -> None:
+        if not is_main_process():  # one process writes; every one reads them on resume
+            return
         for i, store in enumerate(self.stores):
             ckpt.write_config(store.directory, config)
             if run_infos is not None:

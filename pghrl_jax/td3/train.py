@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pghrl_jax.distributed import agreed, host_values, is_main_process
 from pghrl_jax.envs.base import Env
 from pghrl_jax.td3.config import TD3Config
 from pghrl_jax.td3.errors import TrainingDiverged
@@ -171,6 +172,7 @@ def train(
     progress_fn: Callable[[int, dict[str, Any]], None] | None = None,
     records_fn: Callable[[list[dict[str, Any]]], None] | None = None,
     devices: Sequence[jax.Device] | None = None,
+    member_shards: int = 1,
     max_wall_seconds: float | None = None,
     should_stop: Callable[[list[dict[str, Any]]], bool] | None = None,
 ) -> TrainResult:
@@ -192,6 +194,13 @@ def train(
     learn alone for ``config.critic_warmup_env_steps`` before the actors move. ``records_fn``
     gets every epoch's metric rows (one per member, with its ``group``), e.g. for TensorBoard;
     ``should_stop(rows so far)`` True ends training there as at the budget (``stopped_early``).
+
+    ``devices`` (default ``jax.devices()``: every process's, under ``jax.distributed``) form the
+    mesh; ``member_shards`` > 1 splits the members over that many device groups (``TD3Program``).
+    Under several processes every process calls ``train`` alike; only process 0 writes metrics
+    files and config files, calls ``records_fn`` and shows the progress bar; the checkpoint
+    directories must be shared by all. The returned params and normalisers are readable on
+    every process, the returned ``state`` is the global (sharded) one.
     """
     if total_env_steps < 1:
         raise ValueError(f"total_env_steps must be >= 1, got {total_env_steps}")
@@ -207,14 +216,15 @@ def train(
     checkpointing = groups[0].checkpoint_dir is not None
     if resume and not checkpointing:
         raise ValueError("resume=True needs a checkpoint_dir")
-    devices = tuple(jax.local_devices() if devices is None else devices)
+    devices = tuple(jax.devices() if devices is None else devices)
     seeds = tuple(s for g in groups for s in g.seeds)
     num_seeds = len(seeds)
     bounds = np.cumsum([0] + [len(g.seeds) for g in groups])
     slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
     group_of = np.repeat(np.arange(len(groups)), [len(g.seeds) for g in groups])
     env_params = _stack_group_params(env, groups)
-    program = get_program(env, config, num_envs, devices)
+    program = get_program(env, config, num_envs, devices, member_shards)
+    program.check_members(num_seeds)
     eval_env = env if eval_env is None else eval_env
     if (eval_env.observation_size, eval_env.action_size) != (env.observation_size, env.action_size):
         raise ValueError("eval_env must have the same observation and action sizes as env")
@@ -223,7 +233,8 @@ def train(
     store = None
     state = None
     prior = Prior()
-    run_infos = [_run_info(env, num_envs, g.seeds, len(devices)) for g in groups]
+    # Devices along the env axis: a checkpoint resumes on any process count or member split of them.
+    run_infos = [_run_info(env, num_envs, g.seeds, program.num_devices) for g in groups]
     for info, (a, b) in zip(run_infos, slices):
         info["env_params"] = _params_record(jax.tree_util.tree_map(lambda x: x[a], env_params))
     if checkpointing:
@@ -257,12 +268,14 @@ def train(
     last_saved = train_steps if store is not None and store.latest_step() == train_steps * num_envs else None
     last_eval_results = None
     last_eval_at = None
-    bar = _progress_bar(progress, total_train_steps * num_envs, train_steps * num_envs)
+    writer = is_main_process()  # one process writes the run's files
+    bar = _progress_bar(progress and writer, total_train_steps * num_envs, train_steps * num_envs)
     metrics_files = []
     for g in groups:
-        if g.metrics_path is not None:
+        opened = g.metrics_path is not None and writer
+        if opened:
             drop_rows_after(g.metrics_path, train_steps * num_envs)
-        metrics_files.append(open(g.metrics_path, "a") if g.metrics_path is not None else None)
+        metrics_files.append(open(g.metrics_path, "a") if opened else None)
     # A shorter last epoch is a program of its own: compiled while the epochs run (started after
     # the first one, not beside the first program's compile), not at the end.
     remainder = (total_train_steps - train_steps) % steps_per_epoch
@@ -275,8 +288,9 @@ def train(
         return max_wall_seconds is not None and _now() - start_wall + steps * seconds_per_step > max_wall_seconds
 
     def next_epoch_passes_cap() -> bool:
+        """Process 0's answer on every process: they all stop at the same epoch."""
         next_length = min(steps_per_epoch, total_train_steps - train_steps)
-        return next_length > 0 and passes_cap(next_length)
+        return agreed(next_length > 0 and passes_cap(next_length))
 
     try:
         while train_steps < total_train_steps:
@@ -286,7 +300,8 @@ def train(
             t1 = _now()
             compile_seconds += t1 - t0
             state, metrics = epoch(state)
-            metrics = jax.device_get(metrics)
+            state = program.conform(state)
+            metrics = host_values(metrics)
             t2 = _now()
             previous_env_steps = train_steps * num_envs
             train_steps += length
@@ -308,7 +323,7 @@ def train(
             eval_results = None
             if evaluating and (final or _crossed(previous_env_steps, env_steps, eval_every_env_steps)):
                 eval_fn = program.evaluate_fn(eval_env, eval_episodes)
-                eval_results = jax.device_get(
+                eval_results = host_values(
                     eval_fn(state.agent.actor_params, state.agent.normalizer, _eval_keys(seeds, env_steps),
                             env_params)
                 )
@@ -350,13 +365,14 @@ def train(
             for file in metrics_files:
                 if file is not None:
                     file.flush()
-            if records_fn is not None:
+            if records_fn is not None and writer:
                 records_fn(records)
             summary = _mean_over_seeds(records)
             if progress_fn is not None:
                 progress_fn(env_steps, summary)
             _update_bar(bar, length * num_envs, summary, config.success_metric)
-            if train_steps < total_train_steps and should_stop is not None and should_stop(history):
+            stopping = should_stop is not None and train_steps < total_train_steps
+            if stopping and agreed(should_stop(history)):  # process 0's rule for all
                 stopped_early = True  # the final checkpoint and evaluation follow, as at the budget
                 break
         if store is not None and last_saved != train_steps:
@@ -366,7 +382,7 @@ def train(
                 final_eval = last_eval_results
             else:
                 eval_fn = program.evaluate_fn(eval_env, eval_episodes)
-                final_eval = jax.device_get(
+                final_eval = host_values(
                     eval_fn(state.agent.actor_params, state.agent.normalizer,
                             _eval_keys(seeds, train_steps * num_envs), env_params)
                 )
@@ -381,9 +397,9 @@ def train(
     wall_seconds = _now() - start_wall
 
     return TrainResult(
-        policy_params=state.agent.actor_params,
-        critic_params=state.agent.critic_params,
-        normalizer=state.agent.normalizer,
+        policy_params=program.replicated(state.agent.actor_params),
+        critic_params=program.replicated(state.agent.critic_params),
+        normalizer=program.replicated(state.agent.normalizer),
         history=history,
         seeds=seeds,
         env_steps=train_steps * num_envs,
