@@ -16,12 +16,17 @@ import os
 import time
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
 
-from benchmarks.common import compile_concurrently, environment_record, print_table, time_fn, write_json
+from benchmarks.common import (
+    compile_concurrently,
+    environment_record,
+    print_table,
+    time_fn,
+    write_json,
+)
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 

@@ -240,9 +240,9 @@ def round_record(config: ImitateConfig, round_: int, got: dict[str, np.ndarray],
 
 
 def run(config: ImitateConfig, out: Path) -> dict:
-    from pghrl_jax.provenance import code_at_start, code_since, environment_record
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.provenance import code_at_start, code_since, environment_record
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset
 

@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -32,7 +33,10 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter
 
 from experiments import stats
-from experiments.report import VARIANT_LABELS, VARIANT_ORDER  # one list of names for tables and plots
+from experiments.report import (  # one list of names for tables and plots
+    VARIANT_LABELS,
+    VARIANT_ORDER,
+)
 
 __all__ = [
     "VARIANT_COLORS",

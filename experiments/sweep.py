@@ -31,8 +31,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 
 import numpy as np
 
-from experiments.common import (CELL, FINAL_EVAL_RNG, eval_entry, float32_tolist, jsonable, log,
-                                write_atomically)
+from experiments.common import (
+    CELL,
+    FINAL_EVAL_RNG,
+    eval_entry,
+    float32_tolist,
+    jsonable,
+    log,
+    write_atomically,
+)
 from experiments.config import TRAINING_SIDE, SweepConfig, heldout_fields, resolve, size_label
 from pghrl_jax.envs.config import TASKS
 from pghrl_jax.rewards import VARIANTS
@@ -45,8 +52,8 @@ IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants"
 def run_record(config: SweepConfig) -> dict:
     import jax
 
-    from pghrl_jax.provenance import environment_record
     from pghrl_jax.envs.mico import scene_fingerprint, scene_path
+    from pghrl_jax.provenance import environment_record
     from pghrl_jax.rewards import RewardConfig
 
     return {

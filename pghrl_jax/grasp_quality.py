@@ -206,7 +206,7 @@ def grasp_quality(
 # Ferrari-Canny epsilon
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _default_directions_np(num_random: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     u = rng.normal(size=(num_random, 6))

@@ -67,7 +67,7 @@ def code_record(root: Path | None = None) -> dict:
     return record
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _first_code_record() -> dict:
     return code_record()
 

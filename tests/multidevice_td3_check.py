@@ -20,8 +20,8 @@ from pghrl_jax.envs.point_mass import PointMassReach  # noqa: E402
 from pghrl_jax.envs.wrappers import BatchedAutoReset  # noqa: E402
 from pghrl_jax.td3 import td3_preset, train  # noqa: E402
 from pghrl_jax.td3.normalizer import normalizer_init, normalizer_update  # noqa: E402
-from pghrl_jax.td3.replay import Transition  # noqa: E402
 from pghrl_jax.td3.program import AXIS, get_program  # noqa: E402
+from pghrl_jax.td3.replay import Transition  # noqa: E402
 
 
 def max_rel_diff(a, b) -> float:

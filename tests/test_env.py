@@ -172,8 +172,8 @@ def test_scripted_expert_ik_reaches_the_pose_the_short_way(monkeypatch):
     """The scripted expert's IK (pghrl_jax/envs/scripted.py): the grasp point on target (1 mm), the hand down at the
     asked yaw, and every joint within half a turn of its seed (a wrapped solution would swing the
     arm through a full turn)."""
-    from pghrl_jax.envs.scripted import _hand_yaw, _ik, _wrap
     from pghrl_jax.envs.kinematics import grasp_point_pose
+    from pghrl_jax.envs.scripted import _hand_yaw, _ik, _wrap
 
     m = load_mj_model()
     rng = np.random.default_rng(7)

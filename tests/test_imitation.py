@@ -10,7 +10,6 @@ from pghrl_jax.td3.evaluate import make_policy
 from pghrl_jax.td3.imitation import behavior_cloning
 from pghrl_jax.td3.networks import make_networks
 
-
 TEACHER = np.random.default_rng(0).normal(size=(6, 3))
 
 

@@ -63,7 +63,6 @@ def test_variants_differ_in_the_joint_program(joint):
 def test_every_variant_is_data():
     # The stacked params evaluate each variant as its own params do (vmapped over variants).
     import jax.numpy as jnp
-
     from test_rewards import make_inputs
 
     names = sorted(VARIANTS)

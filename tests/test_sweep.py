@@ -134,6 +134,7 @@ def test_sweep_throughput_reads_the_folder(smoke_run, tmp_path):
         assert r["env_steps_per_s_all_seeds"] > 0
 
 
+@pytest.mark.slow  # about 7 minutes on 2 cores (relocate's programs); train's resume tests cover the core
 def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path, capsys):
     # Same envs and TD3 config as smoke_run: its compiled lift programs are reused.
     out = tmp_path / "capped"
@@ -339,7 +340,6 @@ def test_run_sweep_sh_check_only(smoke_run, tmp_path):
     # The GPU script's CHECK_ONLY mode on the CPU: the sweep's checks on an empty folder with
     # LIFT_FROM applied, nothing trained; exit 2 where the GPU call would be refused.
     import shutil
-    import subprocess
     import sys
 
     # a folder linking the cell of an earlier run, as results/2026-12-relocate-align-pbrs-h100 does

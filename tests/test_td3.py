@@ -26,10 +26,21 @@ from pghrl_jax.envs.point_mass import PointMassConfig, PointMassReach
 from pghrl_jax.td3 import TD3Config, TrainingDiverged, evaluate, td3_preset, train
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.losses import actor_loss, td3_target
-from pghrl_jax.td3.normalizer import (NormalizerState, normalizer_init, normalizer_refit_misfits, normalizer_reweight,
-                                       normalizer_update)
-from pghrl_jax.td3.replay import Transition, replay_init, replay_insert, replay_sample, transition_spec
+from pghrl_jax.td3.normalizer import (
+    NormalizerState,
+    normalizer_init,
+    normalizer_refit_misfits,
+    normalizer_reweight,
+    normalizer_update,
+)
 from pghrl_jax.td3.program import TD3Program, _epoch_key, get_program, polyak_update
+from pghrl_jax.td3.replay import (
+    Transition,
+    replay_init,
+    replay_insert,
+    replay_sample,
+    transition_spec,
+)
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

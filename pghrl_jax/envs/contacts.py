@@ -44,7 +44,7 @@ class ContactLayout:
     all_condim3: bool
 
     @classmethod
-    def from_model(cls, m: mujoco.MjModel, mx: mjx.Model) -> "ContactLayout":
+    def from_model(cls, m: mujoco.MjModel, mx: mjx.Model) -> ContactLayout:
         """The layout of ``mx``'s slots. Which geoms each slot holds is set when MJX's collision
         is traced; a program returning only that is all but empty once compiled (about 1 s on a
         CPU, against 20 s for the mjx.forward this once compiled). ``make_data`` already holds
@@ -56,7 +56,7 @@ class ContactLayout:
 
     @classmethod
     def from_slots(cls, m: mujoco.MjModel, geom: np.ndarray, dim: np.ndarray,
-                   efc_address: np.ndarray) -> "ContactLayout":
+                   efc_address: np.ndarray) -> ContactLayout:
         """The layout from each slot's geom pair (nslot, 2), condim and first constraint row."""
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
         obj, table = gid("object"), gid("table")

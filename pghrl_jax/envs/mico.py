@@ -16,8 +16,9 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
+from typing import Any
 from xml.etree import ElementTree
 
 import jax
@@ -32,7 +33,8 @@ from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
 from pghrl_jax.envs.contacts import ContactLayout
 from pghrl_jax.types import RewardInputs
 
-RewardFn = Callable[[RewardInputs], tuple[jax.Array, dict[str, jax.Array]]]
+# (inputs, params) -> (reward, metrics); params are the episode's info["params"] (a variant as data).
+RewardFn = Callable[[RewardInputs, Any], tuple[jax.Array, dict[str, jax.Array]]]
 
 ARM_JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
 FINGER_JOINTS = tuple(f"finger_joint_{i}" for i in range(1, 4))
@@ -74,7 +76,35 @@ def load_mj_model(sim_dt: float = 0.01) -> mujoco.MjModel:
 def _contact_layout(path: str, sim_dt: float) -> ContactLayout:
     """The slot layout depends only on the scene file, so every env of one process shares it."""
     m = load_mj_model(sim_dt)
-    return ContactLayout.from_model(m, mjx.put_model(m, impl="jax"))
+    return ContactLayout.from_model(m, mjx.put_model(m, impl="jax", device=jax.local_devices()[0]))
+
+
+# The mjx.Model fields `MicoGraspEnv.model_for` sets per episode: whatever steps the physics
+# (MJX, or MuJoCo's C engine in evaluation) must take exactly these from the episode's model.
+EPISODE_MODEL_FIELDS = ("geom_size", "geom_rbound", "body_mass", "body_subtreemass", "body_inertia",
+                        "body_invweight0", "pair_friction", "actuator_gainprm", "actuator_biasprm",
+                        "dof_damping")
+
+# An episode's physics scales (info["physics"]); 1 = the scene's own value.
+NOMINAL_PHYSICS = {"friction": 1.0, "mass": 1.0, "gain": 1.0, "damping": 1.0}
+# fold_in tags of the streams added after the pose draws, so those keep their keys.
+_PHYSICS_STREAM, _OBS_NOISE_STREAM = 1, 2
+
+
+def hand_object_pairs(m: mujoco.MjModel) -> np.ndarray:
+    """Ids of the contact <pair>s of the cube with a hand geom (all but the table's): the
+    contacts whose friction ``friction_scale_range`` scales. MJX reads pair contacts' friction
+    from ``pair_friction``, so the cube must collide through <pair>s only."""
+    obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
+    if m.geom_contype[obj] or m.geom_conaffinity[obj]:
+        raise ValueError("the cube geom collides outside <pair>s (contype/conaffinity != 0): "
+                         "those contacts' geom_friction would escape the friction scale")
+    g1, g2 = m.pair_geom1, m.pair_geom2
+    ids = np.flatnonzero(((g1 == obj) | (g2 == obj)) & (g1 != table) & (g2 != table))
+    if ids.size == 0:
+        raise ValueError("the scene declares no hand-cube <pair>s: nothing to scale friction on")
+    return ids
 
 
 def _yaw_quat(yaw: jax.Array) -> jax.Array:
@@ -95,12 +125,14 @@ class MicoGraspEnv(Env):
     """One MICO arm, one cube, one task. Actions in [-1, 1]^9: 6 arm joint velocities and 3
     finger velocities, as fractions of each joint's speed limit (>0 closes a finger)."""
 
-    def __init__(self, config: EnvConfig, reward_fn: RewardFn):
+    def __init__(self, config: EnvConfig, reward_fn: RewardFn, default_params: Any = None):
         self.config = config
         self.reward_fn = reward_fn
+        self._default_params = {} if default_params is None else default_params
         m = load_mj_model(config.sim_dt)
         self.mj_model = m
-        self.mjx_model = mjx.put_model(m, impl="jax")
+        # On this process's device: MJX defaults to jax.devices()[0], process 0's in a multi-process run.
+        self.mjx_model = mjx.put_model(m, impl="jax", device=jax.local_devices()[0])
         self.contacts = _contact_layout(str(scene_path()), config.sim_dt)
         name = lambda t, n: mujoco.mj_name2id(m, t, n)
         self._obj_body = name(mujoco.mjtObj.mjOBJ_BODY, "object")
@@ -130,7 +162,7 @@ class MicoGraspEnv(Env):
         self._mass0 = mass0
         self._invweight0 = jnp.asarray(m.body_invweight0[self._obj_body], jnp.float32)
         self._inertia0 = mass0 * self._side0**2 / 6.0
-        self._data0 = mjx.make_data(self.mjx_model)
+        self._data0 = mjx.make_data(self.mjx_model, device=jax.local_devices()[0])
         self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
         self._obs_size = int(self._observe_size())
 
@@ -147,23 +179,47 @@ class MicoGraspEnv(Env):
     def episode_length(self) -> int:
         return self.config.horizon
 
+    @property
+    def default_params(self) -> Any:
+        return self._default_params
+
     # ----------------------------------------------------------------- model per env
-    def model_for(self, cube_half: jax.Array) -> mjx.Model:
-        """The MJX model with this env's cube size, mass and inertia (all kept consistent)."""
+    def model_for(self, info: dict) -> mjx.Model:
+        """The MJX model of this episode (``info`` from ``reset``): its cube size, mass and
+        inertia (all kept consistent) and, where the config scales physics, ``info["physics"]``
+        (a size-only ``info``: nominal). Changes only ``EPISODE_MODEL_FIELDS``."""
         mx = self.mjx_model
+        scaled = self.config.scales_physics
+        phys = info.get("physics", NOMINAL_PHYSICS)
+        cube_half = info["cube_half"]
         side = 2.0 * cube_half
         scale = side / self._side0
         mass = self._mass0 * scale**3
+        if scaled:  # else untouched: even a product with 1 moves XLA's fused arithmetic by an ulp
+            mass = mass * phys["mass"]
         inertia = mass * side**2 / 6.0
         g, b = self._obj_geom, self._obj_body
         invw = self._invweight0 * jnp.array([self._mass0 / mass, self._inertia0 / inertia])
-        return mx.replace(
+        mx = mx.replace(
             geom_size=mx.geom_size.at[g].set(jnp.full(3, cube_half)),
             geom_rbound=mx.geom_rbound.at[g].set(cube_half * jnp.sqrt(3.0)),
             body_mass=mx.body_mass.at[b].set(mass),
             body_subtreemass=mx.body_subtreemass.at[b].set(mass),
             body_inertia=mx.body_inertia.at[b].set(jnp.full(3, inertia)),
             body_invweight0=mx.body_invweight0.at[b].set(invw),
+        )
+        return self._scale_contacts_and_drives(mx, phys) if scaled else mx
+
+    def _scale_contacts_and_drives(self, mx: mjx.Model, phys: dict) -> mjx.Model:
+        """Hand-cube sliding friction, servo kp and arm / finger joint damping by the scales."""
+        # Columns 0-1 of pair_friction are the two sliding coefficients (torsion, rolling kept).
+        pairs = hand_object_pairs(self.mj_model)
+        # Every actuator is a position servo: kp in gain[0], -kp in bias[1] (kv in bias[2] kept).
+        return mx.replace(
+            pair_friction=mx.pair_friction.at[pairs, :2].multiply(phys["friction"]),
+            actuator_gainprm=mx.actuator_gainprm.at[:, 0].multiply(phys["gain"]),
+            actuator_biasprm=mx.actuator_biasprm.at[:, 1].multiply(phys["gain"]),
+            dof_damping=mx.dof_damping.at[self._act_vadr].multiply(phys["damping"]),
         )
 
     # ----------------------------------------------------------------- reset
@@ -181,14 +237,47 @@ class MicoGraspEnv(Env):
         lo, hi = c.cube_side_rel_range
         return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
 
-    def reset(self, rng: jax.Array) -> State:
-        return self._reset(rng, None)
-
-    def reset_episode(self, rng: jax.Array, episode: jax.Array) -> State:
-        return self._reset(rng, episode)
-
-    def _reset(self, rng: jax.Array, episode: jax.Array | None) -> State:
+    def sample_physics(self, rng: jax.Array) -> dict:
+        """This episode's physics scales (``NOMINAL_PHYSICS``' keys): the fixed value if set, else
+        U(range); a range (v, v) draws nothing, so the default program draws nothing."""
         c = self.config
+
+        def draw(i: int, value_range: tuple[float, float], fixed: float | None = None):
+            lo, hi = (fixed, fixed) if fixed is not None else value_range
+            if lo == hi:
+                return jnp.asarray(lo, jnp.float32)
+            key = jax.random.fold_in(rng, i)
+            return jax.random.uniform(key, (), minval=lo, maxval=hi)
+
+        return {
+            "friction": draw(0, c.friction_scale_range, c.fixed_friction_scale),
+            "mass": draw(1, c.mass_scale_range, c.fixed_mass_scale),
+            "gain": draw(2, c.actuator_gain_scale_range),
+            "damping": draw(3, c.joint_damping_scale_range),
+        }
+
+    def _episode_physics(self, physics: dict | None) -> dict:
+        """The scales ``reset_to`` stores, float32: ``NOMINAL_PHYSICS`` updated by ``physics``."""
+        given = {} if physics is None else physics
+        unknown = sorted(set(given) - set(NOMINAL_PHYSICS))
+        if unknown:
+            raise ValueError(f"physics: unknown scales {unknown}; known: {sorted(NOMINAL_PHYSICS)}")
+        if given and not self.config.scales_physics:
+            raise ValueError("physics given, but this env's config scales none (its model_for "
+                             "keeps the scene's): set a *_scale_range or fixed_*_scale")
+        return {k: jnp.asarray(given.get(k, v), jnp.float32) for k, v in NOMINAL_PHYSICS.items()}
+
+    def reset(self, rng: jax.Array, params: Any = None) -> State:
+        return self._reset(rng, None, params)
+
+    def reset_episode(self, rng: jax.Array, episode: jax.Array, params: Any = None) -> State:
+        return self._reset(rng, episode, params)
+
+    def _reset(self, rng: jax.Array, episode: jax.Array | None, params: Any = None) -> State:
+        c = self.config
+        physics = None  # nominal, unless the config scales physics
+        if c.scales_physics:
+            physics = self.sample_physics(jax.random.fold_in(rng, _PHYSICS_STREAM))
         rng, k_size, k_xy, k_yaw, k_arm, k_fing, k_tgt, k_tgt2 = jax.random.split(rng, 8)
         half = self.sample_cube_half(k_size, episode)
         center = jnp.asarray(c.cube_region_center)
@@ -202,10 +291,13 @@ class MicoGraspEnv(Env):
         fingers = c.finger_start + jax.random.uniform(k_fing, (3,), minval=0.0, maxval=0.05)
         obj_pos = jnp.concatenate([xy, half[None]])
         target_pos, target_yaw = self._sample_target(k_tgt, k_tgt2, obj_pos, half, yaw)
-        return self.reset_to(rng, half, obj_pos, yaw, arm, fingers, target_pos, target_yaw)
+        return self.reset_to(rng, half, obj_pos, yaw, arm, fingers, target_pos, target_yaw, params,
+                             physics)
 
-    def reset_to(self, rng, cube_half, obj_pos, obj_yaw, arm, fingers, target_pos, target_yaw) -> State:
-        """An episode start from explicit values (scripted tests, demos); `reset` samples them."""
+    def reset_to(self, rng, cube_half, obj_pos, obj_yaw, arm, fingers, target_pos, target_yaw,
+                 params: Any = None, physics: dict | None = None) -> State:
+        """An episode start from explicit values (scripted tests, demos); `reset` samples them.
+        ``physics``: scales by ``NOMINAL_PHYSICS``' keys, each 1 unless given."""
         half, yaw = jnp.asarray(cube_half, jnp.float32), jnp.asarray(obj_yaw, jnp.float32)
         obj_pos = jnp.asarray(obj_pos, jnp.float32)
         target_pos = jnp.asarray(target_pos, jnp.float32)
@@ -223,7 +315,7 @@ class MicoGraspEnv(Env):
         # recomputes collisions and forces. Compiling and running a full mjx.forward here would
         # cost as much again as a control step's substeps, since the auto-reset runs every step.
         # Contact slots of the fresh data are marked as separated (nothing touches at a start).
-        data = mjx.kinematics(self.model_for(half), data)
+        data = mjx.kinematics(self.model_for({"cube_half": half}), data)
         data = data.tree_replace({"_impl.contact.dist": jnp.ones_like(data._impl.contact.dist)})
         info = {
             "rng": rng,
@@ -238,9 +330,11 @@ class MicoGraspEnv(Env):
             "q_vew_sum": jnp.zeros(()),
             "q_vew_count": jnp.zeros(()),
             "reward_potential": jnp.zeros(()),
+            "params": self._default_params if params is None else params,
+            "physics": self._episode_physics(physics),
         }
-        obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9))
-        _, reward_metrics = self.reward_fn(reward_inputs)
+        obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9), touching=False)
+        _, reward_metrics = self.reward_fn(reward_inputs, info["params"])
         info["reward_potential"] = _potential(reward_metrics)  # Phi(s_0): no one-off first-step bonus
         metrics = self._finish_metrics(metrics, info, reward_metrics, jnp.zeros(()), jnp.array(False))
         # Same pytree as step's metrics (lax.scan needs it), zeroed: no transition happened yet.
@@ -266,8 +360,14 @@ class MicoGraspEnv(Env):
 
     # ----------------------------------------------------------------- step
     def step(self, state: State, action: jax.Array) -> State:
+        data, action, bad_in = self.control(state, action)
+        data = self.physics(self.model_for(state.info), data)
+        return self.finish(state, data, action, bad_in)
+
+    def control(self, state: State, action: jax.Array) -> tuple[mjx.Data, jax.Array, jax.Array]:
+        """The clean action and the data with its servo targets set; ``bad_in`` flags a
+        non-finite state, replaced by the start pose."""
         self.check_action(action)
-        c = self.config
         action = jnp.where(jnp.isfinite(action), jnp.clip(action, -1.0, 1.0), 0.0)
         data = state.data
         # Never run physics on non-finite numbers (an env flagged invalid that is stepped again,
@@ -285,17 +385,22 @@ class MicoGraspEnv(Env):
         target = data.ctrl + action * self._max_delta
         target = jnp.clip(target, q - self._max_lead, q + self._max_lead)
         target = jnp.clip(target, self._ctrl_lo, self._ctrl_hi)
-        data = data.replace(ctrl=target)
-        model = self.model_for(state.info["cube_half"])
-        data = jax.lax.fori_loop(0, c.n_substeps, lambda _, d: mjx.step(model, d), data)
+        return data.replace(ctrl=target), action, bad_in
 
+    def physics(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
+        """One control step of MJX physics (`envs.mujoco_engine` steps MuJoCo's C engine instead)."""
+        return jax.lax.fori_loop(0, self.config.n_substeps, lambda _, d: mjx.step(model, d), data)
+
+    def finish(self, state: State, data: mjx.Data, action: jax.Array, bad_in: jax.Array) -> State:
+        """Observation, reward, metrics and termination of the data ``physics`` reached."""
+        c = self.config
         invalid = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
         invalid = invalid | jnp.any(jnp.abs(data.qvel) > c.max_abs_qvel) | bad_in
 
         info = dict(state.info)
         info["step"] = state.info["step"] + 1
         obs, reward_inputs, metrics = self._evaluate(data, info, action)
-        reward, reward_metrics = self.reward_fn(reward_inputs)
+        reward, reward_metrics = self.reward_fn(reward_inputs, info["params"])
         info["reward_potential"] = _potential(reward_metrics)
 
         obj_pos = data.xpos[self._obj_body]
@@ -322,6 +427,13 @@ class MicoGraspEnv(Env):
         info["invalid"] = invalid.astype(jnp.float32)
         return State(data, obs, reward, done, metrics, info)
 
+    def batched_stepper(self, physics: str):
+        """Something whose ``step(states, actions)`` advances a batch as ``jax.vmap(self.step)``
+        does, with ``physics`` "mjx" or "mujoco" (MuJoCo's C engine on the host)."""
+        from pghrl_jax.envs.mujoco_engine import make_stepper
+
+        return make_stepper(self, physics)
+
     @staticmethod
     def _finish_metrics(metrics, info, reward_metrics, reward, out_of_bounds):
         """Move cross-step bookkeeping into ``info`` and add the reward's breakdown."""
@@ -339,7 +451,7 @@ class MicoGraspEnv(Env):
         state = jax.eval_shape(self.reset, jax.random.PRNGKey(0))
         return state.obs.shape[-1]
 
-    def _evaluate(self, data: mjx.Data, info: dict, action: jax.Array):
+    def _evaluate(self, data: mjx.Data, info: dict, action: jax.Array, touching: bool = True):
         """Observation, reward inputs and task metrics of one physics state."""
         c = self.config
         half = info["cube_half"]
@@ -352,8 +464,10 @@ class MicoGraspEnv(Env):
         fingers = q[6:9]
 
         summary, per_geom_touch = self.contacts.summarize(data)
-        quality = gq.grasp_quality(summary.pos, summary.frame, summary.active, obj_pos, half,
-                                   rank_rtol=c.grasp_rank_rtol)
+        # Once per env step: the reward reads this (RewardInputs.quality). A reset, where nothing
+        # touches (its contact slots are marked separated), skips the SVD: the result is all zero.
+        quality = (gq.grasp_quality(summary.pos, summary.frame, summary.active, obj_pos, half,
+                                    rank_rtol=c.grasp_rank_rtol) if touching else gq.no_contact_quality())
 
         # Lowest point of the (possibly tilted) box above the table.
         bottom = obj_pos[2] - half * jnp.sum(jnp.abs(obj_rot[2, :]))
@@ -423,6 +537,11 @@ class MicoGraspEnv(Env):
             per_geom_touch,
             t_frac[None],
         ]).astype(jnp.float32)
+        if c.obs_noise_std > 0:  # a Python branch: without noise the program stays as it was
+            # Its own stream of the episode's key and step, never shared with physics or reward.
+            stream = jax.random.fold_in(info["rng"], _OBS_NOISE_STREAM)
+            key = jax.random.fold_in(stream, info["step"])
+            obs = obs + c.obs_noise_std * jax.random.normal(key, obs.shape, jnp.float32)
 
         f = lambda x: jnp.asarray(x, jnp.float32)
         metrics = {

@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Union
 
 import jax
 import jax.numpy as jnp
@@ -64,7 +63,7 @@ from pghrl_jax.types import RewardInputs
 F32 = jnp.float32
 
 #: ``None`` (always), a gate name, or ``((gate_name, weight), ...)`` summed.
-GateSpec = Union[None, str, tuple[tuple[str, float], ...]]
+GateSpec = None | str | tuple[tuple[str, float], ...]
 RewardFn = Callable[[RewardInputs], tuple[jax.Array, dict[str, jax.Array]]]
 
 

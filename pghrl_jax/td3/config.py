@@ -13,7 +13,6 @@ from typing import Any
 
 from pghrl_jax.fields import check_known_fields
 
-
 MATMUL_PRECISIONS = ("default", "high", "highest")
 
 

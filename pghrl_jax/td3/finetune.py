@@ -12,7 +12,6 @@ from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.config import TD3Config
 from pghrl_jax.td3.normalizer import NormalizerState, normalizer_refit_misfits, normalizer_reweight
 
-
 ARCHITECTURE_FIELDS = ("actor_hidden_sizes", "critic_hidden_sizes", "layer_norm", "num_critics",
                        "normalize_observations")
 

@@ -12,7 +12,7 @@ same demonstrations.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -20,8 +20,8 @@ import numpy as np
 import optax
 
 from pghrl_jax.td3.config import TD3Config
-from pghrl_jax.td3.networks import make_networks
 from pghrl_jax.td3.evaluate import make_policy
+from pghrl_jax.td3.networks import make_networks
 from pghrl_jax.td3.normalizer import NormalizerState, normalizer_init, normalizer_update
 
 

@@ -7,7 +7,7 @@ batched matmul and their parameters are a single stacked pytree.
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
+from collections.abc import Sequence
 
 import flax.linen as nn
 import jax

@@ -33,7 +33,8 @@ import concurrent.futures
 import functools
 import math
 import warnings
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -50,7 +51,14 @@ from pghrl_jax.td3.evaluate import broadcast_params, evaluate_agents, make_polic
 from pghrl_jax.td3.losses import actor_loss, critic_loss, td3_target
 from pghrl_jax.td3.networks import TD3Networks, make_networks
 from pghrl_jax.td3.normalizer import normalize, normalizer_init, normalizer_update
-from pghrl_jax.td3.replay import ReplayState, Transition, replay_init, replay_insert, replay_sample, transition_spec
+from pghrl_jax.td3.replay import (
+    ReplayState,
+    Transition,
+    replay_init,
+    replay_insert,
+    replay_sample,
+    transition_spec,
+)
 from pghrl_jax.td3.state import AgentState, CollectState, Counters, TrainingState
 
 AXIS = "data"

@@ -5,9 +5,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import jax
 import numpy as np
 from flax import struct
-import jax
 
 from pghrl_jax.envs.base import State
 from pghrl_jax.td3.config import TD3Config

@@ -1,0 +1,315 @@
+"""A batch of MICO env states stepped with MuJoCo's C engine (`mj_step`) instead of MJX.
+
+`MujocoEngine(env).step(states, actions)` mirrors `jax.vmap(env.step)`: the env's own jitted
+`control` and `finish` run before and after, and only the substeps differ. Between them, each
+env's state goes to the host, is stepped `n_substeps` times by `mj_step` on its episode's
+`MjModel` (the fields `EPISODE_MODEL_FIELDS` of `env.model_for(info)`, then `mj_setConst`), and
+comes back as MJX data: every public `mjx.Data` field C MuJoCo also has, and its contacts mapped
+into MJX's fixed slots (each C contact into a slot of its geom pair, its `mj_contactForce` encoded
+in the pyramid rows `ContactLayout` decodes). Envs run on a thread pool, one `MjData` per thread.
+
+C MuJoCo reports contacts within `ACTIVE_DISTANCE` more (its pairs' gap raised by it: the band's
+contacts stay out of the constraints), since the env counts a slot within that distance as
+touching, as MJX reports it. C MuJoCo's auto-reset on bad accelerations is off:
+non-finite physics reaches `finish`, which flags the env invalid as it does under MJX.
+"""
+
+from __future__ import annotations
+
+import collections
+import copy
+import dataclasses
+import functools
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
+from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS
+
+# The state `mj_step` starts from (mjx.Data's leading fields); the rest is computed by it.
+INPUT_FIELDS = (
+    "time",
+    "qpos",
+    "qvel",
+    "act",
+    "history",
+    "qacc_warmstart",
+    "plugin_state",
+    "ctrl",
+    "qfrc_applied",
+    "xfrc_applied",
+    "eq_active",
+    "mocap_pos",
+    "mocap_quat",
+    "userdata",
+)
+FULL_WARNINGS = (mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL)
+
+
+@dataclasses.dataclass(frozen=True)
+class SlotMap:
+    """MJX's contact slots: each slot's geom pair and the slots of each (sorted) pair."""
+
+    geom: np.ndarray  # (nslot, 2)
+    friction: np.ndarray  # (nslot, 5)
+    pair_slots: dict  # (g_lo, g_hi) -> slot ids in MJX's order
+
+    @classmethod
+    def from_env(cls, env) -> SlotMap:
+        c = jax.jit(lambda mx, d: mjx.collision(mx, d)._impl.contact)(env.mjx_model, env._data0)
+        geom = np.asarray(c.geom)
+        pairs = collections.defaultdict(list)
+        for slot, (g0, g1) in enumerate(geom):
+            pairs[(min(g0, g1), max(g0, g1))].append(slot)
+        return cls(geom, np.asarray(c.friction), dict(pairs))
+
+
+class MujocoEngine:
+    """Steps batches of ``env`` states (a `MicoGraspEnv`) with MuJoCo's C engine on the host."""
+
+    def __init__(self, env, num_threads: int | None = None, forces: bool = True):
+        for name in ("control", "finish", "model_for", "contacts", "mj_model", "mjx_model"):
+            if not hasattr(env, name):
+                raise TypeError(
+                    f"MujocoEngine needs a MicoGraspEnv-like env; "
+                    f"{type(env).__name__} has no {name!r}"
+                )
+        m = env.mj_model
+        if m.nplugin or m.nhistory:
+            raise ValueError(
+                "MujocoEngine: the scene has plugins or delays, whose state it does not carry"
+            )
+        decodable = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and env.contacts.all_condim3
+        if forces and not decodable:
+            raise ValueError(
+                "MujocoEngine: ContactLayout decodes only pyramidal condim-3 forces; this model "
+                "has another cone or condim (pass forces=False to step without contact forces)"
+            )
+        self.env, self.forces = env, forces
+        self.num_threads = num_threads or os.cpu_count() or 1
+        self.slots = SlotMap.from_env(env)
+        self._base = _reporting_model(m)
+        self._models: collections.OrderedDict = collections.OrderedDict()
+        fields = lambda info: {f: getattr(env.model_for(info), f) for f in EPISODE_MODEL_FIELDS}
+        self._episode_fields = jax.jit(jax.vmap(fields))
+        # One program before the substeps, one after: on a CPU a call costs more than its work.
+        self._control = jax.jit(
+            lambda s, a: (jax.vmap(env.control)(s, a), jax.vmap(fields)(s.info))
+        )
+        self._finish = jax.jit(
+            lambda s, data, out, action, bad_in: jax.vmap(env.finish)(
+                s, self._fill(data, out), action, bad_in
+            )
+        )
+        self._fill_jit = jax.jit(self._fill)
+        probe = mujoco.MjData(m)
+        self._out_fields = tuple(
+            f.name
+            for f in dataclasses.fields(mjx.Data)
+            if f.name != "_impl"
+            and np.size(getattr(probe, f.name, None)) == np.size(getattr(env._data0, f.name))
+        )
+        self._pool = ThreadPoolExecutor(self.num_threads) if self.num_threads > 1 else None
+        self._datas = [mujoco.MjData(self._base) for _ in range(self.num_threads)]
+        self.contacts_dropped = 0  # C contacts beyond their pair's MJX slots (the shallowest go)
+        self.physics_steps = 0
+        self.host_seconds = 0.0  # spent in the C engine's substeps and the copies around them
+
+    # ------------------------------------------------------------ models
+    def episode_model(self, fields: dict, i: int) -> mujoco.MjModel:
+        """Env ``i``'s MjModel: the episode fields of ``fields`` (batched host arrays) written in,
+        derived constants (`mj_setConst`) recomputed, then the fields written again so both
+        engines use the same numbers (mj_setConst also recomputes two of them)."""
+        key = b"".join(np.ascontiguousarray(fields[f][i]).tobytes() for f in EPISODE_MODEL_FIELDS)
+        if key in self._models:
+            self._models.move_to_end(key)
+            return self._models[key]
+        m = copy.deepcopy(self._base)
+        for f in EPISODE_MODEL_FIELDS:
+            getattr(m, f)[:] = fields[f][i]
+        mujoco.mj_setConst(m, mujoco.MjData(m))
+        for f in EPISODE_MODEL_FIELDS:
+            getattr(m, f)[:] = fields[f][i]
+        self._models[key] = m
+        while len(self._models) > 4096:
+            self._models.popitem(last=False)
+        return m
+
+    # ------------------------------------------------------------ stepping
+    def step(self, states, actions):
+        """``jax.vmap(env.step)(states, actions)`` with C-engine substeps."""
+        batch = states.obs.shape[0]
+        if actions.shape[:1] != (batch,):
+            raise ValueError(
+                f"actions have shape {tuple(actions.shape)}; expected ({batch}, action size)"
+            )
+        (data, action, bad_in), fields = self._control(states, actions)
+        inputs, fields = jax.device_get(({f: getattr(data, f) for f in INPUT_FIELDS}, fields))
+        models = [self.episode_model(fields, i) for i in range(batch)]
+        out = self._run(models, inputs, batch)
+        return self._finish(states, data, out, action, bad_in)
+
+    def forward(self, states):
+        """The states' data recomputed by C MuJoCo's `mj_forward` (no time passes): what the C
+        engine sees in them (kinematics, contacts, forces), e.g. to compare with MJX's."""
+        fields = jax.device_get(self._episode_fields(states.info))
+        inputs = jax.device_get({f: getattr(states.data, f) for f in INPUT_FIELDS})
+        batch = states.obs.shape[0]
+        out = self._run(
+            [self.episode_model(fields, i) for i in range(batch)], inputs, batch, substeps=0
+        )
+        return self._fill_jit(states.data, out)
+
+    def _run(self, models, inputs, batch: int, substeps: int | None = None) -> dict:
+        nslot = len(self.slots.geom)
+        out = {
+            f: np.zeros((batch,) + np.shape(getattr(self._datas[0], f)), np.float64)
+            for f in self._out_fields
+        }
+        out.update(
+            dist=np.ones((batch, nslot)),
+            pos=np.zeros((batch, nslot, 3)),
+            frame=np.tile(np.eye(3), (batch, nslot, 1, 1)),
+            force=np.zeros((batch, nslot, 3)),
+            friction=np.tile(self.slots.friction, (batch, 1, 1)),
+        )
+        n = self.env.config.n_substeps if substeps is None else substeps
+        t0 = time.perf_counter()
+        chunks = np.array_split(np.arange(batch), min(self.num_threads, batch))
+        work = lambda k: self._run_chunk(models, inputs, out, chunks[k], self._datas[k], n)
+        counts = list(self._pool.map(work, range(len(chunks)))) if self._pool else [work(0)]
+        self.contacts_dropped += sum(counts)
+        self.physics_steps += batch * n
+        self.host_seconds += time.perf_counter() - t0
+        return out
+
+    def _run_chunk(self, models, inputs, out, envs, d, substeps: int) -> int:
+        dropped = 0
+        for i in envs:
+            m = models[i]
+            d.time = float(inputs["time"][i])
+            for f in INPUT_FIELDS[1:]:
+                getattr(d, f)[...] = inputs[f][i]
+            full = [d.warning[w].number for w in FULL_WARNINGS]
+            if substeps == 0:
+                mujoco.mj_forward(m, d)
+            for _ in range(substeps):
+                mujoco.mj_step(m, d)
+                if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+                    break  # non-finite: finish flags the env invalid; no physics on NaN
+            if [d.warning[w].number for w in FULL_WARNINGS] != full:
+                raise RuntimeError(
+                    "MuJoCo's contact or constraint buffer overflowed: "
+                    "raise <size memory> in the MJCF"
+                )
+            for f in self._out_fields:
+                out[f][i] = np.reshape(getattr(d, f), out[f].shape[1:])
+            dropped += self._map_contacts(m, d, out, i)
+        return dropped
+
+    def _map_contacts(self, m, d, out, i: int) -> int:
+        """Env ``i``'s C contacts into MJX's slots; returns how many found no free slot."""
+        by_pair = collections.defaultdict(list)
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if c.dist < ACTIVE_DISTANCE:
+                g = (int(c.geom[0]), int(c.geom[1]))
+                by_pair[(min(g), max(g))].append((c.dist, k))
+        dropped, f6 = 0, np.zeros(6)
+        for pair, found in by_pair.items():
+            slots = self.slots.pair_slots.get(pair)
+            if slots is None:
+                names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in pair]
+                raise RuntimeError(f"C MuJoCo made a contact {names} that MJX has no slot for")
+            found.sort()
+            dropped += max(0, len(found) - len(slots))
+            for slot, (dist, k) in zip(slots, found):
+                c = d.contact[k]
+                frame, force = c.frame.reshape(3, 3).copy(), np.zeros(3)
+                if c.exclude == 0 and self.forces:
+                    mujoco.mj_contactForce(m, d, k, f6)
+                    force = f6[:3].copy()
+                # MJX lists the pair the other way round: its geom2 gets the force, its normal points
+                # to it (contacts.object_side has the algebra).
+                if int(c.geom[0]) != int(self.slots.geom[slot][0]):
+                    frame[:2] *= -1.0
+                    force[2] *= -1.0
+                out["dist"][i, slot], out["pos"][i, slot] = dist, c.pos
+                out["frame"][i, slot], out["force"][i, slot] = frame, force
+                out["friction"][i, slot] = c.friction  # the episode's (friction may be randomised)
+        return dropped
+
+    def _fill(self, data, out: dict):
+        """MJX data holding the C engine's state ``out`` (traced: runs inside ``_finish``)."""
+        cast = lambda x, like: jnp.reshape(jnp.asarray(x), like.shape).astype(like.dtype)
+        data = data.replace(**{f: cast(out[f], getattr(data, f)) for f in self._out_fields})
+        c = data._impl.contact
+        return data.tree_replace(
+            {
+                "_impl.contact.dist": cast(out["dist"], c.dist),
+                "_impl.contact.pos": cast(out["pos"], c.pos),
+                "_impl.contact.frame": cast(out["frame"], c.frame),
+                "_impl.contact.friction": cast(out["friction"], c.friction),
+                "_impl.efc_force": self._efc_force(out, data._impl.efc_force),
+            }
+        )
+
+    def _efc_force(self, out: dict, like: jax.Array) -> jax.Array:
+        """The (batch, nslot, 3) contact-frame forces as pyramid rows that ContactLayout decodes
+        back to them (normal = the rows' sum, tangent j = mu_j times the difference of its pair);
+        the other rows 0."""
+        efc = jnp.zeros(like.shape, like.dtype)
+        if not self.forces:
+            return efc
+        force, mu = jnp.asarray(out["force"]), jnp.asarray(out["friction"])[..., :2]
+        mu = jnp.where(mu > 0, mu, 1.0)
+        fn, t1, t2 = (
+            force[..., 0] / 4,
+            force[..., 1] / (2 * mu[..., 0]),
+            force[..., 2] / (2 * mu[..., 1]),
+        )
+        rows = self.env.contacts.efc_rows
+        valid = rows[:, 0] >= 0
+        pyramid = jnp.stack([fn + t1, fn - t1, fn + t2, fn - t2], -1).astype(like.dtype)
+        return efc.at[:, rows[valid]].set(pyramid[:, valid])
+
+
+class MjxStepper:
+    """``jax.vmap(env.step)``, jitted: the MJX counterpart of `MujocoEngine`."""
+
+    def __init__(self, env):
+        self.env = env
+        self._step = jax.jit(jax.vmap(env.step))
+
+    def step(self, states, actions):
+        return self._step(states, actions)
+
+
+@functools.lru_cache(maxsize=8)
+def make_stepper(env, physics: str):
+    """The batched stepper of ``env`` for ``physics`` ("mjx" or "mujoco"), one per env and name."""
+    if physics == "mjx":
+        return MjxStepper(env)
+    if physics == "mujoco":
+        return MujocoEngine(env)
+    raise ValueError(f"unknown physics {physics!r}; choose 'mjx' or 'mujoco'")
+
+
+def _reporting_model(m: mujoco.MjModel) -> mujoco.MjModel:
+    """``m`` with C MuJoCo's auto-reset off and contacts reported within ACTIVE_DISTANCE."""
+    m = copy.deepcopy(m)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+    if m.ngeom and np.any(m.geom_contype | m.geom_conaffinity):
+        raise ValueError(
+            "MujocoEngine maps only <pair> contacts; the scene has geoms colliding by contype"
+        )
+    # MuJoCo 4: a pair's contacts are detected within margin + gap, constrained within margin.
+    m.pair_gap[:] += ACTIVE_DISTANCE
+    return m

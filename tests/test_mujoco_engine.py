@@ -1,0 +1,230 @@
+"""MuJoCo's C engine as the MICO env's physics (envs/mujoco_engine.py) beside MJX: the same state at
+reset, the same contacts one step on from the same state, a scripted lift in both, the episode's
+model in the C engine, physics settings, and evaluation through a batched stepper.
+
+Module-scoped fixtures share the compiled programs (the MJX step of the scripted expert's
+`batched_reset_and_step`, the engine's `control` / `finish`): about 2 minutes on 2 CPU cores.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
+from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS, hand_object_pairs
+from pghrl_jax.envs.mujoco_engine import MujocoEngine, make_stepper
+from pghrl_jax.envs.physics import PhysicsSettings
+from pghrl_jax.envs.point_mass import PointMassReach
+from pghrl_jax.envs.registry import make_env
+from pghrl_jax.envs.scripted import batched_reset_and_step, rollout
+from pghrl_jax.td3.config import td3_preset
+from pghrl_jax.td3.evaluate import evaluate
+from pghrl_jax.td3.evaluate_engine import evaluate_with_physics, resolve_stepper
+from pghrl_jax.td3.networks import make_networks
+from pghrl_jax.td3.normalizer import normalizer_init
+
+# Two of benchmarks/scripted_expert.py's lift starts (seed 0), lifted in both engines.
+KEYS = jax.random.split(jax.random.PRNGKey(0), 32)[:2]
+
+
+@pytest.fixture(scope="module")
+def lift():
+    env = make_env("lift", "task_only")
+    reset, mjx_step = batched_reset_and_step(env)
+    return env, reset, mjx_step, MujocoEngine(env, num_threads=2)
+
+
+@pytest.fixture(scope="module")
+def side_by_side(lift):
+    """The scripted lift stepped by MJX; every step's start state is also stepped once by the C
+    engine, so the two are compared from the same state (closed loop they drift apart)."""
+    env, _, mjx_step, engine = lift
+    summarize = jax.jit(jax.vmap(lambda d: env.contacts.summarize(d)[0]))
+    steps = []
+
+    def both(states, actions):
+        pair = [mjx_step(states, actions), engine.step(states, actions)]
+        steps.append([jax.device_get((s.data._impl.contact.dist, summarize(s.data))) for s in pair])
+        return pair[0]
+
+    return rollout(env, KEYS, len(KEYS), step_fn=both), steps
+
+
+def test_reset_state_is_the_same_in_the_c_engine(lift):
+    """C MuJoCo's kinematics and collisions of a reset state give the observation MJX's did."""
+    env, reset, _, engine = lift
+    states = reset(KEYS)
+    data = engine.forward(states)
+    observe = jax.jit(jax.vmap(lambda d, info: env._evaluate(d, info, jnp.zeros(9))[0]))
+    np.testing.assert_allclose(
+        np.asarray(observe(data, states.info)), np.asarray(states.obs), atol=2e-5
+    )
+    c = data._impl.contact
+    touching = np.asarray(c.dist) < ACTIVE_DISTANCE
+    assert touching[:, env.contacts.object_table].any(1).all()  # the cube rests on the table
+    assert not touching[:, env.contacts.hand_object].any()  # and nothing else touches it
+
+
+def _pushing(summary, e, geom_of) -> set:
+    """The hand geoms pushing on the cube (> 0.1 N) in env ``e``."""
+    return {geom_of[j] for j in np.flatnonzero(summary.active[e] & (summary.force[e, :, 0] > 0.1))}
+
+
+def test_first_steps_of_contact_agree(lift, side_by_side):
+    """From the same state, one control step of each engine gives the same hand geoms pushing on
+    the cube, the same total squeeze and points within 1 mm over the first 6 steps the hand pushes
+    (> 0.5 N). (Touches within 1 mm that carry no force are reported differently: C MuJoCo gives
+    the exact distance, MJX's capsule-box collider its own. Later, while the lifted cube is
+    squeezed about 1 cm deep, C MuJoCo often puts 1 point where MJX puts 2 on a finger segment.)"""
+    env, _, _, engine = lift
+    _, steps = side_by_side
+    geom_of = [tuple(engine.slots.geom[s]) for s in env.contacts.hand_object]
+    for e in range(len(KEYS)):
+        hand_force = [float(np.sum(m[1].force[e, :, 0] * m[1].active[e])) for m, _ in steps]
+        first = [t for t, f in enumerate(hand_force) if f > 0.5][:6]
+        assert len(first) == 6, e
+        for t in first:
+            sm, sc = steps[t][0][1], steps[t][1][1]
+            assert _pushing(sm, e, geom_of) == _pushing(sc, e, geom_of), (e, t)
+            fc = float(np.sum(sc.force[e, :, 0] * sc.active[e]))
+            assert abs(hand_force[t] - fc) < 0.1 * hand_force[t] + 0.7, (e, t, hand_force[t], fc)
+            for k in np.flatnonzero(sc.active[e] & (sc.force[e, :, 0] > 0.1)):
+                same = [j for j in np.flatnonzero(sm.active[e]) if geom_of[j] == geom_of[k]]
+                gap = min(np.linalg.norm(sm.pos[e, j] - sc.pos[e, k]) for j in same)
+                assert gap < 1e-3, (e, t, k, gap)
+
+
+def test_scripted_lift_succeeds_in_both_engines(lift, side_by_side):
+    env, _, _, engine = lift
+    in_mjx, _ = side_by_side
+    in_c = rollout(env, KEYS, len(KEYS), step_fn=engine.step)
+    for got in (in_mjx, in_c):
+        assert not got["ik_failed"].any()
+        np.testing.assert_array_equal(got["success"], 1.0)
+        np.testing.assert_array_equal(got["dropped"], 0.0)
+    assert engine.physics_steps > 0 and engine.contacts_dropped == 0
+
+
+def test_episode_model_reaches_the_c_model(lift):
+    """Each env's MjModel has its episode's fields exactly, and MuJoCo's own mj_setConst, run on
+    the size, mass and inertia alone, derives the same invweight0 and subtree mass as model_for."""
+    env, reset, _, engine = lift
+    states = reset(jax.random.split(jax.random.PRNGKey(3), 3))
+    fields = jax.device_get(engine._episode_fields(states.info))
+    halves = np.asarray(states.info["cube_half"])
+    assert len(set(halves.tolist())) == 3  # three cube sizes
+    g = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    b = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_BODY, "object")
+    for i, half in enumerate(halves):
+        m = engine.episode_model(fields, i)
+        for f in EPISODE_MODEL_FIELDS:
+            np.testing.assert_array_equal(getattr(m, f), fields[f][i], err_msg=f)
+        np.testing.assert_allclose(m.geom_size[g], half, rtol=1e-6)
+        fresh = copy.deepcopy(engine._base)  # only size, mass and inertia from MJX
+        fresh.geom_size[g], fresh.body_mass[b] = (
+            fields["geom_size"][i][g],
+            fields["body_mass"][i][b],
+        )
+        fresh.body_inertia[b] = fields["body_inertia"][i][b]
+        mujoco.mj_setConst(fresh, mujoco.MjData(fresh))
+        np.testing.assert_allclose(
+            fresh.body_invweight0[b], fields["body_invweight0"][i][b], rtol=1e-4
+        )
+        np.testing.assert_allclose(
+            fresh.body_subtreemass[b], fields["body_subtreemass"][i][b], rtol=1e-6
+        )
+
+
+def test_physics_settings_change_a_copy_and_check_their_values():
+    m = make_env("lift", "task_only").mj_model
+    s = PhysicsSettings(
+        iterations=12,
+        cone="elliptic",
+        impratio=5.0,
+        islands=False,
+        hand_condim=4,
+        hand_solref=(0.01, 1.0),
+        hand_margin=0.001,
+    )
+    changed = s.apply(m)
+    pairs = hand_object_pairs(m).tolist()
+    others = [p for p in range(m.npair) if p not in pairs]
+    assert len(pairs) == 7 and changed.opt.iterations == 12 and changed.opt.impratio == 5.0
+    assert changed.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert changed.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    np.testing.assert_array_equal(changed.pair_dim[pairs], 4)
+    np.testing.assert_array_equal(changed.pair_dim[others], m.pair_dim[others])
+    np.testing.assert_allclose(changed.pair_solref[pairs], [[0.01, 1.0]] * 7)
+    assert m.opt.iterations != 12 and np.all(m.pair_margin == 0)  # the original is untouched
+    assert s.changes()["hand_condim"] == 4 and PhysicsSettings().changes() == {}
+    for bad, field in (
+        ({"cone": "round"}, "cone"),
+        ({"hand_condim": 5}, "hand_condim"),
+        ({"iterations": 0}, "iterations"),
+        ({"hand_solimp": (0.9, 0.95)}, "hand_solimp"),
+    ):
+        with pytest.raises(ValueError, match=field):
+            PhysicsSettings(**bad)
+
+
+def test_finger_shapes_keep_the_fingers_extent_and_pairs():
+    """Boxes of the capsules' extent; or two spheres at each capsule's ends, in every pair the
+    capsule was in (the MJX capsule-box contact points), with the bodies' masses unchanged."""
+    m = make_env("lift", "task_only").mj_model
+    gid = lambda mm, n: mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_GEOM, n)
+    boxes = PhysicsSettings(finger_shape="box").apply(m)
+    g = gid(m, "finger_prox_1")
+    r, h = m.geom_size[g][:2]
+    assert boxes.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+    np.testing.assert_allclose(boxes.geom_size[g], [r, r, h + r])
+    spheres = PhysicsSettings(finger_shape="spheres").apply(m)
+    assert spheres.ngeom == m.ngeom + 6 and spheres.opt.timestep == m.opt.timestep
+    # prox-object, dist-object and dist-table pairs double; each fingertip pair becomes four.
+    assert spheres.npair == m.npair + 6 + 3 + 3 * 3
+    np.testing.assert_allclose(spheres.body_mass, m.body_mass)
+    cap = gid(m, "finger_dist_2")
+    quat_axis = np.zeros(9)
+    mujoco.mju_quat2Mat(quat_axis, m.geom_quat[cap])
+    axis = quat_axis.reshape(3, 3)[:, 2]  # a capsule's segment runs along its z
+    ends = m.geom_pos[cap] + np.outer([-1.0, 1.0], m.geom_size[cap][1] * axis)
+    for name in ("finger_dist_2", "finger_dist_2_end"):
+        s = gid(spheres, name)
+        assert spheres.geom_type[s] == mujoco.mjtGeom.mjGEOM_SPHERE
+        assert spheres.geom_size[s][0] == m.geom_size[cap][0]
+        assert np.min(np.linalg.norm(ends - spheres.geom_pos[s], axis=1)) < 1e-9, name
+
+
+def test_unknown_physics_and_envs_without_a_c_engine_are_refused():
+    with pytest.raises(ValueError, match="unknown physics"):
+        make_stepper(make_env("lift", "task_only"), "bullet")
+    with pytest.raises(ValueError, match="only 'mjx'"):
+        resolve_stepper(PointMassReach(), "mujoco")
+    with pytest.raises(TypeError, match="MicoGraspEnv"):
+        MujocoEngine(PointMassReach())
+
+
+def test_evaluate_with_a_stepper_matches_evaluate():
+    """The host loop runs evaluate's episodes with its bookkeeping: equal results (point mass)."""
+    env = PointMassReach()
+    config = td3_preset("smoke")
+    networks = make_networks(config, env.observation_size, env.action_size)
+    actors = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(1), 2))
+    norm = jax.tree_util.tree_map(
+        lambda x: jnp.stack([x, x]), normalizer_init(env.observation_size)
+    )
+    rng = jax.random.PRNGKey(7)
+    want = evaluate(env, actors, norm, num_episodes=5, rng=rng, config=config)
+    got = evaluate_with_physics(
+        env, actors, norm, num_episodes=5, rng=rng, config=config, physics="mjx"
+    )
+    assert set(got) == set(want)
+    for key in want:
+        np.testing.assert_allclose(
+            np.asarray(got[key]), np.asarray(want[key]), rtol=1e-5, atol=1e-6, err_msg=key
+        )
