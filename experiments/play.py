@@ -323,8 +323,28 @@ def play_mjx(setup: Setup, num_episodes: int, rng: int, film: Sequence[int]) -> 
     return Played(outcomes, invalid, films)
 
 
+def play_mujoco(setup: Setup, num_episodes: int, rng: int, film: Sequence[int]) -> Played:
+    """The same episodes with MuJoCo's C engine stepping the physics (host threads); the env's
+    own code for actions, observations, rewards and success. No film: the renderer replays MJX."""
+    import jax
+
+    from pghrl_jax.td3.evaluate_engine import evaluate_with_physics
+
+    res = evaluate_with_physics(setup.env, setup.actor, setup.normalizer, num_episodes=num_episodes,
+                                rng=jax.random.PRNGKey(rng), config=setup.td3, physics="mujoco",
+                                progress=True)
+    res = jax.device_get(res)
+    outcomes = {k[: -len("/per_episode")]: np.asarray(v, float) for k, v in res.items()
+                if k.endswith("/per_episode")}
+    invalid = outcomes.pop("episode_invalid") > 0.5
+    return Played(outcomes, invalid, [])
+
+
 # One function per engine: (setup, episodes, rng, episodes to film) -> Played.
-PHYSICS: dict[str, Callable[[Setup, int, int, Sequence[int]], Played]] = {"mjx": play_mjx}
+PHYSICS: dict[str, Callable[[Setup, int, int, Sequence[int]], Played]] = {
+    "mjx": play_mjx,
+    "mujoco": play_mujoco,
+}
 
 
 # ----------------------------------------------------------------- report and video
@@ -393,6 +413,8 @@ def run(args: argparse.Namespace) -> int:
     source = resolve_source(args)
     check_scene(source)
     num_episodes = args.episodes * len(args.sizes)
+    if args.video is not None and args.physics != "mjx":
+        raise PlayError("--video films MJX's episodes; leave out --video with --physics mujoco")
     film = args.video_episodes if args.video is not None else ()
     if any(e >= num_episodes for e in film):
         raise PlayError(
