@@ -10,7 +10,7 @@ both; and each engine's speed on this machine.
     python -m benchmarks.engine_agreement --tasks lift,relocate,align --episodes 64 --settings mjcf
     python -m benchmarks.engine_agreement --tasks lift --settings mjcf,condim_4 --hold-episodes 16 \
         --policy results/2026-12-lift-squeeze-h200/lift/pghrl_squeeze/policy.msgpack \
-        --policy-episodes 32 --open-loop --x64
+        --policy-episodes 32 --open-loop --x64 mjcf
 
 Prints tables and writes JSON (machine, versions, settings, numbers) to
 `benchmarks/results/engine_agreement_<platform>.json`.
@@ -468,7 +468,9 @@ def main(argv=None) -> dict:
         help="also the hold with frozen controls from MJX's states",
     )
     p.add_argument(
-        "--x64", action="store_true", help="and that in float64 MJX too (a child process)"
+        "--x64",
+        default="",
+        help="settings (comma-separated) whose open-loop hold runs in float64 MJX too",
     )
     p.add_argument("--x64-open-loop", type=Path, default=None, help=argparse.SUPPRESS)
     p.add_argument(
@@ -499,6 +501,8 @@ def main(argv=None) -> dict:
         p.error(f"--settings: choose from {list(SETTINGS)}, got {args.settings!r}")
     if args.episodes < 1 or args.hold_episodes < 0 or args.policy_episodes < 1 or args.threads < 1:
         p.error("--episodes, --policy-episodes and --threads must be >= 1, --hold-episodes >= 0")
+    if any(n not in names for n in args.x64.split(",") if n):
+        p.error(f"--x64: name settings of --settings, got {args.x64!r}")
     if args.policy is not None and not args.policy.is_file():
         p.error(f"--policy: no file {args.policy}")
     chosen = tuple(e for e in args.engines.split(",") if e)
@@ -529,9 +533,8 @@ def main(argv=None) -> dict:
             row, start = hold_row(name, SETTINGS[name], args.hold_episodes, args.seed, run)
             result["hold"].append(row)
             if args.open_loop and start:
-                result["open_loop"].append(
-                    open_loop_row(name, SETTINGS[name], start, run, args.x64)
-                )
+                x64 = name in args.x64.split(",")
+                result["open_loop"].append(open_loop_row(name, SETTINGS[name], start, run, x64))
         if args.policy is not None:
             result["policy"].append(
                 policy_row(
