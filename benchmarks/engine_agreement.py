@@ -490,6 +490,9 @@ def main(argv=None) -> dict:
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None, help="JSON path (default benchmarks/results/)")
+    p.add_argument(
+        "--append", action="store_true", help="add to --out's rows (same seed, episodes)"
+    )
     args = p.parse_args(argv)
     if args.x64_open_loop is not None:
         return _x64_child(args.settings, args.x64_open_loop)
@@ -526,30 +529,13 @@ def main(argv=None) -> dict:
         "open_loop": [],
         "policy": [],
     }
+    if args.append and out.exists():
+        result = _appended(json.loads(out.read_text()), result)
     for name in names:
         print(f"setting {name}: {SETTINGS[name].changes() or 'the MJCF as it is'}", flush=True)
-        result["expert"] += expert_rows(name, SETTINGS[name], tasks, args.episodes, args.seed, run)
-        if args.hold_episodes:
-            row, start = hold_row(name, SETTINGS[name], args.hold_episodes, args.seed, run)
-            result["hold"].append(row)
-            if args.open_loop and start:
-                x64 = name in args.x64.split(",")
-                result["open_loop"].append(open_loop_row(name, SETTINGS[name], start, run, x64))
-        if args.policy is not None:
-            result["policy"].append(
-                policy_row(
-                    name,
-                    SETTINGS[name],
-                    args.policy,
-                    args.policy_seed,
-                    args.policy_episodes,
-                    args.seed,
-                    run,
-                )
-            )
-        write_json(
-            out, result
-        )  # each setting's rows as they come: a long run keeps what it measured
+        _run_setting(name, args, tasks, run, result)
+        write_json(out, result)  # each setting's rows as they come: a long run keeps them
+        _free_programs()
     if args.speed_steps:
         # The C engine on 1 thread and on --threads: what the pool buys on this machine.
         result["speed"] = [
@@ -576,6 +562,49 @@ COLUMNS = {
     " mjx_physics_steps_per_s mujoco_physics_steps_per_s mujoco_host_share"
     " rollout_physics_steps_per_s",
 }
+
+
+def _run_setting(name: str, args, tasks, run: Run, result: dict) -> None:
+    """One setting's rows (expert, hold, open-loop hold, policy) into ``result``."""
+    settings = SETTINGS[name]
+    result["expert"] += expert_rows(name, settings, tasks, args.episodes, args.seed, run)
+    if args.hold_episodes:
+        row, start = hold_row(name, settings, args.hold_episodes, args.seed, run)
+        result["hold"].append(row)
+        if args.open_loop and start:
+            x64 = name in args.x64.split(",")
+            result["open_loop"].append(open_loop_row(name, settings, start, run, x64))
+    if args.policy is not None:
+        result["policy"].append(
+            policy_row(
+                name, settings, args.policy, args.policy_seed, args.policy_episodes, args.seed, run
+            )
+        )
+
+
+def _free_programs() -> None:
+    """Drop a setting's envs, engines and compiled programs: several settings in one process
+    otherwise ran a 2-core, 23 GB machine out of memory."""
+    setting_env.cache_clear()
+    engines.cache_clear()
+    batched_reset_and_step.cache_clear()
+    jax.clear_caches()
+
+
+def _appended(previous: dict, result: dict) -> dict:
+    """``previous`` (a results file) with this run's settings added; rows of a setting run again
+    are replaced. Each run's machine record is kept."""
+    if previous.get("seed") != result["seed"] or previous.get("benchmark") != result["benchmark"]:
+        raise ValueError("--append: the file holds another benchmark or seed; write a new one")
+    names = set(result["settings"])
+    merged = dict(previous)
+    merged["settings"] = {**previous["settings"], **result["settings"]}
+    for section in ("expert", "hold", "open_loop", "policy"):
+        merged[section] = [r for r in previous.get(section, []) if r["setting"] not in names]
+    merged["appended_runs"] = previous.get("appended_runs", []) + [
+        {"machine": result["machine"], "settings": sorted(names)}
+    ]
+    return merged
 
 
 def _print(result: dict) -> None:
