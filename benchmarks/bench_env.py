@@ -7,6 +7,10 @@ beside CPU MuJoCo's `mujoco.rollout` on all cores of the same machine.
 
     python -m benchmarks.bench_env                      # CPU defaults
     python -m benchmarks.bench_env --batches 1024,4096,16384 --steps 20
+    python -m benchmarks.bench_env --physics mjcf,spheres_3   # settings' cost, one run
+
+With several `--physics` settings (names of `benchmarks.engine_agreement.SETTINGS`) every row
+also gets `ctrl_sps_vs_first`: its env throughput over the first setting's at the same batch.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from benchmarks.common import (
     time_fn,
     write_json,
 )
+from pghrl_jax.envs.physics import env_with_physics
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 
@@ -96,15 +101,33 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--cpu-threads", type=int, default=os.cpu_count())
     p.add_argument("--no-cpu-mujoco", action="store_true")
+    p.add_argument("--physics", default="mjcf", help="comma-separated PhysicsSettings names")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
 
-    env = make_env(args.task, args.variant)
-    sub = env.config.n_substeps
+    from benchmarks.engine_agreement import SETTINGS
+
+    names = args.physics.split(",")
+    if any(n not in SETTINGS for n in names):
+        p.error(f"--physics: choose from {list(SETTINGS)}, got {args.physics!r}")
+    base = make_env(args.task, args.variant)
     record = environment_record()
     rows = []
     out = args.out or f"benchmarks/results/env_{record['platform']}.json"
     batches = [int(b) for b in args.batches.split(",")]
+    for name in names:
+        env = env_with_physics(base, SETTINGS[name]) if SETTINGS[name].changes() else base
+        rows += physics_rows(env, name, batches, args, rows, record, out)
+    print(f"\n{args.task} env, {base.config.n_substeps} physics substeps per control step, "
+          f"device {record['device']}")
+    print_table(rows, list(rows[-1]))
+    print(f"wrote {out}")
+
+
+def physics_rows(env, name, batches, args, done, record, out) -> list[dict]:
+    """The rows of one physics setting, written to ``out`` (with ``done``) after each batch."""
+    sub = env.config.n_substeps
+    rows = []
     # Compile every program first (concurrently), then time them one at a time.
     programs = [env_rollout(env, b, args.steps) for b in batches]
     programs += [bare_rollout(env, b, args.steps * sub) for b in batches]
@@ -117,6 +140,7 @@ def main(argv=None):
         t_env = time_fn(f_env, *programs[i][1], repeats=args.repeats)
         t_bare = time_fn(f_bare, *programs[len(batches) + i][1], repeats=args.repeats)
         row = {
+            "physics": name,
             "batch": batch,
             "env_ctrl_sps": batch * args.steps / t_env,
             "env_phys_sps": batch * args.steps * sub / t_env,
@@ -124,6 +148,8 @@ def main(argv=None):
         }
         row["overhead_x"] = row["bare_phys_sps"] / row["env_phys_sps"]
         row["env_compile_s"], row["bare_compile_s"] = s_env, s_bare
+        first = next((r for r in done if r["batch"] == batch), row)
+        row["ctrl_sps_vs_first"] = row["env_ctrl_sps"] / first["env_ctrl_sps"]
         if not args.no_cpu_mujoco:
             t_cpu = bench_cpu_mujoco(env, batch, args.steps * sub, args.cpu_threads)
             row["cpu_mujoco_phys_sps"] = batch * args.steps * sub / t_cpu
@@ -132,11 +158,11 @@ def main(argv=None):
         # Written after every batch size, so a run cut short keeps what it measured.
         write_json(out, {"benchmark": "env_throughput", "env": record, "task": args.task,
                          "variant": args.variant, "substeps": sub, "control_steps": args.steps,
-                         "repeats": args.repeats, "cpu_threads": args.cpu_threads, "rows": rows,
+                         "repeats": args.repeats, "cpu_threads": args.cpu_threads,
+                         "physics": list(dict.fromkeys(r["physics"] for r in done + rows)),
+                         "rows": done + rows,
                          "compile_note": "compile seconds measured while all programs compiled at once"})
-    print(f"\n{args.task} env, {sub} physics substeps per control step, device {record['device']}")
-    print_table(rows, list(rows[0]))
-    print(f"wrote {out}")
+    return rows
 
 
 if __name__ == "__main__":

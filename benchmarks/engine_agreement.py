@@ -65,8 +65,10 @@ SETTINGS = {
     "solref_damped": PhysicsSettings(hand_solref=(0.02, 2.0)),
     "margin_1mm": PhysicsSettings(hand_margin=0.001),
     "box_fingers": PhysicsSettings(finger_shape="box"),
-    "sphere_fingers": PhysicsSettings(finger_shape="spheres"),
-    "sphere_fingers_solimp_stiff": PhysicsSettings(finger_shape="spheres", hand_solimp=STIFF),
+    "spheres_2": PhysicsSettings(finger_spheres=2),
+    "spheres_3": PhysicsSettings(finger_spheres=3),
+    "spheres_4": PhysicsSettings(finger_spheres=4),
+    "spheres_3_solimp_stiff": PhysicsSettings(finger_spheres=3, hand_solimp=STIFF),
     "box_fingers_elliptic_impratio_10": PhysicsSettings(
         finger_shape="box", cone="elliptic", impratio=10.0
     ),

@@ -9,8 +9,9 @@ the same tests on cells from different folders; this command makes them from the
         results/2026-12-refit-and-squeeze-h100/lift/pghrl_squeeze \
         --json results/comparisons/squeeze_lift_runs.json
 
-The first cell is compared with each of the others, at every cube size both were evaluated at:
-success pooled over episodes (N-1 chi-square, the paper's test) and the per-seed success rates
+The first cell is compared with each of the others, at every cube size both were evaluated at,
+and under every physics check both have (``eval_mujoco.json``: the same episodes in MJX and in
+MuJoCo's C engine; ``eval_heldout.json``: held-out friction or mass, in MJX): success pooled over episodes (N-1 chi-square, the paper's test) and the per-seed success rates
 (one-way ANOVA on seed means: the test to read between runs, where the seed is what varies).
 
 Cells joined by ``+`` form one group whose seeds are all of theirs, for one configuration run
@@ -37,15 +38,35 @@ from experiments import stats
 from experiments.report import fmt_p
 
 
+def physics_conditions(path: Path) -> dict[str, list[np.ndarray]]:
+    """Per-seed success under a cell's physics checks, keyed by condition: ``C engine`` and
+    ``MJX (C-engine episodes)`` from ``eval_mujoco.json``, ``MJX <spec>`` per held-out physics."""
+    out: dict[str, list[np.ndarray]] = {}
+    seeds = lambda per_seed: [_success(per_seed[s]) for s in per_seed]  # noqa: E731
+    if (path / "eval_mujoco.json").exists():
+        check = json.loads((path / "eval_mujoco.json").read_text())["physics"]
+        out["C engine"] = seeds(check["mujoco"])
+        out["MJX (C-engine episodes)"] = seeds(check["mjx"])
+    if (path / "eval_heldout.json").exists():
+        for spec, per_seed in json.loads((path / "eval_heldout.json").read_text()).items():
+            out[f"MJX {spec}"] = seeds(per_seed)
+    return out
+
+
+def _success(entry: dict) -> np.ndarray:
+    return np.asarray([np.nan if x is None else x for x in entry["success"]], float)
+
+
 def load_cell(path: Path) -> dict[str, Any]:
-    """A finished cell's per-seed success per size, and what ran (from ``done.json``)."""
+    """A finished cell's per-seed success per size and physics check, and what ran (from
+    ``done.json``)."""
     if not (path / "eval.json").exists():
         raise ValueError(f"{path} is not a finished cell (no eval.json): give <folder>/<task>/<variant>")
     evals = json.loads((path / "eval.json").read_text())
     done = json.loads((path / "done.json").read_text()) if (path / "done.json").exists() else {}
     sizes = list(next(iter(evals.values())).keys()) if evals else []
-    success = {size: [np.asarray([np.nan if x is None else x for x in evals[s][size]["success"]], float)
-                      for s in evals if size in evals[s]] for size in sizes}
+    success = {size: [_success(evals[s][size]) for s in evals if size in evals[s]] for size in sizes}
+    success.update(physics_conditions(path))
     return {"path": str(path), "task": path.parent.name, "variant": path.name, "seeds": list(evals),
             "env_steps": done.get("env_steps"), "scene_sha256": done.get("scene_sha256"), "success": success}
 
@@ -74,7 +95,7 @@ def load_group(spec: str) -> dict[str, Any]:
 
 
 def compare(first: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
-    """One row per size both cells have: pooled and per-seed success, and both tests' p-values."""
+    """One row per size (or physics check) both cells have: pooled and per-seed success, and both tests' p-values."""
     rows = []
     for size in [s for s in first["success"] if s in other["success"]]:
         a, b = first["success"][size], other["success"][size]
@@ -96,10 +117,10 @@ def compare(first: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]
 
 def table(first: dict[str, Any], other: dict[str, Any], rows: Sequence[dict[str, Any]]) -> str:
     head = (f"{first['path']} (A) against {other['path']} (B)\n"
-            f"{'size':>6} {'A %':>7} {'B %':>7} {'episodes A/B':>13} {'p pooled':>9} {'p seeds':>8}")
+            f"{'size or physics':>24} {'A %':>7} {'B %':>7} {'episodes A/B':>13} {'p pooled':>9} {'p seeds':>8}")
     lines = [head]
     for r in rows:
-        lines.append(f"{r['size']:>6} {r['first_pct']:7.1f} {r['other_pct']:7.1f} "
+        lines.append(f"{r['size']:>24} {r['first_pct']:7.1f} {r['other_pct']:7.1f} "
                      f"{r['first_episodes']:>6}/{r['other_episodes']:<6} {fmt_p(r['p_pooled_episodes']):>9} "
                      f"{fmt_p(r['p_seed_means']):>8}")
     return "\n".join(lines)

@@ -81,3 +81,26 @@ def test_cells_joined_by_plus_pool_their_seeds(tmp_path, capsys):
     assert "different tasks" in capsys.readouterr().err
     assert compare.main([f"{a1}+", str(b1)]) == 2
     assert "empty cell path" in capsys.readouterr().err
+
+
+def test_physics_checks_are_compared_like_sizes(tmp_path):
+    """eval_mujoco.json (C engine, and MJX on its episodes) and eval_heldout.json rows appear
+    where both cells have them, counted from their own per-episode success."""
+    rng = np.random.default_rng(8)
+    cells = []
+    for run, with_heldout in (("run1", True), ("run2", False)):
+        cell, _ = _write_cell(tmp_path / run, "lift", "pghrl", {"0%": [0.9, 0.8]}, [20, 20], seed=9)
+        draw = lambda: {str(s): {"success": [float(x) for x in rng.random(16) < 0.7]} for s in range(2)}  # noqa: E731
+        check = {"episodes": 16, "physics": {"mjx": draw(), "mujoco": draw()}}
+        (cell / "eval_mujoco.json").write_text(json.dumps(check))
+        if with_heldout:
+            (cell / "eval_heldout.json").write_text(json.dumps({"friction=0.5": draw()}))
+        cells.append((cell, check))
+    out = tmp_path / "cmp.json"
+    assert compare.main([str(cells[0][0]), str(cells[1][0]), "--json", str(out)]) == 0
+    rows = {r["size"]: r for r in json.loads(out.read_text())["comparisons"][0]["rows"]}
+    assert set(rows) == {"0%", "C engine", "MJX (C-engine episodes)"}  # held-out: one cell only
+    for (cell, check), side in zip(cells, ("first", "other")):
+        wins = sum(sum(e["success"]) for e in check["physics"]["mujoco"].values())
+        assert rows["C engine"][f"{side}_successes"] == wins
+        assert rows["C engine"][f"{side}_episodes"] == 32

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
+from pghrl_jax.envs.contacts import ACTIVE_DISTANCE, ContactLayout
 from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS, hand_object_pairs
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, make_stepper
 from pghrl_jax.envs.physics import PhysicsSettings
@@ -174,8 +174,9 @@ def test_physics_settings_change_a_copy_and_check_their_values():
 
 
 def test_finger_shapes_keep_the_fingers_extent_and_pairs():
-    """Boxes of the capsules' extent; or two spheres at each capsule's ends, in every pair the
-    capsule was in (the MJX capsule-box contact points), with the bodies' masses unchanged."""
+    """Boxes of the capsules' extent; or n spheres of the capsule's radius spaced evenly along its
+    segment, each in a copy of the capsule's cube pair, the tip sphere in its table and
+    finger-finger pairs, read by the contact layout as the capsule; masses unchanged."""
     m = make_env("lift", "task_only").mj_model
     gid = lambda mm, n: mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_GEOM, n)
     boxes = PhysicsSettings(finger_shape="box").apply(m)
@@ -183,21 +184,37 @@ def test_finger_shapes_keep_the_fingers_extent_and_pairs():
     r, h = m.geom_size[g][:2]
     assert boxes.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
     np.testing.assert_allclose(boxes.geom_size[g], [r, r, h + r])
-    spheres = PhysicsSettings(finger_shape="spheres").apply(m)
-    assert spheres.ngeom == m.ngeom + 6 and spheres.opt.timestep == m.opt.timestep
-    # prox-object, dist-object and dist-table pairs double; each fingertip pair becomes four.
-    assert spheres.npair == m.npair + 6 + 3 + 3 * 3
+    n = 3
+    spheres = PhysicsSettings(finger_spheres=n).apply(m)
+    assert spheres.ngeom == m.ngeom + 6 * (n - 1) and spheres.opt.timestep == m.opt.timestep
+    assert spheres.npair == m.npair + 6 * (n - 1)  # one more cube pair per added sphere
     np.testing.assert_allclose(spheres.body_mass, m.body_mass)
     cap = gid(m, "finger_dist_2")
     quat_axis = np.zeros(9)
     mujoco.mju_quat2Mat(quat_axis, m.geom_quat[cap])
     axis = quat_axis.reshape(3, 3)[:, 2]  # a capsule's segment runs along its z
-    ends = m.geom_pos[cap] + np.outer([-1.0, 1.0], m.geom_size[cap][1] * axis)
-    for name in ("finger_dist_2", "finger_dist_2_end"):
+    points = m.geom_pos[cap] + np.outer([-1.0, 0.0, 1.0], m.geom_size[cap][1] * axis)
+    found = []
+    for name in ["finger_dist_2", "finger_dist_2_1", "finger_dist_2_2"]:
         s = gid(spheres, name)
         assert spheres.geom_type[s] == mujoco.mjtGeom.mjGEOM_SPHERE
         assert spheres.geom_size[s][0] == m.geom_size[cap][0]
-        assert np.min(np.linalg.norm(ends - spheres.geom_pos[s], axis=1)) < 1e-9, name
+        found.append(int(np.argmin(np.linalg.norm(points - spheres.geom_pos[s], axis=1))))
+        assert np.min(np.linalg.norm(points - spheres.geom_pos[s], axis=1)) < 1e-9, name
+    assert found[1] == 1 and sorted(found) == [0, 1, 2]  # both ends and the middle
+    tip = gid(spheres, "finger_dist_2_2")
+    table = gid(spheres, "table")
+    pairs = set(zip(spheres.pair_geom1.tolist(), spheres.pair_geom2.tolist()))
+    assert (table, tip) in pairs and (table, gid(spheres, "finger_dist_2")) not in pairs
+    layout = ContactLayout.from_slots(
+        spheres, np.stack([spheres.pair_geom1, spheres.pair_geom2], -1),
+        np.full(spheres.npair, 3), np.arange(spheres.npair) * 4,
+    )
+    assert len(layout.hand_object) == 1 + 6 * n  # the palm's pair and every sphere's
+    assert sorted(set(layout.hand_object_geom.tolist())) == list(range(7))
+    assert len(layout.finger_finger) == 3 and len(layout.hand_table) == 3
+    with pytest.raises(ValueError, match="finger_spheres"):
+        PhysicsSettings(finger_spheres=1)
 
 
 def test_unknown_physics_and_envs_without_a_c_engine_are_refused():

@@ -30,6 +30,18 @@ FINGER_GEOMS = HAND_GEOMS[1:]
 ACTIVE_DISTANCE = 1e-3
 
 
+def hand_geom_index(name: str | None) -> int | None:
+    """The HAND_GEOMS index a geom counts as: its own name, or ``<hand geom>_<k>`` (the k-th
+    collision sphere of a finger segment); None for any other geom."""
+    if name is None:
+        return None
+    base, _, k = name.rpartition("_")
+    for n in (name, base if k.isdigit() else None):
+        if n in HAND_GEOMS:
+            return HAND_GEOMS.index(n)
+    return None
+
+
 @dataclasses.dataclass(frozen=True)
 class ContactLayout:
     """Static slot indices, computed once from a compiled model."""
@@ -60,8 +72,10 @@ class ContactLayout:
         """The layout from each slot's geom pair (nslot, 2), condim and first constraint row."""
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
         obj, table = gid("object"), gid("table")
-        hand_ids = {gid(n): i for i, n in enumerate(HAND_GEOMS)}
-        finger_ids = {gid(n) for n in FINGER_GEOMS}
+        index = {g: hand_geom_index(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g))
+                 for g in range(m.ngeom)}
+        hand_ids = {g: i for g, i in index.items() if i is not None}
+        finger_ids = {g for g, i in hand_ids.items() if i > 0}
         ho, ho_geom, ho_sign, ff, ot, ht = [], [], [], [], [], []
         for slot, (g0, g1) in enumerate(geom):
             pair = {int(g0), int(g1)}

@@ -34,8 +34,9 @@ class PhysicsSettings:
     hand_solref: tuple[float, float] | None = None  # (timeconst, dampratio)
     hand_solimp: tuple[float, ...] | None = None  # 5 values: dmin, dmax, width, midpoint, power
     hand_margin: float | None = None  # m; the constraint acts from this distance on
-    # "capsule" (the MJCF's), "box" (the capsule's extent) or "spheres" (two, at its ends)
-    finger_shape: str | None = None
+    finger_shape: str | None = None  # "capsule" (the MJCF's) or "box" (the capsule's extent)
+    # n >= 2: each finger capsule as n spheres of its radius spaced evenly along its segment
+    finger_spheres: int | None = None
 
     def __post_init__(self):
         _check_positive_int(self, "iterations")
@@ -55,11 +56,17 @@ class PhysicsSettings:
             raise ValueError(
                 f"PhysicsSettings.hand_margin must be in [0, 0.01) m, got {self.hand_margin}"
             )
-        if self.finger_shape not in (None, "capsule", "box", "spheres"):
+        if self.finger_shape not in (None, "capsule", "box"):
             raise ValueError(
-                f"PhysicsSettings.finger_shape: {self.finger_shape!r}; "
-                "choose 'capsule', 'box' or 'spheres'"
+                f"PhysicsSettings.finger_shape: {self.finger_shape!r}; choose 'capsule' or 'box'"
             )
+        if self.finger_spheres is not None:
+            if not isinstance(self.finger_spheres, int) or self.finger_spheres < 2:
+                raise ValueError(
+                    f"PhysicsSettings.finger_spheres must be an int >= 2, got {self.finger_spheres!r}"
+                )
+            if self.finger_shape == "box":
+                raise ValueError("PhysicsSettings: finger_shape='box' and finger_spheres exclude each other")
 
     def changes(self) -> dict:
         """The fields set (not None): what a results file records."""
@@ -67,7 +74,7 @@ class PhysicsSettings:
 
     def apply(self, m: mujoco.MjModel) -> mujoco.MjModel:
         """A copy of ``m`` with these settings; ``m`` itself is left as it was."""
-        m = _fingers_as_spheres(m) if self.finger_shape == "spheres" else copy.deepcopy(m)
+        m = _fingers_as_spheres(m, self.finger_spheres) if self.finger_spheres else copy.deepcopy(m)
         opt = m.opt
         if self.iterations is not None:
             opt.iterations = self.iterations
@@ -114,13 +121,14 @@ def _fingers_as_boxes(m: mujoco.MjModel) -> None:
         m.geom_aabb[g] = (0.0, 0.0, 0.0, r, r, h + r)
 
 
-def _fingers_as_spheres(m: mujoco.MjModel) -> mujoco.MjModel:
-    """The scene with each finger capsule as two spheres of its radius at its segment's ends
-    (``<name>`` at the start, ``<name>_end`` at the end, colliding through copies of the
-    capsule's pairs): the two face contacts MJX's capsule-box collider makes, which both engines'
-    sphere-box colliders make alike. Rebuilt from the MJCF (a compiled model cannot gain geoms),
-    with ``m``'s timestep; the bodies' masses are the MJCF's explicit inertials. ContactLayout
-    knows only the MJCF's hand geom names: the ``_end`` spheres' contacts act but are not read."""
+def _fingers_as_spheres(m: mujoco.MjModel, n: int) -> mujoco.MjModel:
+    """The scene with each finger capsule as ``n`` spheres of its radius spaced evenly from its
+    segment's start (named ``<name>``) to its end (``<name>_1`` .. ``<name>_<n-1>``). Why: a
+    sphere-box contact is one point that MJX and the C engine compute alike, where their
+    capsule-box colliders differ. Every sphere collides with the cube (a copy of the capsule's
+    pair); the table and finger-finger pairs take the tip-side sphere only (what touches there).
+    ContactLayout reads every sphere as its capsule's hand geom. Rebuilt from the MJCF (a compiled
+    model cannot gain geoms), with ``m``'s timestep; masses are the MJCF's explicit inertials."""
     from pghrl_jax.envs.mico import scene_path  # here: mico may take these settings
 
     spec = mujoco.MjSpec.from_file(str(scene_path()))
@@ -128,7 +136,7 @@ def _fingers_as_spheres(m: mujoco.MjModel) -> mujoco.MjModel:
         g = spec.geom(name)
         if g.type != mujoco.mjtGeom.mjGEOM_CAPSULE:
             raise ValueError(
-                f"finger geom {name} is not a capsule: finger_shape='spheres' expects capsules"
+                f"finger geom {name} is not a capsule: finger_spheres expects capsules"
             )
         start, end, r = np.array(g.fromto[:3]), np.array(g.fromto[3:]), g.size[0]
         g.type, g.fromto, g.pos, g.size = (
@@ -137,33 +145,39 @@ def _fingers_as_spheres(m: mujoco.MjModel) -> mujoco.MjModel:
             start,
             [r, 0, 0],
         )
-        g.parent.add_geom(
-            name=name + "_end",
-            type=mujoco.mjtGeom.mjGEOM_SPHERE,
-            pos=end,
-            size=[r, 0, 0],
-            contype=0,
-            conaffinity=0,
-            group=g.group,
-            friction=g.friction,
-            rgba=g.rgba,
-        )
+        for k in range(1, n):
+            g.parent.add_geom(
+                name=f"{name}_{k}",
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                pos=start + (end - start) * k / (n - 1),
+                size=[r, 0, 0],
+                contype=0,
+                conaffinity=0,
+                group=g.group,
+                friction=g.friction,
+                rgba=g.rgba,
+            )
+    tip = {name: f"{name}_{n - 1}" for name in FINGER_GEOMS}
     for p in list(spec.pairs):
-        ends = [[n, n + "_end"] if n in FINGER_GEOMS else [n] for n in (p.geomname1, p.geomname2)]
-        for i, (g1, g2) in enumerate((a, b) for a in ends[0] for b in ends[1]):
-            if i:  # the first is the pair itself
-                spec.add_pair(
-                    name=f"{p.name}_{i}",
-                    geomname1=g1,
-                    geomname2=g2,
-                    condim=p.condim,
-                    friction=p.friction,
-                    solref=p.solref,
-                    solreffriction=p.solreffriction,
-                    solimp=p.solimp,
-                    margin=p.margin,
-                    gap=p.gap,
-                )
+        names = (p.geomname1, p.geomname2)
+        if "object" not in names:  # table and finger-finger: the tip-side sphere
+            p.geomname1, p.geomname2 = (tip.get(x, x) for x in names)
+            continue
+        finger = next((x for x in names if x in FINGER_GEOMS), None)
+        for k in range(1, n if finger else 1):
+            g1, g2 = (f"{x}_{k}" if x == finger else x for x in names)
+            spec.add_pair(
+                name=f"{p.name}_{k}",
+                geomname1=g1,
+                geomname2=g2,
+                condim=p.condim,
+                friction=p.friction,
+                solref=p.solref,
+                solreffriction=p.solreffriction,
+                solimp=p.solimp,
+                margin=p.margin,
+                gap=p.gap,
+            )
     out = spec.compile()
     out.opt.timestep = m.opt.timestep
     return out
