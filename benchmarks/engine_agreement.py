@@ -42,7 +42,8 @@ from pghrl_jax.envs.physics import PhysicsSettings, env_with_physics
 from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import LIFT_END, batched_reset_and_step, rollout
 
-STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp: impedance 0.95-0.99 (MJCF: 0.9-0.95), 1 mm wide
+DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's
+STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's since 2026-12-22
 SETTINGS = {
     "mjcf": PhysicsSettings(),
     "islands_off": PhysicsSettings(islands=False),
@@ -64,6 +65,9 @@ SETTINGS = {
     "solref_k80000": PhysicsSettings(hand_solref=(-80000.0, -560.0)),
     "solref_damped": PhysicsSettings(hand_solref=(0.02, 2.0)),
     "margin_1mm": PhysicsSettings(hand_margin=0.001),
+    # The MJCF until 2026-12-22: capsule fingers, MuJoCo's default solimp on the hand-cube pairs.
+    "capsules": PhysicsSettings(finger_shape="capsule", hand_solimp=DEFAULT_SOLIMP),
+    "spheres_default_solimp": PhysicsSettings(hand_solimp=DEFAULT_SOLIMP),
     "box_fingers": PhysicsSettings(finger_shape="box"),
     "spheres_2": PhysicsSettings(finger_spheres=2),
     "spheres_3": PhysicsSettings(finger_spheres=3),

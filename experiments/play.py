@@ -5,8 +5,9 @@
 The argument is a cell folder (``<results>/<task>/<variant>/`` with ``policy.msgpack``; TD3 and
 env settings come from ``<results>/config.json``) or a policy file (then ``--task`` and
 ``--td3-preset`` unless such a config lies beside it or two folders up). A policy trained on
-another MJCF scene is refused. The episodes are ``td3.evaluate``'s (numbered: the sizes take
-turns, the training size first), with the sweep's final-evaluation key unless ``--rng``.
+another MJCF scene plays on that scene where ``mjcf/archive/`` keeps it, and is refused
+otherwise. The episodes are ``td3.evaluate``'s (numbered: the sizes take turns, the training
+size first), with the sweep's final-evaluation key unless ``--rng``.
 """
 
 from __future__ import annotations
@@ -215,17 +216,28 @@ def resolve_source(args: argparse.Namespace) -> Source:
     return Source(path, task, variant, td3, env_fields, scenes.pop() if scenes else None, seeds)
 
 
-def check_scene(source: Source) -> str:
-    """The scene fingerprint here; PlayError when the policy was trained on another scene."""
-    from pghrl_jax.envs.mico import scene_fingerprint
+def check_scene(source: Source) -> Path | None:
+    """None to play on this MJCF, or the folder of the archived scene the policy was trained on
+    (``mjcf/archive/<sha256>``); PlayError when the policy was trained on a scene that is
+    neither."""
+    from pghrl_jax.envs.mico import archived_scene, scene_dir, scene_fingerprint
 
     here = scene_fingerprint()
-    if source.scene_sha256 is not None and source.scene_sha256 != here:
+    if source.scene_sha256 is None or source.scene_sha256 == here:
+        return None
+    archived = archived_scene(source.scene_sha256)
+    if archived is None:
         raise PlayError(
             f"{source.policy_path} was trained on MJCF scene {source.scene_sha256}, the scene "
-            f"here is {here}: its observations would mean something else"
+            f"here is {here} and mjcf/archive/ has no copy of it: its observations would mean "
+            "something else"
         )
-    return here
+    with scene_dir(archived):
+        if scene_fingerprint() != source.scene_sha256:
+            raise PlayError(f"{archived} does not hold scene {source.scene_sha256}: it was edited")
+    print(f"note: {source.policy_path} was trained on an earlier scene; it plays on that scene "
+          f"({archived})")
+    return archived
 
 
 def sides_in_turn(sizes: Sequence[float]) -> tuple[float, ...]:
@@ -403,6 +415,14 @@ def write_film(setup: Setup, played: Played, args: argparse.Namespace, renderer)
 
 
 def run(args: argparse.Namespace) -> int:
+    from pghrl_jax.envs.mico import scene_dir
+
+    source = resolve_source(args)
+    with scene_dir(check_scene(source)):
+        return _run(source, args)
+
+
+def _run(source: Source, args: argparse.Namespace) -> int:
     from experiments.render import (
         RenderUnavailable,
         VideoWriterMissing,
@@ -410,8 +430,6 @@ def run(args: argparse.Namespace) -> int:
         open_renderer,
     )
 
-    source = resolve_source(args)
-    check_scene(source)
     num_episodes = args.episodes * len(args.sizes)
     if args.video is not None and args.physics != "mjx":
         raise PlayError("--video films MJX's episodes; leave out --video with --physics mujoco")

@@ -11,6 +11,8 @@
   - Arm links are visual only (contype=conaffinity=0). Collisions are declared as explicit
     <pair>s in the scene (hand vs object, object vs table, fingertips vs table, finger vs finger),
     because MJX computes every candidate pair every step.
+  - Finger segments collide as 4 spheres each along the segment (names <segment>, <segment>_1..3;
+    the drawn capsule is <segment>_vis): the scene file says why.
   - The distal finger links are rigid (tip joint fixed at 0), as in dm_control's Jaco hand of the
     same family: one actuated hinge per finger, which the MICO's single motor per finger drives.
   - Wrist and hand use the listed masses (0.426 kg, 0.99 kg) with the listed inertias.
@@ -33,7 +35,7 @@
       </default>
       <default class="mico_finger">
         <joint range="0 1.51" damping="0.05" armature="0.002"/>
-        <geom type="capsule" group="3" rgba="0.15 0.15 0.15 1" friction="1.2 0.01 0.0001"/>
+        <geom type="sphere" group="3" rgba="0.15 0.15 0.15 1" friction="1.2 0.01 0.0001"/>
       </default>
       <default class="mico_visual">
         <geom contype="0" conaffinity="0" group="1"/>
@@ -92,28 +94,52 @@
                   <body name="finger_1" pos="0.00279 0.03126 -0.11467" euler="-1.70479 0.64761 1.67317" gravcomp="1">
                     <joint name="finger_joint_1" class="mico_finger"/>
                     <inertial pos="0.022 0 0" mass="0.01" diaginertia="7.9e-7 7.9e-7 8e-8"/>
-                    <geom name="finger_prox_1" class="mico_finger" fromto="0 0 0 0.044 -0.003 0" size="0.0105"/>
+                    <geom name="finger_prox_1_vis" class="mico_visual" type="capsule" fromto="0 0 0 0.044 -0.003 0" size="0.0105" rgba="0.15 0.15 0.15 1"/>
+                    <geom name="finger_prox_1" class="mico_finger" pos="0 0 0" size="0.0105"/>
+                    <geom name="finger_prox_1_1" class="mico_finger" pos="0.0146667 -0.001 0" size="0.0105"/>
+                    <geom name="finger_prox_1_2" class="mico_finger" pos="0.0293333 -0.002 0" size="0.0105"/>
+                    <geom name="finger_prox_1_3" class="mico_finger" pos="0.044 -0.003 0" size="0.0105"/>
                     <body name="finger_tip_1" pos="0.044 -0.003 0" gravcomp="1">
                       <inertial pos="0.022 0 0" mass="0.01" diaginertia="7.9e-7 7.9e-7 8e-8"/>
-                      <geom name="finger_dist_1" class="mico_finger" fromto="0.002 0 0 0.034 0 0" size="0.0100"/>
+                      <geom name="finger_dist_1_vis" class="mico_visual" type="capsule" fromto="0.002 0 0 0.034 0 0" size="0.0100" rgba="0.15 0.15 0.15 1"/>
+                      <geom name="finger_dist_1" class="mico_finger" pos="0.002 0 0" size="0.0100"/>
+                      <geom name="finger_dist_1_1" class="mico_finger" pos="0.0126667 0 0" size="0.0100"/>
+                      <geom name="finger_dist_1_2" class="mico_finger" pos="0.0233333 0 0" size="0.0100"/>
+                      <geom name="finger_dist_1_3" class="mico_finger" pos="0.034 0 0" size="0.0100"/>
                     </body>
                   </body>
                   <body name="finger_2" pos="0.02226 -0.02707 -0.11482" euler="-1.5707963267948966 0.64926 -1.38614" gravcomp="1">
                     <joint name="finger_joint_2" class="mico_finger"/>
                     <inertial pos="0.022 0 0" mass="0.01" diaginertia="7.9e-7 7.9e-7 8e-8"/>
-                    <geom name="finger_prox_2" class="mico_finger" fromto="0 0 0 0.044 -0.003 0" size="0.0105"/>
+                    <geom name="finger_prox_2_vis" class="mico_visual" type="capsule" fromto="0 0 0 0.044 -0.003 0" size="0.0105" rgba="0.15 0.15 0.15 1"/>
+                    <geom name="finger_prox_2" class="mico_finger" pos="0 0 0" size="0.0105"/>
+                    <geom name="finger_prox_2_1" class="mico_finger" pos="0.0146667 -0.001 0" size="0.0105"/>
+                    <geom name="finger_prox_2_2" class="mico_finger" pos="0.0293333 -0.002 0" size="0.0105"/>
+                    <geom name="finger_prox_2_3" class="mico_finger" pos="0.044 -0.003 0" size="0.0105"/>
                     <body name="finger_tip_2" pos="0.044 -0.003 0" gravcomp="1">
                       <inertial pos="0.022 0 0" mass="0.01" diaginertia="7.9e-7 7.9e-7 8e-8"/>
-                      <geom name="finger_dist_2" class="mico_finger" fromto="0.002 0 0 0.034 0 0" size="0.0100"/>
+                      <geom name="finger_dist_2_vis" class="mico_visual" type="capsule" fromto="0.002 0 0 0.034 0 0" size="0.0100" rgba="0.15 0.15 0.15 1"/>
+                      <geom name="finger_dist_2" class="mico_finger" pos="0.002 0 0" size="0.0100"/>
+                      <geom name="finger_dist_2_1" class="mico_finger" pos="0.0126667 0 0" size="0.0100"/>
+                      <geom name="finger_dist_2_2" class="mico_finger" pos="0.0233333 0 0" size="0.0100"/>
+                      <geom name="finger_dist_2_3" class="mico_finger" pos="0.034 0 0" size="0.0100"/>
                     </body>
                   </body>
                   <body name="finger_3" pos="-0.02226 -0.02707 -0.11482" euler="-1.5707963267948966 0.64926 -1.75545" gravcomp="1">
                     <joint name="finger_joint_3" class="mico_finger"/>
                     <inertial pos="0.022 0 0" mass="0.01" diaginertia="7.9e-7 7.9e-7 8e-8"/>
-                    <geom name="finger_prox_3" class="mico_finger" fromto="0 0 0 0.044 -0.003 0" size="0.0105"/>
+                    <geom name="finger_prox_3_vis" class="mico_visual" type="capsule" fromto="0 0 0 0.044 -0.003 0" size="0.0105" rgba="0.15 0.15 0.15 1"/>
+                    <geom name="finger_prox_3" class="mico_finger" pos="0 0 0" size="0.0105"/>
+                    <geom name="finger_prox_3_1" class="mico_finger" pos="0.0146667 -0.001 0" size="0.0105"/>
+                    <geom name="finger_prox_3_2" class="mico_finger" pos="0.0293333 -0.002 0" size="0.0105"/>
+                    <geom name="finger_prox_3_3" class="mico_finger" pos="0.044 -0.003 0" size="0.0105"/>
                     <body name="finger_tip_3" pos="0.044 -0.003 0" gravcomp="1">
                       <inertial pos="0.022 0 0" mass="0.01" diaginertia="7.9e-7 7.9e-7 8e-8"/>
-                      <geom name="finger_dist_3" class="mico_finger" fromto="0.002 0 0 0.034 0 0" size="0.0100"/>
+                      <geom name="finger_dist_3_vis" class="mico_visual" type="capsule" fromto="0.002 0 0 0.034 0 0" size="0.0100" rgba="0.15 0.15 0.15 1"/>
+                      <geom name="finger_dist_3" class="mico_finger" pos="0.002 0 0" size="0.0100"/>
+                      <geom name="finger_dist_3_1" class="mico_finger" pos="0.0126667 0 0" size="0.0100"/>
+                      <geom name="finger_dist_3_2" class="mico_finger" pos="0.0233333 0 0" size="0.0100"/>
+                      <geom name="finger_dist_3_3" class="mico_finger" pos="0.034 0 0" size="0.0100"/>
                     </body>
                   </body>
                 </body>

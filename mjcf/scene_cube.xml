@@ -2,11 +2,22 @@
   Table, cube and the MICO arm mounted on the table top (z = 0): the scene of all three tasks.
 
   Collision (why): every geom has contype=conaffinity=0 and only the explicit <pair>s below
-  collide, so MJX computes a fixed, small set of contact slots (29) instead of every candidate:
-    palm box vs cube (box-box, 4 slots), 6 finger capsules vs cube (2 each), cube vs table plane
-    (4), 3 fingertips vs table (2 each), 3 fingertip pairs (1 each).
+  collide, so MJX computes a fixed, small set of contact slots (38) instead of every candidate:
+    palm box vs cube (box-box, 4 slots), 24 finger spheres vs cube (1 each), cube vs table plane
+    (4), 3 fingertip spheres vs table (1 each), 3 fingertip pairs (1 each).
+  Fingers collide as spheres (why): each finger segment is 4 overlapping spheres of its capsule's
+  radius along its capsule's segment (the capsule itself is drawn, not collided). MJX's and the C
+  engine's capsule-box colliders place different contacts, and MJX-trained grasps dropped the cube
+  in the C engine (scripted relocation 92 % in MJX, 62 % in C; 2026-12-21/22); a sphere-box contact
+  is one point both engines compute alike, and with spheres the scripted expert's episodes end the
+  same way in both (benchmarks/results/engine_agreement_cpu.json, docs/modelling.md).
   The cube's mass and inertia, and its size, are re-sampled per episode by the env through the
   MJX model fields (geom_size, body_mass, body_inertia, body_invweight0, geom_rbound).
+
+  Hand-cube contacts (why): solimp 0.95-0.99 over 1 mm (MuJoCo's default 0.9-0.95): a squeezed
+  cube sank 8 mm into the finger spheres and 6-7 of 16 scripted 2 s holds dropped it, in both
+  engines; with this impedance it sinks 5.7 mm, moves under 1 mm (median) and none drops, in both
+  engines alike.
 
   Solver (why): Newton with 4 iterations / 8 line-search iterations holds a grasp as well as the
   defaults in MJX at a fraction of the cost (shared/reference/stack.md); pyramidal cone, because
@@ -54,19 +65,37 @@
   </worldbody>
 
   <contact>
-    <pair name="palm_object" geom1="palm" geom2="object" condim="3" friction="1.5 1.5 0.01 0.0001 0.0001"/>
-    <pair name="prox_1_object" geom1="finger_prox_1" geom2="object" condim="3" friction="1.5 1.5 0.01 0.0001 0.0001"/>
-    <pair name="prox_2_object" geom1="finger_prox_2" geom2="object" condim="3" friction="1.5 1.5 0.01 0.0001 0.0001"/>
-    <pair name="prox_3_object" geom1="finger_prox_3" geom2="object" condim="3" friction="1.5 1.5 0.01 0.0001 0.0001"/>
-    <pair name="dist_1_object" geom1="finger_dist_1" geom2="object" condim="3" friction="1.5 1.5 0.01 0.0001 0.0001"/>
-    <pair name="dist_2_object" geom1="finger_dist_2" geom2="object" condim="3" friction="1.5 1.5 0.01 0.0001 0.0001"/>
-    <pair name="dist_3_object" geom1="finger_dist_3" geom2="object" condim="3" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="palm_object" geom1="palm" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_1_object" geom1="finger_prox_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_1_object_1" geom1="finger_prox_1_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_1_object_2" geom1="finger_prox_1_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_1_object_3" geom1="finger_prox_1_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_2_object" geom1="finger_prox_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_2_object_1" geom1="finger_prox_2_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_2_object_2" geom1="finger_prox_2_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_2_object_3" geom1="finger_prox_2_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_3_object" geom1="finger_prox_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_3_object_1" geom1="finger_prox_3_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_3_object_2" geom1="finger_prox_3_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="prox_3_object_3" geom1="finger_prox_3_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_1_object" geom1="finger_dist_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_1_object_1" geom1="finger_dist_1_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_1_object_2" geom1="finger_dist_1_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_1_object_3" geom1="finger_dist_1_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_2_object" geom1="finger_dist_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_2_object_1" geom1="finger_dist_2_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_2_object_2" geom1="finger_dist_2_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_2_object_3" geom1="finger_dist_2_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_3_object" geom1="finger_dist_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_3_object_1" geom1="finger_dist_3_1" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_3_object_2" geom1="finger_dist_3_2" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
+    <pair name="dist_3_object_3" geom1="finger_dist_3_3" geom2="object" condim="3" solimp="0.95 0.99 0.001 0.5 2" friction="1.5 1.5 0.01 0.0001 0.0001"/>
     <pair name="object_table" geom1="table" geom2="object" condim="3" friction="0.8 0.8 0.005 0.0001 0.0001"/>
-    <pair name="dist_1_table" geom1="table" geom2="finger_dist_1" condim="3" friction="0.8 0.8 0.005 0.0001 0.0001"/>
-    <pair name="dist_2_table" geom1="table" geom2="finger_dist_2" condim="3" friction="0.8 0.8 0.005 0.0001 0.0001"/>
-    <pair name="dist_3_table" geom1="table" geom2="finger_dist_3" condim="3" friction="0.8 0.8 0.005 0.0001 0.0001"/>
-    <pair name="dist_1_dist_2" geom1="finger_dist_1" geom2="finger_dist_2" condim="3" friction="0.5 0.5 0.005 0.0001 0.0001"/>
-    <pair name="dist_1_dist_3" geom1="finger_dist_1" geom2="finger_dist_3" condim="3" friction="0.5 0.5 0.005 0.0001 0.0001"/>
-    <pair name="dist_2_dist_3" geom1="finger_dist_2" geom2="finger_dist_3" condim="3" friction="0.5 0.5 0.005 0.0001 0.0001"/>
+    <pair name="dist_1_table" geom1="table" geom2="finger_dist_1_3" condim="3" friction="0.8 0.8 0.005 0.0001 0.0001"/>
+    <pair name="dist_2_table" geom1="table" geom2="finger_dist_2_3" condim="3" friction="0.8 0.8 0.005 0.0001 0.0001"/>
+    <pair name="dist_3_table" geom1="table" geom2="finger_dist_3_3" condim="3" friction="0.8 0.8 0.005 0.0001 0.0001"/>
+    <pair name="dist_1_dist_2" geom1="finger_dist_1_3" geom2="finger_dist_2_3" condim="3" friction="0.5 0.5 0.005 0.0001 0.0001"/>
+    <pair name="dist_1_dist_3" geom1="finger_dist_1_3" geom2="finger_dist_3_3" condim="3" friction="0.5 0.5 0.005 0.0001 0.0001"/>
+    <pair name="dist_2_dist_3" geom1="finger_dist_2_3" geom2="finger_dist_3_3" condim="3" friction="0.5 0.5 0.005 0.0001 0.0001"/>
   </contact>
 </mujoco>

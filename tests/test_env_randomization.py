@@ -32,8 +32,9 @@ SCALE_OF_RANGE = {"friction": "friction_scale_range", "mass": "mass_scale_range"
 NOISE = 0.02
 HORIZON = 120  # long enough for the scripted grasp below (85 steps) without a truncation
 NUM_ENVS = 6
-HAND_OBJECT_PAIRS = ("palm_object", "prox_1_object", "prox_2_object", "prox_3_object",
-                     "dist_1_object", "dist_2_object", "dist_3_object")
+# The palm's pair and each finger sphere's (<segment>_object, <segment>_object_1 .. _3).
+HAND_OBJECT_PAIRS = ("palm_object",) + tuple(
+    f"{seg}_{i}_object{k}" for seg in ("prox", "dist") for i in (1, 2, 3) for k in ("", "_1", "_2", "_3"))
 
 
 def simple_reward(inputs, params=None):

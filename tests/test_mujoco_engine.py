@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from pghrl_jax.envs.contacts import ACTIVE_DISTANCE, ContactLayout
+from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
 from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS, hand_object_pairs
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, make_stepper
 from pghrl_jax.envs.physics import PhysicsSettings
@@ -71,17 +71,19 @@ def test_reset_state_is_the_same_in_the_c_engine(lift):
     assert not touching[:, env.contacts.hand_object].any()  # and nothing else touches it
 
 
-def _pushing(summary, e, geom_of) -> set:
-    """The hand geoms pushing on the cube (> 0.1 N) in env ``e``."""
-    return {geom_of[j] for j in np.flatnonzero(summary.active[e] & (summary.force[e, :, 0] > 0.1))}
+def _pushes(summary, e, geom_of) -> dict:
+    """Normal force (N) on the cube from each touching hand geom pair in env ``e``."""
+    out = {}
+    for j in np.flatnonzero(summary.active[e]):
+        out[geom_of[j]] = out.get(geom_of[j], 0.0) + float(summary.force[e, j, 0])
+    return out
 
 
 def test_first_steps_of_contact_agree(lift, side_by_side):
-    """From the same state, one control step of each engine gives the same hand geoms pushing on
-    the cube, the same total squeeze and points within 1 mm over the first 6 steps the hand pushes
-    (> 0.5 N). (Touches within 1 mm that carry no force are reported differently: C MuJoCo gives
-    the exact distance, MJX's capsule-box collider its own. Later, while the lifted cube is
-    squeezed about 1 cm deep, C MuJoCo often puts 1 point where MJX puts 2 on a finger segment.)"""
+    """From the same state, one control step of each engine gives each hand geom the same push on
+    the cube (within 10 % + 0.5 N), the same total squeeze and points within 1 mm over the first 6 steps
+    the hand pushes (> 0.5 N; points of contacts pushing > 0.5 N). (Where a contact starts or ends, 4 solver iterations share the
+    force among the spheres a little differently: up to 0.45 N measured.)"""
     env, _, _, engine = lift
     _, steps = side_by_side
     geom_of = [tuple(engine.slots.geom[s]) for s in env.contacts.hand_object]
@@ -91,10 +93,13 @@ def test_first_steps_of_contact_agree(lift, side_by_side):
         assert len(first) == 6, e
         for t in first:
             sm, sc = steps[t][0][1], steps[t][1][1]
-            assert _pushing(sm, e, geom_of) == _pushing(sc, e, geom_of), (e, t)
+            pm, pc = _pushes(sm, e, geom_of), _pushes(sc, e, geom_of)
+            for g in set(pm) | set(pc):
+                fm, fc = pm.get(g, 0.0), pc.get(g, 0.0)
+                assert abs(fm - fc) < 0.1 * max(fm, fc) + 0.5, (e, t, g, pm, pc)
             fc = float(np.sum(sc.force[e, :, 0] * sc.active[e]))
             assert abs(hand_force[t] - fc) < 0.1 * hand_force[t] + 0.7, (e, t, hand_force[t], fc)
-            for k in np.flatnonzero(sc.active[e] & (sc.force[e, :, 0] > 0.1)):
+            for k in np.flatnonzero(sc.active[e] & (sc.force[e, :, 0] > 0.5)):  # pushing
                 same = [j for j in np.flatnonzero(sm.active[e]) if geom_of[j] == geom_of[k]]
                 gap = min(np.linalg.norm(sm.pos[e, j] - sc.pos[e, k]) for j in same)
                 assert gap < 1e-3, (e, t, k, gap)
@@ -155,12 +160,12 @@ def test_physics_settings_change_a_copy_and_check_their_values():
     changed = s.apply(m)
     pairs = hand_object_pairs(m).tolist()
     others = [p for p in range(m.npair) if p not in pairs]
-    assert len(pairs) == 7 and changed.opt.iterations == 12 and changed.opt.impratio == 5.0
+    assert len(pairs) == 1 + 6 * 4 and changed.opt.iterations == 12 and changed.opt.impratio == 5.0
     assert changed.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     assert changed.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
     np.testing.assert_array_equal(changed.pair_dim[pairs], 4)
     np.testing.assert_array_equal(changed.pair_dim[others], m.pair_dim[others])
-    np.testing.assert_allclose(changed.pair_solref[pairs], [[0.01, 1.0]] * 7)
+    np.testing.assert_allclose(changed.pair_solref[pairs], [[0.01, 1.0]] * len(pairs))
     assert m.opt.iterations != 12 and np.all(m.pair_margin == 0)  # the original is untouched
     assert s.changes()["hand_condim"] == 4 and PhysicsSettings().changes() == {}
     for bad, field in (
@@ -173,48 +178,63 @@ def test_physics_settings_change_a_copy_and_check_their_values():
             PhysicsSettings(**bad)
 
 
-def test_finger_shapes_keep_the_fingers_extent_and_pairs():
-    """Boxes of the capsules' extent; or n spheres of the capsule's radius spaced evenly along its
-    segment, each in a copy of the capsule's cube pair, the tip sphere in its table and
-    finger-finger pairs, read by the contact layout as the capsule; masses unchanged."""
+def _axis_ends(m, g):
+    """A capsule's two segment ends (body frame)."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+    axis = rot.reshape(3, 3)[:, 2]  # a capsule's segment runs along its z
+    return m.geom_pos[g] + np.outer([-1.0, 1.0], m.geom_size[g][1] * axis)
+
+
+def _cube_pairs(m, g):
+    obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    return int(np.sum(((m.pair_geom1 == g) & (m.pair_geom2 == obj)) | ((m.pair_geom2 == g) & (m.pair_geom1 == obj))))
+
+
+def test_finger_geometry_the_mjcf_and_its_refits():
+    """The MJCF's finger segments are 4 spheres of the drawn capsule's radius from one end of its
+    segment to the other, each in its own cube pair and read by the contact layout as the
+    segment; refits over the same segment: one capsule (the earlier MJCF's fingers), n spheres,
+    or the capsule's box; masses unchanged and the tip piece in the table pairs."""
     m = make_env("lift", "task_only").mj_model
     gid = lambda mm, n: mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_GEOM, n)
-    boxes = PhysicsSettings(finger_shape="box").apply(m)
-    g = gid(m, "finger_prox_1")
-    r, h = m.geom_size[g][:2]
-    assert boxes.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
-    np.testing.assert_allclose(boxes.geom_size[g], [r, r, h + r])
-    n = 3
-    spheres = PhysicsSettings(finger_spheres=n).apply(m)
-    assert spheres.ngeom == m.ngeom + 6 * (n - 1) and spheres.opt.timestep == m.opt.timestep
-    assert spheres.npair == m.npair + 6 * (n - 1)  # one more cube pair per added sphere
-    np.testing.assert_allclose(spheres.body_mass, m.body_mass)
-    cap = gid(m, "finger_dist_2")
-    quat_axis = np.zeros(9)
-    mujoco.mju_quat2Mat(quat_axis, m.geom_quat[cap])
-    axis = quat_axis.reshape(3, 3)[:, 2]  # a capsule's segment runs along its z
-    points = m.geom_pos[cap] + np.outer([-1.0, 0.0, 1.0], m.geom_size[cap][1] * axis)
-    found = []
-    for name in ["finger_dist_2", "finger_dist_2_1", "finger_dist_2_2"]:
-        s = gid(spheres, name)
-        assert spheres.geom_type[s] == mujoco.mjtGeom.mjGEOM_SPHERE
-        assert spheres.geom_size[s][0] == m.geom_size[cap][0]
-        found.append(int(np.argmin(np.linalg.norm(points - spheres.geom_pos[s], axis=1))))
-        assert np.min(np.linalg.norm(points - spheres.geom_pos[s], axis=1)) < 1e-9, name
-    assert found[1] == 1 and sorted(found) == [0, 1, 2]  # both ends and the middle
-    tip = gid(spheres, "finger_dist_2_2")
-    table = gid(spheres, "table")
-    pairs = set(zip(spheres.pair_geom1.tolist(), spheres.pair_geom2.tolist()))
-    assert (table, tip) in pairs and (table, gid(spheres, "finger_dist_2")) not in pairs
-    layout = ContactLayout.from_slots(
-        spheres, np.stack([spheres.pair_geom1, spheres.pair_geom2], -1),
-        np.full(spheres.npair, 3), np.arange(spheres.npair) * 4,
-    )
-    assert len(layout.hand_object) == 1 + 6 * n  # the palm's pair and every sphere's
+    vis = gid(m, "finger_dist_2_vis")
+    ends = _axis_ends(m, vis)
+    pieces = [gid(m, n) for n in ("finger_dist_2", "finger_dist_2_1", "finger_dist_2_2", "finger_dist_2_3")]
+    for k, g in enumerate(pieces):
+        assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE and m.geom_size[g][0] == m.geom_size[vis][0]
+        assert _cube_pairs(m, g) == 1
+        dist = np.linalg.norm(ends - m.geom_pos[g], axis=1)
+        length = np.linalg.norm(ends[1] - ends[0])
+        np.testing.assert_allclose(np.sort(dist), np.sort([k, 3 - k]) / 3 * length, atol=1e-6)
+    assert _cube_pairs(m, vis) == 0 and m.geom_contype[vis] == 0
+    layout = make_env("lift", "task_only").contacts
+    assert len(layout.hand_object) == 4 + 6 * 4  # the palm's 4 box-box slots and every sphere's
     assert sorted(set(layout.hand_object_geom.tolist())) == list(range(7))
     assert len(layout.finger_finger) == 3 and len(layout.hand_table) == 3
+    table, tip = gid(m, "table"), pieces[-1]
+    pairs = set(zip(m.pair_geom1.tolist(), m.pair_geom2.tolist()))
+    assert (table, tip) in pairs and (table, pieces[0]) not in pairs
+
+    capsules = PhysicsSettings(finger_shape="capsule").apply(m)
+    cap = gid(capsules, "finger_dist_2")
+    assert capsules.geom_type[cap] == mujoco.mjtGeom.mjGEOM_CAPSULE and gid(capsules, "finger_dist_2_1") < 0
+    np.testing.assert_allclose(_axis_ends(capsules, cap), _axis_ends(m, vis), atol=1e-9)
+    assert capsules.npair == m.npair - 6 * 3 and _cube_pairs(capsules, cap) == 1
+    assert (gid(capsules, "table"), cap) in set(zip(capsules.pair_geom1.tolist(), capsules.pair_geom2.tolist()))
+    np.testing.assert_allclose(capsules.body_mass, m.body_mass)
+    boxes = PhysicsSettings(finger_shape="box").apply(m)
+    r, h = capsules.geom_size[cap][:2]
+    assert boxes.geom_type[cap] == mujoco.mjtGeom.mjGEOM_BOX
+    np.testing.assert_allclose(boxes.geom_size[cap], [r, r, h + r])
+    three = PhysicsSettings(finger_spheres=3).apply(m)
+    assert three.ngeom == m.ngeom - 6 and three.npair == m.npair - 6 and three.opt.timestep == m.opt.timestep
+    mid = three.geom_pos[gid(three, "finger_dist_2_1")]
+    np.testing.assert_allclose(mid, _axis_ends(m, vis).mean(0), atol=1e-9)
     with pytest.raises(ValueError, match="finger_spheres"):
         PhysicsSettings(finger_spheres=1)
+    with pytest.raises(ValueError, match="exclude"):
+        PhysicsSettings(finger_spheres=3, finger_shape="capsule")
 
 
 def test_unknown_physics_and_envs_without_a_c_engine_are_refused():

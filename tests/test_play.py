@@ -112,3 +112,29 @@ def test_without_a_gl_backend_says_so_in_one_line(tmp_path):
     errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and "MUJOCO_GL=egl" in errors[0], done.stderr
     assert not (tmp_path / "v.gif").exists()
+
+
+def test_a_policy_of_an_archived_scene_plays_on_that_scene(tmp_path, monkeypatch):
+    """The committed cells were trained on the capsule-finger scene that mjcf/archive/ keeps:
+    check_scene names that folder, whose fingerprint is the recorded one, and a scene whose copy
+    was edited is refused."""
+    from pghrl_jax.envs.mico import mjcf_dir, scene_dir, scene_fingerprint
+
+    source = play.resolve_source(play.parse_args([str(committed_lift_cell())]))
+    here = scene_fingerprint()
+    archived = play.check_scene(source)
+    if source.scene_sha256 == here:
+        assert archived is None
+        return
+    assert archived == mjcf_dir() / "archive" / source.scene_sha256
+    with scene_dir(archived):
+        assert scene_fingerprint() == source.scene_sha256
+    assert scene_fingerprint() == here  # restored
+    edited = tmp_path / "mjcf"
+    shutil.copytree(mjcf_dir(), edited, ignore=shutil.ignore_patterns("archive"))
+    shutil.copytree(archived, edited / "archive" / source.scene_sha256)
+    arm = edited / "archive" / source.scene_sha256 / "mico_m1n6s300.xml"
+    arm.write_text(arm.read_text().replace('pos="0 0 -0.178"', 'pos="0 0 -0.148"'))
+    monkeypatch.setenv("PGHRL_MJCF_DIR", str(edited))
+    with pytest.raises(play.PlayError, match="edited"):
+        play.check_scene(source)

@@ -3,7 +3,7 @@
 # per physics setting, all at once (MJX on the GPU, the C engine on THREADS cores each), then the
 # env's cost under each setting, measured in one run (`benchmarks.bench_env --physics`).
 # JSON lands in ${OUT:-/tmp/out}: engine_agreement_gpu_<setting>.json, env_gpu_physics.json.
-#   bash benchmarks/gpu/run_engine_study.sh mjcf,spheres_2,spheres_3,spheres_4
+#   bash benchmarks/gpu/run_engine_study.sh capsules,mjcf,spheres_3
 # (repo root, the wheels of download_wheels.sh in .whl/).
 set -u -o pipefail
 SETTINGS=${1:?comma-separated settings of benchmarks.engine_agreement.SETTINGS}

@@ -13,6 +13,7 @@ the observation: the policy has to generalise across sizes.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import os
@@ -61,6 +62,30 @@ def scene_fingerprint() -> str:
         canonical = ElementTree.canonicalize(from_file=str(path), strip_text=True)
         h.update(path.name.encode() + b"\0" + canonical.encode())
     return h.hexdigest()[:16]
+
+
+def archived_scene(sha256: str) -> Path | None:
+    """The folder holding an earlier scene by its fingerprint (``mjcf/archive/<sha256>/``, kept
+    so policies trained on it still play there), or None if there is none."""
+    path = mjcf_dir() / "archive" / sha256
+    return path if (path / "scene_cube.xml").is_file() else None
+
+
+@contextlib.contextmanager
+def scene_dir(path: Path | None):
+    """Within: every scene loads from ``path`` (PGHRL_MJCF_DIR), restored on exit; None: as is."""
+    if path is None:
+        yield
+        return
+    before = os.environ.get("PGHRL_MJCF_DIR")
+    os.environ["PGHRL_MJCF_DIR"] = str(path)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("PGHRL_MJCF_DIR", None)
+        else:
+            os.environ["PGHRL_MJCF_DIR"] = before
 
 
 def load_mj_model(sim_dt: float = 0.01) -> mujoco.MjModel:

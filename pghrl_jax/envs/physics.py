@@ -34,8 +34,9 @@ class PhysicsSettings:
     hand_solref: tuple[float, float] | None = None  # (timeconst, dampratio)
     hand_solimp: tuple[float, ...] | None = None  # 5 values: dmin, dmax, width, midpoint, power
     hand_margin: float | None = None  # m; the constraint acts from this distance on
-    finger_shape: str | None = None  # "capsule" (the MJCF's) or "box" (the capsule's extent)
-    # n >= 2: each finger capsule as n spheres of its radius spaced evenly along its segment
+    # "capsule": each finger segment as one capsule; "box": a capsule as the box of its extent
+    finger_shape: str | None = None
+    # n >= 2: each finger segment as n spheres of its radius spaced evenly along it
     finger_spheres: int | None = None
 
     def __post_init__(self):
@@ -65,8 +66,8 @@ class PhysicsSettings:
                 raise ValueError(
                     f"PhysicsSettings.finger_spheres must be an int >= 2, got {self.finger_spheres!r}"
                 )
-            if self.finger_shape == "box":
-                raise ValueError("PhysicsSettings: finger_shape='box' and finger_spheres exclude each other")
+            if self.finger_shape is not None:
+                raise ValueError("PhysicsSettings: finger_shape and finger_spheres exclude each other")
 
     def changes(self) -> dict:
         """The fields set (not None): what a results file records."""
@@ -74,7 +75,11 @@ class PhysicsSettings:
 
     def apply(self, m: mujoco.MjModel) -> mujoco.MjModel:
         """A copy of ``m`` with these settings; ``m`` itself is left as it was."""
-        m = _fingers_as_spheres(m, self.finger_spheres) if self.finger_spheres else copy.deepcopy(m)
+        if self.finger_spheres or self.finger_shape is not None:  # "box" starts from capsules
+            shape = "spheres" if self.finger_spheres else "capsule"
+            m = _fingers_refit(m, shape, self.finger_spheres or 1)
+        else:
+            m = copy.deepcopy(m)
         opt = m.opt
         if self.iterations is not None:
             opt.iterations = self.iterations
@@ -121,63 +126,94 @@ def _fingers_as_boxes(m: mujoco.MjModel) -> None:
         m.geom_aabb[g] = (0.0, 0.0, 0.0, r, r, h + r)
 
 
-def _fingers_as_spheres(m: mujoco.MjModel, n: int) -> mujoco.MjModel:
-    """The scene with each finger capsule as ``n`` spheres of its radius spaced evenly from its
-    segment's start (named ``<name>``) to its end (``<name>_1`` .. ``<name>_<n-1>``). Why: a
-    sphere-box contact is one point that MJX and the C engine compute alike, where their
-    capsule-box colliders differ. Every sphere collides with the cube (a copy of the capsule's
-    pair); the table and finger-finger pairs take the tip-side sphere only (what touches there).
-    ContactLayout reads every sphere as its capsule's hand geom. Rebuilt from the MJCF (a compiled
-    model cannot gain geoms), with ``m``'s timestep; masses are the MJCF's explicit inertials."""
+PAIR_FIELDS = ("condim", "friction", "solref", "solreffriction", "solimp", "margin", "gap")
+
+
+def _segment_geoms(spec: mujoco.MjSpec, name: str) -> list:
+    """The collision geoms of finger segment ``name``: ``<name>`` and any ``<name>_<k>``, by k."""
+    found = [g for g in spec.geoms if g.name == name or _sphere_index(g.name, name) is not None]
+    return sorted(found, key=lambda g: _sphere_index(g.name, name) or 0)
+
+
+def _sphere_index(geom: str, name: str) -> int | None:
+    head, _, k = geom.rpartition("_")
+    return int(k) if head == name and k.isdigit() else None
+
+
+def _segment(geoms: list) -> tuple[np.ndarray, np.ndarray, float]:
+    """(start, end, radius) of a segment: its capsule's fromto, or its first and last spheres."""
+    first, last = geoms[0], geoms[-1]
+    if len(geoms) == 1 and first.type == mujoco.mjtGeom.mjGEOM_CAPSULE and not np.isnan(first.fromto[0]):
+        return np.array(first.fromto[:3]), np.array(first.fromto[3:]), float(first.size[0])
+    if any(g.type != mujoco.mjtGeom.mjGEOM_SPHERE for g in geoms) or len(geoms) < 2:
+        raise ValueError(
+            f"finger segment {first.name}: expected one capsule (fromto) or >= 2 spheres"
+        )
+    return np.array(first.pos), np.array(last.pos), float(first.size[0])
+
+
+def _fingers_refit(m: mujoco.MjModel, shape: str, n: int) -> mujoco.MjModel:
+    """The scene with each finger segment rebuilt over the same segment and radius: as one
+    capsule (``shape="capsule"``, named ``<name>``) or as ``n`` spheres spaced evenly from its
+    start (``<name>``) to its tip (``<name>_1`` .. ``<name>_<n-1>``). Why spheres: a sphere-box
+    contact is one point that MJX and the C engine compute alike, where their capsule-box
+    colliders differ. Every piece collides with the cube (copies of the segment's cube pair); the
+    table and finger-finger pairs take the tip piece. ContactLayout reads every sphere as its
+    segment's hand geom. Rebuilt from the MJCF (a compiled model cannot gain geoms), with ``m``'s
+    timestep; the bodies' masses are the MJCF's explicit inertials, so nothing else changes."""
     from pghrl_jax.envs.mico import scene_path  # here: mico may take these settings
 
     spec = mujoco.MjSpec.from_file(str(scene_path()))
+    pieces, tips, old = {}, {}, {}
     for name in FINGER_GEOMS:
-        g = spec.geom(name)
-        if g.type != mujoco.mjtGeom.mjGEOM_CAPSULE:
-            raise ValueError(
-                f"finger geom {name} is not a capsule: finger_spheres expects capsules"
-            )
-        start, end, r = np.array(g.fromto[:3]), np.array(g.fromto[3:]), g.size[0]
-        g.type, g.fromto, g.pos, g.size = (
-            mujoco.mjtGeom.mjGEOM_SPHERE,
-            np.full(6, np.nan),
-            start,
-            [r, 0, 0],
-        )
-        for k in range(1, n):
-            g.parent.add_geom(
-                name=f"{name}_{k}",
-                type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                pos=start + (end - start) * k / (n - 1),
-                size=[r, 0, 0],
-                contype=0,
-                conaffinity=0,
-                group=g.group,
-                friction=g.friction,
-                rgba=g.rgba,
-            )
-    tip = {name: f"{name}_{n - 1}" for name in FINGER_GEOMS}
+        geoms = _segment_geoms(spec, name)
+        if not geoms:
+            raise ValueError(f"the scene has no finger geom {name}")
+        start, end, r = _segment(geoms)
+        template = geoms[0]
+        keep = dict(group=template.group, friction=np.array(template.friction),
+                    rgba=np.array(template.rgba), body=template.parent)
+        old.update({g.name: name for g in geoms})
+        pieces[name] = (start, end, r, keep)
+        for g in geoms:
+            spec.delete(g)
+    pairs = []
     for p in list(spec.pairs):
         names = (p.geomname1, p.geomname2)
-        if "object" not in names:  # table and finger-finger: the tip-side sphere
-            p.geomname1, p.geomname2 = (tip.get(x, x) for x in names)
+        if any(x in old for x in names):
+            pairs.append({"name": p.name, "geoms": [old.get(x, x) for x in names],
+                          **{f: np.copy(getattr(p, f)) if f not in ("condim",) and np.ndim(getattr(p, f))
+                             else getattr(p, f) for f in PAIR_FIELDS}})
+            spec.delete(p)
+    for name, (start, end, r, keep) in pieces.items():
+        body = keep.pop("body")
+        if shape == "capsule":
+            body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*start, *end],
+                          size=[r, 0, 0], contype=0, conaffinity=0, **keep)
+            tips[name] = [name]
             continue
-        finger = next((x for x in names if x in FINGER_GEOMS), None)
-        for k in range(1, n if finger else 1):
-            g1, g2 = (f"{x}_{k}" if x == finger else x for x in names)
-            spec.add_pair(
-                name=f"{p.name}_{k}",
-                geomname1=g1,
-                geomname2=g2,
-                condim=p.condim,
-                friction=p.friction,
-                solref=p.solref,
-                solreffriction=p.solreffriction,
-                solimp=p.solimp,
-                margin=p.margin,
-                gap=p.gap,
-            )
+        names = [name] + [f"{name}_{k}" for k in range(1, n)]
+        for k, piece in enumerate(names):
+            body.add_geom(name=piece, type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                          pos=start + (end - start) * k / (n - 1), size=[r, 0, 0], contype=0,
+                          conaffinity=0, **keep)
+        tips[name] = names
+    seen = set()
+    for pair in pairs:
+        key = tuple(pair["geoms"])
+        if key in seen:  # the segment's pieces all copied one pair
+            continue
+        seen.add(key)
+        fields = {f: pair[f] for f in PAIR_FIELDS}
+        if "object" in key:
+            finger = next(x for x in key if x in pieces)
+            for k, piece in enumerate(tips[finger]):
+                g1, g2 = (piece if x == finger else x for x in key)
+                spec.add_pair(name=pair["name"] if k == 0 else f"{pair['name']}_{k}",
+                              geomname1=g1, geomname2=g2, **fields)
+        else:
+            g1, g2 = (tips[x][-1] if x in pieces else x for x in key)
+            spec.add_pair(name=pair["name"], geomname1=g1, geomname2=g2, **fields)
     out = spec.compile()
     out.opt.timestep = m.opt.timestep
     return out
