@@ -223,6 +223,15 @@ def test_finger_geometry_the_mjcf_and_its_refits():
     assert capsules.npair == m.npair - 6 * 3 and _cube_pairs(capsules, cap) == 1
     assert (gid(capsules, "table"), cap) in set(zip(capsules.pair_geom1.tolist(), capsules.pair_geom2.tolist()))
     np.testing.assert_allclose(capsules.body_mass, m.body_mass)
+    from pghrl_jax.envs.contacts import FINGER_GEOMS
+    from pghrl_jax.envs.mico import archived_scene
+
+    old = mujoco.MjModel.from_xml_path(str(archived_scene("4da6c507c3d62532") / "scene_cube.xml"))
+    assert capsules.npair == old.npair
+    for name in FINGER_GEOMS:  # the capsule scene's fingers, as the archive keeps them
+        a, b = gid(capsules, name), gid(old, name)
+        for field in ("geom_type", "geom_size", "geom_pos", "geom_quat", "geom_bodyid"):
+            np.testing.assert_allclose(getattr(capsules, field)[a], getattr(old, field)[b], atol=1e-12, err_msg=name)
     boxes = PhysicsSettings(finger_shape="box").apply(m)
     r, h = capsules.geom_size[cap][:2]
     assert boxes.geom_type[cap] == mujoco.mjtGeom.mjGEOM_BOX
