@@ -127,9 +127,14 @@ def test_a_policy_of_an_archived_scene_plays_on_that_scene(tmp_path, monkeypatch
         assert archived is None
         return
     assert archived == mjcf_dir() / "archive" / source.scene_sha256
+    from pghrl_jax.envs.registry import make_env
+
     with scene_dir(archived):
         assert scene_fingerprint() == source.scene_sha256
+        old_env = make_env("lift", "task_only")
     assert scene_fingerprint() == here  # restored
+    # make_env's cache is keyed by the scene too: the archived scene's env stays its own.
+    assert make_env("lift", "task_only").mj_model.ngeom != old_env.mj_model.ngeom
     edited = tmp_path / "mjcf"
     shutil.copytree(mjcf_dir(), edited, ignore=shutil.ignore_patterns("archive"))
     shutil.copytree(archived, edited / "archive" / source.scene_sha256)

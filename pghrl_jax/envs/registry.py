@@ -26,12 +26,16 @@ def make_env(task: str, variant: str = "pghrl", reward_config=None, **env_overri
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; choose one of {ENV_NAMES}")
     check_known_fields(EnvConfig, env_overrides)
+    from pghrl_jax.envs.mico import scene_path
+
     overrides = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in env_overrides.items()))
-    return _mico_env(task, variant, reward_config, overrides)
+    return _mico_env(task, variant, reward_config, overrides, str(scene_path()))
 
 
 @functools.lru_cache(maxsize=16)
-def _mico_env(task: str, variant: str, reward_config, overrides: tuple) -> Env:
+def _mico_env(task: str, variant: str, reward_config, overrides: tuple, scene: str) -> Env:
+    """``scene`` (the MJCF the env loads, `mico.scene_path`) is part of the key: within
+    `mico.scene_dir` another scene's env is another env."""
     from pghrl_jax.envs.mico import MicoGraspEnv
     from pghrl_jax.rewards import RewardConfig, compute_reward, variant_params
 
