@@ -37,7 +37,7 @@ from mujoco import mjx
 
 from benchmarks.common import environment_record, print_table, write_json
 from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS
-from pghrl_jax.envs.mujoco_engine import MujocoEngine
+from pghrl_jax.envs.mujoco_engine import MujocoEngine, forces_decodable
 from pghrl_jax.envs.physics import PhysicsSettings, env_with_physics
 from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import LIFT_END, batched_reset_and_step, rollout
@@ -97,7 +97,8 @@ def engines(env, run: Run) -> dict:
     if "mjx" in run.engines:
         out["mjx"] = batched_reset_and_step(env)[1]
     if "mujoco" in run.engines:
-        out["mujoco"] = MujocoEngine(env, num_threads=run.threads, forces=decodable(env)).step
+        engine = MujocoEngine(env, num_threads=run.threads, forces=forces_decodable(env))
+        out["mujoco"] = engine.step
     return out
 
 
@@ -105,11 +106,6 @@ def _gap(row: dict, key: str, name: str) -> None:
     """``row[name]``: MJX's ``key`` minus the C engine's, where both ran."""
     if row.get(f"mjx_{key}") is not None and row.get(f"mujoco_{key}") is not None:
         row[name] = row[f"mjx_{key}"] - row[f"mujoco_{key}"]
-
-
-def decodable(env) -> bool:
-    """Whether ContactLayout decodes this env's contact forces (pyramidal cone, condim 3)."""
-    return env.mj_model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and env.contacts.all_condim3
 
 
 @functools.cache
@@ -191,7 +187,7 @@ def hold_row(
                 f"{engine}_slip_mm_max": float(np.max(slip)) if ok.any() else None,
                 f"{engine}_dropped_in_hold": int((ok & (held1 == 0)).sum()),
                 f"{engine}_squeeze_n_end": float(np.mean(force1[ok & (held1 > 0)]))
-                if (ok & (held1 > 0)).any() and decodable(env)
+                if (ok & (held1 > 0)).any() and forces_decodable(env)
                 else None,
             }
         )

@@ -28,6 +28,11 @@ EVAL_METRICS = {
 FINAL_EVAL_RNG = 20261213  # the final evaluation's key: every cell (and experiments.imitate) on the same episodes
 
 
+def from_json_values(values) -> np.ndarray:
+    """eval.json's per-episode values as floats: null (an invalid episode) reads as NaN."""
+    return np.asarray([np.nan if x is None else x for x in values], float)
+
+
 def float32_tolist(values) -> list:
     """`values` (nested lists) as the float32s the evaluation computed, each in the fewest digits
     that read back as that float32 (0.065, not float64's 0.06499999761581421): eval.json and

@@ -11,8 +11,9 @@ the same tests on cells from different folders; this command makes them from the
 
 The first cell is compared with each of the others, at every cube size both were evaluated at,
 and under every physics check both have (``eval_mujoco.json``: the same episodes in MJX and in
-MuJoCo's C engine; ``eval_heldout.json``: held-out friction or mass, in MJX): success pooled over episodes (N-1 chi-square, the paper's test) and the per-seed success rates
-(one-way ANOVA on seed means: the test to read between runs, where the seed is what varies).
+MuJoCo's C engine; ``eval_heldout.json``: held-out friction or mass, in MJX): success pooled
+over episodes (N-1 chi-square, the paper's test) and the per-seed success rates (one-way ANOVA
+on seed means: the test to read between runs, where the seed is what varies).
 
 Cells joined by ``+`` form one group whose seeds are all of theirs, for one configuration run
 from several starts in separate folders (e.g. fine-tuning from two seeds of a clone):
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from experiments import stats
+from experiments.common import from_json_values
 from experiments.report import fmt_p
 
 
@@ -54,7 +56,7 @@ def physics_conditions(path: Path) -> dict[str, list[np.ndarray]]:
 
 
 def _success(entry: dict) -> np.ndarray:
-    return np.asarray([np.nan if x is None else x for x in entry["success"]], float)
+    return from_json_values(entry["success"])
 
 
 def load_cell(path: Path) -> dict[str, Any]:
@@ -95,7 +97,8 @@ def load_group(spec: str) -> dict[str, Any]:
 
 
 def compare(first: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
-    """One row per size (or physics check) both cells have: pooled and per-seed success, and both tests' p-values."""
+    """One row per size (or physics check) both cells have: pooled and per-seed success, and both
+    tests' p-values."""
     rows = []
     for size in [s for s in first["success"] if s in other["success"]]:
         a, b = first["success"][size], other["success"][size]

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, print_table
+from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, from_json_values, print_table
 from experiments.config import TRAINING_SIDE
 
 DEFAULT_OUT = Path("runs/imitate")
@@ -291,7 +291,7 @@ def run(config: ImitateConfig, out: Path) -> dict:
     (folder / "eval.json").write_text(json.dumps(evals))
     rows = []
     for seed, per_size in evals.items():
-        e = {k: np.asarray([np.nan if x is None else x for x in v], float) for k, v in per_size["0%"].items()}
+        e = {k: from_json_values(v) for k, v in per_size["0%"].items()}
         rows.append({"seed": int(seed), "success_pct": 100 * float(np.nanmean(e["success"])),
                      "strict_success_pct": 100 * float(np.nanmean(e["success_strict"])),
                      "dropped_pct": 100 * float(np.nanmean(e["dropped"])),

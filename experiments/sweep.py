@@ -36,6 +36,7 @@ from experiments.common import (
     FINAL_EVAL_RNG,
     eval_entry,
     float32_tolist,
+    from_json_values,
     jsonable,
     log,
     write_atomically,
@@ -569,8 +570,8 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                     for r in history:
                         if r.get("train/success") is not None:
                             r["eval/success"] = r["train/success"]
-                evaluation = {size: {k: np.array([np.nan if x is None else x for x in v], dtype=float)
-                                     for k, v in m.items()} for size, m in per_size.items()}
+                evaluation = {size: {k: from_json_values(v) for k, v in m.items()}
+                              for size, m in per_size.items()}
                 for m in evaluation.values():
                     m.update(derived_outcomes(m))
                 cells.append({

@@ -30,16 +30,19 @@ FINGER_GEOMS = HAND_GEOMS[1:]
 ACTIVE_DISTANCE = 1e-3
 
 
+def hand_piece(name: str | None) -> tuple[str, int] | None:
+    """(hand geom, k) of a collision geom named ``<hand geom>`` (k = 0) or ``<hand geom>_<k>``
+    (the k-th collision sphere of a finger segment); None for any other geom."""
+    if name in HAND_GEOMS:
+        return name, 0
+    base, _, k = (name or "").rpartition("_")
+    return (base, int(k)) if base in HAND_GEOMS and k.isdigit() else None
+
+
 def hand_geom_index(name: str | None) -> int | None:
-    """The HAND_GEOMS index a geom counts as: its own name, or ``<hand geom>_<k>`` (the k-th
-    collision sphere of a finger segment); None for any other geom."""
-    if name is None:
-        return None
-    base, _, k = name.rpartition("_")
-    for n in (name, base if k.isdigit() else None):
-        if n in HAND_GEOMS:
-            return HAND_GEOMS.index(n)
-    return None
+    """The HAND_GEOMS index a geom counts as (see `hand_piece`); None for any other geom."""
+    piece = hand_piece(name)
+    return None if piece is None else HAND_GEOMS.index(piece[0])
 
 
 @dataclasses.dataclass(frozen=True)

@@ -53,6 +53,11 @@ INPUT_FIELDS = (
 FULL_WARNINGS = (mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL)
 
 
+def forces_decodable(env) -> bool:
+    """Whether ContactLayout decodes ``env``'s contact forces (pyramidal cone, condim 3)."""
+    return env.mj_model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and env.contacts.all_condim3
+
+
 @dataclasses.dataclass(frozen=True)
 class SlotMap:
     """MJX's contact slots: each slot's geom pair and the slots of each (sorted) pair."""
@@ -86,8 +91,7 @@ class MujocoEngine:
             raise ValueError(
                 "MujocoEngine: the scene has plugins or delays, whose state it does not carry"
             )
-        decodable = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and env.contacts.all_condim3
-        if forces and not decodable:
+        if forces and not forces_decodable(env):
             raise ValueError(
                 "MujocoEngine: ContactLayout decodes only pyramidal condim-3 forces; this model "
                 "has another cone or condim (pass forces=False to step without contact forces)"

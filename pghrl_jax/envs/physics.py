@@ -11,11 +11,12 @@ from __future__ import annotations
 import copy
 import dataclasses
 
+import jax
 import mujoco
 import numpy as np
 from mujoco import mjx
 
-from pghrl_jax.envs.contacts import FINGER_GEOMS, ContactLayout
+from pghrl_jax.envs.contacts import FINGER_GEOMS, ContactLayout, hand_piece
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 
@@ -64,10 +65,13 @@ class PhysicsSettings:
         if self.finger_spheres is not None:
             if not isinstance(self.finger_spheres, int) or self.finger_spheres < 2:
                 raise ValueError(
-                    f"PhysicsSettings.finger_spheres must be an int >= 2, got {self.finger_spheres!r}"
+                    "PhysicsSettings.finger_spheres must be an int >= 2, "
+                    f"got {self.finger_spheres!r}"
                 )
             if self.finger_shape is not None:
-                raise ValueError("PhysicsSettings: finger_shape and finger_spheres exclude each other")
+                raise ValueError(
+                    "PhysicsSettings: finger_shape and finger_spheres exclude each other"
+                )
 
     def changes(self) -> dict:
         """The fields set (not None): what a results file records."""
@@ -131,19 +135,15 @@ PAIR_FIELDS = ("condim", "friction", "solref", "solreffriction", "solimp", "marg
 
 def _segment_geoms(spec: mujoco.MjSpec, name: str) -> list:
     """The collision geoms of finger segment ``name``: ``<name>`` and any ``<name>_<k>``, by k."""
-    found = [g for g in spec.geoms if g.name == name or _sphere_index(g.name, name) is not None]
-    return sorted(found, key=lambda g: _sphere_index(g.name, name) or 0)
-
-
-def _sphere_index(geom: str, name: str) -> int | None:
-    head, _, k = geom.rpartition("_")
-    return int(k) if head == name and k.isdigit() else None
+    found = {hand_piece(g.name): g for g in spec.geoms}  # None: not a hand geom
+    return [found[p] for p in sorted(p for p in found if p and p[0] == name)]
 
 
 def _segment(geoms: list) -> tuple[np.ndarray, np.ndarray, float]:
     """(start, end, radius) of a segment: its capsule's fromto, or its first and last spheres."""
     first, last = geoms[0], geoms[-1]
-    if len(geoms) == 1 and first.type == mujoco.mjtGeom.mjGEOM_CAPSULE and not np.isnan(first.fromto[0]):
+    capsule = first.type == mujoco.mjtGeom.mjGEOM_CAPSULE and not np.isnan(first.fromto[0])
+    if len(geoms) == 1 and capsule:
         return np.array(first.fromto[:3]), np.array(first.fromto[3:]), float(first.size[0])
     if any(g.type != mujoco.mjtGeom.mjGEOM_SPHERE for g in geoms) or len(geoms) < 2:
         raise ValueError(
@@ -170,23 +170,20 @@ def _fingers_refit(m: mujoco.MjModel, shape: str, n: int) -> mujoco.MjModel:
         if not geoms:
             raise ValueError(f"the scene has no finger geom {name}")
         start, end, r = _segment(geoms)
-        template = geoms[0]
-        keep = dict(group=template.group, friction=np.array(template.friction),
-                    rgba=np.array(template.rgba), body=template.parent)
+        first = geoms[0]
+        keep = dict(group=first.group, friction=np.array(first.friction), rgba=np.array(first.rgba))
         old.update({g.name: name for g in geoms})
-        pieces[name] = (start, end, r, keep)
+        pieces[name] = (first.parent, start, end, r, keep)
         for g in geoms:
             spec.delete(g)
     pairs = []
     for p in list(spec.pairs):
         names = (p.geomname1, p.geomname2)
         if any(x in old for x in names):
-            pairs.append({"name": p.name, "geoms": [old.get(x, x) for x in names],
-                          **{f: np.copy(getattr(p, f)) if f not in ("condim",) and np.ndim(getattr(p, f))
-                             else getattr(p, f) for f in PAIR_FIELDS}})
+            fields = {f: copy.copy(getattr(p, f)) for f in PAIR_FIELDS}  # arrays: not the spec's
+            pairs.append({"name": p.name, "geoms": [old.get(x, x) for x in names], **fields})
             spec.delete(p)
-    for name, (start, end, r, keep) in pieces.items():
-        body = keep.pop("body")
+    for name, (body, start, end, r, keep) in pieces.items():
         if shape == "capsule":
             body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*start, *end],
                           size=[r, 0, 0], contype=0, conaffinity=0, **keep)
@@ -226,9 +223,10 @@ def env_with_physics(env, settings: PhysicsSettings):
     compiled programs) is left as it was."""
     out = copy.copy(env)
     out.mj_model = settings.apply(env.mj_model)
-    out.mjx_model = mjx.put_model(out.mj_model, impl="jax")
+    device = jax.local_devices()[0]  # this process's, as MicoGraspEnv places its own
+    out.mjx_model = mjx.put_model(out.mj_model, impl="jax", device=device)
     out.contacts = ContactLayout.from_model(out.mj_model, out.mjx_model)
-    out._data0 = mjx.make_data(out.mjx_model)
+    out._data0 = mjx.make_data(out.mjx_model, device=device)
     out._obj_geom = mujoco.mj_name2id(
         out.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "object"
     )  # geoms added
