@@ -12,6 +12,7 @@ import json
 import os
 from typing import Any
 
+from experiments.watchdog import DEFAULT_STALL_SECONDS, check_stall_seconds
 from pghrl_jax.envs.config import TASKS, EnvConfig
 from pghrl_jax.rewards import VARIANTS, RewardConfig
 from pghrl_jax.td3.config import PRESETS as TD3_PRESETS
@@ -79,6 +80,9 @@ class SweepConfig:
     mujoco_eval_episodes: int = 50  # per seed, at the training size
     # End a task's training early once its training success has plateaued (experiments.sweep.plateau_rule).
     stop_on_plateau: bool = False
+    # Stall watchdog: no progress (an epoch, a phase starting or ending) for this many seconds
+    # stops the run with every thread's stack and exit code 3, resumable; 0 or None: off.
+    stall_timeout: float | None = DEFAULT_STALL_SECONDS
 
     def __post_init__(self):
         for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides", "env_overrides",
@@ -112,6 +116,7 @@ class SweepConfig:
         if self.max_train_seconds is not None and self.max_train_seconds < 0:
             raise ValueError(f"--max-train-seconds must be >= 0 (0: stop after the first epoch; leave it out for"
                              f" no cap), got {self.max_train_seconds}")
+        check_stall_seconds(self.stall_timeout)
         td3 = self.td3()  # validates the overrides now, before any work
         gamma = td3.gamma
         shaped = [v for v in self.variants if VARIANTS[v].potential_terms]
@@ -300,6 +305,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-on-plateau", action=argparse.BooleanOptionalAction, default=None,
                    help="end a task early once its training success has plateaued (gpu preset: on)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--stall-timeout", type=float, metavar="SECONDS",
+                   help="stop with every thread's stack (exit 3, resumable) after this long without "
+                   "progress (default 900; 0: off)")
     p.add_argument("--coordinator", metavar="HOST:PORT",
                    help="jax.distributed: process 0's address, the same for every process of one "
                    "run (auto: the cluster's, as JAX detects it; docs/gpu.md)")
@@ -327,7 +335,7 @@ def resolve(argv=None) -> SweepConfig:
     for field in ("out", "tasks", "variants", "seeds", "first_seed", "td3_preset", "num_envs",
                   "env_steps", "finetune_env_steps", "align_env_steps", "start_from", "episode_length", "eval_every_env_steps",
                   "log_every_env_steps", "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
-                  "checkpoint_every_env_steps", "max_train_seconds"):
+                  "checkpoint_every_env_steps", "max_train_seconds", "stall_timeout"):
         v = getattr(args, field)
         if v is not None:
             values[field] = v

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments import watchdog
 from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, from_json_values, print_table
 from experiments.config import TRAINING_SIDE
 
@@ -109,7 +110,11 @@ def _record(env, path: Path, meta: dict, keys, batch: int, desc: str, policy=Non
     from pghrl_jax.envs.scripted import rollout
 
     with tqdm(total=len(keys), desc=desc, unit="ep") as bar:
-        got = rollout(env, keys, min(batch, len(keys)), record=True, progress=bar.update, policy=policy)
+        def progress(n):
+            bar.update(n)
+            watchdog.beat()
+
+        got = rollout(env, keys, min(batch, len(keys)), record=True, progress=progress, policy=policy)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, meta=json.dumps(meta), **got)
@@ -223,6 +228,7 @@ def fit(config: ImitateConfig, td3_config, env, obs: np.ndarray, actions: np.nda
     with tqdm(total=config.steps, desc=desc, unit="step") as bar:
         def progress(done, loss):
             bar.update(done - bar.n)
+            watchdog.beat()
             bar.set_postfix(loss=f"{float(np.mean(loss)):.4f}")
         return behavior_cloning(td3_config, env.observation_size, env.action_size, obs, actions, seeds,
                                 steps=config.steps, batch_size=config.batch_size,
@@ -286,7 +292,8 @@ def run(config: ImitateConfig, out: Path) -> dict:
         (folder / stale).unlink(missing_ok=True)
     save_policy(str(folder / "policy.msgpack"), params, normalizer)  # before the (long) evaluation
     t2 = time.perf_counter()
-    evals = evaluate_policy(config, td3_config, params, normalizer)
+    with watchdog.phase(f"final evaluation ({config.eval_episodes} episodes per seed)"):
+        evals = evaluate_policy(config, td3_config, params, normalizer)
     seconds["evaluation"] = time.perf_counter() - t2
     (folder / "eval.json").write_text(json.dumps(evals))
     rows = []
@@ -326,13 +333,18 @@ def main(argv=None) -> dict:
             kind = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
             p.add_argument(flag, type=kind, default=getattr(defaults, f.name))
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    p.add_argument("--stall-timeout", type=float, default=watchdog.DEFAULT_STALL_SECONDS, metavar="SECONDS",
+                   help="stop with every thread's stack (exit 3) after this long without progress "
+                   f"(default {watchdog.DEFAULT_STALL_SECONDS:g}; 0: off); recorded rounds are kept")
     args = vars(p.parse_args(argv))
-    out = args.pop("out")
+    out, stall = args.pop("out"), args.pop("stall_timeout")
     try:
+        watchdog.check_stall_seconds(stall)
         config = ImitateConfig(**args)
     except ValueError as exc:
         p.error(str(exc))
-    return run(config, out)
+    with watchdog.Watchdog("experiments.imitate", stall):
+        return run(config, out)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments import watchdog
 from experiments.config import TRAINING_SIDE, size_label
 
 POLICY_FILE = "policy.msgpack"
@@ -127,7 +128,19 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--physics", choices=tuple(PHYSICS), default="mjx", help="which engine steps the episodes"
     )
+    p.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=watchdog.DEFAULT_STALL_SECONDS,
+        metavar="SECONDS",
+        help="stop with every thread's stack (exit 3) after this long without progress "
+        f"(default {watchdog.DEFAULT_STALL_SECONDS:g}; 0: off)",
+    )
     args = p.parse_args(argv)
+    try:
+        watchdog.check_stall_seconds(args.stall_timeout)
+    except ValueError as exc:
+        p.error(str(exc))
     if args.episodes < 1 or args.width < 1 or args.height < 1:
         p.error("--episodes, --width and --height must be >= 1")
     if args.seed_index < 0:
@@ -404,6 +417,7 @@ def write_film(setup: Setup, played: Played, args: argparse.Namespace, renderer)
     with tqdm(total=sum(t.length + 1 for t in played.films), desc="rendering", unit="frame") as bar:
         for number, traj in zip(args.video_episodes, played.films):
             images = render_frames(renderer, traj, range(traj.length + 1), args.camera, bar)
+            watchdog.beat()
             outcome = "success" if traj.final_success else "no success"
             for i, image in enumerate(images):
                 end = f", {outcome}" if i == len(images) - 1 else ""
@@ -469,9 +483,10 @@ def play(setup: Setup, source: Source, args, sides, film, renderer) -> int:
         flush=True,
     )
     t0 = time.time()
-    played = PHYSICS[args.physics](
-        setup, num_episodes=len(sides) * args.episodes, rng=args.rng, film=film
-    )
+    with watchdog.phase(f"playing {len(sides) * args.episodes} episodes per seed", quiet=True):
+        played = PHYSICS[args.physics](
+            setup, num_episodes=len(sides) * args.episodes, rng=args.rng, film=film
+        )
     print(f"episodes played in {time.time() - t0:.1f} s (compile included)")
     print(size_table(played, sides, args.sizes))
     for number, traj in zip(film, played.films):
@@ -482,7 +497,8 @@ def play(setup: Setup, source: Source, args, sides, film, renderer) -> int:
         print(f"filmed episode {number}: {said} after {traj.length} steps")
     if renderer is not None:
         t0 = time.time()
-        path = write_film(setup, played, args, renderer)
+        with watchdog.phase("rendering", quiet=True):
+            path = write_film(setup, played, args, renderer)
         print(f"wrote {path} in {time.time() - t0:.1f} s")
     return 0
 
@@ -490,7 +506,8 @@ def play(setup: Setup, source: Source, args, sides, film, renderer) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     try:
-        return run(args)
+        with watchdog.Watchdog("experiments.play", args.stall_timeout):
+            return run(args)
     except PlayError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

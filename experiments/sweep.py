@@ -31,6 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 
 import numpy as np
 
+from experiments import watchdog
 from experiments.common import (
     CELL,
     FINAL_EVAL_RNG,
@@ -47,7 +48,7 @@ from pghrl_jax.rewards import VARIANTS
 
 TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
 IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
-                           "check_only", "tensorboard", "stop_on_plateau")
+                           "check_only", "tensorboard", "stop_on_plateau", "stall_timeout")
 
 
 def run_record(config: SweepConfig) -> dict:
@@ -297,18 +298,21 @@ def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path
     records_fn, loggers = _tensorboard(config, out, task, plans)
     t0 = time.time()
     try:
-        result = td3.train(
-            env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task), groups=groups,
-            eval_env=env, eval_every_env_steps=config.eval_every_env_steps or None,
-            eval_episodes=config.eval_episodes, resume=True, progress=config.progress,
-            records_fn=records_fn, max_wall_seconds=config.max_train_seconds,
-            should_stop=plateau_rule(config.budget(task)) if config.stop_on_plateau else None,
-        )
+        with watchdog.phase(f"[{task}] training"):  # one beat per epoch (progress_fn)
+            result = td3.train(
+                env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task), groups=groups,
+                eval_env=env, eval_every_env_steps=config.eval_every_env_steps or None,
+                eval_episodes=config.eval_episodes, resume=True, progress=config.progress,
+                progress_fn=watchdog.beat, records_fn=records_fn, max_wall_seconds=config.max_train_seconds,
+                should_stop=plateau_rule(config.budget(task)) if config.stop_on_plateau else None,
+            )
     finally:
         for logger in loggers:
             logger.close()
     train_seconds = time.time() - t0
-    res = final_evaluation(config, task, result)
+    with watchdog.phase(f"[{task}] final evaluation ({config.final_eval_episodes * len(config.eval_sides(task))} "
+                        f"episodes per seed, {len(result.seeds)} members)"):
+        res = final_evaluation(config, task, result)
     for plan, (a, b) in zip(plans, result.group_slices):
         write_cell(config, plan, out, result, res, a, b, scene, code, train_seconds,
                    [p.variant for p in plans])
@@ -353,9 +357,9 @@ def physics_checks(config: SweepConfig, task: str, plans: list[CellPlan], out: P
     for spec in heldout:
         env = make_env(task, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE,
                        **heldout_fields(spec))
-        log(f"[{task}] final evaluation under held-out physics {spec}")
-        res = jax.device_get(td3.evaluate(env, result.policy_params, result.normalizer, num_episodes=n, rng=rng,
-                                          config=config.td3(), env_params=result.env_params))
+        with watchdog.phase(f"[{task}] held-out physics {spec} ({n} episodes per seed)"):
+            res = jax.device_get(td3.evaluate(env, result.policy_params, result.normalizer, num_episodes=n,
+                                              rng=rng, config=config.td3(), env_params=result.env_params))
         for plan, (a, b) in zip(plans, result.group_slices):
             per_cell[plan.variant][spec] = {str(result.seeds[i]): eval_entry(res, i, np.ones(n, bool))
                                             for i in range(a, b)}
@@ -366,7 +370,8 @@ def physics_checks(config: SweepConfig, task: str, plans: list[CellPlan], out: P
             write_atomically(out / task / plan.variant / "eval_heldout.json", json.dumps(per_cell[plan.variant]))
     if use_mujoco:
         for plan, (a, b) in zip(plans, result.group_slices):
-            check = engine_check(config, task, plan.variant, result, a, b)
+            with watchdog.phase(f"[{task}/{plan.variant}] C-engine check"):
+                check = engine_check(config, task, plan.variant, result, a, b)
             if is_main_process():
                 write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
             log(f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
@@ -390,10 +395,10 @@ def engine_check(config: SweepConfig, task: str, variant: str, result, a: int, b
     params = variant_params(variant)
     out = {}
     for physics in ("mjx", "mujoco"):
-        log(f"[{task}/{variant}] {physics}: {n} episodes per seed at the training size")
-        res = jax.device_get(evaluate_with_physics(env, actor, normalizer, num_episodes=n, rng=rng,
-                                                    config=config.td3(), physics=physics, env_params=params,
-                                                    progress=config.progress))
+        with watchdog.phase(f"{physics}: {n} episodes per seed at the training size"):
+            res = jax.device_get(evaluate_with_physics(env, actor, normalizer, num_episodes=n, rng=rng,
+                                                        config=config.td3(), physics=physics, env_params=params,
+                                                        progress=config.progress))
         out[physics] = {str(result.seeds[a + j]): eval_entry(res, j, np.ones(n, bool)) for j in range(b - a)}
     pairs = [(x, y) for s in out["mjx"] for x, y in zip(out["mjx"][s]["success"], out["mujoco"][s]["success"])
              if x is not None and y is not None]
@@ -596,7 +601,8 @@ def write_results(config: SweepConfig, out: Path) -> None:
     if not is_main_process():  # process 0 of a jax.distributed run writes the summary
         return
 
-    cells, traces = load_cells(config, out)
+    with watchdog.phase("reading the cells"):
+        cells, traces = load_cells(config, out)
     if not cells:
         log("no finished cells yet: nothing to summarise")
         return
@@ -606,20 +612,24 @@ def write_results(config: SweepConfig, out: Path) -> None:
 
         label = ("evaluation success [%]" if config.eval_every_env_steps
                  else "training-episode success [%] (exploration on)")
-        figures = plots.make_all_plots(str(out), cells, traces=traces, control_period_s=0.05, success_label=label)
+        with watchdog.phase("plots"):
+            figures = plots.make_all_plots(str(out), cells, traces=traces, control_period_s=0.05,
+                                           success_label=label)
         figures = [os.path.relpath(f, out) for f in figures]  # summary.md links relative to itself
     except ImportError as exc:
         log(f"plots skipped: matplotlib is not importable ({exc}); run `python -m experiments.sweep "
             f"--out {out} ...` again on a machine with matplotlib to draw them")
     if config.render:
-        figures += render_best(config, out, cells)
+        with watchdog.phase("filmstrip"):
+            figures += render_best(config, out, cells)
     record = json.loads((out / "config.json").read_text())
     # Several processes may have trained into this folder: show what the summary covers.
     record["sweep"] = dict(record.get("sweep", {}), tasks=list(config.tasks), variants=list(config.variants))
-    md, js = report.write_summary(str(out), cells, config=record, figures=figures)
-    from experiments.physics_report import append_to_summary
+    with watchdog.phase("summary"):
+        md, js = report.write_summary(str(out), cells, config=record, figures=figures)
+        from experiments.physics_report import append_to_summary
 
-    append_to_summary(out, config.tasks, config.variants)
+        append_to_summary(out, config.tasks, config.variants)
     log(f"wrote {md} and {js}")
 
 
@@ -823,7 +833,8 @@ def main(argv=None) -> int:
         config = saved_config(out, render=config.render)
         log(f"pghrl_jax sweep: summarising the finished cells in {out.resolve()} (--report-only): "
             f"tasks {list(config.tasks)}, variants {list(config.variants)}")
-        write_results(config, out)
+        with watchdog.Watchdog("experiments.sweep", config.stall_timeout, log=log):
+            write_results(config, out)
         return 0
     problems = lift_cell_problems(config, out)
     if problems:
@@ -842,16 +853,17 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     log(json.dumps({"sweep": config.to_dict(), "td3": config.td3().to_dict()}, indent=1, default=str))
-    try:
-        for task in [t for t in ("lift", "relocate", "align") if t in config.tasks]:
-            train_task(config, task, out)
-    except KeyboardInterrupt:
-        log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
-        return 130
-    if config.report:
-        write_results(with_found_cells(config, out), out)
-    else:
-        log(f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`")
+    with watchdog.Watchdog("experiments.sweep", config.stall_timeout, log=log):
+        try:
+            for task in [t for t in ("lift", "relocate", "align") if t in config.tasks]:
+                train_task(config, task, out)
+        except KeyboardInterrupt:
+            log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
+            return 130
+        if config.report:
+            write_results(with_found_cells(config, out), out)
+        else:
+            log(f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`")
     finished = [(t, v) for t, v in cells_in_training_order(config) if (out / t / v / "policy.msgpack").exists()]
     if finished:
         task, variant = finished[0]

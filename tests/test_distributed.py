@@ -90,6 +90,7 @@ def _finish(proc: subprocess.Popen, name: str) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(2000)  # two processes of up to 900 s each
 def test_two_processes_match_one_and_resume(tmp_path):
     env = dict(os.environ, PYTHONPATH=REPO, JAX_PLATFORMS="cpu")
     env.pop("XLA_FLAGS", None)

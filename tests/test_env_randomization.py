@@ -232,6 +232,7 @@ def test_obs_noise_does_not_touch_physics_reward_or_metrics(randomized):
 
 # --------------------------------------------------------------------------- physics
 @pytest.mark.slow  # a scripted grasp of its own (one more compile)
+@pytest.mark.timeout(1800)  # past the suite's per-test limit
 def test_low_friction_grasp_holds_worse(randomized):
     """The scripted grasp of tests/test_env.py (close 1.25 s, lift 2 s, hold 1 s) at the scene's
     hand-cube friction holds the cube up; at 0.3 x that friction the cube ends on the table."""

@@ -135,6 +135,7 @@ def test_sweep_throughput_reads_the_folder(smoke_run, tmp_path):
 
 
 @pytest.mark.slow  # about 7 minutes on 2 cores (relocate's programs); train's resume tests cover the core
+@pytest.mark.timeout(1800)  # past the suite's per-test limit
 def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path, capsys):
     # Same envs and TD3 config as smoke_run: its compiled lift programs are reused.
     out = tmp_path / "capped"

@@ -1,0 +1,133 @@
+"""A stall watchdog and phase timer for the long commands (sweep, play, imitate).
+
+A command opens one ``Watchdog`` (``with Watchdog("experiments.sweep", seconds):``) and names its
+phases (``with watchdog.phase("final evaluation"):``, through the module functions, so that
+helpers need no watchdog argument); each phase says when it starts and how long it took. Work inside a phase that reports progress calls ``beat()``
+(the trainer's ``progress_fn`` does, once per epoch). When nothing has started, ended or beaten
+for ``stall_seconds``, the watchdog prints which phase stalled and every thread's Python stack,
+then ends the process with ``EXIT_STALLED`` and a one-line error. Files are written atomically
+and checkpoints are complete or absent, so the folder is left as after Ctrl-C: finished cells
+stay finished, the rest resume.
+
+Two layers, because a stall may hold the GIL: a Python thread that prints the phase, and, 60 s
+later, ``faulthandler.dump_traceback_later``, which runs in C without the GIL and exits too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import faulthandler
+import math
+import os
+import sys
+import threading
+import time
+
+EXIT_STALLED = 3
+BACKSTOP_SECONDS = 60.0  # the C-level dump follows the Python one by this much
+DEFAULT_STALL_SECONDS = 900.0  # above the longest single compile or evaluation on 2 CPU cores
+
+
+def check_stall_seconds(value: float | None, option: str = "--stall-timeout") -> float | None:
+    """None or 0 (off), else a finite number of seconds > 0."""
+    if value is None or value == 0:
+        return None
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{option} must be a finite number of seconds >= 0 (0: off), got {value}")
+    return float(value)
+
+
+class Watchdog:
+    """Phases and beats of one command; ``stall_seconds`` None turns the watchdog off (the
+    phases still say when they start and how long they took)."""
+
+    def __init__(self, command: str, stall_seconds: float | None, *, log=None, stream=None):
+        self.command = command
+        self.stall_seconds = check_stall_seconds(stall_seconds)
+        self._log = log or (lambda msg: print(msg, flush=True))
+        self._stream = stream or sys.stderr
+        self._phases: list[str] = []
+        self._last = time.monotonic()
+        self._done = threading.Event()
+        self._thread = None
+        if self.stall_seconds is not None:
+            self._thread = threading.Thread(target=self._watch, name="pghrl-watchdog", daemon=True)
+            self._thread.start()
+            self._arm_backstop()
+
+    @property
+    def current(self) -> str:
+        return " > ".join(self._phases) or "start-up"
+
+    def beat(self, *_args) -> None:
+        """Progress: the stall clock starts again (takes and ignores a progress_fn's arguments)."""
+        self._last = time.monotonic()
+        self._arm_backstop()
+
+    @contextlib.contextmanager
+    def phase(self, name: str, *, quiet: bool = False):
+        """A named phase: logged at its start and end (with seconds) unless ``quiet``."""
+        self._phases.append(name)
+        self.beat()
+        if not quiet:
+            self._log(f"{self.current}: started")
+        t0 = time.perf_counter()
+        try:
+            yield self
+        finally:
+            if not quiet:
+                self._log(f"{self.current}: took {time.perf_counter() - t0:.1f} s")
+            self._phases.pop()
+            self.beat()
+
+    def close(self) -> None:
+        self._done.set()
+        if self.stall_seconds is not None:
+            faulthandler.cancel_dump_traceback_later()
+
+    def __enter__(self):
+        global _ACTIVE
+        self._outer, _ACTIVE = _ACTIVE, self
+        return self
+
+    def __exit__(self, *exc):
+        global _ACTIVE
+        _ACTIVE = self._outer
+        self.close()
+        return False
+
+    def _arm_backstop(self) -> None:
+        if self.stall_seconds is not None and not self._done.is_set():
+            faulthandler.dump_traceback_later(self.stall_seconds + BACKSTOP_SECONDS, repeat=False,
+                                              file=self._stream, exit=True)
+
+    def _watch(self) -> None:
+        while not self._done.wait(min(5.0, self.stall_seconds / 4)):
+            idle = time.monotonic() - self._last
+            if idle >= self.stall_seconds:
+                self._fire(idle)
+
+    def _fire(self, idle: float) -> None:
+        s = self._stream
+        print(f"\n{self.command}: no progress in phase '{self.current}' for {idle:.0f} s "
+              f"(stall timeout {self.stall_seconds:g} s); every thread's Python stack:", file=s, flush=True)
+        faulthandler.dump_traceback(file=s, all_threads=True)
+        print(f"error: {self.command} stalled in phase '{self.current}' and was stopped after {idle:.0f} s "
+              "without progress; finished work is kept and the same command resumes the rest",
+              file=s, flush=True)
+        os._exit(EXIT_STALLED)
+
+
+_ACTIVE: Watchdog | None = None
+_QUIET = Watchdog("(none)", None, log=lambda msg: None)  # phases outside any command: no output
+
+
+def phase(name: str, *, quiet: bool = False):
+    """A phase of the command's watchdog (see ``Watchdog.phase``); silent outside a command."""
+    return (_ACTIVE or _QUIET).phase(name, quiet=quiet)
+
+
+def beat(*_args) -> None:
+    """Progress for the command's watchdog (usable as a ``progress_fn``); nothing outside one."""
+    if _ACTIVE is not None:
+        _ACTIVE.beat()
