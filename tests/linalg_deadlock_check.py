@@ -13,9 +13,10 @@ if hasattr(os, "sched_setaffinity"):  # XLA sizes its intra-op pool from the CPU
     os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:2])
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import pghrl_jax  # noqa: F401,E402  (registers the CPU lowerings before anything is traced)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+
+import pghrl_jax  # noqa: F401,E402  (registers the CPU lowerings before anything is traced)
 
 BATCH, SIZE, CALLS = 4096, 8, 50
 
