@@ -96,10 +96,19 @@ class Watchdog:
         self.close()
         return False
 
+    def _fault_file(self):
+        """faulthandler writes to a file descriptor: the stream's, or the process's stderr where
+        the stream has none (a test's captured output)."""
+        try:
+            self._stream.fileno()
+            return self._stream
+        except (AttributeError, OSError, ValueError):
+            return sys.__stderr__
+
     def _arm_backstop(self) -> None:
         if self.stall_seconds is not None and not self._done.is_set():
             faulthandler.dump_traceback_later(self.stall_seconds + BACKSTOP_SECONDS, repeat=False,
-                                              file=self._stream, exit=True)
+                                              file=self._fault_file(), exit=True)
 
     def _watch(self) -> None:
         while not self._done.wait(min(5.0, self.stall_seconds / 4)):
@@ -111,7 +120,8 @@ class Watchdog:
         s = self._stream
         print(f"\n{self.command}: no progress in phase '{self.current}' for {idle:.0f} s "
               f"(stall timeout {self.stall_seconds:g} s); every thread's Python stack:", file=s, flush=True)
-        faulthandler.dump_traceback(file=s, all_threads=True)
+        s.flush()
+        faulthandler.dump_traceback(file=self._fault_file(), all_threads=True)
         print(f"error: {self.command} stalled in phase '{self.current}' and was stopped after {idle:.0f} s "
               "without progress; finished work is kept and the same command resumes the rest",
               file=s, flush=True)

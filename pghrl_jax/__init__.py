@@ -9,10 +9,10 @@ statistics, tables, plots).
 __version__ = "0.1.0"
 
 from pghrl_jax.compile_cache import enable_compile_cache
-from pghrl_jax.cpu_linalg import use_xla_linalg_on_cpu
+from pghrl_jax.cpu_linalg import use_loop_linalg_on_cpu
 
 # Persistent compilation cache (PGHRL_COMPILE_CACHE=off disables it; see compile_cache.py).
 COMPILE_CACHE_DIR = enable_compile_cache()
-# Cholesky / triangular solves in XLA's own ops on the CPU: jaxlib's LAPACK kernels can
+# Cholesky / triangular solves as loops inside CPU programs: jaxlib's LAPACK kernels can
 # deadlock XLA's thread pool (PGHRL_CPU_LINALG=lapack keeps them; see cpu_linalg.py).
-CPU_LINALG = use_xla_linalg_on_cpu()
+CPU_LINALG = use_loop_linalg_on_cpu()
