@@ -24,9 +24,9 @@ from several starts in separate folders (e.g. fine-tuning from two seeds of a cl
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
+import os
 import platform
 import sys
 from collections.abc import Sequence
@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments import stats
+from experiments import stats, validate
 from experiments.common import from_json_values
 from experiments.report import fmt_p
 
@@ -46,11 +46,14 @@ def physics_conditions(path: Path) -> dict[str, list[np.ndarray]]:
     out: dict[str, list[np.ndarray]] = {}
     seeds = lambda per_seed: [_success(per_seed[s]) for s in per_seed]  # noqa: E731
     if (path / "eval_mujoco.json").exists():
-        check = json.loads((path / "eval_mujoco.json").read_text())["physics"]
+        check = validate.read_json(path / "eval_mujoco.json", validate.EVAL_MUJOCO_JSON,
+                                   "a C-engine check (eval_mujoco.json)")["physics"]
         out["C engine"] = seeds(check["mujoco"])
         out["MJX (C-engine episodes)"] = seeds(check["mjx"])
     if (path / "eval_heldout.json").exists():
-        for spec, per_seed in json.loads((path / "eval_heldout.json").read_text()).items():
+        heldout = validate.read_json(path / "eval_heldout.json", validate.EVAL_HELDOUT_JSON,
+                                     "a held-out physics check (eval_heldout.json)")
+        for spec, per_seed in heldout.items():
             out[f"MJX {spec}"] = seeds(per_seed)
     return out
 
@@ -64,8 +67,9 @@ def load_cell(path: Path) -> dict[str, Any]:
     ``done.json``)."""
     if not (path / "eval.json").exists():
         raise ValueError(f"{path} is not a finished cell (no eval.json): give <folder>/<task>/<variant>")
-    evals = json.loads((path / "eval.json").read_text())
-    done = json.loads((path / "done.json").read_text()) if (path / "done.json").exists() else {}
+    evals = validate.read_json(path / "eval.json", validate.EVAL_JSON, "a cell's eval.json")
+    done = (validate.read_json(path / "done.json", validate.DONE_JSON, "a cell's done.json")
+            if (path / "done.json").exists() else {})
     sizes = list(next(iter(evals.values())).keys()) if evals else []
     success = {size: [_success(evals[s][size]) for s in evals if size in evals[s]] for size in sizes}
     success.update(physics_conditions(path))
@@ -129,20 +133,45 @@ def table(first: dict[str, Any], other: dict[str, Any], rows: Sequence[dict[str,
     return "\n".join(lines)
 
 
+INPUT_FILES = ("eval.json", "done.json", "eval_mujoco.json", "eval_heldout.json")  # what load_cell reads
+
+
+def input_files(cell: Path) -> list[Path]:
+    """The files ``load_cell`` reads of a cell (an output must be none of them)."""
+    return [cell / name for name in INPUT_FILES if (cell / name).exists()]
+
+
+def check_cells_once(specs: Sequence[str]) -> None:
+    """Each cell in one argument only: a cell twice in a group counts its seeds twice, and one in
+    two groups is compared with itself."""
+    seen: dict[str, str] = {}
+    for spec in specs:
+        for part in spec.split("+"):
+            key = os.path.realpath(part)
+            if key in seen:
+                where = f"in '{spec}'" if seen[key] == spec else f"in '{seen[key]}' and '{spec}'"
+                raise validate.BadInput(f"cell {part} is given twice ({where}): its seeds would count twice")
+            seen[key] = spec
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.compare", description=__doc__.split("\n\n")[0])
+    parser = validate.Parser(prog=validate.prog("experiments.compare"), description=__doc__.split("\n\n")[0])
     parser.add_argument("cells", nargs="+", help="cell folders <folder>/<task>/<variant>, or several joined by "
                         "'+' (one group, their seeds pooled); the first is compared with each of the others")
-    parser.add_argument("--json", type=Path, help="write the comparison here")
-    args = parser.parse_args(argv)
-    if len(args.cells) < 2:
-        print("error: give at least two cells to compare", file=sys.stderr)
-        return 2
+    parser.add_argument("--json", type=validate.path_type, help="write the comparison here (a new file, or --force)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    validate.add_debug(parser)
     try:
+        args = parser.parse_args(argv)
+        if len(args.cells) < 2:
+            raise validate.BadInput("give at least two cells to compare")
+        check_cells_once(args.cells)
         cells = [load_group(c) for c in args.cells]
+        if args.json is not None:
+            inputs = [f for spec in args.cells for part in spec.split("+") for f in input_files(Path(part))]
+            validate.output_file(args.json, "--json", force=args.force, inputs=inputs)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return validate.refuse(exc, argv)
     tasks = {c["task"] for c in cells}
     if len(tasks) > 1:
         print(f"error: the cells belong to different tasks {sorted(tasks)}: success means different things",
@@ -152,11 +181,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     scenes = {s for c in cells for s in as_list(c["scene_sha256"]) if s is not None}  # None: not recorded
     if len(scenes) > 1:
         print(f"note: the cells were trained on different MJCF scenes {sorted(map(str, scenes))}")
-    first, comparisons = cells[0], []
-    for other in cells[1:]:
-        rows = compare(first, other)
-        print(table(first, other, rows))
-        comparisons.append({"other": other["path"], "rows": rows})
+    first = cells[0]
+    comparisons = [{"other": other["path"], "rows": compare(first, other)} for other in cells[1:]]
+    for other, c in zip(cells[1:], comparisons):
+        if not c["rows"]:  # an empty table would read as a comparison
+            print(f"error: {first['path']} and {other['path']} share no cube size or physics check to compare",
+                  file=sys.stderr)
+            return 2
+    for other, c in zip(cells[1:], comparisons):
+        print(table(first, other, c["rows"]))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         strip = lambda c: {k: v for k, v in c.items() if k != "success"}  # noqa: E731

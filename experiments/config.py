@@ -12,6 +12,7 @@ import json
 import os
 from typing import Any
 
+from experiments import validate
 from experiments.watchdog import DEFAULT_STALL_SECONDS, check_stall_seconds
 from pghrl_jax.envs.config import TASKS, EnvConfig
 from pghrl_jax.rewards import VARIANTS, RewardConfig
@@ -19,6 +20,12 @@ from pghrl_jax.td3.config import PRESETS as TD3_PRESETS
 from pghrl_jax.td3.config import TD3Config, td3_preset
 
 TRAINING_SIDE = 0.065
+# EnvConfig fields the sweep sets itself, which --env cannot: what sets them instead.
+ENV_FIELDS_SET_HERE = {"task": "set by --tasks", "episode_length": "set by --episode-length"}
+
+
+def _flag(field: str) -> str:
+    return "--" + field.replace("_", "-")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,24 +107,36 @@ class SweepConfig:
             raise ValueError(f"--variants: unknown variant(s) {bad}; choose from {sorted(VARIANTS)}")
         if self.td3_preset not in TD3_PRESETS:
             raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(TD3_PRESETS)}")
-        if self.eval_every_env_steps < 0:
-            raise ValueError(f"--eval-every-env-steps must be >= 0 (0: off), got {self.eval_every_env_steps}")
-        for name in ("seeds", "num_envs", "env_steps", "finetune_env_steps", "log_every_env_steps",
-                     "eval_episodes", "final_eval_episodes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if self.first_seed < 0:
-            raise ValueError(f"--first-seed must be >= 0, got {self.first_seed}")
-        for s in self.eval_sizes + self.lift_extra_eval_sizes:
-            if not -0.5 < s < 0.5:
-                raise ValueError(f"eval sizes are relative to {TRAINING_SIDE} m and must be in (-0.5, 0.5), got {s}")
+        for name in ("env_steps", "finetune_env_steps", "log_every_env_steps"):
+            validate.count(getattr(self, name), _flag(name))
+        for name in ("align_env_steps", "checkpoint_every_env_steps"):  # None: the default
+            if getattr(self, name) is not None:
+                validate.count(getattr(self, name), _flag(name))
+        validate.interval(self.eval_every_env_steps, "--eval-every-env-steps")
+        validate.seeds(self.seeds)
+        validate.seed(self.first_seed, "--first-seed")
+        validate.seed(self.first_seed + self.seeds - 1, "the last seed (--first-seed + --seeds - 1)")
+        validate.count(self.num_envs, "--num-envs", validate.MAX_ENVS)
+        for name in ("eval_episodes", "final_eval_episodes", "mujoco_eval_episodes"):
+            validate.episodes(getattr(self, name), _flag(name))
+        if self.episode_length is not None:
+            validate.count(self.episode_length, "--episode-length", validate.MAX_EPISODE_LENGTH)
+        for option, sizes in (("--eval-sizes", self.eval_sizes), ("--lift-extra-eval-sizes", self.lift_extra_eval_sizes)):
+            for s in sizes:
+                if not -0.5 < s < 0.5:  # NaN too
+                    raise ValueError(f"{option}: eval sizes are relative to {TRAINING_SIDE} m and must be in "
+                                     f"(-0.5, 0.5), got {s}")
         if 0.0 not in self.sizes_for("lift"):  # done.json, the curves' end and every table read it
             raise ValueError(f"--eval-sizes must include 0 (the training size), got {list(self.eval_sizes)}")
-        if self.max_train_seconds is not None and self.max_train_seconds < 0:
-            raise ValueError(f"--max-train-seconds must be >= 0 (0: stop after the first epoch; leave it out for"
-                             f" no cap), got {self.max_train_seconds}")
+        if self.max_train_seconds is not None:
+            validate.seconds(self.max_train_seconds, "--max-train-seconds",
+                             " (0: stop after the first epoch; leave it out for no cap)")
         check_stall_seconds(self.stall_timeout)
-        td3 = self.td3()  # validates the overrides now, before any work
+        # Known fields of their types first (a wrong type fails deep in JAX otherwise), then the
+        # configs' own range checks, now, before any work.
+        validate.config_fields(TD3Config, self.td3_overrides, "--td3")
+        validate.config_fields(EnvConfig, self.env_overrides, "--env", ENV_FIELDS_SET_HERE)
+        td3 = self.td3()
         gamma = td3.gamma
         shaped = [v for v in self.variants if VARIANTS[v].potential_terms]
         if shaped and abs(gamma - RewardConfig().shaping_gamma) > 1e-12:
@@ -135,8 +154,6 @@ class SweepConfig:
         if bad or "mjx" not in self.final_eval_physics:
             raise ValueError(f"--final-eval-physics: a comma list of mjx (required) and mujoco, got "
                              f"{list(self.final_eval_physics)}")
-        if self.mujoco_eval_episodes < 1:
-            raise ValueError(f"--mujoco-eval-episodes must be >= 1, got {self.mujoco_eval_episodes}")
 
     def eval_sides(self, task: str) -> tuple[float, ...]:
         """Cube sides [m] of the final evaluation, in the order of ``sizes_for``."""
@@ -234,86 +251,87 @@ def _parse_list(text: str) -> tuple[str, ...]:
 
 
 def _parse_floats(text: str) -> tuple[float, ...]:
-    return tuple(float(x) for x in _parse_list(text))
-
-
-def _parse_int(text: str) -> int:
-    value = float(text)  # accepts 2e7
-    if value != int(value):
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text}")
-    return int(value)
-
-
-def _parse_override(text: str) -> tuple[str, Any]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"--td3 expects FIELD=VALUE, got {text!r}")
-    key, value = text.split("=", 1)
-    if value.strip() in ("None", "none"):  # Python's spelling of JSON's null (Optional fields)
-        return key.strip(), None
     try:
-        parsed = json.loads(value)
-    except json.JSONDecodeError:
-        parsed = value
-    if isinstance(parsed, list):
-        parsed = tuple(parsed)
-    return key.strip(), parsed
+        return tuple(float(x) for x in _parse_list(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _override_parser(option: str):
+    """argparse type of --td3 / --env: FIELD=VALUE, the value as JSON (else the text itself)."""
+
+    def parse(text: str) -> tuple[str, Any]:
+        key, eq, value = text.partition("=")
+        if not eq or not key.strip():
+            raise argparse.ArgumentTypeError(f"expected FIELD=VALUE, got {text!r}")
+        if value.strip() in ("None", "none"):  # Python's spelling of JSON's null (Optional fields)
+            return key.strip(), None
+        try:
+            parsed = json.loads(value)
+        except json.JSONDecodeError:
+            parsed = value
+        if isinstance(parsed, list):
+            parsed = tuple(parsed)
+        return key.strip(), parsed
+
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m experiments.sweep",
+    p = validate.Parser(
+        prog=validate.prog("experiments.sweep"),
         description="Train every reward variant on every task over several seeds, evaluate per cube "
         "size, and write a results folder (summary.md, summary.json, plots) a person can read.",
     )
     p.add_argument("--preset", default="smoke", help=f"one of {sorted(PRESETS)} (default smoke)")
-    p.add_argument("--out", help="results folder (re-running into it resumes)")
+    p.add_argument("--out", type=validate.path_arg, help="results folder (re-running into it resumes)")
     p.add_argument("--tasks", type=_parse_list, help=f"comma list from {list(TASKS)}")
     p.add_argument("--variants", type=_parse_list, help=f"comma list from {sorted(VARIANTS)}")
-    p.add_argument("--seeds", type=_parse_int, help="number of seeds (trained together)")
-    p.add_argument("--first-seed", type=_parse_int)
+    p.add_argument("--seeds", type=validate.parse_int, help="number of seeds (trained together)")
+    p.add_argument("--first-seed", type=validate.parse_int)
     p.add_argument("--td3-preset", help=f"one of {sorted(TD3_PRESETS)}")
-    p.add_argument("--td3", type=_parse_override, action="append", metavar="FIELD=VALUE",
+    p.add_argument("--td3", type=_override_parser("--td3"), action="append", metavar="FIELD=VALUE",
                    help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512; "
                    "values are JSON (null or None for an unset optional field)")
-    p.add_argument("--num-envs", type=_parse_int)
-    p.add_argument("--env-steps", type=_parse_int, help="lift budget per seed (env steps)")
-    p.add_argument("--finetune-env-steps", type=_parse_int, help="relocate/align budget per seed")
-    p.add_argument("--align-env-steps", type=_parse_int, help="align's budget per seed (default: --finetune-env-steps)")
-    p.add_argument("--start-from", metavar="FOLDER",
+    p.add_argument("--num-envs", type=validate.parse_int)
+    p.add_argument("--env-steps", type=validate.parse_int, help="lift budget per seed (env steps)")
+    p.add_argument("--finetune-env-steps", type=validate.parse_int, help="relocate/align budget per seed")
+    p.add_argument("--align-env-steps", type=validate.parse_int, help="align's budget per seed (default: --finetune-env-steps)")
+    p.add_argument("--start-from", metavar="FOLDER", type=validate.path_arg,
                    help="relocate/align start from FOLDER/<task>/cloned/policy.msgpack (python -m experiments.imitate) "
                    "instead of the lift cells")
-    p.add_argument("--episode-length", type=_parse_int)
-    p.add_argument("--eval-every-env-steps", type=_parse_int, help="0: no evaluation during training")
-    p.add_argument("--log-every-env-steps", type=_parse_int,
+    p.add_argument("--episode-length", type=validate.parse_int)
+    p.add_argument("--eval-every-env-steps", type=validate.parse_int, help="0: no evaluation during training")
+    p.add_argument("--log-every-env-steps", type=validate.parse_int,
                    help="a metrics row per seed this often (more often where the evaluation or checkpoint "
                    "interval is shorter)")
-    p.add_argument("--eval-episodes", type=_parse_int)
-    p.add_argument("--final-eval-episodes", type=_parse_int)
+    p.add_argument("--eval-episodes", type=validate.parse_int)
+    p.add_argument("--final-eval-episodes", type=validate.parse_int)
     p.add_argument("--eval-sizes", type=_parse_floats, help="relative sizes, e.g. -0.05,0,0.05")
     p.add_argument("--lift-extra-eval-sizes", type=_parse_floats)
-    p.add_argument("--checkpoint-every-env-steps", type=_parse_int)
-    p.add_argument("--max-train-seconds", type=float, help="wall-clock cap per cell's training")
+    p.add_argument("--checkpoint-every-env-steps", type=validate.parse_int)
+    p.add_argument("--max-train-seconds", type=validate.parse_float, help="wall-clock cap per cell's training")
     p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
-    p.add_argument("--env", type=_parse_override, action="append", metavar="FIELD=VALUE",
+    p.add_argument("--env", type=_override_parser("--env"), action="append", metavar="FIELD=VALUE",
                    help="an EnvConfig field of the training envs (repeatable), e.g. --env "
                    "friction_scale_range=[0.8,1.1]; values are JSON")
     p.add_argument("--heldout-physics", type=_parse_list, help="lift's held-out physics, e.g. friction=0.5,mass=2")
     p.add_argument("--final-eval-physics", type=_parse_list,
                    help="mjx or mjx,mujoco (also MuJoCo's C engine, paired with MJX, every task of the call)")
-    p.add_argument("--mujoco-eval-episodes", type=_parse_int, help="C-engine episodes per seed (training size)")
+    p.add_argument("--mujoco-eval-episodes", type=validate.parse_int, help="C-engine episodes per seed (training size)")
     p.add_argument("--stop-on-plateau", action=argparse.BooleanOptionalAction, default=None,
                    help="end a task early once its training success has plateaued (gpu preset: on)")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--stall-timeout", type=float, metavar="SECONDS",
+    p.add_argument("--stall-timeout", type=validate.parse_float, metavar="SECONDS",
                    help="stop with every thread's stack (exit 3, resumable) after this long without "
                    "progress (default 900; 0: off)")
     p.add_argument("--coordinator", metavar="HOST:PORT",
                    help="jax.distributed: process 0's address, the same for every process of one "
                    "run (auto: the cluster's, as JAX detects it; docs/gpu.md)")
-    p.add_argument("--num-processes", type=_parse_int,
+    p.add_argument("--num-processes", type=validate.parse_int,
                    help="jax.distributed: processes of the run (1: one)")
-    p.add_argument("--process-id", type=_parse_int,
+    p.add_argument("--process-id", type=validate.parse_int,
                    help="jax.distributed: this process's rank, 0..N-1")
     p.add_argument("--no-report", action="store_true",
                    help="train and evaluate, but leave summary and plots to a later --report-only run")
@@ -322,12 +340,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check-only", action="store_true",
                    help="train and write nothing: check the options against --out (saved config, scene, "
                    "lift cells to fine-tune) and say what each cell would do")
+    validate.add_debug(p)
     return p
 
 
 def resolve(argv=None) -> SweepConfig:
     """Preset, then command-line overrides; errors name the problem and the choices."""
     args = build_parser().parse_args(argv)
+    check_arguments(args)
     if args.preset not in PRESETS:
         raise ValueError(f"--preset: unknown preset {args.preset!r}; choose from {sorted(PRESETS)}")
     values = dict(PRESETS[args.preset], preset=args.preset)
@@ -339,14 +359,15 @@ def resolve(argv=None) -> SweepConfig:
         v = getattr(args, field)
         if v is not None:
             values[field] = v
+    # The command line's fields replace the preset's (each field once: config.json keeps a dict).
     if args.td3:
-        values["td3_overrides"] = tuple(dict(values.get("td3_overrides", ())) .items()) + tuple(args.td3)
+        values["td3_overrides"] = tuple({**dict(values.get("td3_overrides", ())), **dict(args.td3)}.items())
     if args.no_render:
         values["render"] = False
     if args.no_tensorboard:
         values["tensorboard"] = False
     if args.env:
-        values["env_overrides"] = tuple(dict(values.get("env_overrides", ())).items()) + tuple(args.env)
+        values["env_overrides"] = tuple({**dict(values.get("env_overrides", ())), **dict(args.env)}.items())
     if args.heldout_physics is not None:
         values["heldout_physics"] = args.heldout_physics
     if args.final_eval_physics is not None:
@@ -368,17 +389,17 @@ def resolve(argv=None) -> SweepConfig:
                              "the second summarises finished cells)")
         values["check_only"] = True
     config = SweepConfig(**values)
-    _check_writable(config.out)
+    validate.writable_folder(config.out, "--out")
     return config
 
 
-def _check_writable(path: str) -> None:
-    target = os.path.abspath(path)
-    probe = target
-    while not os.path.exists(probe):
-        parent = os.path.dirname(probe)
-        if parent == probe:
-            break
-        probe = parent
-    if not os.path.isdir(probe) or not os.access(probe, os.W_OK):
-        raise ValueError(f"--out: cannot write to {path!r} ({probe} is not a writable folder)")
+def check_arguments(args: argparse.Namespace) -> None:
+    """What only the command line can get wrong (a preset or a saved config cannot): fields
+    given twice, the jax.distributed settings."""
+    validate.no_repeats(args.td3 or (), "--td3")
+    validate.no_repeats(args.env or (), "--env")
+    validate.coordinator(args.coordinator)
+    if args.num_processes is not None:
+        validate.count(args.num_processes, "--num-processes", 65_536)
+    if args.process_id is not None:
+        validate.integer(args.process_id, "--process-id", 0, 65_535)

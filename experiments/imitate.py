@@ -28,12 +28,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from experiments import watchdog
+from experiments import validate, watchdog
 from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, from_json_values, print_table
 from experiments.config import TRAINING_SIDE
 
@@ -68,15 +69,22 @@ class ImitateConfig:
         if self.task not in CLONED_TASKS:
             raise ValueError(f"--task: {self.task!r} is not cloned; choose from {list(CLONED_TASKS)} (lift's "
                              "learned policies are what relocate/align fine-tune otherwise)")
-        if self.td3_preset not in PRESETS:
-            raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(PRESETS)}")
-        for name in ("demos", "seeds", "steps", "batch_size", "eval_episodes", "expert_batch", "dagger_episodes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if self.dagger_rounds < 0:
-            raise ValueError(f"--dagger-rounds must be >= 0, got {self.dagger_rounds}")
-        if not self.learning_rate > 0:
-            raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
+        validate.choice(self.td3_preset, "--td3-preset", sorted(PRESETS))
+        for name in ("demos", "eval_episodes", "dagger_episodes"):
+            validate.episodes(getattr(self, name), _flag(name))
+        validate.seeds(self.seeds)
+        for name in ("demo_seed", "first_seed"):
+            validate.seed(getattr(self, name), _flag(name))
+        validate.seed(self.first_seed + self.seeds - 1, "the last seed (--first-seed + --seeds - 1)")
+        validate.count(self.steps, "--steps")
+        validate.count(self.batch_size, "--batch-size")
+        validate.count(self.expert_batch, "--expert-batch", validate.MAX_ENVS)  # envs stepped at once
+        validate.integer(self.dagger_rounds, "--dagger-rounds", 0, 1000)
+        validate.positive(self.learning_rate, "--learning-rate")
+
+
+def _flag(field: str) -> str:
+    return "--" + field.replace("_", "-")
 
 
 #: ImitateConfig fields that do not change what is recorded (a DAgger round's data depends on
@@ -322,30 +330,79 @@ def run(config: ImitateConfig, out: Path) -> dict:
     return record
 
 
-def main(argv=None) -> dict:
+#: What a finished (or partly written) run leaves in OUT/TASK/cloned/: refused unless --force.
+CLONED_FILES = ("policy.msgpack", "eval.json", "bc.json")
+
+
+def parse(argv) -> tuple[ImitateConfig, Path, float | None, bool]:
+    """The config, --out, --stall-timeout and --force, every one checked (BadInput), and the
+    files a run would read or replace, before anything is recorded."""
     defaults = ImitateConfig()
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = validate.Parser(prog=validate.prog("experiments.imitate"), description=__doc__.split("\n\n")[0])
     for f in dataclasses.fields(ImitateConfig):
-        flag = "--" + f.name.replace("_", "-")
+        flag = _flag(f.name)
         if f.type in ("bool", bool):
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=getattr(defaults, f.name))
         else:
-            kind = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+            kind = {"int": validate.parse_int, "float": validate.parse_float,
+                    "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
             p.add_argument(flag, type=kind, default=getattr(defaults, f.name))
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    p.add_argument("--stall-timeout", type=float, default=watchdog.DEFAULT_STALL_SECONDS, metavar="SECONDS",
-                   help="stop with every thread's stack (exit 3) after this long without progress "
-                   f"(default {watchdog.DEFAULT_STALL_SECONDS:g}; 0: off); recorded rounds are kept")
+    p.add_argument("--out", type=validate.path_type, default=DEFAULT_OUT)
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier run's OUT/TASK/cloned/ files (else refused)")
+    p.add_argument("--stall-timeout", type=validate.parse_float, default=watchdog.DEFAULT_STALL_SECONDS,
+                   metavar="SECONDS", help="stop with every thread's stack (exit 3) after this long without "
+                   f"progress (default {watchdog.DEFAULT_STALL_SECONDS:g}; 0: off); recorded rounds are kept")
+    validate.add_debug(p)
     args = vars(p.parse_args(argv))
-    out, stall = args.pop("out"), args.pop("stall_timeout")
+    out, stall, force = args.pop("out"), args.pop("stall_timeout"), args.pop("force")
+    args.pop("debug")
+    watchdog.check_stall_seconds(stall)
+    config = ImitateConfig(**args)
+    check_outputs(config, out, force)
+    return config, out, stall, force
+
+
+def check_outputs(config: ImitateConfig, out: Path, force: bool) -> None:
+    """--out writable now (not after the demonstrations), an earlier run's clone kept unless
+    --force, and the recordings a run would reuse readable."""
+    validate.writable_folder(out, "--out")
+    folder = out / config.task / CELL
+    if folder.exists() and not folder.is_dir():
+        raise validate.BadInput(f"--out: {folder} is a file, expected a folder")
+    earlier = [name for name in CLONED_FILES if (folder / name).exists()]
+    if earlier and not force:
+        raise validate.BadInput(f"{folder} holds an earlier run's {', '.join(earlier)}: pass --force to "
+                                "replace them, or another --out")
+    recordings = [out / config.task / "demos.npz"]
+    recordings += [out / config.task / f"dagger_{k}.npz" for k in range(config.dagger_rounds)]
+    for path in recordings:
+        if path.exists():
+            _check_recording(path)
+
+
+def _check_recording(path: Path) -> None:
+    """A recording a run would reuse or replace opens, with its JSON meta (what it was made with)."""
     try:
-        watchdog.check_stall_seconds(stall)
-        config = ImitateConfig(**args)
+        with np.load(path) as f:
+            meta = json.loads(str(f["meta"]))
+    except Exception as exc:  # a truncated zip, no meta, not JSON: several types
+        raise validate.BadInput(f"{path} is not a recording of experiments.imitate ({type(exc).__name__}): "
+                                "delete it to record it again") from None
+    if not isinstance(meta, dict):
+        raise validate.BadInput(f"{path} is not a recording of experiments.imitate (its meta is not an object): "
+                                "delete it to record it again")
+
+
+def main(argv=None) -> int:
+    try:
+        config, out, stall, _ = parse(argv)
     except ValueError as exc:
-        p.error(str(exc))
+        return validate.refuse(exc, argv)
     with watchdog.Watchdog("experiments.imitate", stall):
-        return run(config, out)
+        run(config, out)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -18,7 +18,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -27,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments import watchdog
+from experiments import validate, watchdog
 from experiments.config import TRAINING_SIDE, size_label
 
 POLICY_FILE = "policy.msgpack"
@@ -74,11 +73,10 @@ class Played:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        prog="python -m experiments.play", description=__doc__.split("\n\n")[0]
-    )
+    """The arguments, every one checked (PlayError on a bad one), before any file is read."""
+    p = validate.Parser(prog=validate.prog("experiments.play"), description=__doc__.split("\n\n")[0])
     p.add_argument(
-        "source", type=Path, help="a cell folder <results>/<task>/<variant> or a policy file"
+        "source", type=validate.path_type, help="a cell folder <results>/<task>/<variant> or a policy file"
     )
     p.add_argument("--task", help="the task (default: the cell's)")
     p.add_argument(
@@ -89,10 +87,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--td3-preset", help="TD3 preset of a policy file without a config (network sizes)"
     )
-    p.add_argument("--episodes", type=int, default=16, help="episodes per cube size (default 16)")
+    p.add_argument("--episodes", type=validate.parse_int, default=16,
+                   help="episodes per cube size (default 16)")
     p.add_argument(
         "--seed-index",
-        type=int,
+        type=validate.parse_int,
         default=0,
         help="which trained seed of the file to play and film (default 0)",
     )
@@ -108,17 +107,19 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="cube sizes in percent of 0.065 m, comma-separated (default -5,0,5)",
     )
     p.add_argument(
-        "--rng", type=int, default=FINAL_EVAL_RNG, help="episode key (default: the sweep's)"
+        "--rng", type=validate.parse_int, default=FINAL_EVAL_RNG,
+        help="episode key (default: the sweep's)"
     )
-    p.add_argument("--video", type=Path, help="write a video (.mp4 or .gif) of the chosen episodes")
+    p.add_argument("--video", type=validate.path_type, help="write a video (.mp4 or .gif) of the chosen episodes")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --video file")
     p.add_argument(
         "--video-episodes",
         type=_indices,
         default=(0,),
         help="episode numbers to film, comma-separated (default 0, at the first size)",
     )
-    p.add_argument("--width", type=int, default=320)
-    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--width", type=validate.parse_int, default=320)
+    p.add_argument("--height", type=validate.parse_int, default=240)
     p.add_argument("--camera", default="front")
     p.add_argument(
         "--shadows",
@@ -130,22 +131,57 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     p.add_argument(
         "--stall-timeout",
-        type=float,
+        type=validate.parse_float,
         default=watchdog.DEFAULT_STALL_SECONDS,
         metavar="SECONDS",
         help="stop with every thread's stack (exit 3) after this long without progress "
         f"(default {watchdog.DEFAULT_STALL_SECONDS:g}; 0: off)",
     )
-    args = p.parse_args(argv)
+    validate.add_debug(p)
     try:
-        watchdog.check_stall_seconds(args.stall_timeout)
+        args = p.parse_args(argv)
+        check_arguments(args)
     except ValueError as exc:
-        p.error(str(exc))
-    if args.episodes < 1 or args.width < 1 or args.height < 1:
-        p.error("--episodes, --width and --height must be >= 1")
-    if args.seed_index < 0:
-        p.error(f"--seed-index must be >= 0, got {args.seed_index}")
+        raise PlayError(str(exc)) from None
     return args
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Each number in range by the rule its kind has in every command; the video's path
+    writable now, not after the episodes and the rendering."""
+    from experiments.render import VideoWriterMissing, check_video_path
+    from pghrl_jax.envs.config import TASKS
+    from pghrl_jax.rewards import VARIANTS
+    from pghrl_jax.td3.config import PRESETS as TD3_PRESETS
+
+    watchdog.check_stall_seconds(args.stall_timeout)
+    validate.episodes(args.episodes, "--episodes")
+    validate.integer(args.seed_index, "--seed-index", 0, validate.MAX_SEEDS - 1)
+    validate.seed(args.rng, "--rng")
+    validate.count(args.width, "--width", validate.MAX_PIXELS)
+    validate.count(args.height, "--height", validate.MAX_PIXELS)
+    if args.task is not None:
+        validate.choice(args.task, "--task", TASKS)
+    if args.variant is not None:
+        validate.choice(args.variant, "--variant", sorted(VARIANTS))
+    if args.td3_preset is not None:
+        validate.choice(args.td3_preset, "--td3-preset", sorted(TD3_PRESETS))
+    num_episodes = args.episodes * len(args.sizes)
+    if args.video is None:
+        return
+    if args.physics != "mjx":
+        raise PlayError("--video films MJX's episodes; leave out --video with --physics mujoco")
+    if any(e >= num_episodes for e in args.video_episodes):
+        raise PlayError(
+            f"--video-episodes {list(args.video_episodes)}: the episodes are numbered 0..{num_episodes - 1}"
+        )
+    source = args.source / POLICY_FILE if args.source.is_dir() else args.source
+    inputs = [source, source.parent / "done.json", *filter(None, [_find_config(source)])]
+    validate.output_file(args.video, "--video", force=args.force, inputs=inputs, suffixes=(".mp4", ".gif"))
+    try:
+        check_video_path(args.video)  # a missing video writer stops here
+    except VideoWriterMissing as exc:
+        raise PlayError(str(exc)) from None
 
 
 def _percentages(text: str) -> tuple[float, ...]:
@@ -174,11 +210,15 @@ def _indices(text: str) -> tuple[int, ...]:
 # ----------------------------------------------------------------- what was trained
 
 
-def _read_json(path: Path) -> dict:
+# What play reads of a results folder's config.json and a cell's done.json.
+CONFIG_SHAPE = {"td3?": dict, "env?": validate.Each(dict, "tasks", empty=True), "scene?": validate.SCENE}
+
+
+def _read_json(path: Path, shape, expected: str) -> dict:
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise PlayError(f"cannot read {path}: {exc}") from None
+        return validate.read_json(path, shape, expected)
+    except validate.BadInput as exc:
+        raise PlayError(str(exc)) from None
 
 
 def _find_config(policy_path: Path) -> Path | None:
@@ -198,8 +238,12 @@ def resolve_source(args: argparse.Namespace) -> Source:
         raise PlayError(
             f"{args.source}: no policy file ({POLICY_FILE} in a cell folder, or a file)"
         )
+    try:
+        validate.policy_file(path)  # a truncated copy stops here, not after the env is built
+    except validate.BadInput as exc:
+        raise PlayError(str(exc)) from None
     config_path = _find_config(path)
-    record = _read_json(config_path) if config_path is not None else {}
+    record = _read_json(config_path, CONFIG_SHAPE, "a sweep's config.json") if config_path is not None else {}
     cell_task, cell_variant = path.parent.parent.name, path.parent.name
     task = args.task or (cell_task if cell_task in record.get("env", {}) else None)
     if task is None:
@@ -218,8 +262,9 @@ def resolve_source(args: argparse.Namespace) -> Source:
     env_fields = dict(record.get("env", {}).get(task, {}))
     for name in ENV_FIELDS_SET_HERE:
         env_fields.pop(name, None)
+    _check_env_types(env_fields, config_path)
     done_path = path.parent / "done.json"
-    done = _read_json(done_path) if done_path.is_file() else {}
+    done = _read_json(done_path, validate.DONE_JSON, "a cell's done.json") if done_path.exists() else {}
     scenes = {s for s in (record.get("scene", {}).get("sha256"), done.get("scene_sha256")) if s}
     if len(scenes) > 1:
         raise PlayError(
@@ -227,6 +272,18 @@ def resolve_source(args: argparse.Namespace) -> Source:
         )
     seeds = tuple(done["seeds"]) if isinstance(done.get("seeds"), list) else None
     return Source(path, task, variant, td3, env_fields, scenes.pop() if scenes else None, seeds)
+
+
+def _check_env_types(env_fields: dict[str, Any], config_path: Path | None) -> None:
+    """The saved env settings' values of their fields' types (unknown fields: ``build`` says)."""
+    from pghrl_jax.envs.config import EnvConfig
+
+    known = {f.name for f in dataclasses.fields(EnvConfig)}
+    try:
+        validate.config_fields(EnvConfig, [(k, v) for k, v in env_fields.items() if k in known],
+                               f"{config_path} env field")
+    except validate.BadInput as exc:
+        raise PlayError(str(exc)) from None
 
 
 def check_scene(source: Source) -> Path | None:
@@ -428,39 +485,24 @@ def write_film(setup: Setup, played: Played, args: argparse.Namespace, renderer)
     return write_video(frames, args.video, fps)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, source: Source | None = None) -> int:
     from pghrl_jax.envs.mico import scene_dir
 
-    source = resolve_source(args)
+    source = resolve_source(args) if source is None else source
     with scene_dir(check_scene(source)):
         return _run(source, args)
 
 
 def _run(source: Source, args: argparse.Namespace) -> int:
-    from experiments.render import (
-        RenderUnavailable,
-        VideoWriterMissing,
-        check_video_path,
-        open_renderer,
-    )
+    from experiments.render import RenderUnavailable, open_renderer
 
-    num_episodes = args.episodes * len(args.sizes)
-    if args.video is not None and args.physics != "mjx":
-        raise PlayError("--video films MJX's episodes; leave out --video with --physics mujoco")
-    film = args.video_episodes if args.video is not None else ()
-    if any(e >= num_episodes for e in film):
-        raise PlayError(
-            f"--video-episodes {list(film)}: the episodes are numbered 0..{num_episodes - 1}"
-        )
+    film = args.video_episodes if args.video is not None else ()  # checked in parse_args
     sides = sides_in_turn(args.sizes)
     setup = build(source, args, sides)
     if args.video is None:
         return play(setup, source, args, sides, film, renderer=None)
-    # Before the long part: a missing video writer or GL backend stops here.
-    try:
-        check_video_path(args.video)
-    except VideoWriterMissing as exc:
-        raise PlayError(str(exc)) from None
+    check_camera(setup.env.mj_model, args.camera)
+    # Before the long part: a missing GL backend stops here.
     try:
         renderer = open_renderer(setup.env.mj_model, args.width, args.height, shadows=args.shadows)
     except RenderUnavailable as exc:
@@ -503,14 +545,23 @@ def play(setup: Setup, source: Source, args, sides, film, renderer) -> int:
     return 0
 
 
+def check_camera(mj_model, camera: str) -> None:
+    """--camera names a camera of the scene (else the renderer fails after the episodes)."""
+    import mujoco
+
+    names = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(mj_model.ncam)]
+    if camera not in names:
+        raise PlayError(f"--camera: unknown {camera!r}; the scene's cameras are {names}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parse_args(argv)
     try:
+        args = parse_args(argv)
+        source = resolve_source(args)  # every input file read and checked before any work
         with watchdog.Watchdog("experiments.play", args.stall_timeout):
-            return run(args)
+            return run(args, source)
     except PlayError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return validate.refuse(exc, argv)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 
 import numpy as np
 
-from experiments import watchdog
+from experiments import validate, watchdog
 from experiments.common import (
     CELL,
     FINAL_EVAL_RNG,
@@ -787,6 +787,85 @@ def cells_in_training_order(config: SweepConfig) -> list[tuple[str, str]]:
     return [(t, v) for t in ("lift", "relocate", "align") if t in config.tasks for v in config.variants]
 
 
+def input_problems(config: SweepConfig, out: Path) -> list[str]:
+    """Every file this call reads before it trains (or, with --report-only, summarises), read
+    through and shape-checked: the folder's config.json, the cells' done.json, the policy files
+    and clone records relocate/align start from, and the finished cells' results. One line per
+    bad file, naming it: a real run and --check-only stop on the same list."""
+    problems = []
+
+    def check(fn, *args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except validate.BadInput as exc:
+            problems.append(str(exc))
+            return None
+
+    if (out / "config.json").exists():
+        check(validate.read_json, out / "config.json", validate.SWEEP_CONFIG_JSON, "a sweep's config.json")
+    cells = [(t, v) for t in TASKS for v in VARIANTS if (out / t / v / "done.json").exists()] \
+        if config.report_only else cells_in_training_order(config)
+    starts_from_lift = not config.start_from and not config.report_only
+    finetuned = {v for t, v in cells if t != "lift"} if starts_from_lift else set()
+    dones = {}
+    for task, variant in sorted(set(cells) | {("lift", v) for v in finetuned}):
+        cell = out / task / variant
+        if (cell / "done.json").exists():
+            dones[task, variant] = check(_done_record, cell / "done.json")
+        if config.report_only and (cell / "done.json").exists():
+            check(_finished_cell, cell)
+            if config.render and (cell / "policy.msgpack").exists():  # the filmstrip plays one
+                check(validate.policy_file, cell / "policy.msgpack")
+    for variant in sorted(finetuned):  # the lift policy files relocate/align start from
+        done, policy = dones.get(("lift", variant)), out / "lift" / variant / "policy.msgpack"
+        trained_again = "lift" in config.tasks and (done is None or done.get("capped"))
+        if done is not None and not trained_again and lift_start(out, variant) == (str(policy), "policy file"):
+            check(validate.policy_file, policy)
+    for task in [t for t in ("relocate", "align") if t in config.tasks and config.start_from]:
+        folder = Path(config.start_from) / task / CELL
+        if (folder / "bc.json").exists():  # missing files: cloned_start says how to make them
+            check(validate.read_json, folder / "bc.json", validate.BC_JSON, "a record of experiments.imitate")
+        if (folder / "policy.msgpack").exists():
+            check(validate.policy_file, folder / "policy.msgpack")
+    return problems
+
+
+def _done_record(path: Path) -> dict:
+    """A cell's done.json; a capped one must say where the cap stopped it (the plan reports it)."""
+    done = validate.read_json(path, validate.DONE_JSON, "a cell's done.json")
+    if done.get("capped") and not {"env_steps", "budget_env_steps"} <= set(done):
+        raise validate.BadInput(f"{path} is not a cell's done.json (capped, without env_steps and budget_env_steps)")
+    return done
+
+
+def _finished_cell(cell: Path) -> None:
+    """The files --report-only reads of a finished cell, shape-checked."""
+    evals = validate.read_json(cell / "eval.json", validate.EVAL_JSON, "a cell's eval.json")
+    trace = validate.read_json(cell / "trace.json", validate.Each(dict, "seeds"), "a cell's trace.json")
+    missing = sorted(set(evals) - set(trace))
+    if missing:
+        raise validate.BadInput(f"{cell / 'trace.json'} has no trace of seeds {missing} (eval.json has them)")
+    path = cell / "metrics.jsonl"
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise validate.BadInput(f"cannot read {path}: {exc.strerror or exc}") from None
+    for number, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line) if line.strip() else {}
+        except json.JSONDecodeError:
+            row = None
+        if not isinstance(row, dict):
+            raise validate.BadInput(f"{path} line {number} is not a JSON object")
+    if (cell / "eval_mujoco.json").exists():
+        validate.read_json(cell / "eval_mujoco.json", {**validate.EVAL_MUJOCO_JSON, "p_value": (validate.NUMBER, None)},
+                           "a C-engine check (eval_mujoco.json)")
+    if (cell / "eval_heldout.json").exists():
+        validate.read_json(cell / "eval_heldout.json", validate.EVAL_HELDOUT_JSON, "a held-out physics check")
+        if not all("0%" in per_size for per_size in evals.values()):
+            raise validate.BadInput(f"{cell / 'eval.json'} has no 0% entry for every seed (eval_heldout.json compares with it)")
+
+
 def check_only(config: SweepConfig, out: Path) -> int:
     """--check-only: the checks of a training call, without training or writing; 2 if one fails."""
     problems = []
@@ -815,22 +894,41 @@ def check_only(config: SweepConfig, out: Path) -> int:
     return 2 if problems else 0
 
 
-def main(argv=None) -> int:
+def join_distributed(argv) -> None:
+    """jax.distributed from the command line or the environment, before JAX picks devices; says
+    whom it waits for first (an unreachable coordinator waits), and a failure in one line."""
     from experiments.config import build_parser
-    from pghrl_jax.distributed import initialize_from
+    from pghrl_jax.distributed import initialize_from, settings_from
 
+    args = build_parser().parse_args(argv)
+    settings = settings_from(args)
+    if settings is not None:  # print, not log: JAX must not start before it has joined
+        print(f"jax.distributed ({settings.source}): joining {settings.coordinator or 'the cluster'}'s "
+              "coordinator; this waits until every process of the run has joined", flush=True)
     try:
-        initialize_from(build_parser().parse_args(argv), log=log)  # before JAX picks devices
-        config = resolve(argv)
+        initialize_from(args, log=log)
+    except (RuntimeError, OSError) as exc:  # jaxlib's errors: unreachable, timed out, refused
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise validate.BadInput(f"--coordinator: cannot join the run ({first})") from None
+
+
+def main(argv=None) -> int:
+    try:
+        config = resolve(argv)  # every argument first: nothing below may wait or compile on a bad one
+        join_distributed(argv)
+        out = Path(config.out)
+        if config.report_only and not (out / "config.json").exists():
+            raise validate.BadInput(f"--report-only: {out} holds no sweep (no config.json)")
+        problems = input_problems(config, out)
+        if config.report_only and not problems:
+            config = saved_config(out, render=config.render)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    out = Path(config.out)
+        return validate.refuse(exc, argv)
+    if problems:
+        for problem in problems:
+            print(f"error: {problem}", file=sys.stderr)
+        return validate.EXIT_BAD_INPUT
     if config.report_only:
-        if not (out / "config.json").exists():
-            print(f"error: --report-only: {out} holds no sweep (no config.json)", file=sys.stderr)
-            return 2
-        config = saved_config(out, render=config.render)
         log(f"pghrl_jax sweep: summarising the finished cells in {out.resolve()} (--report-only): "
             f"tasks {list(config.tasks)}, variants {list(config.variants)}")
         with watchdog.Watchdog("experiments.sweep", config.stall_timeout, log=log):
@@ -850,8 +948,7 @@ def main(argv=None) -> int:
     try:
         check_or_write_config(out, run_record(config))
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return validate.refuse(exc, argv)
     log(json.dumps({"sweep": config.to_dict(), "td3": config.td3().to_dict()}, indent=1, default=str))
     with watchdog.Watchdog("experiments.sweep", config.stall_timeout, log=log):
         try:
