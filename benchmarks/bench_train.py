@@ -11,11 +11,18 @@ envs, batch 8192, 4 updates a step) and each number of vmapped seeds.
     python -m benchmarks.bench_train --parallel-envs 4096 --steps 50 --parallel-steps 20
 
 Writes benchmarks/results/train_<platform>.json (device, versions, batch sizes, num_envs, ...).
+
+    python -m benchmarks.bench_train --profile --sweep-preset gpu --members 5,20   # per-phase breakdown
+
+``--profile`` times each phase of the training step (env step, replay insert and sample, critic and
+actor updates, normaliser, host sync and logging) as its own program beside the fused step; its
+options are benchmarks/profile_train.py's (``--profile --help``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import jax
@@ -88,7 +95,12 @@ def bench_one(prepared, preset: str, num_envs: int, num_seeds: int, steps: int, 
     }
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--profile" in argv:
+        from benchmarks import profile_train
+
+        return profile_train.main([a for a in argv if a != "--profile"])
     cpu = jax.devices()[0].platform == "cpu"
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="point_mass")
@@ -103,7 +115,10 @@ def main() -> None:
                         help="add a 1-seed row of each preset at matmul_precision=highest where the "
                         "preset uses another (the speed TF32 buys)")
     parser.add_argument("--out", default=None)
-    args = parser.parse_args()
+    parser.add_argument("--profile", action="store_true",
+                        help="per-phase breakdown of the training step instead (benchmarks/profile_train.py; "
+                        "its options: --profile --help)")
+    args = parser.parse_args(argv)
 
     env = make_env_by_name(args.env)
     cells = []  # (preset, num_envs, num_seeds, steps, overrides)

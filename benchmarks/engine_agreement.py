@@ -47,6 +47,8 @@ STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's 
 SETTINGS = {
     "mjcf": PhysicsSettings(),
     "islands_off": PhysicsSettings(islands=False),
+    "iterations_8": PhysicsSettings(iterations=8, ls_iterations=8),
+    "iterations_16": PhysicsSettings(iterations=16, ls_iterations=16),
     "iterations_20": PhysicsSettings(iterations=20, ls_iterations=20),
     "elliptic": PhysicsSettings(cone="elliptic"),
     "elliptic_impratio_10": PhysicsSettings(cone="elliptic", impratio=10.0),
