@@ -212,9 +212,10 @@ def size_label(rel: float) -> str:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # CPU, minutes: the whole pipeline end to end on lift with tiny budgets. Numbers from it say
-    # nothing about the methods.
-    "smoke": dict(),
+    # The main job of a fresh clone, CPU, minutes: every stage of the pipeline on lift (one joint
+    # program of 3 variants x 2 seeds, final evaluation at 3 sizes, plots, filmstrip, summary) with
+    # tiny budgets. Numbers from it say nothing about the methods.
+    "smoke": dict(env_steps=768, log_every_env_steps=256, final_eval_episodes=2),
     # The paper's study: TD3 Table I hyper-parameters, lift with per-size evaluation, then
     # relocation and alignment fine-tuned from the lift policy. One env, as in the paper.
     "paper": dict(

@@ -19,8 +19,9 @@
   engines; with this impedance it sinks 5.7 mm, moves under 1 mm (median) and none drops, in both
   engines alike.
 
-  Solver (why): Newton with 4 iterations / 8 line-search iterations holds a grasp as well as the
-  defaults in MJX at a fraction of the cost (shared/reference/stack.md); pyramidal cone, because
+  Solver (why): Newton with 8 iterations / 8 line-search iterations: with 4, the unconverged
+  contact forces left a torque on the squeezed cube that spun it past the env's speed limit at
+  low friction (invalid episodes; docs/research_log.md, physics_failures); pyramidal cone, because
   elliptic + impratio 10 diverged on CPU MuJoCo at these iteration counts, and policies trained
   in MJX must behave the same in CPU MuJoCo. Finger-cube friction 1.5 with the hand's 2 N m per
   finger (about 25 N at the tips) keeps slip small; implicitfast integrates the servo damping.
@@ -28,7 +29,7 @@
 <mujoco model="mico_cube_scene">
   <include file="mico_m1n6s300.xml"/>
 
-  <option timestep="0.01" iterations="4" ls_iterations="8" solver="Newton" cone="pyramidal" integrator="implicitfast"/>
+  <option timestep="0.01" iterations="8" ls_iterations="8" solver="Newton" cone="pyramidal" integrator="implicitfast"/>
   <size memory="8M"/>
 
   <visual>
