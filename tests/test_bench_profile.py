@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
+
 from benchmarks import bench_train, profile_train
 
 
+@pytest.mark.slow  # nine programs compiled for a benchmark tool (~60 s on 2 cores)
 def test_profile_writes_every_phase_and_a_trace(tmp_path, capsys):
     out = tmp_path / "profile.json"
     bench_train.main(["--profile", "--tiny", "--task", "point_mass", "--members", "2", "--out", str(out),

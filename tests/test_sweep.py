@@ -175,6 +175,8 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
     assert relocated["train_seconds"] > relocated["compile_seconds"] > 0
 
 
+@pytest.mark.slow  # relocate's programs (~200 s on 2 cores, shared with the next test)
+@pytest.mark.timeout(1800)
 def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tmp_path, capsys):
     # A results folder brought back from a GPU holds policy files, not checkpoints: relocate
     # starts from the lift actors (same envs and TD3 config as above: compiled programs reused).
@@ -235,6 +237,8 @@ def write_clone_folder(folder, **record) -> dict:
     return bc
 
 
+@pytest.mark.slow  # relocate's programs, as above
+@pytest.mark.timeout(1800)
 def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
     # --start-from: relocate starts from FOLDER/relocate/cloned/policy.msgpack (as experiments.imitate
     # writes it: behavior_cloning's actors and normalisers, here fitted to random pairs in a few
