@@ -310,13 +310,25 @@ def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path
         for logger in loggers:
             logger.close()
     train_seconds = time.time() - t0
-    with watchdog.phase(f"[{task}] final evaluation ({config.final_eval_episodes * len(config.eval_sides(task))} "
-                        f"episodes per seed, {len(result.seeds)} members)"):
+    episodes = config.final_eval_episodes * len(config.eval_sides(task))
+    with watchdog.phase(f"[{task}] final evaluation ({episodes} episodes per seed, {len(result.seeds)} members)",
+                        allowance=eval_allowance(result, episodes, env.episode_length)):
         res = final_evaluation(config, task, result)
     for plan, (a, b) in zip(plans, result.group_slices):
         write_cell(config, plan, out, result, res, a, b, scene, code, train_seconds,
                    [p.variant for p in plans])
     physics_checks(config, task, plans, out, result)
+
+
+def eval_allowance(result, episodes: int, episode_length: int) -> float:
+    """Seconds an evaluation of ``episodes`` per member may take at 3x the env steps/s training
+    ran at (training steps also update the networks: an evaluation step is cheaper). The
+    evaluation is one compiled call with no beat inside, so the watchdog allows this much."""
+    rows = [r for r in result.history if r.get("sps_all_seeds")]
+    if not rows:
+        return 0.0
+    steps = len(result.seeds) * episodes * episode_length
+    return 3.0 * steps / float(rows[-1]["sps_all_seeds"])
 
 
 def final_evaluation(config: SweepConfig, task: str, result) -> dict:
@@ -357,7 +369,8 @@ def physics_checks(config: SweepConfig, task: str, plans: list[CellPlan], out: P
     for spec in heldout:
         env = make_env(task, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE,
                        **heldout_fields(spec))
-        with watchdog.phase(f"[{task}] held-out physics {spec} ({n} episodes per seed)"):
+        with watchdog.phase(f"[{task}] held-out physics {spec} ({n} episodes per seed)",
+                            allowance=eval_allowance(result, n, env.episode_length)):
             res = jax.device_get(td3.evaluate(env, result.policy_params, result.normalizer, num_episodes=n,
                                               rng=rng, config=config.td3(), env_params=result.env_params))
         for plan, (a, b) in zip(plans, result.group_slices):

@@ -47,6 +47,7 @@ class Watchdog:
         self._log = log or (lambda msg: print(msg, flush=True))
         self._stream = stream or sys.stderr
         self._phases: list[str] = []
+        self._allowances: list[float] = []  # extra seconds a phase of one long call may go quiet
         self._last = time.monotonic()
         self._done = threading.Event()
         self._thread = None
@@ -65,9 +66,12 @@ class Watchdog:
         self._arm_backstop()
 
     @contextlib.contextmanager
-    def phase(self, name: str, *, quiet: bool = False):
-        """A named phase: logged at its start and end (with seconds) unless ``quiet``."""
+    def phase(self, name: str, *, quiet: bool = False, allowance: float = 0.0):
+        """A named phase: logged at its start and end (with seconds) unless ``quiet``. A phase that
+        is one long call with no beats inside (a compiled evaluation) may stay quiet for
+        ``allowance`` seconds beyond the stall timeout: its expected duration."""
         self._phases.append(name)
+        self._allowances.append(max(0.0, float(allowance)) if math.isfinite(allowance) else 0.0)
         self.beat()
         if not quiet:
             self._log(f"{self.current}: started")
@@ -78,6 +82,7 @@ class Watchdog:
             if not quiet:
                 self._log(f"{self.current}: took {time.perf_counter() - t0:.1f} s")
             self._phases.pop()
+            self._allowances.pop()
             self.beat()
 
     def close(self) -> None:
@@ -107,19 +112,22 @@ class Watchdog:
 
     def _arm_backstop(self) -> None:
         if self.stall_seconds is not None and not self._done.is_set():
-            faulthandler.dump_traceback_later(self.stall_seconds + BACKSTOP_SECONDS, repeat=False,
+            faulthandler.dump_traceback_later(self._limit() + BACKSTOP_SECONDS, repeat=False,
                                               file=self._fault_file(), exit=True)
+
+    def _limit(self) -> float:
+        return self.stall_seconds + sum(self._allowances)
 
     def _watch(self) -> None:
         while not self._done.wait(min(5.0, self.stall_seconds / 4)):
             idle = time.monotonic() - self._last
-            if idle >= self.stall_seconds:
+            if idle >= self._limit():
                 self._fire(idle)
 
     def _fire(self, idle: float) -> None:
         s = self._stream
         print(f"\n{self.command}: no progress in phase '{self.current}' for {idle:.0f} s "
-              f"(stall timeout {self.stall_seconds:g} s); every thread's Python stack:", file=s, flush=True)
+              f"(stall timeout {self._limit():g} s); every thread's Python stack:", file=s, flush=True)
         s.flush()
         faulthandler.dump_traceback(file=self._fault_file(), all_threads=True)
         print(f"error: {self.command} stalled in phase '{self.current}' and was stopped after {idle:.0f} s "
@@ -132,9 +140,9 @@ _ACTIVE: Watchdog | None = None
 _QUIET = Watchdog("(none)", None, log=lambda msg: None)  # phases outside any command: no output
 
 
-def phase(name: str, *, quiet: bool = False):
+def phase(name: str, *, quiet: bool = False, allowance: float = 0.0):
     """A phase of the command's watchdog (see ``Watchdog.phase``); silent outside a command."""
-    return (_ACTIVE or _QUIET).phase(name, quiet=quiet)
+    return (_ACTIVE or _QUIET).phase(name, quiet=quiet, allowance=allowance)
 
 
 def beat(*_args) -> None:

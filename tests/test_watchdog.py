@@ -69,3 +69,16 @@ def test_bad_stall_timeouts_are_refused(bad, tmp_path):
 def test_zero_turns_the_watchdog_off(tmp_path):
     assert watchdog.check_stall_seconds(0) is None
     assert resolve(["--stall-timeout", "0", "--out", str(tmp_path)]).stall_timeout == 0
+
+
+def test_a_long_single_call_phase_gets_its_allowance():
+    got, seconds = _run("""
+        with watchdog.Watchdog("demo", 1.0):
+            with watchdog.phase("final evaluation", allowance=2.5):
+                time.sleep(2.0)  # one long call: quiet, but within 1 + 2.5 s
+            with watchdog.phase("summary"):
+                time.sleep(60)  # no allowance: a stall
+    """)
+    assert got.returncode == watchdog.EXIT_STALLED, got.stderr
+    assert "final evaluation: took 2." in got.stdout
+    assert "no progress in phase 'summary'" in got.stderr and seconds < 30
