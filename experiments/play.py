@@ -27,11 +27,11 @@ from typing import Any
 import numpy as np
 
 from experiments import validate, watchdog
+from experiments.common import FINAL_EVAL_RNG  # the sweep's final-evaluation key: the same episodes
 from experiments.config import TRAINING_SIDE, size_label
 
 POLICY_FILE = "policy.msgpack"
 CONFIG_FILE = "config.json"
-FINAL_EVAL_RNG = 20261213  # experiments.sweep's final-evaluation key: the same episodes
 TABLE_METRICS = (("success", "success %"), ("success_strict", "strict %"), ("dropped", "dropped %"))
 # Set by the evaluation, not taken from the saved env config.
 ENV_FIELDS_SET_HERE = ("task", "cube_side_choices", "fixed_cube_side")

@@ -2,7 +2,7 @@
 
 Every number in the outcome sentence at the top of ``summary.md`` is computed from the cells passed
 in; nothing about who won is written down in advance. The paper's own numbers
-(:data:`PAPER_NUMBERS`, from ``shared/reference/tasks.md``) stand beside ours for comparison only.
+(:data:`PAPER_NUMBERS`, from the paper's Tables II-VI) stand beside ours for comparison only.
 No jax, no ``pghrl_jax`` imports: the sweep hands over plain Python / numpy data.
 
 Data model (what :func:`write_summary` / :func:`build_summary` take)
@@ -116,8 +116,7 @@ SUCCESS_THRESHOLDS = (0.5, 0.9)
 EVAL_SUCCESS_KEY = "eval/success"
 TRAIN_RETURN_KEY = "train/episode_return"
 
-# The paper's numbers (MuJoCo HAPTIX, TD3, one MICO), copied from shared/reference/tasks.md and the
-# paper's Tables II-VI. Success rates in percent; None where the paper has no entry.
+# The paper's numbers (MuJoCo HAPTIX, TD3, one MICO), copied from its Tables II-VI. Success rates in percent; None where the paper has no entry.
 PAPER_NUMBERS: dict[str, Any] = {
     "source": "Jung et al., Physics-Guided Hierarchical Reward Mechanism for Learning-Based Robotic "
     "Grasping (MuJoCo HAPTIX, TD3, Kinova MICO); Tables II-VI",

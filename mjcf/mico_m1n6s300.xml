@@ -1,8 +1,8 @@
 <!--
   Kinova MICO 6-DOF arm with the 3-finger hand (m1n6s300), built from primitives.
 
-  Frames, axes, limits, masses and inertias follow Kinova's URDF (kinova-ros m1n6s300.xacro) as
-  tabulated in shared/reference/mico_m1n6s300.md: every body below is the URDF child frame at
+  Frames, axes, limits, masses and inertias follow Kinova's URDF (kinova-ros m1n6s300.xacro;
+  docs/modelling.md, "Arm and hand"): every body below is the URDF child frame at
   (xyz, rpy) in its parent, rpy written as extrinsic XYZ Euler angles (eulerseq="XYZ"), and each
   joint turns about its local z axis. Joint angles are therefore Kinova's angles; the end-effector
   site matches Kinova's DH kinematics (tests/test_model.py checks it to 2 mm).

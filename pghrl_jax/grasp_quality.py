@@ -1,7 +1,7 @@
 """Grasp quality from padded hand-object contacts: grasp matrix, null space, ellipsoid volume,
 Ferrari-Canny epsilon. Pure JAX, fixed shapes, jit- and vmap-able, float32-safe.
 
-Conventions (see ``shared/reference/grasp_quality.md``):
+Conventions (docs/modelling.md, "Rewards"):
 
 - Contact ``i`` has world point ``pos[i]`` and MuJoCo contact frame ``frame[i]`` whose *rows* are
   normal, tangent, tangent. ``R_i = frame[i].T`` has them as columns (contact -> world).

@@ -4,7 +4,7 @@
 # jax 0.11.2 (CUDA), flax, optax, orbax-checkpoint, chex, etils, numpy, scipy.
 # mujoco-studio and pyopengl are left out although mujoco's metadata names them: setup.sh installs
 # with --no-deps and MUJOCO_GL=disable, and `import mujoco` / mujoco.rollout / mjx work without
-# them (checked with mujoco 4.0.1). They were 12 MB of the 64 MiB the device tool copies.
+# them (checked with mujoco 4.0.1), and are 12 MB that an offline install need not carry.
 # tensorboardX writes the training runs' event files; protobuf is its one compiled dependency,
 # pinned to the pair that runs beside orbax-checkpoint on the CPU machines (0.4 MB together).
 set -euo pipefail
