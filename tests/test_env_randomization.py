@@ -234,8 +234,10 @@ def test_obs_noise_does_not_touch_physics_reward_or_metrics(randomized):
 @pytest.mark.slow  # a scripted grasp of its own (one more compile)
 @pytest.mark.timeout(1800)  # past the suite's per-test limit
 def test_low_friction_grasp_holds_worse(randomized):
-    """The scripted grasp of tests/test_env.py (close 1.25 s, lift 2 s, hold 1 s) at the scene's
-    hand-cube friction holds the cube up; at 0.3 x that friction the cube ends on the table."""
+    """The scripted grasp of tests/test_env.py (close 1.25 s, lift 2 s, hold 1 s) holds the cube up
+    at the scene's hand-cube friction and at 0.3 x that friction, where the cube slips further
+    down the fingers. (With the 4-iteration solver it fell at 0.3 x: the unconverged contact
+    forces, not the friction; docs/research_log.md, 2026-12-23.)"""
     benv, _, step, _ = randomized
     env = benv.env
     m = env.mj_model
@@ -259,4 +261,6 @@ def test_low_friction_grasp_holds_worse(randomized):
     height, held = np.asarray(s.metrics["object_height"]), np.asarray(s.metrics["held"])
     low, nominal = np.asarray(scales) == 0.3, np.asarray(scales) == 1.0
     assert np.all(height[nominal] > 0.05) and np.all(held[nominal] == 1.0), height
-    assert np.all(height[low] < 0.01) and np.all(held[low] == 0.0), height
+    assert np.all(height[low] > 0.05) and np.all(held[low] == 1.0), height  # 130 N of squeeze holds it
+    # The friction reaches the contacts: the cube ends lower (2.2 mm measured).
+    assert height[low].max() < height[nominal].min() - 0.001, height
