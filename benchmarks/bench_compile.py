@@ -51,8 +51,14 @@ def time_phases(name: str, jitted, *args) -> dict:
     t3 = time.perf_counter()
     jax.block_until_ready(compiled(*args))
     t4 = time.perf_counter()
-    return {"program": name, "trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "run_s": t4 - t3,
-            "total_s": t4 - t0}
+    return {
+        "program": name,
+        "trace_s": t1 - t0,
+        "lower_s": t2 - t1,
+        "compile_s": t3 - t2,
+        "run_s": t4 - t3,
+        "total_s": t4 - t0,
+    }
 
 
 def sample(args) -> list[dict]:
@@ -69,7 +75,9 @@ def sample(args) -> list[dict]:
     keys = jnp.stack([jax.random.PRNGKey(s) for s in members])
     eval_fn = program.evaluate_fn(env, args.eval_episodes)
     return [
-        time_phases("evaluation", eval_fn, state.agent.actor_params, state.agent.normalizer, keys, params),
+        time_phases(
+            "evaluation", eval_fn, state.agent.actor_params, state.agent.normalizer, keys, params
+        ),
         # Last: the epoch donates (consumes) the state.
         time_phases("training epoch", program.epoch_fn(args.epoch_steps), state),
     ]
@@ -81,36 +89,80 @@ def sample_in_subprocess(root: Path, args, cache: Path | None = None) -> list[di
     ``cache`` (None: off)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "sample.json"
-        command = [sys.executable, str(Path(__file__).resolve()), "--sample-to", str(out),
-                   *(f"--{k.replace('_', '-')}={getattr(args, k)}" for k in SHAPE_ARGS)]
-        env = dict(os.environ, PYTHONPATH=str(root), PGHRL_COMPILE_CACHE=str(cache) if cache else "off")
+        command = [
+            sys.executable,
+            str(Path(__file__).resolve()),
+            "--sample-to",
+            str(out),
+            *(f"--{k.replace('_', '-')}={getattr(args, k)}" for k in SHAPE_ARGS),
+        ]
+        env = dict(
+            os.environ, PYTHONPATH=str(root), PGHRL_COMPILE_CACHE=str(cache) if cache else "off"
+        )
         done = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True)
         if done.returncode != 0:
             raise SystemExit(f"sample in {root} failed ({done.returncode}):\n{done.stderr[-3000:]}")
         return json.loads(out.read_text())
 
 
-SHAPE_ARGS = ("task", "seeds", "variants", "num_envs", "epoch_steps", "eval_episodes", "episode_length")
-COLUMNS = ["code", "variants", "cache", "program", "trace_s", "lower_s", "compile_s", "run_s", "total_s"]
+SHAPE_ARGS = (
+    "task",
+    "seeds",
+    "variants",
+    "num_envs",
+    "epoch_steps",
+    "eval_episodes",
+    "episode_length",
+)
+COLUMNS = [
+    "code",
+    "variants",
+    "cache",
+    "program",
+    "trace_s",
+    "lower_s",
+    "compile_s",
+    "run_s",
+    "total_s",
+]
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--task", default="lift", choices=("lift", "relocate", "align"))
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--variants", type=int, default=1, help=argparse.SUPPRESS)  # one sample's count
-    parser.add_argument("--variant-counts", default="1,3", help="reward variants per program, e.g. 1,3")
-    parser.add_argument("--cache", default="off", help="comma list of off, cold, warm (cold then warm "
-                        "share one fresh cache folder)")
+    parser.add_argument(
+        "--variants", type=int, default=1, help=argparse.SUPPRESS
+    )  # one sample's count
+    parser.add_argument(
+        "--variant-counts", default="1,3", help="reward variants per program, e.g. 1,3"
+    )
+    parser.add_argument(
+        "--cache",
+        default="off",
+        help="comma list of off, cold, warm (cold then warm share one fresh cache folder)",
+    )
     parser.add_argument("--num-envs", type=int, default=8)
-    parser.add_argument("--epoch-steps", type=int, default=16, help="training steps in the epoch's scan")
+    parser.add_argument(
+        "--epoch-steps", type=int, default=16, help="training steps in the epoch's scan"
+    )
     parser.add_argument("--eval-episodes", type=int, default=4)
     parser.add_argument("--episode-length", type=int, default=40)
-    parser.add_argument("--baseline", type=Path, default=None,
-                        help="a checkout of other code (e.g. `git worktree add /tmp/old <commit>`): "
-                        "samples alternate between it and this checkout, and the table gives ratios")
-    parser.add_argument("--rounds", type=int, default=None,
-                        help="samples of each version (default: 2 with --baseline, else 1)")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        default=None,
+        help="a checkout of other code (e.g. `git worktree add /tmp/old <commit>`): "
+        "samples alternate between it and this checkout, and the table gives ratios",
+    )
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=None,
+        help="samples of each version (default: 2 with --baseline, else 1)",
+    )
     parser.add_argument("--sample-to", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
@@ -123,19 +175,27 @@ def main() -> None:
         import pghrl_jax
 
         if not Path(pghrl_jax.__file__).resolve().is_relative_to(Path.cwd().resolve()):
-            raise SystemExit(f"pghrl_jax was imported from {pghrl_jax.__file__}, not from {Path.cwd()}")
+            raise SystemExit(
+                f"pghrl_jax was imported from {pghrl_jax.__file__}, not from {Path.cwd()}"
+            )
         args.sample_to.write_text(json.dumps(sample(args)))
         return
     here = Path(__file__).resolve().parents[1]
     versions = [("current", here)]
     if args.baseline is not None:
         if not (args.baseline / "pghrl_jax").is_dir():
-            parser.error(f"--baseline {args.baseline} is not a checkout of this project (no pghrl_jax/)")
+            parser.error(
+                f"--baseline {args.baseline} is not a checkout of this project (no pghrl_jax/)"
+            )
         versions.insert(0, ("baseline", args.baseline.resolve()))
-    records = {label: code_record(root) for label, root in versions}  # the code, not its timing: once
+    records = {
+        label: code_record(root) for label, root in versions
+    }  # the code, not its timing: once
     counts = [int(x) for x in args.variant_counts.split(",")]
     modes = [m.strip() for m in args.cache.split(",")]
-    if any(m not in ("off", "cold", "warm") for m in modes) or ("warm" in modes and "cold" not in modes):
+    if any(m not in ("off", "cold", "warm") for m in modes) or (
+        "warm" in modes and "cold" not in modes
+    ):
         parser.error("--cache: off, cold, warm (warm needs cold first)")
     rows = []
     for r in range(args.rounds):
@@ -144,12 +204,20 @@ def main() -> None:
                 args.variants = n
                 with tempfile.TemporaryDirectory() as cache_dir:
                     for mode in modes:
-                        print(f"round {r + 1}/{args.rounds}: {label} ({root}), {n} variant(s), cache {mode}",
-                              flush=True)
+                        print(
+                            f"round {r + 1}/{args.rounds}: {label} ({root}), {n} variant(s), cache {mode}",
+                            flush=True,
+                        )
                         cache = None if mode == "off" else Path(cache_dir)
                         for row in sample_in_subprocess(root, args, cache):
-                            row.update(code=label, round=r, root=str(root), code_record=records[label],
-                                       variants=n, cache=mode)
+                            row.update(
+                                code=label,
+                                round=r,
+                                root=str(root),
+                                code_record=records[label],
+                                variants=n,
+                                cache=mode,
+                            )
                             rows.append(row)
                             print_table([row], COLUMNS)
     shapes = {k: getattr(args, k) for k in SHAPE_ARGS if k != "variants"}
@@ -157,8 +225,12 @@ def main() -> None:
     for program, n, mode in dict.fromkeys((r["program"], r["variants"], r["cache"]) for r in rows):
         entry = {"program": program, "variants": n, "cache": mode}
         for label, _ in versions:
-            mine = [r for r in rows if (r["program"], r["variants"], r["cache"]) == (program, n, mode)
-                    and r["code"] == label]
+            mine = [
+                r
+                for r in rows
+                if (r["program"], r["variants"], r["cache"]) == (program, n, mode)
+                and r["code"] == label
+            ]
             for phase in ("trace_s", "compile_s", "total_s"):
                 entry[f"{label}_{phase}"] = float(np.median([r[phase] for r in mine]))
         if args.baseline is not None:
@@ -169,9 +241,18 @@ def main() -> None:
     print_table(summary, list(summary[0]))
     record = environment_record()
     out = args.out or f"benchmarks/results/compile_{record['platform']}.json"
-    write_json(out, {"benchmark": "compile", "environment": record, "shapes": shapes, "summary": summary,
-                     "results": rows, "note": "each sample in a fresh process; with a baseline, the versions "
-                     "alternate on the same machine; medians over rounds"})
+    write_json(
+        out,
+        {
+            "benchmark": "compile",
+            "environment": record,
+            "shapes": shapes,
+            "summary": summary,
+            "results": rows,
+            "note": "each sample in a fresh process; with a baseline, the versions "
+            "alternate on the same machine; medians over rounds",
+        },
+    )
     print(f"wrote {out}")
 
 

@@ -46,6 +46,7 @@ def env_rollout(env, batch: int, steps: int):
             s = carry
             a = jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)
             return benv.step(s, a), ()
+
         state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
         return state
 
@@ -60,6 +61,7 @@ def bare_rollout(env, batch: int, physics_steps: int):
     def rollout(d):
         def body(d, _):
             return jax.vmap(lambda x: mjx.step(mx, x))(d), ()
+
         d, _ = jax.lax.scan(body, d, None, length=physics_steps)
         return d
 
@@ -72,7 +74,9 @@ def bench_cpu_mujoco(env, batch: int, physics_steps: int, nthread: int) -> float
     m = env.mj_model
     d = mujoco.MjData(m)
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
-    qpos, ctrl0 = jax.device_get((states.data.qpos, states.data.ctrl))  # one transfer, not 2 per env
+    qpos, ctrl0 = jax.device_get(
+        (states.data.qpos, states.data.ctrl)
+    )  # one transfer, not 2 per env
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     init = []
     for i in range(batch):
@@ -93,7 +97,9 @@ def bench_cpu_mujoco(env, batch: int, physics_steps: int, nthread: int) -> float
 
 def main(argv=None):
     on_gpu = jax.devices()[0].platform == "gpu"
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--task", default="lift")
     p.add_argument("--variant", default="pghrl")
     p.add_argument("--batches", default="1024,4096,16384" if on_gpu else "1,16,64,128")
@@ -118,8 +124,10 @@ def main(argv=None):
     for name in names:
         env = env_with_physics(base, SETTINGS[name]) if SETTINGS[name].changes() else base
         rows += physics_rows(env, name, batches, args, rows, record, out)
-    print(f"\n{args.task} env, {base.config.n_substeps} physics substeps per control step, "
-          f"device {record['device']}")
+    print(
+        f"\n{args.task} env, {base.config.n_substeps} physics substeps per control step, "
+        f"device {record['device']}"
+    )
     print_table(rows, list(rows[-1]))
     print(f"wrote {out}")
 
@@ -133,8 +141,11 @@ def physics_rows(env, name, batches, args, done, record, out) -> list[dict]:
     programs += [bare_rollout(env, b, args.steps * sub) for b in batches]
     t0 = time.perf_counter()
     compiled = compile_concurrently([lambda f=f, a=a: f.lower(*a).compile() for f, a in programs])
-    print(f"compiled {len(programs)} programs in {time.perf_counter() - t0:.0f} s "
-          f"(each: {', '.join(f'{s:.0f}' for _, s in compiled)} s)", flush=True)
+    print(
+        f"compiled {len(programs)} programs in {time.perf_counter() - t0:.0f} s "
+        f"(each: {', '.join(f'{s:.0f}' for _, s in compiled)} s)",
+        flush=True,
+    )
     for i, batch in enumerate(batches):
         (f_env, s_env), (f_bare, s_bare) = compiled[i], compiled[len(batches) + i]
         t_env = time_fn(f_env, *programs[i][1], repeats=args.repeats)
@@ -156,12 +167,22 @@ def physics_rows(env, name, batches, args, done, record, out) -> list[dict]:
         rows.append(row)
         print_table([row], list(row))
         # Written after every batch size, so a run cut short keeps what it measured.
-        write_json(out, {"benchmark": "env_throughput", "env": record, "task": args.task,
-                         "variant": args.variant, "substeps": sub, "control_steps": args.steps,
-                         "repeats": args.repeats, "cpu_threads": args.cpu_threads,
-                         "physics": list(dict.fromkeys(r["physics"] for r in done + rows)),
-                         "rows": done + rows,
-                         "compile_note": "compile seconds measured while all programs compiled at once"})
+        write_json(
+            out,
+            {
+                "benchmark": "env_throughput",
+                "env": record,
+                "task": args.task,
+                "variant": args.variant,
+                "substeps": sub,
+                "control_steps": args.steps,
+                "repeats": args.repeats,
+                "cpu_threads": args.cpu_threads,
+                "physics": list(dict.fromkeys(r["physics"] for r in done + rows)),
+                "rows": done + rows,
+                "compile_note": "compile seconds measured while all programs compiled at once",
+            },
+        )
     return rows
 
 

@@ -199,8 +199,11 @@ def main(argv=None):
                 row["env_step_ms"] = env_step[batch] * 1e3
                 row["frac_of_env_step"] = median / env_step[batch]
             rows.append(row)
-            print(f"{name:>16s}  batch {batch:>6d}  {median * 1e3:10.3f} ms  "
-                  f"{median / batch * 1e6:9.3f} us/env  (first call {first:.2f} s)", flush=True)
+            print(
+                f"{name:>16s}  batch {batch:>6d}  {median * 1e3:10.3f} ms  "
+                f"{median / batch * 1e6:9.3f} us/env  (first call {first:.2f} s)",
+                flush=True,
+            )
     print(
         f"\nreward cost on {record['device']} ({record['platform']}), {args.slots} contact "
         f"slots, jax {record['versions']['jax']}"

@@ -60,7 +60,9 @@ def prepare(env, preset: str, num_envs: int, num_seeds: int, steps: int, overrid
     return config, state, epoch, compile_s
 
 
-def bench_one(prepared, preset: str, num_envs: int, num_seeds: int, steps: int, repeats: int) -> dict:
+def bench_one(
+    prepared, preset: str, num_envs: int, num_seeds: int, steps: int, repeats: int
+) -> dict:
     config, state, epoch, compile_s = prepared
     devices = tuple(jax.local_devices())
     state, metrics = epoch(state)  # warm-up
@@ -102,22 +104,37 @@ def main(argv=None) -> None:
 
         return profile_train.main([a for a in argv if a != "--profile"])
     cpu = jax.devices()[0].platform == "cpu"
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--env", default="point_mass")
     parser.add_argument("--presets", default="paper,parallel")
     parser.add_argument("--seeds", default="1,4", help="comma-separated numbers of vmapped seeds")
     parser.add_argument("--paper-envs", type=int, default=1)
     parser.add_argument("--parallel-envs", type=int, default=256 if cpu else 4096)
-    parser.add_argument("--steps", type=int, default=200 if cpu else 500, help="timed training steps (paper)")
-    parser.add_argument("--parallel-steps", type=int, default=1 if cpu else 50, help="timed training steps (parallel)")
+    parser.add_argument(
+        "--steps", type=int, default=200 if cpu else 500, help="timed training steps (paper)"
+    )
+    parser.add_argument(
+        "--parallel-steps",
+        type=int,
+        default=1 if cpu else 50,
+        help="timed training steps (parallel)",
+    )
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--compare-precision", action="store_true",
-                        help="add a 1-seed row of each preset at matmul_precision=highest where the "
-                        "preset uses another (the speed TF32 buys)")
+    parser.add_argument(
+        "--compare-precision",
+        action="store_true",
+        help="add a 1-seed row of each preset at matmul_precision=highest where the "
+        "preset uses another (the speed TF32 buys)",
+    )
     parser.add_argument("--out", default=None)
-    parser.add_argument("--profile", action="store_true",
-                        help="per-phase breakdown of the training step instead (benchmarks/profile_train.py; "
-                        "its options: --profile --help)")
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help="per-phase breakdown of the training step instead (benchmarks/profile_train.py; "
+        "its options: --profile --help)",
+    )
     args = parser.parse_args(argv)
 
     env = make_env_by_name(args.env)
@@ -129,13 +146,29 @@ def main(argv=None) -> None:
             cells.append((preset, num_envs, num_seeds, steps, {}))
         if args.compare_precision and td3_preset(preset).matmul_precision != "highest":
             cells.append((preset, num_envs, 1, steps, {"matmul_precision": "highest"}))
-    print(f"compiling {len(cells)} training epochs at once ({args.env}; rows print when all are done)", flush=True)
+    print(
+        f"compiling {len(cells)} training epochs at once ({args.env}; rows print when all are done)",
+        flush=True,
+    )
     t0 = time.perf_counter()
-    prepared = compile_concurrently([lambda c=c: prepare(env, c[0], c[1], c[2], c[3], c[4]) for c in cells])
+    prepared = compile_concurrently(
+        [lambda c=c: prepare(env, c[0], c[1], c[2], c[3], c[4]) for c in cells]
+    )
     print(f"compiled {len(cells)} training epochs in {time.perf_counter() - t0:.0f} s", flush=True)
     rows = []
-    columns = ["preset", "matmul_precision", "num_seeds", "num_envs", "batch_size", "updates_per_step",
-               "step_ms", "env_steps_per_s", "env_steps_per_s_per_seed", "grad_steps_per_s", "compile_s"]
+    columns = [
+        "preset",
+        "matmul_precision",
+        "num_seeds",
+        "num_envs",
+        "batch_size",
+        "updates_per_step",
+        "step_ms",
+        "env_steps_per_s",
+        "env_steps_per_s_per_seed",
+        "grad_steps_per_s",
+        "compile_s",
+    ]
     record = environment_record()
     out = args.out or f"benchmarks/results/train_{record['platform']}.json"
     for (preset, num_envs, num_seeds, steps, _), (prep, _) in zip(cells, prepared):
@@ -143,8 +176,16 @@ def main(argv=None) -> None:
         rows.append(row)
         print_table([row], columns)
         # Written after every row, so a run cut short keeps what it measured.
-        write_json(out, {"benchmark": "train", "env": args.env, "environment": record, "results": rows,
-                         "compile_note": "compile_s measured while all rows' programs compiled at once"})
+        write_json(
+            out,
+            {
+                "benchmark": "train",
+                "env": args.env,
+                "environment": record,
+                "results": rows,
+                "compile_note": "compile_s measured while all rows' programs compiled at once",
+            },
+        )
     print()
     print_table(rows, columns)
     print(f"wrote {out}")

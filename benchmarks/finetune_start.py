@@ -33,8 +33,12 @@ CUBE_SIDE = 0.065  # the training size
 
 def lift_policy(path: Path, env, config, seeds: int):
     """The first ``seeds`` seeds' actors and normalisers of a lift policy file."""
-    actor, norm = load_policy(str(path), *policy_template(make_networks(config, env.observation_size, env.action_size),
-                                                          env.observation_size))
+    actor, norm = load_policy(
+        str(path),
+        *policy_template(
+            make_networks(config, env.observation_size, env.action_size), env.observation_size
+        ),
+    )
     available = jax.tree_util.tree_leaves(actor)[0].shape[0]
     if seeds > available:
         raise SystemExit(f"{path} holds {available} seeds; asked for {seeds}")
@@ -43,13 +47,24 @@ def lift_policy(path: Path, env, config, seeds: int):
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--lift-from", default="results/2026-12-lift-paper-h200", help="results folder with lift/<variant>/policy.msgpack")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--lift-from",
+        default="results/2026-12-lift-paper-h200",
+        help="results folder with lift/<variant>/policy.msgpack",
+    )
     p.add_argument("--tasks", default="relocate,align")
     p.add_argument("--variants", default="pghrl,task_only")
     p.add_argument("--seeds", type=int, default=3, help="first N seeds of each policy file")
     p.add_argument("--episodes", type=int, default=16, help="per seed")
-    p.add_argument("--refit-rms", type=float, default=4.0, help="the refit rule's threshold (TD3Config.finetune_refit_rms)")
+    p.add_argument(
+        "--refit-rms",
+        type=float,
+        default=4.0,
+        help="the refit rule's threshold (TD3Config.finetune_refit_rms)",
+    )
     p.add_argument("--reset-batch", type=int, default=256, help="reset observations the refit sees")
     p.add_argument("--out", default="benchmarks/results/finetune_start_cpu.json")
     args = p.parse_args(argv)
@@ -64,25 +79,50 @@ def main(argv=None) -> int:
         for variant in variants:
             path = Path(args.lift_from) / "lift" / variant / "policy.msgpack"
             if not path.is_file():
-                raise SystemExit(f"no lift policy file {path} (committed results' policy files may be in git history:"
-                                 " results/README.md says which commit holds each folder's)")
+                raise SystemExit(
+                    f"no lift policy file {path} (committed results' policy files may be in git history:"
+                    " results/README.md says which commit holds each folder's)"
+                )
             env = make_env(task, variant, cube_side_choices=(CUBE_SIDE,))
             actor, stored = lift_policy(path, env, config, args.seeds)
             refit = jax.vmap(lambda n: normalizer_refit_misfits(n, obs, args.refit_rms))(stored)
-            refitted = sorted({int(f) for _, f in np.argwhere(np.asarray(refit.mean != stored.mean))})
+            refitted = sorted(
+                {int(f) for _, f in np.argwhere(np.asarray(refit.mean != stored.mean))}
+            )
             for name, norm in (("stored", stored), ("refit", refit)):
-                r = jax.device_get(evaluate(env, actor, norm, num_episodes=args.episodes, rng=jax.random.PRNGKey(1), config=config))
-                row = {"task": task, "variant": variant, "normaliser": name, "cube_side": CUBE_SIDE,
-                       "refitted_features": refitted if name == "refit" else []}
+                r = jax.device_get(
+                    evaluate(
+                        env,
+                        actor,
+                        norm,
+                        num_episodes=args.episodes,
+                        rng=jax.random.PRNGKey(1),
+                        config=config,
+                    )
+                )
+                row = {
+                    "task": task,
+                    "variant": variant,
+                    "normaliser": name,
+                    "cube_side": CUBE_SIDE,
+                    "refitted_features": refitted if name == "refit" else [],
+                }
                 for m in METRICS:
                     row[m] = float(np.mean(r[m]))
                     row[m + "_per_seed"] = [round(float(v), 3) for v in np.asarray(r[m])]
                 rows.append(row)
                 print_table([row], ["task", "variant", "normaliser", *METRICS])
     print_table(rows, ["task", "variant", "normaliser", "refitted_features", *METRICS])
-    payload = {"benchmark": "finetune_start", "machine": environment_record(), "lift_from": args.lift_from,
-               "seeds": args.seeds, "episodes_per_seed": args.episodes, "refit_rms": args.refit_rms,
-               "reset_batch": args.reset_batch, "rows": rows}
+    payload = {
+        "benchmark": "finetune_start",
+        "machine": environment_record(),
+        "lift_from": args.lift_from,
+        "seeds": args.seeds,
+        "episodes_per_seed": args.episodes,
+        "refit_rms": args.refit_rms,
+        "reset_batch": args.reset_batch,
+        "rows": rows,
+    }
     print("wrote", write_json(args.out, payload))
     return 0
 

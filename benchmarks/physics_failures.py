@@ -50,14 +50,19 @@ def dof_groups(env) -> np.ndarray:
     group = np.zeros(nv, int)
     group[env._act_vadr[6:]] = 1
     v = env._obj_vadr
-    group[v:v + 3], group[v + 3:v + 6] = 2, 3
+    group[v : v + 3], group[v + 3 : v + 6] = 2, 3
     return group
 
 
 def run_setting(name: str, episodes: int, batch: int, friction, mass, seed: int) -> dict:
     settings, overrides = SETTINGS[name]
-    base = make_env("lift", "task_only", friction_scale_range=tuple(friction), mass_scale_range=tuple(mass),
-                    **overrides)
+    base = make_env(
+        "lift",
+        "task_only",
+        friction_scale_range=tuple(friction),
+        mass_scale_range=tuple(mass),
+        **overrides,
+    )
     env = env_with_physics(base, settings) if settings.changes() else base
     step = jax.jit(jax.vmap(env.step))
     group = dof_groups(env)
@@ -68,7 +73,9 @@ def run_setting(name: str, episodes: int, batch: int, friction, mass, seed: int)
     def step_fn(state, action):
         if not steps or len(steps[-1]) == env.episode_length:
             steps.append([])
-            scales.append(jax.device_get((state.info["physics"]["friction"], state.info["physics"]["mass"])))
+            scales.append(
+                jax.device_get((state.info["physics"]["friction"], state.info["physics"]["mass"]))
+            )
         new = step(state, action)
         last.update(state=state, action=action)
         steps[-1].append(jax.device_get((new.data.qvel, new.info["invalid"])))
@@ -96,14 +103,27 @@ def run_setting(name: str, episodes: int, batch: int, friction, mass, seed: int)
     # Timed on held grasps (the solver's hard case; a reset state converges in fewer iterations).
     step_seconds = time_fn(step, last["state"], last["action"])
     return {
-        "setting": name, "changes": settings.changes(), "env_overrides": overrides,
-        "episodes": int(episodes), "invalid_pct": 100.0 * float(bad.mean()),
-        "success_pct": 100.0 * float(got["success"].mean()), "dropped_pct": 100.0 * float(got["dropped"].mean()),
-        "first_diverging": first, "first_invalid_step_median": float(np.median(first_steps)) if first_steps else None,
-        "max_speed_step_before_median": {g: float(np.median(v)) if v else None for g, v in before.items()},
-        "per_episode": {"friction": fr.tolist(), "mass": ms.tolist(), "invalid": bad.astype(int).tolist(),
-                        "success": got["success"].astype(int).tolist()},
-        "rollout_seconds": seconds, "step_seconds": step_seconds, "batch": batch,
+        "setting": name,
+        "changes": settings.changes(),
+        "env_overrides": overrides,
+        "episodes": int(episodes),
+        "invalid_pct": 100.0 * float(bad.mean()),
+        "success_pct": 100.0 * float(got["success"].mean()),
+        "dropped_pct": 100.0 * float(got["dropped"].mean()),
+        "first_diverging": first,
+        "first_invalid_step_median": float(np.median(first_steps)) if first_steps else None,
+        "max_speed_step_before_median": {
+            g: float(np.median(v)) if v else None for g, v in before.items()
+        },
+        "per_episode": {
+            "friction": fr.tolist(),
+            "mass": ms.tolist(),
+            "invalid": bad.astype(int).tolist(),
+            "success": got["success"].astype(int).tolist(),
+        },
+        "rollout_seconds": seconds,
+        "step_seconds": step_seconds,
+        "batch": batch,
     }
 
 
@@ -116,9 +136,15 @@ def binned(row: dict, key: str, edges) -> list[dict]:
     for lo, hi in zip(edges[:-1], edges[1:]):
         m = (values >= lo) & (values < hi)
         if m.any():
-            out.append({"setting": row["setting"], key: f"{lo:g}-{hi:g}", "episodes": int(m.sum()),
-                        "invalid_pct": 100.0 * float(invalid[m].mean()),
-                        "success_pct": 100.0 * float(success[m].mean())})
+            out.append(
+                {
+                    "setting": row["setting"],
+                    key: f"{lo:g}-{hi:g}",
+                    "episodes": int(m.sum()),
+                    "invalid_pct": 100.0 * float(invalid[m].mean()),
+                    "success_pct": 100.0 * float(success[m].mean()),
+                }
+            )
     return out
 
 
@@ -134,7 +160,9 @@ def main(argv=None) -> dict:
     p.add_argument("--settings", default="mjcf", help=f"comma list from {list(SETTINGS)}")
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--batch", type=int, default=32)
-    p.add_argument("--friction", type=_pair, default=(0.3, 2.0), help="hand-cube friction scale range")
+    p.add_argument(
+        "--friction", type=_pair, default=(0.3, 2.0), help="hand-cube friction scale range"
+    )
     p.add_argument("--mass", type=_pair, default=(1.0, 1.0), help="cube mass scale range")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out")
@@ -149,15 +177,45 @@ def main(argv=None) -> dict:
     for n in names:  # each setting's line as it finishes: a cut-short run keeps what it measured
         rows.append(run_setting(n, args.episodes, args.batch, args.friction, args.mass, args.seed))
         r = rows[-1]
-        print(f"{n}: {r['invalid_pct']:.2f} % invalid, {r['success_pct']:.1f} % success of {r['episodes']} "
-              f"episodes, step {1e3 * r['step_seconds']:.2f} ms ({r['rollout_seconds']:.0f} s)", flush=True)
+        print(
+            f"{n}: {r['invalid_pct']:.2f} % invalid, {r['success_pct']:.1f} % success of {r['episodes']} "
+            f"episodes, step {1e3 * r['step_seconds']:.2f} ms ({r['rollout_seconds']:.0f} s)",
+            flush=True,
+        )
     for r in rows:
         r["step_seconds_vs_first"] = r["step_seconds"] / rows[0]["step_seconds"]
-    print_table([{**{k: r[k] for k in ("setting", "episodes", "invalid_pct", "success_pct", "dropped_pct",
-                                       "first_invalid_step_median", "step_seconds", "step_seconds_vs_first")},
-                  **{f"first_{g}": r["first_diverging"][g] for g in GROUPS}} for r in rows],
-                ["setting", "episodes", "invalid_pct", "success_pct", "dropped_pct", "first_invalid_step_median",
-                 *[f"first_{g}" for g in GROUPS], "step_seconds", "step_seconds_vs_first"])
+    print_table(
+        [
+            {
+                **{
+                    k: r[k]
+                    for k in (
+                        "setting",
+                        "episodes",
+                        "invalid_pct",
+                        "success_pct",
+                        "dropped_pct",
+                        "first_invalid_step_median",
+                        "step_seconds",
+                        "step_seconds_vs_first",
+                    )
+                },
+                **{f"first_{g}": r["first_diverging"][g] for g in GROUPS},
+            }
+            for r in rows
+        ],
+        [
+            "setting",
+            "episodes",
+            "invalid_pct",
+            "success_pct",
+            "dropped_pct",
+            "first_invalid_step_median",
+            *[f"first_{g}" for g in GROUPS],
+            "step_seconds",
+            "step_seconds_vs_first",
+        ],
+    )
     tables = {}
     for key, (lo, hi) in (("friction", args.friction), ("mass", args.mass)):
         if hi > lo:
@@ -165,9 +223,16 @@ def main(argv=None) -> dict:
             tables[key] = [b for r in rows for b in binned(r, key, edges)]
             print()
             print_table(tables[key], ["setting", key, "episodes", "invalid_pct", "success_pct"])
-    payload = {"benchmark": "physics_failures", "machine": environment_record(), "task": "lift",
-               "friction_range": list(args.friction), "mass_range": list(args.mass), "seed": args.seed,
-               "rows": rows, "binned": tables}
+    payload = {
+        "benchmark": "physics_failures",
+        "machine": environment_record(),
+        "task": "lift",
+        "friction_range": list(args.friction),
+        "mass_range": list(args.mass),
+        "seed": args.seed,
+        "rows": rows,
+        "binned": tables,
+    }
     platform = jax.devices()[0].platform
     path = write_json(args.out or f"benchmarks/results/physics_failures_{platform}.json", payload)
     print(f"wrote {path}")

@@ -78,9 +78,19 @@ from pghrl_jax.td3.train import (
 )
 
 DEFAULT_VARIANTS = ("pghrl_squeeze", "pghrl", "linear", "task_only")
-TINY = dict(num_envs=4, members="1,2", steps=2, repeats=3,
-            td3=(("batch_size", 32), ("buffer_size", 512), ("actor_hidden_sizes", (16, 16)),
-                 ("critic_hidden_sizes", (16, 16)), ("log_every_env_steps", 64)))
+TINY = dict(
+    num_envs=4,
+    members="1,2",
+    steps=2,
+    repeats=3,
+    td3=(
+        ("batch_size", 32),
+        ("buffer_size", 512),
+        ("actor_hidden_sizes", (16, 16)),
+        ("critic_hidden_sizes", (16, 16)),
+        ("log_every_env_steps", 64),
+    ),
+)
 
 # name: (part of, what); the order of the table.
 PHASES = {
@@ -91,35 +101,73 @@ PHASES = {
     "replay_insert": ("record", "replay insert alone (replay_insert)"),
     "replay_sample": (None, "one batch per member (replay_sample)"),
     "critic_update": (None, "TD3 update off the delay step (update: target, critic grads, Adam)"),
-    "actor_update": (None, "added on a delay step: actor grads, Adam, target nets (update - critic)"),
+    "actor_update": (
+        None,
+        "added on a delay step: actor grads, Adam, target nets (update - critic)",
+    ),
     "finite_check": (None, "all-finite check of every member's parameters (ckpt.all_finite)"),
     "host_sync_logging": (None, "host work between epochs, per step of an epoch (train's loop)"),
 }
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.bench_train --profile", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default=None, help="lift, relocate, align or point_mass (default lift)")
-    p.add_argument("--members", default=None, help="comma-separated member counts (default 5,20; tiny 1,2)")
-    p.add_argument("--num-envs", type=int, default=None, help="envs per member (default 2048; tiny 4)")
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.bench_train --profile",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--task", default=None, help="lift, relocate, align or point_mass (default lift)"
+    )
+    p.add_argument(
+        "--members", default=None, help="comma-separated member counts (default 5,20; tiny 1,2)"
+    )
+    p.add_argument(
+        "--num-envs", type=int, default=None, help="envs per member (default 2048; tiny 4)"
+    )
     p.add_argument("--td3-preset", default=None, help="TD3 preset (default parallel)")
-    p.add_argument("--td3", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a TD3Config field (repeatable; JSON values)")
-    p.add_argument("--sweep-preset", default=None,
-                   help="take env, num_envs, TD3 config and variants from this experiments.config preset (gpu)")
-    p.add_argument("--variants", default=None, help="comma list, member i gets variants[i // seeds-per-variant]")
+    p.add_argument(
+        "--td3",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a TD3Config field (repeatable; JSON values)",
+    )
+    p.add_argument(
+        "--sweep-preset",
+        default=None,
+        help="take env, num_envs, TD3 config and variants from this experiments.config preset (gpu)",
+    )
+    p.add_argument(
+        "--variants",
+        default=None,
+        help="comma list, member i gets variants[i // seeds-per-variant]",
+    )
     p.add_argument("--seeds-per-variant", type=int, default=None, help="default 5")
-    p.add_argument("--steps", type=int, default=None, help="training steps per timed fused epoch (default 8)")
+    p.add_argument(
+        "--steps", type=int, default=None, help="training steps per timed fused epoch (default 8)"
+    )
     p.add_argument("--repeats", type=int, default=None, help="timed calls per program (default 3)")
-    p.add_argument("--tiny", action="store_true",
-                   help="tiny shapes for a CPU check (4 envs, members 1,2, batch 32, 16-unit networks)")
-    p.add_argument("--check-only", action="store_true",
-                   help="build env and program, print shapes and state sizes; compile and time nothing")
-    p.add_argument("--trace", default=None, metavar="DIR",
-                   help="also record --trace-epochs real epochs per member count with jax.profiler.trace")
+    p.add_argument(
+        "--tiny",
+        action="store_true",
+        help="tiny shapes for a CPU check (4 envs, members 1,2, batch 32, 16-unit networks)",
+    )
+    p.add_argument(
+        "--check-only",
+        action="store_true",
+        help="build env and program, print shapes and state sizes; compile and time nothing",
+    )
+    p.add_argument(
+        "--trace",
+        default=None,
+        metavar="DIR",
+        help="also record --trace-epochs real epochs per member count with jax.profiler.trace",
+    )
     p.add_argument("--trace-epochs", type=int, default=3)
-    p.add_argument("--no-tensorboard", action="store_true", help="host phase without TensorBoard writes")
+    p.add_argument(
+        "--no-tensorboard", action="store_true", help="host phase without TensorBoard writes"
+    )
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     tiny = args.tiny
@@ -157,10 +205,16 @@ def build(args):
         from experiments.config import PRESETS, SweepConfig
 
         if args.sweep_preset not in PRESETS:
-            raise SystemExit(f"--sweep-preset: unknown {args.sweep_preset!r}; choose from {sorted(PRESETS)}")
+            raise SystemExit(
+                f"--sweep-preset: unknown {args.sweep_preset!r}; choose from {sorted(PRESETS)}"
+            )
         sweep = SweepConfig(**dict(PRESETS[args.sweep_preset], preset=args.sweep_preset))
         variants, seeds_per_variant = sweep.variants, sweep.seeds
-        env_overrides, episode_length, num_envs = sweep.train_env_overrides(), sweep.episode_length, sweep.num_envs
+        env_overrides, episode_length, num_envs = (
+            sweep.train_env_overrides(),
+            sweep.episode_length,
+            sweep.num_envs,
+        )
         config = sweep.td3()
         if args.td3_preset is not None and args.td3_preset != sweep.td3_preset:
             config = None  # an explicit preset wins
@@ -179,9 +233,15 @@ def build(args):
     else:
         extra = {} if episode_length is None else {"episode_length": episode_length}
         env = make_env(args.task, **extra, **env_overrides)
-    settings = {"task": args.task, "sweep_preset": args.sweep_preset, "env_overrides": env_overrides,
-                "episode_length": env.episode_length, "variants": list(variants),
-                "seeds_per_variant": seeds_per_variant, "tiny": args.tiny}
+    settings = {
+        "task": args.task,
+        "sweep_preset": args.sweep_preset,
+        "env_overrides": env_overrides,
+        "episode_length": env.episode_length,
+        "variants": list(variants),
+        "seeds_per_variant": seeds_per_variant,
+        "tiny": args.tiny,
+    }
     return env, config, num_envs, variants, seeds_per_variant, settings
 
 
@@ -194,16 +254,24 @@ def member_params(env, variants, seeds_per_variant: int, members: int):
 
     names = [variants[(i // seeds_per_variant) % len(variants)] for i in range(members)]
     trees = [variant_params(n) for n in names]
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees), names
+    return jax.tree_util.tree_map(
+        lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees
+    ), names
 
 
 def _nbytes(tree) -> int:
-    return int(sum(np.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree_util.tree_leaves(tree)))
+    return int(
+        sum(np.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree_util.tree_leaves(tree))
+    )
 
 
 def state_bytes(state) -> dict:
-    return {"replay": _nbytes(state.replay), "env_state": _nbytes(state.collect.env_state),
-            "agent": _nbytes(state.agent), "total": _nbytes(state)}
+    return {
+        "replay": _nbytes(state.replay),
+        "env_state": _nbytes(state.collect.env_state),
+        "agent": _nbytes(state.agent),
+        "total": _nbytes(state),
+    }
 
 
 # ----- the phase programs ----------------------------------------------------------------------
@@ -225,12 +293,18 @@ class Phase:
 
     def __init__(self, program: TD3Program, fn, in_specs, out_specs, donate=(), twin=True):
         self.jitted = jax.jit(
-            jax.shard_map(fn, mesh=program.mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False),
-            donate_argnums=donate)
+            jax.shard_map(
+                fn, mesh=program.mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False
+            ),
+            donate_argnums=donate,
+        )
         self.compiled = None
         self.recompiled = False
-        self.twin = Phase(program, lambda *args: jnp.zeros((), jnp.float32), in_specs, P(), twin=False) \
-            if twin else None
+        self.twin = (
+            Phase(program, lambda *args: jnp.zeros((), jnp.float32), in_specs, P(), twin=False)
+            if twin
+            else None
+        )
 
     def compile(self, *placeholders):
         self.compiled = self.jitted.lower(*placeholders).compile()
@@ -259,7 +333,9 @@ def make_phases(program: TD3Program) -> dict[str, Phase]:
     # Each returns what its phase makes, not the pass-through rest of its inputs: a program of its
     # own would copy those (the fused step's loop carry does not).
     def act(agent, collect, random_phase):
-        agent, action, scale_key = jax.vmap(program._act, in_axes=(0, 0, None))(agent, collect, random_phase)
+        agent, action, scale_key = jax.vmap(program._act, in_axes=(0, 0, None))(
+            agent, collect, random_phase
+        )
         return (agent.normalizer, agent.rng), action, scale_key
 
     def normalizer(norm, obs):
@@ -269,16 +345,22 @@ def make_phases(program: TD3Program) -> dict[str, Phase]:
         return program._step_envs(env_state, action)
 
     def record(collect, replay, action, nstate, scale_key):
-        collect, replay, metrics = jax.vmap(program._record)(collect, _local_replay(replay), action, nstate,
-                                                             scale_key)
+        collect, replay, metrics = jax.vmap(program._record)(
+            collect, _local_replay(replay), action, nstate, scale_key
+        )
         bookkeeping = (collect.noise_scale, collect.episode_return, collect.episode_length)
         return bookkeeping, _global_replay(replay), metrics
 
     def insert(replay, obs, action, nstate):
         def one(replay, obs, action, nstate):  # the transition as _record builds it
             terminated = nstate.done * (1.0 - nstate.info["truncated"])
-            transition = Transition(obs=obs, action=action, reward=nstate.reward,
-                                    next_obs=nstate.info["final_obs"], discount=1.0 - terminated)
+            transition = Transition(
+                obs=obs,
+                action=action,
+                reward=nstate.reward,
+                next_obs=nstate.info["final_obs"],
+                discount=1.0 - terminated,
+            )
             return replay_insert(replay, transition, nstate.info["invalid"] < 0.5)
 
         return _global_replay(jax.vmap(one)(_local_replay(replay), obs, action, nstate))
@@ -293,20 +375,28 @@ def make_phases(program: TD3Program) -> dict[str, Phase]:
     def update(agent, batch, is_delay_step, actor_frozen):
         def one(agent, batch):
             rng, _, target_key = jax.random.split(agent.rng, 3)
-            return program.update(agent.replace(rng=rng), batch, target_key, is_delay_step, actor_frozen)
+            return program.update(
+                agent.replace(rng=rng), batch, target_key, is_delay_step, actor_frozen
+            )
 
         return jax.vmap(one)(agent, batch)
 
     def finite(agent):
         return jax.vmap(ckpt.all_finite)(agent)
 
-
     phases = {
         "act": Phase(program, act, (rep, specs.collect, rep), (rep, envs, rep)),
         "env_step": Phase(program, env_step, (envs, envs), envs),
-        "record": Phase(program, record, (specs.collect, specs.replay, envs, envs, rep),
-                        (envs, specs.replay, rep), donate=(1,)),
-        "replay_insert": Phase(program, insert, (specs.replay, envs, envs, envs), specs.replay, donate=(0,)),
+        "record": Phase(
+            program,
+            record,
+            (specs.collect, specs.replay, envs, envs, rep),
+            (envs, specs.replay, rep),
+            donate=(1,),
+        ),
+        "replay_insert": Phase(
+            program, insert, (specs.replay, envs, envs, envs), specs.replay, donate=(0,)
+        ),
         "replay_sample": Phase(program, sample, (specs.replay, rep), envs),
         "update": Phase(program, update, (rep, envs, rep, rep), (rep, rep), donate=(0,)),
         "finite_check": Phase(program, finite, (rep,), rep),
@@ -367,8 +457,16 @@ class HostEpoch:
         gradient_steps = int(state.counters.update_steps)
         records = []
         for i, s in enumerate(self.seeds):
-            records.append({"env_steps": self.env_steps, "seed": s, "seed_index": i, "group": 0,
-                            "gradient_steps": gradient_steps, **_summarize_epoch(metrics, i)})
+            records.append(
+                {
+                    "env_steps": self.env_steps,
+                    "seed": s,
+                    "seed_index": i,
+                    "group": 0,
+                    "gradient_steps": gradient_steps,
+                    **_summarize_epoch(metrics, i),
+                }
+            )
         for record in records:
             self.lines.write(json.dumps(record, allow_nan=False) + "\n")
         self.lines.flush()
@@ -387,32 +485,52 @@ class HostEpoch:
 def _tiled(metrics, epoch_steps: int):
     """Fresh device arrays shaped like an epoch of ``epoch_steps`` steps' metrics (a jax.Array
     caches its host copy, so every timed transfer needs new ones)."""
+
     def tile(x):
         reps = math.ceil(epoch_steps / x.shape[0])
         return jnp.copy(jnp.concatenate([x] * reps)[:epoch_steps])
+
     return jax.block_until_ready(jax.jit(lambda m: jax.tree_util.tree_map(tile, m))(metrics))
 
 
 # ----- one member count ------------------------------------------------------------------------
 
 
-def profile_members(program: TD3Program, env, config: TD3Config, members: int, env_params, member_names,
-                    args, epoch_steps: int) -> tuple[dict, object]:
+def profile_members(
+    program: TD3Program,
+    env,
+    config: TD3Config,
+    members: int,
+    env_params,
+    member_names,
+    args,
+    epoch_steps: int,
+) -> tuple[dict, object]:
     """Times every phase and the fused step for ``members`` members; (row, final state)."""
     M, U, steps, repeats = members, config.updates_per_step, args.steps, args.repeats
     seeds = list(range(M))
     state = program.init(seeds, env_params)
     size = state.replay.size  # mark the buffers full: sampling gathers from the whole capacity
-    state = state.replace(replay=state.replay.replace(
-        size=jax.device_put(np.full(size.shape, program.local_capacity, np.int32), size.sharding)))
+    state = state.replace(
+        replay=state.replay.replace(
+            size=jax.device_put(
+                np.full(size.shape, program.local_capacity, np.int32), size.sharding
+            )
+        )
+    )
     memory = state_bytes(state)
 
     phases = make_phases(program)
     envs = P(None, AXIS)
     action0 = _placed(program, jnp.zeros((M, program.num_envs, env.action_size), jnp.float32), envs)
     spec = transition_spec(env.observation_size, env.action_size)
-    batch0 = _placed(program, jax.tree_util.tree_map(
-        lambda x: jnp.zeros((M, config.batch_size) + x.shape, x.dtype), spec), envs)
+    batch0 = _placed(
+        program,
+        jax.tree_util.tree_map(
+            lambda x: jnp.zeros((M, config.batch_size) + x.shape, x.dtype), spec
+        ),
+        envs,
+    )
     flag = jnp.asarray(False)
     a, cl = state.agent, state.collect
     jobs = {
@@ -420,16 +538,19 @@ def profile_members(program: TD3Program, env, config: TD3Config, members: int, e
         "act": lambda: phases["act"].compile(a, cl, flag),
         "env_step": lambda: phases["env_step"].compile(cl.env_state, action0),
         "record": lambda: phases["record"].compile(cl, state.replay, action0, cl.env_state, a.rng),
-        "replay_insert": lambda: phases["replay_insert"].compile(state.replay, cl.env_state.obs, action0,
-                                                                 cl.env_state),
+        "replay_insert": lambda: phases["replay_insert"].compile(
+            state.replay, cl.env_state.obs, action0, cl.env_state
+        ),
         "replay_sample": lambda: phases["replay_sample"].compile(state.replay, a.rng),
         "update": lambda: phases["update"].compile(a, batch0, flag, flag),
         "finite_check": lambda: phases["finite_check"].compile(a),
     }
     if "normalizer" in phases:
         jobs["normalizer"] = lambda: phases["normalizer"].compile(a.normalizer, cl.env_state.obs)
-    print(f"[{M} members] compiling the fused {steps}-step epoch and {len(jobs) - 1} phase programs at once",
-          flush=True)
+    print(
+        f"[{M} members] compiling the fused {steps}-step epoch and {len(jobs) - 1} phase programs at once",
+        flush=True,
+    )
     t0 = time.perf_counter()
     results = compile_concurrently(list(jobs.values()))
     compile_s = {name: s for name, (_, s) in zip(jobs, results)}
@@ -453,36 +574,48 @@ def profile_members(program: TD3Program, env, config: TD3Config, members: int, e
         overhead[name], _ = _median_seconds(lambda: phases[phase or name].twin(*args), repeats)
 
     per_call["act"], (_, action, scale_key) = _median_seconds(
-        lambda: phases["act"](state.agent, state.collect, flag), repeats)
+        lambda: phases["act"](state.agent, state.collect, flag), repeats
+    )
     twin("act", state.agent, state.collect, flag)
     if "normalizer" in phases:
         per_call["normalizer"], _ = _median_seconds(
-            lambda: phases["normalizer"](state.agent.normalizer, state.collect.env_state.obs), repeats)
+            lambda: phases["normalizer"](state.agent.normalizer, state.collect.env_state.obs),
+            repeats,
+        )
         twin("normalizer", state.agent.normalizer, state.collect.env_state.obs)
     per_call["env_step"], nstate = _median_seconds(
-        lambda: phases["env_step"](state.collect.env_state, action), repeats)
+        lambda: phases["env_step"](state.collect.env_state, action), repeats
+    )
     twin("env_step", state.collect.env_state, action)
 
     replay = {"r": state.replay}  # donated and threaded through the calls
     state = state.replace(replay=None)
 
     def rec():
-        collect, replay["r"], m = phases["record"](state.collect, replay["r"], action, nstate, scale_key)
+        collect, replay["r"], m = phases["record"](
+            state.collect, replay["r"], action, nstate, scale_key
+        )
         return collect, m
 
     per_call["record"], _ = _median_seconds(rec, repeats)
     twin("record", state.collect, replay["r"], action, nstate, scale_key)
 
     def ins():
-        replay["r"] = phases["replay_insert"](replay["r"], state.collect.env_state.obs, action, nstate)
+        replay["r"] = phases["replay_insert"](
+            replay["r"], state.collect.env_state.obs, action, nstate
+        )
         return replay["r"].position
 
     per_call["replay_insert"], _ = _median_seconds(ins, repeats)
     twin("replay_insert", replay["r"], state.collect.env_state.obs, action, nstate)
     nstate = None  # an env state's worth of memory
     # A new key every call: the same rows twice would gather from the cache.
-    rngs = iter([jax.device_put(jax.random.split(k, M), state.agent.rng.sharding)
-                 for k in jax.random.split(jax.random.PRNGKey(1), repeats + 1)])
+    rngs = iter(
+        [
+            jax.device_put(jax.random.split(k, M), state.agent.rng.sharding)
+            for k in jax.random.split(jax.random.PRNGKey(1), repeats + 1)
+        ]
+    )
 
     def smp():
         return phases["replay_sample"](replay["r"], next(rngs))
@@ -507,7 +640,9 @@ def profile_members(program: TD3Program, env, config: TD3Config, members: int, e
     # at tiny shapes it is within the noise and may come out <= 0.
     delay_update_s = per_call.pop("delay_update")
     per_call["actor_update"] = delay_update_s - per_call["critic_update"]
-    per_call["finite_check"], _ = _median_seconds(lambda: phases["finite_check"](state.agent), repeats)
+    per_call["finite_check"], _ = _median_seconds(
+        lambda: phases["finite_check"](state.agent), repeats
+    )
     twin("finite_check", state.agent)
 
     host = HostEpoch(program, seeds, program.num_envs, tensorboard=not args.no_tensorboard)
@@ -523,18 +658,32 @@ def profile_members(program: TD3Program, env, config: TD3Config, members: int, e
     host_epoch_s = float(np.median(host_times[1:]))
     per_call["host_sync_logging"] = host_epoch_s
 
-    calls = {"act": 1, "normalizer": 1, "env_step": 1, "record": 1, "replay_insert": 1, "replay_sample": U,
-             "critic_update": U, "actor_update": U / config.policy_delay, "finite_check": 1,
-             "host_sync_logging": 1 / epoch_steps}
+    calls = {
+        "act": 1,
+        "normalizer": 1,
+        "env_step": 1,
+        "record": 1,
+        "replay_insert": 1,
+        "replay_sample": U,
+        "critic_update": U,
+        "actor_update": U / config.policy_delay,
+        "finite_check": 1,
+        "host_sync_logging": 1 / epoch_steps,
+    }
     rows = {}
     for name, (part_of, what) in PHASES.items():
         if name not in per_call:
             continue
         per_step = per_call[name] * calls[name]
-        rows[name] = {"seconds_per_call": per_call[name], "calls_per_step": calls[name],
-                      "seconds_per_step": per_step, "share_of_fused": per_step / fused_step_s,
-                      "call_overhead_s": overhead.get(name),
-                      "part_of": part_of, "what": what}
+        rows[name] = {
+            "seconds_per_call": per_call[name],
+            "calls_per_step": calls[name],
+            "seconds_per_step": per_step,
+            "share_of_fused": per_step / fused_step_s,
+            "call_overhead_s": overhead.get(name),
+            "part_of": part_of,
+            "what": what,
+        }
     top = sum(r["seconds_per_step"] for r in rows.values() if r["part_of"] is None)
     total_envs = M * program.num_envs
     recompiled = [n for n, ph in phases.items() if ph.recompiled]
@@ -571,8 +720,16 @@ def profile_members(program: TD3Program, env, config: TD3Config, members: int, e
     return row, state
 
 
-def trace_epochs(program: TD3Program, state, length: int, epochs: int, seeds, num_envs: int, directory: str,
-                 tensorboard: bool):
+def trace_epochs(
+    program: TD3Program,
+    state,
+    length: int,
+    epochs: int,
+    seeds,
+    num_envs: int,
+    directory: str,
+    tensorboard: bool,
+):
     """``epochs`` real training epochs (the compiled epoch, then train's host work) under
     ``jax.profiler.trace(directory)``, after one untraced warm-up epoch."""
     epoch = program.compile_epoch(state, length)
@@ -612,7 +769,10 @@ def table_rows(results: list[dict]) -> tuple[list[dict], list[str]]:
         for r in results:
             if name in r["phases"]:
                 ph = r["phases"][name]
-                row["part_of"], row["calls/step"] = ph["part_of"] or "", round(ph["calls_per_step"], 4)
+                row["part_of"], row["calls/step"] = (
+                    ph["part_of"] or "",
+                    round(ph["calls_per_step"], 4),
+                )
                 seconds = ph["seconds_per_step"]
                 if ph.get("call_overhead_s") is not None:
                     row[f"ovh@{r['members']}"] = 1000 * ph["call_overhead_s"]
@@ -627,20 +787,26 @@ def table_rows(results: list[dict]) -> tuple[list[dict], list[str]]:
     return rows, columns
 
 
-def check_only(program: TD3Program, env, config: TD3Config, args, epoch_steps: int, settings: dict) -> None:
-    print(f"check only: {settings['task']} (obs {env.observation_size}, action {env.action_size}), "
-          f"{program.num_envs} envs per member on {program.num_devices} device(s), batch {config.batch_size}, "
-          f"{config.updates_per_step} updates per step, policy delay {config.policy_delay}, "
-          f"buffer {config.buffer_size:,} per member, networks {config.actor_hidden_sizes} / "
-          f"{config.critic_hidden_sizes}, matmul precision {config.matmul_precision}; an epoch of the run "
-          f"is {epoch_steps} steps; timing {args.steps}-step fused epochs, {args.repeats} repeats")
+def check_only(
+    program: TD3Program, env, config: TD3Config, args, epoch_steps: int, settings: dict
+) -> None:
+    print(
+        f"check only: {settings['task']} (obs {env.observation_size}, action {env.action_size}), "
+        f"{program.num_envs} envs per member on {program.num_devices} device(s), batch {config.batch_size}, "
+        f"{config.updates_per_step} updates per step, policy delay {config.policy_delay}, "
+        f"buffer {config.buffer_size:,} per member, networks {config.actor_hidden_sizes} / "
+        f"{config.critic_hidden_sizes}, matmul precision {config.matmul_precision}; an epoch of the run "
+        f"is {epoch_steps} steps; timing {args.steps}-step fused epochs, {args.repeats} repeats"
+    )
     for m in args.member_counts:
         size = state_bytes(program._state_shapes(m))
         _, names = member_params(env, settings["variants"], settings["seeds_per_variant"], m)
-        print(f"  {m} members ({m * program.num_envs:,} envs): state {size['total'] / 2**30:.2f} GiB "
-              f"(replay {size['replay'] / 2**30:.2f}, env {size['env_state'] / 2**30:.2f}, "
-              f"agents {size['agent'] / 2**30:.3f}); phases hold about one more env state"
-              + (f"; variants {sorted(set(names))}" if names else ""))
+        print(
+            f"  {m} members ({m * program.num_envs:,} envs): state {size['total'] / 2**30:.2f} GiB "
+            f"(replay {size['replay'] / 2**30:.2f}, env {size['env_state'] / 2**30:.2f}, "
+            f"agents {size['agent'] / 2**30:.3f}); phases hold about one more env state"
+            + (f"; variants {sorted(set(names))}" if names else "")
+        )
 
 
 def main(argv=None) -> None:
@@ -648,15 +814,24 @@ def main(argv=None) -> None:
     env, config, num_envs, variants, seeds_per_variant, settings = build(args)
     devices = tuple(jax.local_devices())
     program = get_program(env, config, num_envs, devices)
-    epoch_steps = max(1, math.ceil(_epoch_env_steps(config, None, config.checkpoint_every_env_steps is not None)
-                                   / num_envs))
+    epoch_steps = max(
+        1,
+        math.ceil(
+            _epoch_env_steps(config, None, config.checkpoint_every_env_steps is not None) / num_envs
+        ),
+    )
     if args.check_only:
         check_only(program, env, config, args, epoch_steps, settings)
         return
     record = environment_record()
     out = args.out or f"benchmarks/results/train_profile_{record['platform']}.json"
-    payload = {"benchmark": "train_profile", "environment": record, "settings": settings,
-               "td3_config": config.to_dict(), "results": []}
+    payload = {
+        "benchmark": "train_profile",
+        "environment": record,
+        "settings": settings,
+        "td3_config": config.to_dict(),
+        "results": [],
+    }
     results = []
     for m in args.member_counts:
         env_params, names = member_params(env, variants, seeds_per_variant, m)
@@ -664,17 +839,31 @@ def main(argv=None) -> None:
         results.append(row)
         payload["results"] = results
         write_json(out, payload)  # after every member count: a run cut short keeps what it measured
-        print(f"[{m} members] fused step {1000 * row['fused_step_s']:.3g} ms, "
-              f"{row['env_steps_per_s']:,.0f} env steps/s (all members)", flush=True)
+        print(
+            f"[{m} members] fused step {1000 * row['fused_step_s']:.3g} ms, "
+            f"{row['env_steps_per_s']:,.0f} env steps/s (all members)",
+            flush=True,
+        )
         if args.trace:
             directory = os.path.join(args.trace, f"members_{m}")
             t0 = time.perf_counter()
             try:
-                state = trace_epochs(program, state, args.steps, args.trace_epochs, list(range(m)), num_envs,
-                                     directory, not args.no_tensorboard)
+                state = trace_epochs(
+                    program,
+                    state,
+                    args.steps,
+                    args.trace_epochs,
+                    list(range(m)),
+                    num_envs,
+                    directory,
+                    not args.no_tensorboard,
+                )
                 row["trace_dir"] = directory
-                print(f"[{m} members] traced {args.trace_epochs} epochs of {args.steps} steps into {directory} "
-                      f"({time.perf_counter() - t0:.1f} s)", flush=True)
+                print(
+                    f"[{m} members] traced {args.trace_epochs} epochs of {args.steps} steps into {directory} "
+                    f"({time.perf_counter() - t0:.1f} s)",
+                    flush=True,
+                )
             except Exception as error:  # the timings stand without the trace (no CUPTI, say)
                 row["trace_error"] = repr(error)
                 print(f"[{m} members] trace failed: {error!r}", flush=True)
@@ -682,11 +871,15 @@ def main(argv=None) -> None:
         del state
     rows, columns = table_rows(results)
     print()
-    print(f"{settings['task']}: {num_envs} envs per member, batch {config.batch_size}, "
-          f"{config.updates_per_step} updates/step, {record['device']}")
+    print(
+        f"{settings['task']}: {num_envs} envs per member, batch {config.batch_size}, "
+        f"{config.updates_per_step} updates/step, {record['device']}"
+    )
     print_table(rows, columns)
-    print("ovh: ms per call of an empty program with the phase's arguments, the host's cost of calling it, "
-          "included in ms/step (the fused step pays it once an epoch)")
+    print(
+        "ovh: ms per call of an empty program with the phase's arguments, the host's cost of calling it, "
+        "included in ms/step (the fused step pays it once an epoch)"
+    )
     print(f"wrote {out}")
 
 

@@ -14,6 +14,7 @@ grasp height, 2026-12-17): a floor on what is possible, not a ceiling.
 Prints a table and writes JSON (machine, versions, episodes, success and errors per task) to
 `benchmarks/results/scripted_expert_<platform>.json`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,16 +29,25 @@ from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import EXPERT_SETTINGS, GRASP_HEIGHT, rollout
 
 
-def summarize(task: str, got: dict[str, np.ndarray], episode_length: int, seconds: float,
-              grasp_height: float = GRASP_HEIGHT) -> dict:
+def summarize(
+    task: str,
+    got: dict[str, np.ndarray],
+    episode_length: int,
+    seconds: float,
+    grasp_height: float = GRASP_HEIGHT,
+) -> dict:
     """One table row of `rollout`'s outcomes."""
     return {
-        "task": task, "grasp_height_m": grasp_height, "episodes": len(got["success"]),
+        "task": task,
+        "grasp_height_m": grasp_height,
+        "episodes": len(got["success"]),
         "episode_length": episode_length,
         "success_pct": 100.0 * float(got["success"].mean()),
         "strict_success_pct": 100.0 * float(got["success_strict"].mean()),
         "median_task_error": float(np.median(got["task_error"])),
-        "task_error_unit": {"lift": "m (height)", "relocate": "m (position)", "align": "deg (yaw)"}[task],
+        "task_error_unit": {"lift": "m (height)", "relocate": "m (position)", "align": "deg (yaw)"}[
+            task
+        ],
         "dropped_pct": 100.0 * float(got["dropped"].mean()),
         "on_table_at_end_pct": 100.0 * float(got["object_table"].mean()),
         "ik_failures": int(got["ik_failed"].sum()),
@@ -45,12 +55,16 @@ def summarize(task: str, got: dict[str, np.ndarray], episode_length: int, second
     }
 
 
-def run_task(task: str, episodes: int, seed: int, batch: int, grasp_height: float = GRASP_HEIGHT) -> dict:
+def run_task(
+    task: str, episodes: int, seed: int, batch: int, grasp_height: float = GRASP_HEIGHT
+) -> dict:
     """Scripted episodes of `task` (random starts from `seed`, the same for every grasp height),
     `batch` envs stepped at once."""
     env = make_env(task, "task_only")
     t0 = time.perf_counter()
-    got = rollout(env, jax.random.split(jax.random.PRNGKey(seed), episodes), batch, grasp_height=grasp_height)
+    got = rollout(
+        env, jax.random.split(jax.random.PRNGKey(seed), episodes), batch, grasp_height=grasp_height
+    )
     return summarize(task, got, env.episode_length, time.perf_counter() - t0, grasp_height)
 
 
@@ -60,8 +74,11 @@ def main(argv=None) -> dict:
     p.add_argument("--episodes", type=int, default=32)
     p.add_argument("--batch", type=int, default=16, help="envs stepped at once")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--grasp-heights", default=str(GRASP_HEIGHT),
-                   help="grasp point above the cube's centre [m], comma-separated: one row per task and height")
+    p.add_argument(
+        "--grasp-heights",
+        default=str(GRASP_HEIGHT),
+        help="grasp point above the cube's centre [m], comma-separated: one row per task and height",
+    )
     p.add_argument("--out", type=Path, default=None, help="JSON path (default benchmarks/results/)")
     args = p.parse_args(argv)
     tasks = [t for t in args.tasks.split(",") if t]
@@ -75,15 +92,43 @@ def main(argv=None) -> dict:
     except ValueError:
         p.error(f"--grasp-heights: not a comma-separated list of numbers: {args.grasp_heights!r}")
     if not heights or any(not -0.03 < h < 0.03 for h in heights):
-        p.error(f"--grasp-heights must be within (-0.03, 0.03) m of the cube's centre, got {args.grasp_heights!r}")
-    rows = [run_task(t, args.episodes, args.seed, min(args.batch, args.episodes), h) for t in tasks for h in heights]
-    print_table(rows, ["task", "grasp_height_m", "episodes", "success_pct", "strict_success_pct", "median_task_error",
-                       "task_error_unit", "dropped_pct", "on_table_at_end_pct", "ik_failures", "seconds"])
+        p.error(
+            f"--grasp-heights must be within (-0.03, 0.03) m of the cube's centre, got {args.grasp_heights!r}"
+        )
+    rows = [
+        run_task(t, args.episodes, args.seed, min(args.batch, args.episodes), h)
+        for t in tasks
+        for h in heights
+    ]
+    print_table(
+        rows,
+        [
+            "task",
+            "grasp_height_m",
+            "episodes",
+            "success_pct",
+            "strict_success_pct",
+            "median_task_error",
+            "task_error_unit",
+            "dropped_pct",
+            "on_table_at_end_pct",
+            "ik_failures",
+            "seconds",
+        ],
+    )
     machine = environment_record()
-    result = {"benchmark": "scripted_expert", "machine": machine, "seed": args.seed, "batch": args.batch,
-              "expert": EXPERT_SETTINGS,
-              "rows": rows}
-    out = args.out or Path(__file__).parent / "results" / f"scripted_expert_{machine['platform']}.json"
+    result = {
+        "benchmark": "scripted_expert",
+        "machine": machine,
+        "seed": args.seed,
+        "batch": args.batch,
+        "expert": EXPERT_SETTINGS,
+        "rows": rows,
+    }
+    out = (
+        args.out
+        or Path(__file__).parent / "results" / f"scripted_expert_{machine['platform']}.json"
+    )
     print("wrote", write_json(out, result))
     return result
 

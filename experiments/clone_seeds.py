@@ -27,7 +27,9 @@ def select(source: Path, out: Path, tasks: list[str], seeds: list[int]) -> None:
     for task in tasks:
         src, dst = source / task / CELL, out / task / CELL
         if not (src / "policy.msgpack").is_file() or not (src / "bc.json").is_file():
-            raise ValueError(f"{src} holds no policy.msgpack and bc.json (a folder of experiments.imitate?)")
+            raise ValueError(
+                f"{src} holds no policy.msgpack and bc.json (a folder of experiments.imitate?)"
+            )
         record = json.loads((src / "bc.json").read_text())
         dst.mkdir(parents=True, exist_ok=True)
         select_policy_seeds(str(src / "policy.msgpack"), str(dst / "policy.msgpack"), seeds)
@@ -40,7 +42,9 @@ def select(source: Path, out: Path, tasks: list[str], seeds: list[int]) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("source", type=Path, help="folder of experiments.imitate (holds <task>/cloned/)")
     p.add_argument("out", type=Path)
     p.add_argument("--tasks", default="relocate,align", help="comma list")
@@ -48,7 +52,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-        select(args.source, args.out, [t.strip() for t in args.tasks.split(",") if t.strip()], seeds)
+        select(
+            args.source, args.out, [t.strip() for t in args.tasks.split(",") if t.strip()], seeds
+        )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

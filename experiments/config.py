@@ -92,11 +92,22 @@ class SweepConfig:
     stall_timeout: float | None = DEFAULT_STALL_SECONDS
 
     def __post_init__(self):
-        for name in ("tasks", "variants", "eval_sizes", "lift_extra_eval_sizes", "td3_overrides", "env_overrides",
-                     "heldout_physics", "final_eval_physics", "final_eval_physics_tasks"):
+        for name in (
+            "tasks",
+            "variants",
+            "eval_sizes",
+            "lift_extra_eval_sizes",
+            "td3_overrides",
+            "env_overrides",
+            "heldout_physics",
+            "final_eval_physics",
+            "final_eval_physics_tasks",
+        ):
             v = getattr(self, name)
             if isinstance(v, list):
-                object.__setattr__(self, name, tuple(tuple(x) if isinstance(x, list) else x for x in v))
+                object.__setattr__(
+                    self, name, tuple(tuple(x) if isinstance(x, list) else x for x in v)
+                )
         if self.start_from is not None:  # one spelling per folder: the saved config compares it
             object.__setattr__(self, "start_from", os.path.normpath(self.start_from))
         bad = [t for t in self.tasks if t not in TASKS]
@@ -104,9 +115,13 @@ class SweepConfig:
             raise ValueError(f"--tasks: unknown task(s) {bad}; choose from {list(TASKS)}")
         bad = [v for v in self.variants if v not in VARIANTS]
         if bad or not self.variants:
-            raise ValueError(f"--variants: unknown variant(s) {bad}; choose from {sorted(VARIANTS)}")
+            raise ValueError(
+                f"--variants: unknown variant(s) {bad}; choose from {sorted(VARIANTS)}"
+            )
         if self.td3_preset not in TD3_PRESETS:
-            raise ValueError(f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(TD3_PRESETS)}")
+            raise ValueError(
+                f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(TD3_PRESETS)}"
+            )
         for name in ("env_steps", "finetune_env_steps", "log_every_env_steps"):
             validate.count(getattr(self, name), _flag(name))
         for name in ("align_env_steps", "checkpoint_every_env_steps"):  # None: the default
@@ -115,22 +130,34 @@ class SweepConfig:
         validate.interval(self.eval_every_env_steps, "--eval-every-env-steps")
         validate.seeds(self.seeds)
         validate.seed(self.first_seed, "--first-seed")
-        validate.seed(self.first_seed + self.seeds - 1, "the last seed (--first-seed + --seeds - 1)")
+        validate.seed(
+            self.first_seed + self.seeds - 1, "the last seed (--first-seed + --seeds - 1)"
+        )
         validate.count(self.num_envs, "--num-envs", validate.MAX_ENVS)
         for name in ("eval_episodes", "final_eval_episodes", "mujoco_eval_episodes"):
             validate.episodes(getattr(self, name), _flag(name))
         if self.episode_length is not None:
             validate.count(self.episode_length, "--episode-length", validate.MAX_EPISODE_LENGTH)
-        for option, sizes in (("--eval-sizes", self.eval_sizes), ("--lift-extra-eval-sizes", self.lift_extra_eval_sizes)):
+        for option, sizes in (
+            ("--eval-sizes", self.eval_sizes),
+            ("--lift-extra-eval-sizes", self.lift_extra_eval_sizes),
+        ):
             for s in sizes:
                 if not -0.5 < s < 0.5:  # NaN too
-                    raise ValueError(f"{option}: eval sizes are relative to {TRAINING_SIDE} m and must be in "
-                                     f"(-0.5, 0.5), got {s}")
+                    raise ValueError(
+                        f"{option}: eval sizes are relative to {TRAINING_SIDE} m and must be in "
+                        f"(-0.5, 0.5), got {s}"
+                    )
         if 0.0 not in self.sizes_for("lift"):  # done.json, the curves' end and every table read it
-            raise ValueError(f"--eval-sizes must include 0 (the training size), got {list(self.eval_sizes)}")
+            raise ValueError(
+                f"--eval-sizes must include 0 (the training size), got {list(self.eval_sizes)}"
+            )
         if self.max_train_seconds is not None:
-            validate.seconds(self.max_train_seconds, "--max-train-seconds",
-                             " (0: stop after the first epoch; leave it out for no cap)")
+            validate.seconds(
+                self.max_train_seconds,
+                "--max-train-seconds",
+                " (0: stop after the first epoch; leave it out for no cap)",
+            )
         check_stall_seconds(self.stall_timeout)
         # Known fields of their types first (a wrong type fails deep in JAX otherwise), then the
         # configs' own range checks, now, before any work.
@@ -140,11 +167,15 @@ class SweepConfig:
         gamma = td3.gamma
         shaped = [v for v in self.variants if VARIANTS[v].potential_terms]
         if shaped and abs(gamma - RewardConfig().shaping_gamma) > 1e-12:
-            raise ValueError(f"{shaped} shape with gamma {RewardConfig().shaping_gamma} (RewardConfig.shaping_gamma);"
-                             f" TD3's gamma {gamma} must equal it, or the shaping changes the optimal policy")
+            raise ValueError(
+                f"{shaped} shape with gamma {RewardConfig().shaping_gamma} (RewardConfig.shaping_gamma);"
+                f" TD3's gamma {gamma} must equal it, or the shaping changes the optimal policy"
+            )
         if td3.finetune_freeze_normalizer and "lift" in self.tasks:
-            raise ValueError("--td3 finetune_freeze_normalizer=true keeps an inherited normaliser fixed, and lift"
-                             " trains from scratch: run it without lift (relocate/align)")
+            raise ValueError(
+                "--td3 finetune_freeze_normalizer=true keeps an inherited normaliser fixed, and lift"
+                " trains from scratch: run it without lift (relocate/align)"
+            )
         # The evaluation env's sides, checked by the env's own rule now rather than after training.
         self.env_config("lift", cube_side_choices=self.eval_sides("lift"))
         self.env_config("lift", **dict(self.env_overrides))  # unknown or bad fields fail now
@@ -152,8 +183,10 @@ class SweepConfig:
             self.env_config("lift", fixed_cube_side=TRAINING_SIDE, **heldout_fields(spec))
         bad = [p for p in self.final_eval_physics if p not in ("mjx", "mujoco")]
         if bad or "mjx" not in self.final_eval_physics:
-            raise ValueError(f"--final-eval-physics: a comma list of mjx (required) and mujoco, got "
-                             f"{list(self.final_eval_physics)}")
+            raise ValueError(
+                f"--final-eval-physics: a comma list of mjx (required) and mujoco, got "
+                f"{list(self.final_eval_physics)}"
+            )
 
     def eval_sides(self, task: str) -> tuple[float, ...]:
         """Cube sides [m] of the final evaluation, in the order of ``sizes_for``."""
@@ -195,10 +228,12 @@ HELDOUT_FIELDS = {"friction": "fixed_friction_scale", "mass": "fixed_mass_scale"
 
 
 def heldout_fields(spec: str) -> dict[str, float]:
-    """"friction=0.5" -> {"fixed_friction_scale": 0.5}; ValueError naming the choices."""
+    """ "friction=0.5" -> {"fixed_friction_scale": 0.5}; ValueError naming the choices."""
     name, _, value = spec.partition("=")
     if name not in HELDOUT_FIELDS or not value:
-        raise ValueError(f"held-out physics {spec!r}: use NAME=SCALE with NAME in {sorted(HELDOUT_FIELDS)}")
+        raise ValueError(
+            f"held-out physics {spec!r}: use NAME=SCALE with NAME in {sorted(HELDOUT_FIELDS)}"
+        )
     try:
         return {HELDOUT_FIELDS[name]: float(value)}
     except ValueError:
@@ -219,10 +254,18 @@ PRESETS: dict[str, dict[str, Any]] = {
     # The paper's study: TD3 Table I hyper-parameters, lift with per-size evaluation, then
     # relocation and alignment fine-tuned from the lift policy. One env, as in the paper.
     "paper": dict(
-        out="runs/paper", tasks=("lift", "relocate", "align"), seeds=5, td3_preset="paper",
-        num_envs=1, env_steps=1_000_000, finetune_env_steps=1_000_000, eval_every_env_steps=20_000,
+        out="runs/paper",
+        tasks=("lift", "relocate", "align"),
+        seeds=5,
+        td3_preset="paper",
+        num_envs=1,
+        env_steps=1_000_000,
+        finetune_env_steps=1_000_000,
+        eval_every_env_steps=20_000,
         log_every_env_steps=5_000,
-        eval_episodes=20, final_eval_episodes=100, lift_extra_eval_sizes=(-0.15, 0.15),
+        eval_episodes=20,
+        final_eval_episodes=100,
+        lift_extra_eval_sizes=(-0.15, 0.15),
         checkpoint_every_env_steps=100_000,
     ),
     # One GPU: thousands of envs, the parallel TD3 preset, the three paper variants and the
@@ -230,19 +273,34 @@ PRESETS: dict[str, dict[str, Any]] = {
     # squeeze-gated, 5 seeds): lift reaches 90 % within 1-2M and holds by 6M; relocation 55.6 % at
     # 4M, 99.4 % at 12M; alignment 67.8 % at 12M and still rising. Plateau stopping ends early.
     "gpu": dict(
-        out="runs/gpu", tasks=("lift", "relocate", "align"), seeds=5, td3_preset="parallel",
+        out="runs/gpu",
+        tasks=("lift", "relocate", "align"),
+        seeds=5,
+        td3_preset="parallel",
         variants=("pghrl", "linear", "task_only", "pghrl_squeeze"),
-        num_envs=2048, env_steps=6_000_000, finetune_env_steps=12_000_000, align_env_steps=24_000_000,
+        num_envs=2048,
+        env_steps=6_000_000,
+        finetune_env_steps=12_000_000,
+        align_env_steps=24_000_000,
         stop_on_plateau=True,
-        eval_every_env_steps=0, log_every_env_steps=262_144, eval_episodes=64, final_eval_episodes=200,
-        lift_extra_eval_sizes=(-0.15, 0.15), checkpoint_every_env_steps=1_000_000,
+        eval_every_env_steps=0,
+        log_every_env_steps=262_144,
+        eval_episodes=64,
+        final_eval_episodes=200,
+        lift_extra_eval_sizes=(-0.15, 0.15),
+        checkpoint_every_env_steps=1_000_000,
         # Moderate per-episode randomisation (after MuJoCo Playground's LEAP hand: x U(0.8, 1.2);
         # friction narrower, where the scripted grasp still holds in both engines).
-        env_overrides=(("friction_scale_range", (0.8, 1.1)), ("mass_scale_range", (0.8, 1.2)),
-                       ("actuator_gain_scale_range", (0.8, 1.2)), ("joint_damping_scale_range", (0.8, 1.2)),
-                       ("obs_noise_std", 0.01)),
+        env_overrides=(
+            ("friction_scale_range", (0.8, 1.1)),
+            ("mass_scale_range", (0.8, 1.2)),
+            ("actuator_gain_scale_range", (0.8, 1.2)),
+            ("joint_damping_scale_range", (0.8, 1.2)),
+            ("obs_noise_std", 0.01),
+        ),
         heldout_physics=("friction=0.5", "friction=1.5", "mass=2"),
-        final_eval_physics=("mjx", "mujoco"), final_eval_physics_tasks=("lift",),
+        final_eval_physics=("mjx", "mujoco"),
+        final_eval_physics_tasks=("lift",),
     ),
 }
 
@@ -255,7 +313,9 @@ def _parse_floats(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(x) for x in _parse_list(text))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}"
+        ) from None
 
 
 def _override_parser(option: str):
@@ -285,62 +345,126 @@ def build_parser() -> argparse.ArgumentParser:
         "size, and write a results folder (summary.md, summary.json, plots) a person can read.",
     )
     p.add_argument("--preset", default="smoke", help=f"one of {sorted(PRESETS)} (default smoke)")
-    p.add_argument("--out", type=validate.path_arg, help="results folder (re-running into it resumes)")
+    p.add_argument(
+        "--out", type=validate.path_arg, help="results folder (re-running into it resumes)"
+    )
     p.add_argument("--tasks", type=_parse_list, help=f"comma list from {list(TASKS)}")
     p.add_argument("--variants", type=_parse_list, help=f"comma list from {sorted(VARIANTS)}")
     p.add_argument("--seeds", type=validate.parse_int, help="number of seeds (trained together)")
     p.add_argument("--first-seed", type=validate.parse_int)
     p.add_argument("--td3-preset", help=f"one of {sorted(TD3_PRESETS)}")
-    p.add_argument("--td3", type=_override_parser("--td3"), action="append", metavar="FIELD=VALUE",
-                   help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512; "
-                   "values are JSON (null or None for an unset optional field)")
+    p.add_argument(
+        "--td3",
+        type=_override_parser("--td3"),
+        action="append",
+        metavar="FIELD=VALUE",
+        help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512; "
+        "values are JSON (null or None for an unset optional field)",
+    )
     p.add_argument("--num-envs", type=validate.parse_int)
     p.add_argument("--env-steps", type=validate.parse_int, help="lift budget per seed (env steps)")
-    p.add_argument("--finetune-env-steps", type=validate.parse_int, help="relocate/align budget per seed")
-    p.add_argument("--align-env-steps", type=validate.parse_int, help="align's budget per seed (default: --finetune-env-steps)")
-    p.add_argument("--start-from", metavar="FOLDER", type=validate.path_arg,
-                   help="relocate/align start from FOLDER/<task>/cloned/policy.msgpack (python -m experiments.imitate) "
-                   "instead of the lift cells")
+    p.add_argument(
+        "--finetune-env-steps", type=validate.parse_int, help="relocate/align budget per seed"
+    )
+    p.add_argument(
+        "--align-env-steps",
+        type=validate.parse_int,
+        help="align's budget per seed (default: --finetune-env-steps)",
+    )
+    p.add_argument(
+        "--start-from",
+        metavar="FOLDER",
+        type=validate.path_arg,
+        help="relocate/align start from FOLDER/<task>/cloned/policy.msgpack (python -m experiments.imitate) "
+        "instead of the lift cells",
+    )
     p.add_argument("--episode-length", type=validate.parse_int)
-    p.add_argument("--eval-every-env-steps", type=validate.parse_int, help="0: no evaluation during training")
-    p.add_argument("--log-every-env-steps", type=validate.parse_int,
-                   help="a metrics row per seed this often (more often where the evaluation or checkpoint "
-                   "interval is shorter)")
+    p.add_argument(
+        "--eval-every-env-steps", type=validate.parse_int, help="0: no evaluation during training"
+    )
+    p.add_argument(
+        "--log-every-env-steps",
+        type=validate.parse_int,
+        help="a metrics row per seed this often (more often where the evaluation or checkpoint "
+        "interval is shorter)",
+    )
     p.add_argument("--eval-episodes", type=validate.parse_int)
     p.add_argument("--final-eval-episodes", type=validate.parse_int)
     p.add_argument("--eval-sizes", type=_parse_floats, help="relative sizes, e.g. -0.05,0,0.05")
     p.add_argument("--lift-extra-eval-sizes", type=_parse_floats)
     p.add_argument("--checkpoint-every-env-steps", type=validate.parse_int)
-    p.add_argument("--max-train-seconds", type=validate.parse_float, help="wall-clock cap per cell's training")
+    p.add_argument(
+        "--max-train-seconds", type=validate.parse_float, help="wall-clock cap per cell's training"
+    )
     p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
-    p.add_argument("--env", type=_override_parser("--env"), action="append", metavar="FIELD=VALUE",
-                   help="an EnvConfig field of the training envs (repeatable), e.g. --env "
-                   "friction_scale_range=[0.8,1.1]; values are JSON")
-    p.add_argument("--heldout-physics", type=_parse_list, help="lift's held-out physics, e.g. friction=0.5,mass=2")
-    p.add_argument("--final-eval-physics", type=_parse_list,
-                   help="mjx or mjx,mujoco (also MuJoCo's C engine, paired with MJX, every task of the call)")
-    p.add_argument("--mujoco-eval-episodes", type=validate.parse_int, help="C-engine episodes per seed (training size)")
-    p.add_argument("--stop-on-plateau", action=argparse.BooleanOptionalAction, default=None,
-                   help="end a task early once its training success has plateaued (gpu preset: on)")
+    p.add_argument(
+        "--env",
+        type=_override_parser("--env"),
+        action="append",
+        metavar="FIELD=VALUE",
+        help="an EnvConfig field of the training envs (repeatable), e.g. --env "
+        "friction_scale_range=[0.8,1.1]; values are JSON",
+    )
+    p.add_argument(
+        "--heldout-physics",
+        type=_parse_list,
+        help="lift's held-out physics, e.g. friction=0.5,mass=2",
+    )
+    p.add_argument(
+        "--final-eval-physics",
+        type=_parse_list,
+        help="mjx or mjx,mujoco (also MuJoCo's C engine, paired with MJX, every task of the call)",
+    )
+    p.add_argument(
+        "--mujoco-eval-episodes",
+        type=validate.parse_int,
+        help="C-engine episodes per seed (training size)",
+    )
+    p.add_argument(
+        "--stop-on-plateau",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="end a task early once its training success has plateaued (gpu preset: on)",
+    )
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--stall-timeout", type=validate.parse_float, metavar="SECONDS",
-                   help="stop with every thread's stack (exit 3, resumable) after this long without "
-                   "progress (default 900; 0: off)")
-    p.add_argument("--coordinator", metavar="HOST:PORT",
-                   help="jax.distributed: process 0's address, the same for every process of one "
-                   "run (auto: the cluster's, as JAX detects it; docs/gpu.md)")
-    p.add_argument("--num-processes", type=validate.parse_int,
-                   help="jax.distributed: processes of the run (1: one)")
-    p.add_argument("--process-id", type=validate.parse_int,
-                   help="jax.distributed: this process's rank, 0..N-1")
-    p.add_argument("--no-report", action="store_true",
-                   help="train and evaluate, but leave summary and plots to a later --report-only run")
-    p.add_argument("--report-only", action="store_true",
-                   help="train nothing: rewrite summary.md/json and plots from the cells in --out")
-    p.add_argument("--check-only", action="store_true",
-                   help="train and write nothing: check the options against --out (saved config, scene, "
-                   "lift cells to fine-tune) and say what each cell would do")
+    p.add_argument(
+        "--stall-timeout",
+        type=validate.parse_float,
+        metavar="SECONDS",
+        help="stop with every thread's stack (exit 3, resumable) after this long without "
+        "progress (default 900; 0: off)",
+    )
+    p.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        help="jax.distributed: process 0's address, the same for every process of one "
+        "run (auto: the cluster's, as JAX detects it; docs/gpu.md)",
+    )
+    p.add_argument(
+        "--num-processes",
+        type=validate.parse_int,
+        help="jax.distributed: processes of the run (1: one)",
+    )
+    p.add_argument(
+        "--process-id", type=validate.parse_int, help="jax.distributed: this process's rank, 0..N-1"
+    )
+    p.add_argument(
+        "--no-report",
+        action="store_true",
+        help="train and evaluate, but leave summary and plots to a later --report-only run",
+    )
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="train nothing: rewrite summary.md/json and plots from the cells in --out",
+    )
+    p.add_argument(
+        "--check-only",
+        action="store_true",
+        help="train and write nothing: check the options against --out (saved config, scene, "
+        "lift cells to fine-tune) and say what each cell would do",
+    )
     validate.add_debug(p)
     return p
 
@@ -353,22 +477,45 @@ def resolve(argv=None) -> SweepConfig:
         raise ValueError(f"--preset: unknown preset {args.preset!r}; choose from {sorted(PRESETS)}")
     values = dict(PRESETS[args.preset], preset=args.preset)
     values.setdefault("out", f"runs/{args.preset}")
-    for field in ("out", "tasks", "variants", "seeds", "first_seed", "td3_preset", "num_envs",
-                  "env_steps", "finetune_env_steps", "align_env_steps", "start_from", "episode_length", "eval_every_env_steps",
-                  "log_every_env_steps", "eval_episodes", "final_eval_episodes", "eval_sizes", "lift_extra_eval_sizes",
-                  "checkpoint_every_env_steps", "max_train_seconds", "stall_timeout"):
+    for field in (
+        "out",
+        "tasks",
+        "variants",
+        "seeds",
+        "first_seed",
+        "td3_preset",
+        "num_envs",
+        "env_steps",
+        "finetune_env_steps",
+        "align_env_steps",
+        "start_from",
+        "episode_length",
+        "eval_every_env_steps",
+        "log_every_env_steps",
+        "eval_episodes",
+        "final_eval_episodes",
+        "eval_sizes",
+        "lift_extra_eval_sizes",
+        "checkpoint_every_env_steps",
+        "max_train_seconds",
+        "stall_timeout",
+    ):
         v = getattr(args, field)
         if v is not None:
             values[field] = v
     # The command line's fields replace the preset's (each field once: config.json keeps a dict).
     if args.td3:
-        values["td3_overrides"] = tuple({**dict(values.get("td3_overrides", ())), **dict(args.td3)}.items())
+        values["td3_overrides"] = tuple(
+            {**dict(values.get("td3_overrides", ())), **dict(args.td3)}.items()
+        )
     if args.no_render:
         values["render"] = False
     if args.no_tensorboard:
         values["tensorboard"] = False
     if args.env:
-        values["env_overrides"] = tuple({**dict(values.get("env_overrides", ())), **dict(args.env)}.items())
+        values["env_overrides"] = tuple(
+            {**dict(values.get("env_overrides", ())), **dict(args.env)}.items()
+        )
     if args.heldout_physics is not None:
         values["heldout_physics"] = args.heldout_physics
     if args.final_eval_physics is not None:
@@ -386,8 +533,10 @@ def resolve(argv=None) -> SweepConfig:
         values["report"] = False
     if args.check_only:
         if args.report_only:
-            raise ValueError("--check-only and --report-only: choose one (the first checks a training call, "
-                             "the second summarises finished cells)")
+            raise ValueError(
+                "--check-only and --report-only: choose one (the first checks a training call, "
+                "the second summarises finished cells)"
+            )
         values["check_only"] = True
     config = SweepConfig(**values)
     validate.writable_folder(config.out, "--out")

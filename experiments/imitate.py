@@ -23,6 +23,7 @@ OUT/TASK/cloned/: policy.msgpack, eval.json (per seed and size, per-episode outc
 sweep's) and, last, bc.json (config, scene, losses, success per seed, the expert's success on
 its demonstrations, timings); prints a table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,7 +56,9 @@ class ImitateConfig:
     seeds: int = 5
     first_seed: int = 0
     td3_preset: str = "parallel"  # the actor's architecture and normaliser settings
-    steps: int = 5_000  # minibatches of regression (the committed clones: their loss still fell slowly)
+    steps: int = (
+        5_000  # minibatches of regression (the committed clones: their loss still fell slowly)
+    )
     batch_size: int = 1024
     learning_rate: float = 1e-3
     eval_episodes: int = 100
@@ -67,18 +70,24 @@ class ImitateConfig:
         from pghrl_jax.td3.config import PRESETS
 
         if self.task not in CLONED_TASKS:
-            raise ValueError(f"--task: {self.task!r} is not cloned; choose from {list(CLONED_TASKS)} (lift's "
-                             "learned policies are what relocate/align fine-tune otherwise)")
+            raise ValueError(
+                f"--task: {self.task!r} is not cloned; choose from {list(CLONED_TASKS)} (lift's "
+                "learned policies are what relocate/align fine-tune otherwise)"
+            )
         validate.choice(self.td3_preset, "--td3-preset", sorted(PRESETS))
         for name in ("demos", "eval_episodes", "dagger_episodes"):
             validate.episodes(getattr(self, name), _flag(name))
         validate.seeds(self.seeds)
         for name in ("demo_seed", "first_seed"):
             validate.seed(getattr(self, name), _flag(name))
-        validate.seed(self.first_seed + self.seeds - 1, "the last seed (--first-seed + --seeds - 1)")
+        validate.seed(
+            self.first_seed + self.seeds - 1, "the last seed (--first-seed + --seeds - 1)"
+        )
         validate.count(self.steps, "--steps")
         validate.count(self.batch_size, "--batch-size")
-        validate.count(self.expert_batch, "--expert-batch", validate.MAX_ENVS)  # envs stepped at once
+        validate.count(
+            self.expert_batch, "--expert-batch", validate.MAX_ENVS
+        )  # envs stepped at once
         validate.integer(self.dagger_rounds, "--dagger-rounds", 0, 1000)
         validate.positive(self.learning_rate, "--learning-rate")
 
@@ -96,9 +105,13 @@ def _recording_meta(config: ImitateConfig, env, fields) -> dict:
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.scripted import EXPERT_SETTINGS
 
-    return {**{f: getattr(config, f) for f in fields}, "scene_sha256": scene_fingerprint(),
-            "episode_length": env.episode_length, "observation_size": env.observation_size,
-            "expert": EXPERT_SETTINGS}
+    return {
+        **{f: getattr(config, f) for f in fields},
+        "scene_sha256": scene_fingerprint(),
+        "episode_length": env.episode_length,
+        "observation_size": env.observation_size,
+        "expert": EXPERT_SETTINGS,
+    }
 
 
 def _saved(path: Path, meta: dict, desc: str) -> dict[str, np.ndarray] | None:
@@ -111,18 +124,23 @@ def _saved(path: Path, meta: dict, desc: str) -> dict[str, np.ndarray] | None:
     return None
 
 
-def _record(env, path: Path, meta: dict, keys, batch: int, desc: str, policy=None) -> dict[str, np.ndarray]:
+def _record(
+    env, path: Path, meta: dict, keys, batch: int, desc: str, policy=None
+) -> dict[str, np.ndarray]:
     """`rollout(record=True)` from `keys`, saved at `path` (atomically) with `meta`."""
     from tqdm import tqdm
 
     from pghrl_jax.envs.scripted import rollout
 
     with tqdm(total=len(keys), desc=desc, unit="ep") as bar:
+
         def progress(n):
             bar.update(n)
             watchdog.beat()
 
-        got = rollout(env, keys, min(batch, len(keys)), record=True, progress=progress, policy=policy)
+        got = rollout(
+            env, keys, min(batch, len(keys)), record=True, progress=progress, policy=policy
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, meta=json.dumps(meta), **got)
@@ -163,17 +181,26 @@ def clone_driver(td3_config, env, params, normalizer):
     from pghrl_jax.td3.evaluate import make_policy
     from pghrl_jax.td3.networks import make_networks
 
-    act = jax.jit(jax.vmap(make_policy(make_networks(td3_config, env.observation_size, env.action_size), td3_config),
-                           in_axes=(0, 0, None)))
+    act = jax.jit(
+        jax.vmap(
+            make_policy(
+                make_networks(td3_config, env.observation_size, env.action_size), td3_config
+            ),
+            in_axes=(0, 0, None),
+        )
+    )
     num_seeds = jax.tree_util.tree_leaves(params)[0].shape[0]
 
     def drive(obs, episodes):
         every_seed = np.asarray(act(params, normalizer, jnp.asarray(obs)))  # (seeds, envs, actions)
         return every_seed[driving_seed(episodes, num_seeds), np.arange(len(episodes))]
+
     return drive
 
 
-def dagger_round(config: ImitateConfig, env, path: Path, round_: int, fitted) -> dict[str, np.ndarray]:
+def dagger_round(
+    config: ImitateConfig, env, path: Path, round_: int, fitted
+) -> dict[str, np.ndarray]:
     """DAgger round `round_` (from 0): `config.dagger_episodes` new episodes the clones drive and
     the expert labels; from `path` when it holds this round of the same run. `fitted()` gives
     (td3_config, params, normaliser) of the clones fitted on the rounds before: called only when
@@ -184,21 +211,34 @@ def dagger_round(config: ImitateConfig, env, path: Path, round_: int, fitted) ->
     desc = f"DAgger round {round_ + 1}: clones drive"
     got = _saved(path, meta, desc)
     if got is None:
-        keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(config.demo_seed), round_ + 1),
-                                config.dagger_episodes)  # not the demonstrations' starts
+        keys = jax.random.split(
+            jax.random.fold_in(jax.random.PRNGKey(config.demo_seed), round_ + 1),
+            config.dagger_episodes,
+        )  # not the demonstrations' starts
         td3_config, params, normalizer = fitted()
-        got = _record(env, path, meta, keys, config.expert_batch, desc,
-                      policy=clone_driver(td3_config, env, params, normalizer))
+        got = _record(
+            env,
+            path,
+            meta,
+            keys,
+            config.expert_batch,
+            desc,
+            policy=clone_driver(td3_config, env, params, normalizer),
+        )
     return got
 
 
-def demonstration_pairs(demos: dict[str, np.ndarray], successful_only: bool) -> tuple[np.ndarray, np.ndarray, int]:
+def demonstration_pairs(
+    demos: dict[str, np.ndarray], successful_only: bool
+) -> tuple[np.ndarray, np.ndarray, int]:
     """(obs, actions) of the steps to clone: live steps of the episodes kept; and how many were kept."""
     keep = ~demos["ik_failed"].astype(bool)
     if successful_only:
         keep &= demos["success"] > 0.5
     if not keep.any():
-        raise ValueError("no demonstration episode to clone (the expert failed in every recorded episode)")
+        raise ValueError(
+            "no demonstration episode to clone (the expert failed in every recorded episode)"
+        )
     live = demos["alive"][keep] > 0.5
     return demos["obs"][keep][live], demos["actions"][keep][live], int(keep.sum())
 
@@ -216,9 +256,16 @@ def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> di
     env = make_env(config.task, "task_only", cube_side_choices=(TRAINING_SIDE,))
     evals = {}
     for i in tqdm(range(config.seeds), desc="evaluating seeds", unit="seed"):
-        one = jax.tree_util.tree_map(lambda x: x[i:i + 1], (params, normalizer))
-        res = jax.device_get(td3.evaluate(env, *one, num_episodes=config.eval_episodes,
-                                          rng=jax.random.PRNGKey(FINAL_EVAL_RNG), config=td3_config))
+        one = jax.tree_util.tree_map(lambda x: x[i : i + 1], (params, normalizer))
+        res = jax.device_get(
+            td3.evaluate(
+                env,
+                *one,
+                num_episodes=config.eval_episodes,
+                rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
+                config=td3_config,
+            )
+        )
         # The sweep's eval.json layout (per seed, per size), so `experiments.compare` tests this
         # cell against the sweep's.
         entry = eval_entry(res, 0, np.ones(config.eval_episodes, bool))
@@ -234,23 +281,41 @@ def fit(config: ImitateConfig, td3_config, env, obs: np.ndarray, actions: np.nda
 
     seeds = list(range(config.first_seed, config.first_seed + config.seeds))
     with tqdm(total=config.steps, desc=desc, unit="step") as bar:
+
         def progress(done, loss):
             bar.update(done - bar.n)
             watchdog.beat()
             bar.set_postfix(loss=f"{float(np.mean(loss)):.4f}")
-        return behavior_cloning(td3_config, env.observation_size, env.action_size, obs, actions, seeds,
-                                steps=config.steps, batch_size=config.batch_size,
-                                learning_rate=config.learning_rate, progress=progress)
+
+        return behavior_cloning(
+            td3_config,
+            env.observation_size,
+            env.action_size,
+            obs,
+            actions,
+            seeds,
+            steps=config.steps,
+            batch_size=config.batch_size,
+            learning_rate=config.learning_rate,
+            progress=progress,
+        )
 
 
-def round_record(config: ImitateConfig, round_: int, got: dict[str, np.ndarray], steps_added: int) -> dict:
+def round_record(
+    config: ImitateConfig, round_: int, got: dict[str, np.ndarray], steps_added: int
+) -> dict:
     """bc.json's row of a DAgger round: how the clones that drove it did on its episodes."""
     ok = ~got["ik_failed"].astype(bool)
     by_seed = driving_seed(np.arange(len(ok)), config.seeds)
-    return {"round": round_ + 1, "episodes": int(ok.sum()), "steps_added": steps_added,
-            "clone_success_pct": 100 * float(got["success"][ok].mean()),
-            "clone_success_pct_per_seed": [100 * float(got["success"][ok & (by_seed == i)].mean())
-                                           for i in range(config.seeds)]}
+    return {
+        "round": round_ + 1,
+        "episodes": int(ok.sum()),
+        "steps_added": steps_added,
+        "clone_success_pct": 100 * float(got["success"][ok].mean()),
+        "clone_success_pct_per_seed": [
+            100 * float(got["success"][ok & (by_seed == i)].mean()) for i in range(config.seeds)
+        ],
+    }
 
 
 def run(config: ImitateConfig, out: Path) -> dict:
@@ -260,7 +325,10 @@ def run(config: ImitateConfig, out: Path) -> dict:
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset
 
-    print("pghrl_jax behaviour cloning of the scripted expert:", json.dumps(dataclasses.asdict(config)))
+    print(
+        "pghrl_jax behaviour cloning of the scripted expert:",
+        json.dumps(dataclasses.asdict(config)),
+    )
     code = code_at_start()  # the code this run loaded; bc.json is written an hour or more later
     folder = out / config.task / CELL
     env = make_env(config.task, "task_only")  # rewards play no part in cloning
@@ -269,34 +337,54 @@ def run(config: ImitateConfig, out: Path) -> dict:
     demos = record_demos(config, env, out / config.task / "demos.npz")
     demo_seconds = time.perf_counter() - t0
     obs, actions, kept = demonstration_pairs(demos, config.successful_only)
-    print(f"demonstrations: {kept} of {config.demos} episodes kept ({obs.shape[0]:,} steps); "
-          f"the expert succeeded in {100 * demos['success'].mean():.1f} %")
+    print(
+        f"demonstrations: {kept} of {config.demos} episodes kept ({obs.shape[0]:,} steps); "
+        f"the expert succeeded in {100 * demos['success'].mean():.1f} %"
+    )
     all_obs, all_actions, rounds = [obs], [actions], []
     seconds = {"demonstrations": demo_seconds, "cloning": 0.0, "dagger_episodes": 0.0}
 
     def fitted(desc="behaviour cloning"):
         t = time.perf_counter()
-        params, normalizer, losses = fit(config, td3_config, env, np.concatenate(all_obs),
-                                         np.concatenate(all_actions), desc)
+        params, normalizer, losses = fit(
+            config, td3_config, env, np.concatenate(all_obs), np.concatenate(all_actions), desc
+        )
         seconds["cloning"] += time.perf_counter() - t
         return params, normalizer, losses
 
     for k in range(config.dagger_rounds):
         t = time.perf_counter()
         cloning_before = seconds["cloning"]
-        got = dagger_round(config, env, out / config.task / f"dagger_{k}.npz", k,
-                           lambda: (td3_config, *fitted(f"fit for DAgger round {k + 1}")[:2]))
-        seconds["dagger_episodes"] += time.perf_counter() - t - (seconds["cloning"] - cloning_before)
-        round_obs, round_actions, _ = demonstration_pairs(got, successful_only=False)  # every labelled state
+        got = dagger_round(
+            config,
+            env,
+            out / config.task / f"dagger_{k}.npz",
+            k,
+            lambda: (td3_config, *fitted(f"fit for DAgger round {k + 1}")[:2]),
+        )
+        seconds["dagger_episodes"] += (
+            time.perf_counter() - t - (seconds["cloning"] - cloning_before)
+        )
+        round_obs, round_actions, _ = demonstration_pairs(
+            got, successful_only=False
+        )  # every labelled state
         all_obs.append(round_obs)
         all_actions.append(round_actions)
         rounds.append(round_record(config, k, got, int(round_obs.shape[0])))
-        print(f"DAgger round {k + 1}: the clones succeeded in {rounds[-1]['clone_success_pct']:.1f} % of "
-              f"{rounds[-1]['episodes']} episodes; {round_obs.shape[0]:,} labelled steps added")
-    params, normalizer, losses = fitted("behaviour cloning" if not rounds else
-                                        f"fit on demonstrations + {len(rounds)} DAgger round(s)")
+        print(
+            f"DAgger round {k + 1}: the clones succeeded in {rounds[-1]['clone_success_pct']:.1f} % of "
+            f"{rounds[-1]['episodes']} episodes; {round_obs.shape[0]:,} labelled steps added"
+        )
+    params, normalizer, losses = fitted(
+        "behaviour cloning"
+        if not rounds
+        else f"fit on demonstrations + {len(rounds)} DAgger round(s)"
+    )
     folder.mkdir(parents=True, exist_ok=True)
-    for stale in ("bc.json", "eval.json"):  # bc.json, written last, marks a finished run (the sweep reads it)
+    for stale in (
+        "bc.json",
+        "eval.json",
+    ):  # bc.json, written last, marks a finished run (the sweep reads it)
         (folder / stale).unlink(missing_ok=True)
     save_policy(str(folder / "policy.msgpack"), params, normalizer)  # before the (long) evaluation
     t2 = time.perf_counter()
@@ -307,26 +395,44 @@ def run(config: ImitateConfig, out: Path) -> dict:
     rows = []
     for seed, per_size in evals.items():
         e = {k: from_json_values(v) for k, v in per_size["0%"].items()}
-        rows.append({"seed": int(seed), "success_pct": 100 * float(np.nanmean(e["success"])),
-                     "strict_success_pct": 100 * float(np.nanmean(e["success_strict"])),
-                     "dropped_pct": 100 * float(np.nanmean(e["dropped"])),
-                     "success_dropped_pct": 100 * float(np.nanmean(e["success"] * e["dropped"])),
-                     "median_task_error": float(np.nanmedian(e["task_error"])),
-                     "invalid": int(e["invalid"].sum()), "final_loss": float(losses[int(seed) - config.first_seed, -1])})
+        rows.append(
+            {
+                "seed": int(seed),
+                "success_pct": 100 * float(np.nanmean(e["success"])),
+                "strict_success_pct": 100 * float(np.nanmean(e["success_strict"])),
+                "dropped_pct": 100 * float(np.nanmean(e["dropped"])),
+                "success_dropped_pct": 100 * float(np.nanmean(e["success"] * e["dropped"])),
+                "median_task_error": float(np.nanmedian(e["task_error"])),
+                "invalid": int(e["invalid"].sum()),
+                "final_loss": float(losses[int(seed) - config.first_seed, -1]),
+            }
+        )
     if rounds:
         print_table(rounds, ["round", "episodes", "steps_added", "clone_success_pct"])
     print_table(rows, list(rows[0]))
-    record = {"config": dataclasses.asdict(config), "td3_config": td3_config.to_dict(),
-              "scene_sha256": scene_fingerprint(), "episode_length": env.episode_length, "code": code_since(code),
-              "machine": environment_record(), "demo_steps": int(obs.shape[0]), "demo_episodes_kept": kept,
-              "dagger_rounds": rounds, "trained_steps": int(sum(len(o) for o in all_obs)),
-              "expert_success_pct": 100 * float(demos["success"].mean()),
-              "expert_strict_success_pct": 100 * float(demos["success_strict"].mean()),
-              "seconds": seconds, "loss_per_chunk": losses.tolist(), "rows": rows,
-              "mean_success_pct": float(np.mean([r["success_pct"] for r in rows]))}
+    record = {
+        "config": dataclasses.asdict(config),
+        "td3_config": td3_config.to_dict(),
+        "scene_sha256": scene_fingerprint(),
+        "episode_length": env.episode_length,
+        "code": code_since(code),
+        "machine": environment_record(),
+        "demo_steps": int(obs.shape[0]),
+        "demo_episodes_kept": kept,
+        "dagger_rounds": rounds,
+        "trained_steps": int(sum(len(o) for o in all_obs)),
+        "expert_success_pct": 100 * float(demos["success"].mean()),
+        "expert_strict_success_pct": 100 * float(demos["success_strict"].mean()),
+        "seconds": seconds,
+        "loss_per_chunk": losses.tolist(),
+        "rows": rows,
+        "mean_success_pct": float(np.mean([r["success_pct"] for r in rows])),
+    }
     (folder / "bc.json").write_text(json.dumps(record, indent=2))
-    print(f"mean success over {config.seeds} seeds: {record['mean_success_pct']:.1f} % "
-          f"(the expert: {record['expert_success_pct']:.1f} % on its demonstrations); wrote {folder}")
+    print(
+        f"mean success over {config.seeds} seeds: {record['mean_success_pct']:.1f} % "
+        f"(the expert: {record['expert_success_pct']:.1f} % on its demonstrations); wrote {folder}"
+    )
     return record
 
 
@@ -338,21 +444,34 @@ def parse(argv) -> tuple[ImitateConfig, Path, float | None, bool]:
     """The config, --out, --stall-timeout and --force, every one checked (BadInput), and the
     files a run would read or replace, before anything is recorded."""
     defaults = ImitateConfig()
-    p = validate.Parser(prog=validate.prog("experiments.imitate"), description=__doc__.split("\n\n")[0])
+    p = validate.Parser(
+        prog=validate.prog("experiments.imitate"), description=__doc__.split("\n\n")[0]
+    )
     for f in dataclasses.fields(ImitateConfig):
         flag = _flag(f.name)
         if f.type in ("bool", bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=getattr(defaults, f.name))
+            p.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=getattr(defaults, f.name)
+            )
         else:
-            kind = {"int": validate.parse_int, "float": validate.parse_float,
-                    "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+            kind = {"int": validate.parse_int, "float": validate.parse_float, "str": str}[
+                f.type if isinstance(f.type, str) else f.type.__name__
+            ]
             p.add_argument(flag, type=kind, default=getattr(defaults, f.name))
     p.add_argument("--out", type=validate.path_type, default=DEFAULT_OUT)
-    p.add_argument("--force", action="store_true",
-                   help="replace an earlier run's OUT/TASK/cloned/ files (else refused)")
-    p.add_argument("--stall-timeout", type=validate.parse_float, default=watchdog.DEFAULT_STALL_SECONDS,
-                   metavar="SECONDS", help="stop with every thread's stack (exit 3) after this long without "
-                   f"progress (default {watchdog.DEFAULT_STALL_SECONDS:g}; 0: off); recorded rounds are kept")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier run's OUT/TASK/cloned/ files (else refused)",
+    )
+    p.add_argument(
+        "--stall-timeout",
+        type=validate.parse_float,
+        default=watchdog.DEFAULT_STALL_SECONDS,
+        metavar="SECONDS",
+        help="stop with every thread's stack (exit 3) after this long without "
+        f"progress (default {watchdog.DEFAULT_STALL_SECONDS:g}; 0: off); recorded rounds are kept",
+    )
     validate.add_debug(p)
     args = vars(p.parse_args(argv))
     out, stall, force = args.pop("out"), args.pop("stall_timeout"), args.pop("force")
@@ -372,8 +491,10 @@ def check_outputs(config: ImitateConfig, out: Path, force: bool) -> None:
         raise validate.BadInput(f"--out: {folder} is a file, expected a folder")
     earlier = [name for name in CLONED_FILES if (folder / name).exists()]
     if earlier and not force:
-        raise validate.BadInput(f"{folder} holds an earlier run's {', '.join(earlier)}: pass --force to "
-                                "replace them, or another --out")
+        raise validate.BadInput(
+            f"{folder} holds an earlier run's {', '.join(earlier)}: pass --force to "
+            "replace them, or another --out"
+        )
     recordings = [out / config.task / "demos.npz"]
     recordings += [out / config.task / f"dagger_{k}.npz" for k in range(config.dagger_rounds)]
     for path in recordings:
@@ -387,11 +508,15 @@ def _check_recording(path: Path) -> None:
         with np.load(path) as f:
             meta = json.loads(str(f["meta"]))
     except Exception as exc:  # a truncated zip, no meta, not JSON: several types
-        raise validate.BadInput(f"{path} is not a recording of experiments.imitate ({type(exc).__name__}): "
-                                "delete it to record it again") from None
+        raise validate.BadInput(
+            f"{path} is not a recording of experiments.imitate ({type(exc).__name__}): "
+            "delete it to record it again"
+        ) from None
     if not isinstance(meta, dict):
-        raise validate.BadInput(f"{path} is not a recording of experiments.imitate (its meta is not an object): "
-                                "delete it to record it again")
+        raise validate.BadInput(
+            f"{path} is not a recording of experiments.imitate (its meta is not an object): "
+            "delete it to record it again"
+        )
 
 
 def main(argv=None) -> int:

@@ -26,8 +26,18 @@ def engine_rows(out: Path, tasks, variants) -> list[dict]:
                 mjx, n = _rate(check["physics"]["mjx"])
                 mujoco, _ = _rate(check["physics"]["mujoco"])
                 dropped, _ = _rate(check["physics"]["mujoco"], "dropped")
-                rows.append({"task": task, "variant": variant, "episodes": n, "mjx": mjx, "mujoco": mujoco,
-                             "difference": mujoco - mjx, "mujoco_dropped": dropped, "p_value": check["p_value"]})
+                rows.append(
+                    {
+                        "task": task,
+                        "variant": variant,
+                        "episodes": n,
+                        "mjx": mjx,
+                        "mujoco": mujoco,
+                        "difference": mujoco - mjx,
+                        "mujoco_dropped": dropped,
+                        "p_value": check["p_value"],
+                    }
+                )
     return rows
 
 
@@ -38,29 +48,55 @@ def heldout_rows(out: Path, tasks, variants) -> list[dict]:
             cell = out / task / variant
             if not (cell / "eval_heldout.json").exists():
                 continue
-            nominal, n0 = _rate({s: e["0%"] for s, e in json.loads((cell / "eval.json").read_text()).items()})
+            nominal, n0 = _rate(
+                {s: e["0%"] for s, e in json.loads((cell / "eval.json").read_text()).items()}
+            )
             for spec, per_seed in json.loads((cell / "eval_heldout.json").read_text()).items():
                 rate, n = _rate(per_seed)
                 _, p = n1_chi_square(round(rate * n), n, round(nominal * n0), n0)
-                rows.append({"task": task, "variant": variant, "physics": spec, "episodes": n, "success": rate,
-                             "nominal_success": nominal, "p_value": p})
+                rows.append(
+                    {
+                        "task": task,
+                        "variant": variant,
+                        "physics": spec,
+                        "episodes": n,
+                        "success": rate,
+                        "nominal_success": nominal,
+                        "p_value": p,
+                    }
+                )
     return rows
 
 
 def markdown(engine: list[dict], heldout: list[dict]) -> str:
     lines = []
     if engine:
-        lines += ["", "## Success in MuJoCo's C engine beside MJX (same episodes, training size)", "",
-                  "| task | variant | episodes | MJX % | MuJoCo % | difference (points) | dropped in MuJoCo % "
-                  "| p (exact McNemar, paired) |", "|---|---|---|---|---|---|---|---|"]
-        lines += [f"| {r['task']} | {r['variant']} | {r['episodes']} | {100 * r['mjx']:.1f} | {100 * r['mujoco']:.1f} "
-                  f"| {100 * r['difference']:+.1f} | {100 * r['mujoco_dropped']:.1f} | {r['p_value']:.3g} |" for r in engine]
+        lines += [
+            "",
+            "## Success in MuJoCo's C engine beside MJX (same episodes, training size)",
+            "",
+            "| task | variant | episodes | MJX % | MuJoCo % | difference (points) | dropped in MuJoCo % "
+            "| p (exact McNemar, paired) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['task']} | {r['variant']} | {r['episodes']} | {100 * r['mjx']:.1f} | {100 * r['mujoco']:.1f} "
+            f"| {100 * r['difference']:+.1f} | {100 * r['mujoco_dropped']:.1f} | {r['p_value']:.3g} |"
+            for r in engine
+        ]
     if heldout:
-        lines += ["", "## Lift under held-out physics (training size)", "",
-                  "| variant | physics | episodes | success % | nominal success % | p (N-1 chi-square) |",
-                  "|---|---|---|---|---|---|"]
-        lines += [f"| {r['variant']} | {r['physics']} | {r['episodes']} | {100 * r['success']:.1f} "
-                  f"| {100 * r['nominal_success']:.1f} | {r['p_value']:.3g} |" for r in heldout]
+        lines += [
+            "",
+            "## Lift under held-out physics (training size)",
+            "",
+            "| variant | physics | episodes | success % | nominal success % | p (N-1 chi-square) |",
+            "|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['variant']} | {r['physics']} | {r['episodes']} | {100 * r['success']:.1f} "
+            f"| {100 * r['nominal_success']:.1f} | {r['p_value']:.3g} |"
+            for r in heldout
+        ]
     return "\n".join(lines) + ("\n" if lines else "")
 
 
@@ -70,5 +106,7 @@ def append_to_summary(out: Path, tasks, variants) -> dict:
     if engine or heldout:
         with open(out / "summary.md", "a") as f:
             f.write(markdown(engine, heldout))
-        (out / "physics_summary.json").write_text(json.dumps({"engine": engine, "heldout": heldout}, indent=2))
+        (out / "physics_summary.json").write_text(
+            json.dumps({"engine": engine, "heldout": heldout}, indent=2)
+        )
     return {"engine": engine, "heldout": heldout}

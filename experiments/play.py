@@ -74,9 +74,13 @@ class Played:
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """The arguments, every one checked (PlayError on a bad one), before any file is read."""
-    p = validate.Parser(prog=validate.prog("experiments.play"), description=__doc__.split("\n\n")[0])
+    p = validate.Parser(
+        prog=validate.prog("experiments.play"), description=__doc__.split("\n\n")[0]
+    )
     p.add_argument(
-        "source", type=validate.path_type, help="a cell folder <results>/<task>/<variant> or a policy file"
+        "source",
+        type=validate.path_type,
+        help="a cell folder <results>/<task>/<variant> or a policy file",
     )
     p.add_argument("--task", help="the task (default: the cell's)")
     p.add_argument(
@@ -87,8 +91,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--td3-preset", help="TD3 preset of a policy file without a config (network sizes)"
     )
-    p.add_argument("--episodes", type=validate.parse_int, default=16,
-                   help="episodes per cube size (default 16)")
+    p.add_argument(
+        "--episodes",
+        type=validate.parse_int,
+        default=16,
+        help="episodes per cube size (default 16)",
+    )
     p.add_argument(
         "--seed-index",
         type=validate.parse_int,
@@ -107,10 +115,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="cube sizes in percent of 0.065 m, comma-separated (default -5,0,5)",
     )
     p.add_argument(
-        "--rng", type=validate.parse_int, default=FINAL_EVAL_RNG,
-        help="episode key (default: the sweep's)"
+        "--rng",
+        type=validate.parse_int,
+        default=FINAL_EVAL_RNG,
+        help="episode key (default: the sweep's)",
     )
-    p.add_argument("--video", type=validate.path_type, help="write a video (.mp4 or .gif) of the chosen episodes")
+    p.add_argument(
+        "--video",
+        type=validate.path_type,
+        help="write a video (.mp4 or .gif) of the chosen episodes",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing --video file")
     p.add_argument(
         "--video-episodes",
@@ -177,7 +191,9 @@ def check_arguments(args: argparse.Namespace) -> None:
         )
     source = args.source / POLICY_FILE if args.source.is_dir() else args.source
     inputs = [source, source.parent / "done.json", *filter(None, [_find_config(source)])]
-    validate.output_file(args.video, "--video", force=args.force, inputs=inputs, suffixes=(".mp4", ".gif"))
+    validate.output_file(
+        args.video, "--video", force=args.force, inputs=inputs, suffixes=(".mp4", ".gif")
+    )
     try:
         check_video_path(args.video)  # a missing video writer stops here
     except VideoWriterMissing as exc:
@@ -211,7 +227,11 @@ def _indices(text: str) -> tuple[int, ...]:
 
 
 # What play reads of a results folder's config.json and a cell's done.json.
-CONFIG_SHAPE = {"td3?": dict, "env?": validate.Each(dict, "tasks", empty=True), "scene?": validate.SCENE}
+CONFIG_SHAPE = {
+    "td3?": dict,
+    "env?": validate.Each(dict, "tasks", empty=True),
+    "scene?": validate.SCENE,
+}
 
 
 def _read_json(path: Path, shape, expected: str) -> dict:
@@ -243,7 +263,11 @@ def resolve_source(args: argparse.Namespace) -> Source:
     except validate.BadInput as exc:
         raise PlayError(str(exc)) from None
     config_path = _find_config(path)
-    record = _read_json(config_path, CONFIG_SHAPE, "a sweep's config.json") if config_path is not None else {}
+    record = (
+        _read_json(config_path, CONFIG_SHAPE, "a sweep's config.json")
+        if config_path is not None
+        else {}
+    )
     cell_task, cell_variant = path.parent.parent.name, path.parent.name
     task = args.task or (cell_task if cell_task in record.get("env", {}) else None)
     if task is None:
@@ -264,7 +288,11 @@ def resolve_source(args: argparse.Namespace) -> Source:
         env_fields.pop(name, None)
     _check_env_types(env_fields, config_path)
     done_path = path.parent / "done.json"
-    done = _read_json(done_path, validate.DONE_JSON, "a cell's done.json") if done_path.exists() else {}
+    done = (
+        _read_json(done_path, validate.DONE_JSON, "a cell's done.json")
+        if done_path.exists()
+        else {}
+    )
     scenes = {s for s in (record.get("scene", {}).get("sha256"), done.get("scene_sha256")) if s}
     if len(scenes) > 1:
         raise PlayError(
@@ -280,8 +308,11 @@ def _check_env_types(env_fields: dict[str, Any], config_path: Path | None) -> No
 
     known = {f.name for f in dataclasses.fields(EnvConfig)}
     try:
-        validate.config_fields(EnvConfig, [(k, v) for k, v in env_fields.items() if k in known],
-                               f"{config_path} env field")
+        validate.config_fields(
+            EnvConfig,
+            [(k, v) for k, v in env_fields.items() if k in known],
+            f"{config_path} env field",
+        )
     except validate.BadInput as exc:
         raise PlayError(str(exc)) from None
 
@@ -305,8 +336,10 @@ def check_scene(source: Source) -> Path | None:
     with scene_dir(archived):
         if scene_fingerprint() != source.scene_sha256:
             raise PlayError(f"{archived} does not hold scene {source.scene_sha256}: it was edited")
-    print(f"note: {source.policy_path} was trained on an earlier scene; it plays on that scene "
-          f"({archived})")
+    print(
+        f"note: {source.policy_path} was trained on an earlier scene; it plays on that scene "
+        f"({archived})"
+    )
     return archived
 
 
@@ -412,12 +445,22 @@ def play_mujoco(setup: Setup, num_episodes: int, rng: int, film: Sequence[int]) 
 
     from pghrl_jax.td3.evaluate_engine import evaluate_with_physics
 
-    res = evaluate_with_physics(setup.env, setup.actor, setup.normalizer, num_episodes=num_episodes,
-                                rng=jax.random.PRNGKey(rng), config=setup.td3, physics="mujoco",
-                                progress=True)
+    res = evaluate_with_physics(
+        setup.env,
+        setup.actor,
+        setup.normalizer,
+        num_episodes=num_episodes,
+        rng=jax.random.PRNGKey(rng),
+        config=setup.td3,
+        physics="mujoco",
+        progress=True,
+    )
     res = jax.device_get(res)
-    outcomes = {k[: -len("/per_episode")]: np.asarray(v, float) for k, v in res.items()
-                if k.endswith("/per_episode")}
+    outcomes = {
+        k[: -len("/per_episode")]: np.asarray(v, float)
+        for k, v in res.items()
+        if k.endswith("/per_episode")
+    }
     invalid = outcomes.pop("episode_invalid") > 0.5
     return Played(outcomes, invalid, [])
 
@@ -549,7 +592,9 @@ def check_camera(mj_model, camera: str) -> None:
     """--camera names a camera of the scene (else the renderer fails after the episodes)."""
     import mujoco
 
-    names = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(mj_model.ncam)]
+    names = [
+        mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(mj_model.ncam)
+    ]
     if camera not in names:
         raise PlayError(f"--camera: unknown {camera!r}; the scene's cameras are {names}")
 

@@ -48,8 +48,14 @@ __all__ = [
     "make_all_plots",
 ]
 
-VARIANT_COLORS = {"pghrl": "#1f5fbf", "linear": "#e07b00", "task_only": "#2a9d3a", "pghrl_soft": "#8e44ad",
-                  "pghrl_pbrs": "#c0392b", "pghrl_squeeze": "#d35400"}
+VARIANT_COLORS = {
+    "pghrl": "#1f5fbf",
+    "linear": "#e07b00",
+    "task_only": "#2a9d3a",
+    "pghrl_soft": "#8e44ad",
+    "pghrl_pbrs": "#c0392b",
+    "pghrl_squeeze": "#d35400",
+}
 _EXTRA_COLORS = ("#c0392b", "#7f8c8d", "#b8860b", "#17becf")
 TASK_LABELS = {"lift": "basic grasping (lift)", "relocate": "relocation", "align": "alignment"}
 STAGE_NAMES = {1: "approach", 2: "grasp", 3: "lift / carry / rotate"}
@@ -68,7 +74,11 @@ METRIC_LABELS = {
     "episode_return": "episode return",
     "dropped": "dropped (0/1)",
 }
-TASK_ERROR_UNITS = {"lift": "height error [m]", "relocate": "position error [m]", "align": "yaw error [deg]"}
+TASK_ERROR_UNITS = {
+    "lift": "height error [m]",
+    "relocate": "position error [m]",
+    "align": "yaw error [deg]",
+}
 
 
 def _label(variant: str) -> str:
@@ -80,7 +90,9 @@ def _color(variant: str, index: int = 0) -> str:
 
 
 def _ordered(names: Sequence[str]) -> list[str]:
-    return [v for v in VARIANT_ORDER if v in names] + sorted(v for v in names if v not in VARIANT_ORDER)
+    return [v for v in VARIANT_ORDER if v in names] + sorted(
+        v for v in names if v not in VARIANT_ORDER
+    )
 
 
 def _n_seeds(n: int) -> str:
@@ -172,14 +184,34 @@ def plot_learning_curves(
                 if not full.all():
                     partial = ~full  # and each such point's neighbours, so the dotted line joins up
                     partial = partial | np.r_[partial[1:], False] | np.r_[False, partial[:-1]]
-                    ax.plot(x / x_div, np.where(partial, scale * mean, np.nan), color=color, linewidth=1.0, linestyle=":")
+                    ax.plot(
+                        x / x_div,
+                        np.where(partial, scale * mean, np.nan),
+                        color=color,
+                        linewidth=1.0,
+                        linestyle=":",
+                    )
                     partial_seen = True
                 band = np.isfinite(std)
                 if band.any():
-                    ax.fill_between(x / x_div, scale * (mean - std), scale * (mean + std), where=band, color=color, alpha=0.18, linewidth=0)
+                    ax.fill_between(
+                        x / x_div,
+                        scale * (mean - std),
+                        scale * (mean + std),
+                        where=band,
+                        color=color,
+                        alpha=0.18,
+                        linewidth=0,
+                    )
                 plotted = True
         if plotted:
-            handles.append(Patch(facecolor=color, alpha=0.7, label=f"{_label(variant)} ({_n_seeds(len(histories))})"))
+            handles.append(
+                Patch(
+                    facecolor=color,
+                    alpha=0.7,
+                    label=f"{_label(variant)} ({_n_seeds(len(histories))})",
+                )
+            )
     axes[0, 0].set_ylabel("mean total reward per episode")
     axes[1, 0].set_ylabel(success_label)
     axes[1, 0].set_xlabel("environment steps")
@@ -191,11 +223,15 @@ def plot_learning_curves(
     axes[1, 0].xaxis.set_major_formatter(FuncFormatter(_steps_label))
     if handles:
         if partial_seen:
-            handles.append(Line2D([], [], color="gray", linestyle=":", label="not all seeds cover this range"))
+            handles.append(
+                Line2D([], [], color="gray", linestyle=":", label="not all seeds cover this range")
+            )
         axes[0, 0].legend(handles=handles, loc="best", fontsize=9, framealpha=0.85)
     else:
         for ax in axes.ravel():
-            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="gray")
+            ax.text(
+                0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="gray"
+            )
     fig.suptitle(title or "Learning curves (mean ± 1 std across seeds)", fontsize=13)
     return _save(fig, out_path)
 
@@ -261,7 +297,9 @@ def _stage_name(stage: int, task: str | None) -> str:
     return STAGE_NAMES.get(stage, "")
 
 
-def _shade_stages(ax: Any, stage: np.ndarray | None, label: bool = False, task: str | None = None) -> None:
+def _shade_stages(
+    ax: Any, stage: np.ndarray | None, label: bool = False, task: str | None = None
+) -> None:
     """Background colour per stage (1 approach, 2 grasp, 3 task); with ``label``, the stage name
     written inside the axes at the bottom of each span."""
     if stage is None or stage.size == 0:
@@ -269,15 +307,31 @@ def _shade_stages(ax: Any, stage: np.ndarray | None, label: bool = False, task: 
     stage = np.asarray(np.round(np.nan_to_num(stage)), dtype=int)
     for s in sorted(set(stage.tolist())):
         for start, length in _spans(stage == s):
-            ax.axvspan(start - 0.5, start + length - 0.5, color=STAGE_COLORS.get(s, "#eeeeee"), zorder=0, linewidth=0)
+            ax.axvspan(
+                start - 0.5,
+                start + length - 0.5,
+                color=STAGE_COLORS.get(s, "#eeeeee"),
+                zorder=0,
+                linewidth=0,
+            )
             if label and length >= 3:
-                ax.text(start + length / 2 - 0.5, 0.015, f"stage {s}\n{_stage_name(s, task)}", transform=ax.get_xaxis_transform(),
-                        ha="center", va="bottom", fontsize=8, color="#555555")
+                ax.text(
+                    start + length / 2 - 0.5,
+                    0.015,
+                    f"stage {s}\n{_stage_name(s, task)}",
+                    transform=ax.get_xaxis_transform(),
+                    ha="center",
+                    va="bottom",
+                    fontsize=8,
+                    color="#555555",
+                )
 
 
 def _add_time_axis(ax: Any, control_period_s: float) -> None:
     if control_period_s and control_period_s > 0:
-        sec = ax.secondary_xaxis("top", functions=(lambda s: s * control_period_s, lambda t: t / control_period_s))
+        sec = ax.secondary_xaxis(
+            "top", functions=(lambda s: s * control_period_s, lambda t: t / control_period_s)
+        )
         sec.set_xlabel(f"time [s] (control period {control_period_s:g} s)", fontsize=8)
         sec.tick_params(labelsize=8)
 
@@ -297,8 +351,12 @@ def plot_reward_evolution(
     dashed line through both panels, as the paper's text reads Fig. 4 ("satisfied after 21 steps").
     """
     reward = np.asarray(trace.get("reward", []), dtype=float)
-    term_keys = [k for k in trace if k.startswith("reward_w/")]  # the trace's order (the variant's term order)
-    terms = {k.split("/", 1)[1]: np.nan_to_num(np.asarray(trace[k], dtype=float)) for k in term_keys}
+    term_keys = [
+        k for k in trace if k.startswith("reward_w/")
+    ]  # the trace's order (the variant's term order)
+    terms = {
+        k.split("/", 1)[1]: np.nan_to_num(np.asarray(trace[k], dtype=float)) for k in term_keys
+    }
     n_steps = max([reward.size] + [v.size for v in terms.values()] + [1])
     steps = np.arange(n_steps)
     stage = np.asarray(trace["stage"], dtype=float) if "stage" in trace else None
@@ -308,7 +366,18 @@ def plot_reward_evolution(
     _shade_stages(ax, stage, label=True, task=task)
     _shade_stages(gx, stage)
 
-    cmap_colors = ["#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3", "#8c8c8c", "#ccb974", "#64b5cd"]
+    cmap_colors = [
+        "#4c72b0",
+        "#dd8452",
+        "#55a868",
+        "#c44e52",
+        "#8172b3",
+        "#937860",
+        "#da8bc3",
+        "#8c8c8c",
+        "#ccb974",
+        "#64b5cd",
+    ]
     pos_base = np.zeros(n_steps)
     neg_base = np.zeros(n_steps)
     for i, (name, values) in enumerate(terms.items()):
@@ -317,18 +386,50 @@ def plot_reward_evolution(
         color = cmap_colors[i % len(cmap_colors)]
         pos, neg = np.clip(v, 0, None), np.clip(v, None, 0)
         if np.any(pos > 0):
-            ax.fill_between(steps, pos_base, pos_base + pos, step="mid", color=color, alpha=0.75, linewidth=0, label=name)
+            ax.fill_between(
+                steps,
+                pos_base,
+                pos_base + pos,
+                step="mid",
+                color=color,
+                alpha=0.75,
+                linewidth=0,
+                label=name,
+            )
             pos_base = pos_base + pos
         if np.any(neg < 0):
-            ax.fill_between(steps, neg_base, neg_base + neg, step="mid", color=color, alpha=0.75, linewidth=0,
-                            hatch="//" if np.any(pos > 0) else None, label=None if np.any(pos > 0) else name)
+            ax.fill_between(
+                steps,
+                neg_base,
+                neg_base + neg,
+                step="mid",
+                color=color,
+                alpha=0.75,
+                linewidth=0,
+                hatch="//" if np.any(pos > 0) else None,
+                label=None if np.any(pos > 0) else name,
+            )
             neg_base = neg_base + neg
     if reward.size:
-        ax.step(np.arange(reward.size), reward, where="mid", color="black", linewidth=1.6, label="total reward")
+        ax.step(
+            np.arange(reward.size),
+            reward,
+            where="mid",
+            color="black",
+            linewidth=1.6,
+            label="total reward",
+        )
     ax.axhline(0, color="black", linewidth=0.6)
     ax.set_ylabel("reward per step (weighted terms stacked)")
     _style(ax)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, title="term", title_fontsize=8, frameon=False)
+    ax.legend(
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        fontsize=8,
+        title="term",
+        title_fontsize=8,
+        frameon=False,
+    )
 
     first_steps = {}
     for row, (key, label, color) in enumerate(GATE_KEYS):
@@ -337,14 +438,25 @@ def plot_reward_evolution(
             gx.text(0.0, y, "  (not logged)", va="center", fontsize=8, color="gray")
             continue
         on = np.asarray(trace[key], dtype=float) > 0.5
-        gx.broken_barh([(s - 0.5, n) for s, n in _spans(on)], (y - 0.35, 0.7), facecolors=color, alpha=0.85)
+        gx.broken_barh(
+            [(s - 0.5, n) for s, n in _spans(on)], (y - 0.35, 0.7), facecolors=color, alpha=0.85
+        )
         if on.any():
             first = int(np.argmax(on))
             first_steps[key] = first
             for a in (ax, gx):
                 a.axvline(first - 0.5, color=color, linestyle="--", linewidth=1.1, zorder=3)
-            ax.text(first - 0.5, 0.97 - 0.07 * row, f" {label.split(' ')[0]} = 1 from step {first}", transform=ax.get_xaxis_transform(),
-                    color=color, fontsize=8, va="top", ha="left", fontweight="bold")
+            ax.text(
+                first - 0.5,
+                0.97 - 0.07 * row,
+                f" {label.split(' ')[0]} = 1 from step {first}",
+                transform=ax.get_xaxis_transform(),
+                color=color,
+                fontsize=8,
+                va="top",
+                ha="left",
+                fontweight="bold",
+            )
     gx.set_yticks(range(len(GATE_KEYS)))
     gx.set_yticklabels([g[1] for g in reversed(GATE_KEYS)], fontsize=8)
     gx.set_ylim(-0.6, len(GATE_KEYS) - 0.4)
@@ -384,7 +496,9 @@ def plot_outcome_comparison(
     and the count of values behind each box is printed under it.
     """
     variants = _ordered(list(values_by_variant))
-    metrics = [m for m in metrics if any(m in values_by_variant[v] for v in variants)] or list(metrics)
+    metrics = [m for m in metrics if any(m in values_by_variant[v] for v in variants)] or list(
+        metrics
+    )
     fig = _new_figure(max(4.2 * len(metrics), 6), 4.8)
     axes = np.atleast_1d(fig.subplots(1, len(metrics)))
     for ax, metric in zip(axes, metrics):
@@ -395,25 +509,45 @@ def plot_outcome_comparison(
             labels.append(f"{_label(v)}\n(n={vals.size})")
             colors.append(_color(v, i))
         nonempty = [d if d.size else np.array([np.nan]) for d in data]
-        bp = ax.boxplot(nonempty, patch_artist=True, widths=0.6, showfliers=True,
-                        flierprops={"marker": ".", "markersize": 3, "alpha": 0.4},
-                        medianprops={"color": "black", "linewidth": 1.2})
+        bp = ax.boxplot(
+            nonempty,
+            patch_artist=True,
+            widths=0.6,
+            showfliers=True,
+            flierprops={"marker": ".", "markersize": 3, "alpha": 0.4},
+            medianprops={"color": "black", "linewidth": 1.2},
+        )
         for patch, c in zip(bp["boxes"], colors):
             patch.set_facecolor(c)
             patch.set_alpha(0.55)
             patch.set_edgecolor(c)
         means = [float(d.mean()) if d.size else np.nan for d in data]
-        ax.scatter(np.arange(1, len(data) + 1), means, marker="D", s=28, color="white", edgecolor="black", zorder=4, label="mean")
+        ax.scatter(
+            np.arange(1, len(data) + 1),
+            means,
+            marker="D",
+            s=28,
+            color="white",
+            edgecolor="black",
+            zorder=4,
+            label="mean",
+        )
         ax.set_xticks(np.arange(1, len(data) + 1))
         ax.set_xticklabels(labels, fontsize=9)
-        ylabel = TASK_ERROR_UNITS.get(task or "", "task error") if metric == "task_error" else METRIC_LABELS.get(metric, metric)
+        ylabel = (
+            TASK_ERROR_UNITS.get(task or "", "task error")
+            if metric == "task_error"
+            else METRIC_LABELS.get(metric, metric)
+        )
         ax.set_ylabel(ylabel)
         ax.set_title(ylabel.split(" [")[0], fontsize=11)
         _style(ax)
         ax.grid(False, axis="x")
     axes[0].legend(loc="best", fontsize=8)
     task_txt = f" — {TASK_LABELS.get(task, task)}" if task else ""
-    fig.suptitle(title or f"Outcomes per reward variant{task_txt} (episodes pooled over seeds)", fontsize=13)
+    fig.suptitle(
+        title or f"Outcomes per reward variant{task_txt} (episodes pooled over seeds)", fontsize=13
+    )
     return _save(fig, out_path)
 
 
@@ -453,7 +587,13 @@ def plot_q_vew_episodes(
             q = np.asarray(trace.get("q_vew", []), dtype=float)
             n_max = max(n_max, q.size)
             color = _color(variant, i) if variant else "#1f5fbf"
-            ax.plot(np.arange(q.size), q, color=color, linewidth=1.6, label=_label(variant) if variant else "Q_vew")
+            ax.plot(
+                np.arange(q.size),
+                q,
+                color=color,
+                linewidth=1.6,
+                label=_label(variant) if variant else "Q_vew",
+            )
         ax.set_xlim(-0.5, n_max - 0.5)
         ax.set_ylabel("Q_vew")
         ax.set_title(TASK_LABELS.get(task, task), fontsize=11, loc="left")
@@ -496,32 +636,61 @@ def plot_success_by_size(
             per_seed = success_by_size[v].get(size)
             if not per_seed:
                 continue
-            rates = np.array([100.0 * stats.finite(x).mean() for x in per_seed if stats.finite(x).size])
+            rates = np.array(
+                [100.0 * stats.finite(x).mean() for x in per_seed if stats.finite(x).size]
+            )
             if rates.size == 0:
                 continue
             x = j - 0.4 + width * (i + 0.5)
             err = rates.std(ddof=1) if rates.size > 1 else 0.0
-            ax.bar(x, rates.mean(), width * 0.92, color=color, alpha=0.75, yerr=err, capsize=3, ecolor="#333333",
-                   label=f"{_label(v)} ({_n_seeds(rates.size)})")
+            ax.bar(
+                x,
+                rates.mean(),
+                width * 0.92,
+                color=color,
+                alpha=0.75,
+                yerr=err,
+                capsize=3,
+                ecolor="#333333",
+                label=f"{_label(v)} ({_n_seeds(rates.size)})",
+            )
             ax.scatter(np.full(rates.size, x), rates, s=9, color="black", alpha=0.5, zorder=3)
             pv = (paper or {}).get(size, {}).get(v) if paper else None
             if pv is not None:
-                ax.hlines(pv, x - width * 0.45, x + width * 0.45, colors="black", linewidth=2.2, zorder=4,
-                          label=None if paper_drawn else "paper (Table II)")
+                ax.hlines(
+                    pv,
+                    x - width * 0.45,
+                    x + width * 0.45,
+                    colors="black",
+                    linewidth=2.2,
+                    zorder=4,
+                    label=None if paper_drawn else "paper (Table II)",
+                )
                 paper_drawn = True
     handles, labels = ax.get_legend_handles_labels()
     seen: dict[str, Any] = {}
     for h, l in sorted(zip(handles, labels), key=lambda hl: hl[1].startswith("paper")):
         seen.setdefault(l, h)
-    ax.legend(seen.values(), seen.keys(), fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.legend(
+        seen.values(),
+        seen.keys(),
+        fontsize=8,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        frameon=False,
+    )
     ax.set_xticks(range(len(sizes)))
-    ax.set_xticklabels([f"{s}\n(training)" if size_sort_key(s)[:2] == (0, 0.0) else s for s in sizes])
+    ax.set_xticklabels(
+        [f"{s}\n(training)" if size_sort_key(s)[:2] == (0, 0.0) else s for s in sizes]
+    )
     ax.set_xlabel("cube side relative to the training size (0.065 m)")
     ax.set_ylabel("success [%]")
     ax.set_ylim(0, 105)
     _style(ax)
     ax.grid(False, axis="x")
-    fig.suptitle(title or "Success per cube size (mean ± std across seeds; dots: seeds)", fontsize=12)
+    fig.suptitle(
+        title or "Success per cube size (mean ± std across seeds; dots: seeds)", fontsize=12
+    )
     return _save(fig, out_path)
 
 
@@ -554,12 +723,22 @@ def make_all_plots(
         histories = {v: [c["history"] for c in cs if c["history"]] for v, cs in by_variant.items()}
         histories = {v: h for v, h in histories.items() if h}
         if histories:
-            paths.append(plot_learning_curves(histories, os.path.join(out_dir, f"learning_curves_{task}.png"),
-                                              title=f"Learning curves — {task_name} (mean ± 1 std across seeds)",
-                                              success_label=success_label))
-            paths.append(plot_seed_curves(histories, os.path.join(out_dir, f"learning_curves_per_seed_{task}.png"),
-                                          title=f"Learning curves per seed — {task_name}",
-                                          success_label=success_label))
+            paths.append(
+                plot_learning_curves(
+                    histories,
+                    os.path.join(out_dir, f"learning_curves_{task}.png"),
+                    title=f"Learning curves — {task_name} (mean ± 1 std across seeds)",
+                    success_label=success_label,
+                )
+            )
+            paths.append(
+                plot_seed_curves(
+                    histories,
+                    os.path.join(out_dir, f"learning_curves_per_seed_{task}.png"),
+                    title=f"Learning curves per seed — {task_name}",
+                    success_label=success_label,
+                )
+            )
         outcomes = {}
         for v, cs in by_variant.items():
             per_metric: dict[str, list] = {}
@@ -569,7 +748,11 @@ def make_all_plots(
             if per_metric:
                 outcomes[v] = per_metric
         if outcomes:
-            paths.append(plot_outcome_comparison(outcomes, os.path.join(out_dir, f"outcomes_{task}.png"), task=task))
+            paths.append(
+                plot_outcome_comparison(
+                    outcomes, os.path.join(out_dir, f"outcomes_{task}.png"), task=task
+                )
+            )
         by_size = {}
         for v, cs in by_variant.items():
             sizes: dict[str, list] = {}
@@ -580,17 +763,35 @@ def make_all_plots(
             if sizes:
                 by_size[v] = sizes
         if by_size:
-            paths.append(plot_success_by_size(by_size, os.path.join(out_dir, f"success_by_size_{task}.png"),
-                                              paper=(paper.get(task) or {}).get("success_by_size"),
-                                              title=f"Success per cube size — {task_name}"))
+            paths.append(
+                plot_success_by_size(
+                    by_size,
+                    os.path.join(out_dir, f"success_by_size_{task}.png"),
+                    paper=(paper.get(task) or {}).get("success_by_size"),
+                    title=f"Success per cube size — {task_name}",
+                )
+            )
     if traces:
         for task, entry in traces.items():
             if _is_trace(entry):
                 trace, who = entry, ""
             else:
                 who, trace = next(iter(entry.items()))
-            paths.append(plot_reward_evolution(trace, os.path.join(out_dir, f"reward_evolution_{task}.png"), control_period_s=control_period_s, task=task,
-                                               title=f"Reward evolution of one episode — {TASK_LABELS.get(task, task)}"
-                                               + (f", {_label(who)}" if who else "")))
-        paths.append(plot_q_vew_episodes(traces, os.path.join(out_dir, "q_vew_episodes.png"), control_period_s=control_period_s))
+            paths.append(
+                plot_reward_evolution(
+                    trace,
+                    os.path.join(out_dir, f"reward_evolution_{task}.png"),
+                    control_period_s=control_period_s,
+                    task=task,
+                    title=f"Reward evolution of one episode — {TASK_LABELS.get(task, task)}"
+                    + (f", {_label(who)}" if who else ""),
+                )
+            )
+        paths.append(
+            plot_q_vew_episodes(
+                traces,
+                os.path.join(out_dir, "q_vew_episodes.png"),
+                control_period_s=control_period_s,
+            )
+        )
     return paths

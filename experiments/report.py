@@ -149,29 +149,86 @@ PAPER_NUMBERS: dict[str, Any] = {
         # Table VI: best run. For lift the paper's column is "Object height" [m] (it is not clear
         # whether that is the height or its error); error_* holds it.
         "best_run": {
-            "pghrl": {"success": 91, "error_mean": 0.0911, "error_std": 0.0257, "q_vew_mean": 29.3330, "q_vew_std": 9.3449},
-            "linear": {"success": 76, "error_mean": 0.0987, "error_std": 0.0421, "q_vew_mean": 25.5575, "q_vew_std": 10.9779},
-            "task_only": {"success": 57, "error_mean": 0.0570, "error_std": 0.0250, "q_vew_mean": 18.9022, "q_vew_std": 14.9108},
+            "pghrl": {
+                "success": 91,
+                "error_mean": 0.0911,
+                "error_std": 0.0257,
+                "q_vew_mean": 29.3330,
+                "q_vew_std": 9.3449,
+            },
+            "linear": {
+                "success": 76,
+                "error_mean": 0.0987,
+                "error_std": 0.0421,
+                "q_vew_mean": 25.5575,
+                "q_vew_std": 10.9779,
+            },
+            "task_only": {
+                "success": 57,
+                "error_mean": 0.0570,
+                "error_std": 0.0250,
+                "q_vew_mean": 18.9022,
+                "q_vew_std": 14.9108,
+            },
         },
     },
     "relocate": {
         "best_run": {
-            "pghrl": {"success": 44, "error_mean": 0.1324, "error_std": 0.0916, "q_vew_mean": 27.5305, "q_vew_std": 10.6220},
-            "linear": {"success": 27, "error_mean": 0.1551, "error_std": 0.0826, "q_vew_mean": 15.6718, "q_vew_std": 11.6193},
-            "task_only": {"success": 29, "error_mean": 0.1691, "error_std": 0.1081, "q_vew_mean": 15.3582, "q_vew_std": 13.3574},
+            "pghrl": {
+                "success": 44,
+                "error_mean": 0.1324,
+                "error_std": 0.0916,
+                "q_vew_mean": 27.5305,
+                "q_vew_std": 10.6220,
+            },
+            "linear": {
+                "success": 27,
+                "error_mean": 0.1551,
+                "error_std": 0.0826,
+                "q_vew_mean": 15.6718,
+                "q_vew_std": 11.6193,
+            },
+            "task_only": {
+                "success": 29,
+                "error_mean": 0.1691,
+                "error_std": 0.1081,
+                "q_vew_mean": 15.3582,
+                "q_vew_std": 13.3574,
+            },
         },
     },
     "align": {
         # The paper trained no Linear Summed policy for alignment.
         "best_run": {
-            "pghrl": {"success": 45, "error_mean": 25.0995, "error_std": 24.2733, "q_vew_mean": 11.8740, "q_vew_std": 2.6859},
+            "pghrl": {
+                "success": 45,
+                "error_mean": 25.0995,
+                "error_std": 24.2733,
+                "q_vew_mean": 11.8740,
+                "q_vew_std": 2.6859,
+            },
             "linear": None,
-            "task_only": {"success": 15, "error_mean": 74.1100, "error_std": 47.7846, "q_vew_mean": 4.8435, "q_vew_std": 4.0635},
+            "task_only": {
+                "success": 15,
+                "error_mean": 74.1100,
+                "error_std": 47.7846,
+                "q_vew_mean": 4.8435,
+                "q_vew_std": 4.0635,
+            },
         },
     },
 }
 
-METRIC_KEYS = ("success", "success_strict", "task_error", "height_error", "dist_obj_hand", "q_vew", "dropped", "episode_return")
+METRIC_KEYS = (
+    "success",
+    "success_strict",
+    "task_error",
+    "height_error",
+    "dist_obj_hand",
+    "q_vew",
+    "dropped",
+    "episode_return",
+)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -195,7 +252,9 @@ def _is_training_size(label: str) -> bool:
     return key[0] == 0 and key[1] == 0.0
 
 
-def normalize_cells(cells: Iterable[Mapping[str, Any]] | Mapping[tuple, Mapping[str, Any]]) -> list[dict[str, Any]]:
+def normalize_cells(
+    cells: Iterable[Mapping[str, Any]] | Mapping[tuple, Mapping[str, Any]],
+) -> list[dict[str, Any]]:
     """Cells as a list of ``{"task", "variant", "seed", "eval": {size: {metric: ndarray}}, "history"}``.
 
     Accepts the list form or a ``{(task, variant, seed): {...}}`` mapping (see the module docstring);
@@ -214,7 +273,9 @@ def normalize_cells(cells: Iterable[Mapping[str, Any]] | Mapping[tuple, Mapping[
         if any(k in METRIC_KEYS for k in evaluation):
             evaluation = {TRAINING_SIZE: evaluation}
         eval_arrays = {
-            str(size): {str(m): np.asarray(v, dtype=float).ravel() for m, v in (metrics or {}).items()}
+            str(size): {
+                str(m): np.asarray(v, dtype=float).ravel() for m, v in (metrics or {}).items()
+            }
             for size, metrics in evaluation.items()
         }
         out.append(
@@ -244,13 +305,17 @@ def group_cells(cells: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, list[
         task_cells = [c for c in cells if c["task"] == task]
         grouped[task] = {}
         for variant in _ordered((c["variant"] for c in task_cells), VARIANT_ORDER):
-            grouped[task][variant] = sorted((c for c in task_cells if c["variant"] == variant), key=lambda c: c["seed"])
+            grouped[task][variant] = sorted(
+                (c for c in task_cells if c["variant"] == variant), key=lambda c: c["seed"]
+            )
     return grouped
 
 
 def _per_seed(cells: Sequence[Mapping[str, Any]], size: str, metric: str) -> list[np.ndarray]:
     """The metric's per-episode array of each seed that has it at this size."""
-    return [c["eval"][size][metric] for c in cells if size in c["eval"] and metric in c["eval"][size]]
+    return [
+        c["eval"][size][metric] for c in cells if size in c["eval"] and metric in c["eval"][size]
+    ]
 
 
 def _label(variant: str) -> str:
@@ -266,7 +331,11 @@ def _success_entry(per_seed: list[np.ndarray]) -> dict[str, Any]:
     """Seed stats of a 0/1 success array in percent, plus the pooled counts the chi-square uses."""
     entry = stats.seed_stats([100.0 * v for v in per_seed])
     successes, episodes = stats.success_counts(per_seed)
-    entry.update(successes=successes, episodes=episodes, pooled_pct=(100.0 * successes / episodes) if episodes else math.nan)
+    entry.update(
+        successes=successes,
+        episodes=episodes,
+        pooled_pct=(100.0 * successes / episodes) if episodes else math.nan,
+    )
     return entry
 
 
@@ -311,8 +380,15 @@ def best_cell(cells: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
         success = stats.episode_stats(ev["success"])
         error = stats.episode_stats(ev.get("task_error", []))
         err_key = error["mean"] if math.isfinite(error["mean"]) else math.inf
-        candidates.append((-(success["mean"] if math.isfinite(success["mean"]) else -1.0), err_key, c["seed"],
-                           str(c.get("variant", "")), c))
+        candidates.append(
+            (
+                -(success["mean"] if math.isfinite(success["mean"]) else -1.0),
+                err_key,
+                c["seed"],
+                str(c.get("variant", "")),
+                c,
+            )
+        )
     if not candidates:
         return None
     candidates.sort(key=lambda t: t[:4])
@@ -333,7 +409,12 @@ def _best_run(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
         "success": 100.0 * success["mean"],
         "n_episodes": success["n"],
     }
-    for metric, prefix in (("task_error", "error"), ("q_vew", "q_vew"), ("success_strict", "strict"), ("dropped", "dropped")):
+    for metric, prefix in (
+        ("task_error", "error"),
+        ("q_vew", "q_vew"),
+        ("success_strict", "strict"),
+        ("dropped", "dropped"),
+    ):
         s = stats.episode_stats(ev.get(metric, []))
         scale = 100.0 if metric in ("success_strict", "dropped") else 1.0
         out[f"{prefix}_mean"] = scale * s["mean"]
@@ -346,8 +427,13 @@ def _learning_efficiency(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     histories = [c["history"] for c in cells if c["history"]]
     out: dict[str, Any] = {"n_seeds_with_history": len(histories)}
     for threshold in SUCCESS_THRESHOLDS:
-        out[f"success_{int(round(threshold * 100))}"] = stats.mean_first_crossing(histories, threshold, EVAL_SUCCESS_KEY)
-    for key, name in ((EVAL_SUCCESS_KEY, "final_eval_success"), (TRAIN_RETURN_KEY, "final_train_return")):
+        out[f"success_{int(round(threshold * 100))}"] = stats.mean_first_crossing(
+            histories, threshold, EVAL_SUCCESS_KEY
+        )
+    for key, name in (
+        (EVAL_SUCCESS_KEY, "final_eval_success"),
+        (TRAIN_RETURN_KEY, "final_train_return"),
+    ):
         finals = []
         for h in histories:
             _, y = stats.curve_points(h, "env_steps", key)
@@ -389,8 +475,12 @@ def _matched_budget(by_variant: Mapping[str, Sequence[Mapping[str, Any]]]) -> di
 
 
 #: Training-episode metrics shown per seed when the history has them (diagnose plateaus).
-SEED_DIAGNOSTICS = (("train/lifted", "lifted"), ("train/graspable", "graspable"),
-                    ("train/hand_table", "hand on table"), ("train/dist_obj_hand", "hand-object dist [m]"))
+SEED_DIAGNOSTICS = (
+    ("train/lifted", "lifted"),
+    ("train/graspable", "graspable"),
+    ("train/hand_table", "hand on table"),
+    ("train/dist_obj_hand", "hand-object dist [m]"),
+)
 
 
 def _last_values(cs_history: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -407,8 +497,15 @@ def _seed_outcomes(cs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for c in sorted(cs, key=lambda c: c["seed"]):
         ev = c["eval"].get(TRAINING_SIZE, {}).get("success")
         final = _last_values(c["history"])
-        rows.append({"seed": c["seed"], "eval_success_pct": 100.0 * float(np.nanmean(ev)) if ev is not None and np.isfinite(ev).any() else None,
-                     **final})
+        rows.append(
+            {
+                "seed": c["seed"],
+                "eval_success_pct": 100.0 * float(np.nanmean(ev))
+                if ev is not None and np.isfinite(ev).any()
+                else None,
+                **final,
+            }
+        )
     return rows
 
 
@@ -418,11 +515,25 @@ def _training_runs(cs: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
     if not runs:
         return None
     r = runs[0]
-    out = {k: r.get(k) for k in ("env_steps", "budget_env_steps", "capped", "train_seconds", "compile_seconds",
-                                 "training_calls", "started_from_lift")}
+    out = {
+        k: r.get(k)
+        for k in (
+            "env_steps",
+            "budget_env_steps",
+            "capped",
+            "train_seconds",
+            "compile_seconds",
+            "training_calls",
+            "started_from_lift",
+        )
+    }
     sps = [row.get("sps_all_seeds") for row in cs[0]["history"] if row.get("sps_all_seeds")]
     out["median_env_steps_per_s_all_seeds"] = float(np.median(sps)) if sps else None
-    grads = [row.get("gradient_steps") for row in cs[0]["history"] if row.get("gradient_steps") is not None]
+    grads = [
+        row.get("gradient_steps")
+        for row in cs[0]["history"]
+        if row.get("gradient_steps") is not None
+    ]
     out["gradient_steps_per_seed"] = max(grads) if grads else None
     out["linked_from"] = cs[0].get("linked_from")
     return out
@@ -431,18 +542,31 @@ def _training_runs(cs: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
 def _budget_note(runs: Mapping[str, Mapping[str, Any] | None]) -> str | None:
     """Says which variants stopped short of their budget (time cap): a headline comparing them
     with fully trained ones compares unequal training, and the reader must know it."""
-    short = {v: r for v, r in runs.items()
-             if r and r.get("capped") and r.get("env_steps") and r.get("budget_env_steps")
-             and r["env_steps"] < r["budget_env_steps"]}
+    short = {
+        v: r
+        for v, r in runs.items()
+        if r
+        and r.get("capped")
+        and r.get("env_steps")
+        and r.get("budget_env_steps")
+        and r["env_steps"] < r["budget_env_steps"]
+    }
     if not short:
         return None
     steps = lambda r: f"{r['env_steps'] / 1e6:.2f}M of {r['budget_env_steps'] / 1e6:.0f}M"  # noqa: E731
-    if len(short) == len([r for r in runs.values() if r]) and len({r["env_steps"] for r in short.values()}) == 1:
-        return (f"Every variant stopped at {steps(next(iter(short.values())))} env steps per seed (time cap): "
-                "these are readings at equal, unfinished training.")
+    if (
+        len(short) == len([r for r in runs.values() if r])
+        and len({r["env_steps"] for r in short.values()}) == 1
+    ):
+        return (
+            f"Every variant stopped at {steps(next(iter(short.values())))} env steps per seed (time cap): "
+            "these are readings at equal, unfinished training."
+        )
     parts = ", ".join(f"{_label(v)} at {steps(r)}" for v, r in short.items())
-    return (f"Unequal training: {parts} env steps per seed stopped by the time cap; the others ran their "
-            "budget (Learning efficiency compares all at matched env steps).")
+    return (
+        f"Unequal training: {parts} env steps per seed stopped by the time cap; the others ran their "
+        "budget (Learning efficiency compares all at matched env steps)."
+    )
 
 
 def _runs_note(by_variant: Mapping[str, Sequence[Mapping[str, Any]]]) -> str | None:
@@ -457,11 +581,15 @@ def _runs_note(by_variant: Mapping[str, Sequence[Mapping[str, Any]]]) -> str | N
     parts = ", ".join(f"{_label(v)} from `{src}`" for v, src in sources.items() if src)
     here = [_label(v) for v, src in sources.items() if not src]
     where = f"; {', '.join(here)} here" if here else ""
-    return (f"These variants were trained in different runs ({parts}{where}): between runs the seed is what "
-            "varies, so read the seed-level p-values; pooled-episode p-values overstate the evidence.")
+    return (
+        f"These variants were trained in different runs ({parts}{where}): between runs the seed is what "
+        "varies, so read the seed-level p-values; pooled-episode p-values overstate the evidence."
+    )
 
 
-def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed_success: Mapping[str, list]) -> dict[str, Any]:
+def _headline(
+    task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed_success: Mapping[str, list]
+) -> dict[str, Any]:
     """Winner by pooled training-size success, and whether it beats every other variant (N-1 chi-square)."""
     present = [v for v, e in success_at_train.items() if e["episodes"] > 0]
     label = TASK_LABELS.get(task, task)
@@ -474,7 +602,9 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
     ranked = sorted(present, key=lambda v: -rates[v])
     leaders = [v for v in ranked if rates[v] == best_rate]
     winner = leaders[0]
-    n_txt = lambda v: f"{success_at_train[v]['n_seeds']} seeds, {success_at_train[v]['episodes']} episodes"  # noqa: E731
+    n_txt = lambda v: (
+        f"{success_at_train[v]['n_seeds']} seeds, {success_at_train[v]['episodes']} episodes"
+    )  # noqa: E731
     comparisons = []
     for other in ranked:
         if other == winner:
@@ -482,8 +612,23 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
         a, b = success_at_train[winner], success_at_train[other]
         chi2, p = stats.n1_chi_square(a["successes"], a["episodes"], b["successes"], b["episodes"])
         p_seed = stats.anova_p(seed_success[winner], seed_success[other])
-        comparisons.append({"variant": other, "success_pct": rates[other], "chi2": chi2, "p": p, "significant": bool(p < SIGNIFICANCE_LEVEL), "p_seed_means": p_seed})
-    result.update(winner=winner, winner_success_pct=best_rate, tied_with=leaders[1:], ranking=ranked, comparisons=comparisons)
+        comparisons.append(
+            {
+                "variant": other,
+                "success_pct": rates[other],
+                "chi2": chi2,
+                "p": p,
+                "significant": bool(p < SIGNIFICANCE_LEVEL),
+                "p_seed_means": p_seed,
+            }
+        )
+    result.update(
+        winner=winner,
+        winner_success_pct=best_rate,
+        tied_with=leaders[1:],
+        ranking=ranked,
+        comparisons=comparisons,
+    )
     result["significant_vs_all"] = bool(comparisons) and all(c["significant"] for c in comparisons)
 
     if len(present) == 1:
@@ -493,28 +638,45 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
         )
         return result
     if best_rate == 0.0:
-        result["statement"] = f"**{label}**: no variant succeeded in any training-size episode; there is no winner."
+        result["statement"] = (
+            f"**{label}**: no variant succeeded in any training-size episode; there is no winner."
+        )
         return result
     if len(leaders) > 1:
         names = ", ".join(_label(v) for v in leaders)
-        result["statement"] = f"**{label}**: tie at {best_rate:.1f} % training-size success between {names}; no winner."
+        result["statement"] = (
+            f"**{label}**: tie at {best_rate:.1f} % training-size success between {names}; no winner."
+        )
         return result
+
     def describe(cs: list[dict[str, Any]]) -> str:
-        return ", ".join(f"{_label(c['variant'])} ({c['success_pct']:.1f} %, p = {fmt_p(c['p'])})" for c in cs)
+        return ", ".join(
+            f"{_label(c['variant'])} ({c['success_pct']:.1f} %, p = {fmt_p(c['p'])})" for c in cs
+        )
 
     better = [c for c in comparisons if c["significant"]]
     unclear = [c for c in comparisons if not c["significant"]]
     test = f"N-1 chi-square on pooled episodes, p < {SIGNIFICANCE_LEVEL}"
     text = f"**{label}**: **{_label(winner)}** has the highest success at the training size, {best_rate:.1f} % ({n_txt(winner)})."
     if not unclear:
-        text += f" It is significantly better ({test}) than every other variant: {describe(better)}."
+        text += (
+            f" It is significantly better ({test}) than every other variant: {describe(better)}."
+        )
     elif not better:
         text += f" Its lead is **not significant** ({test}) against any other variant: {describe(unclear)}; on this evidence the variants cannot be told apart."
     else:
         text += f" It is significantly better ({test}) than {describe(better)}, but **not** significantly better than {describe(unclear)}."
-    seed_parts = [f"{_label(c['variant'])} p = {fmt_p(c['p_seed_means'])}" for c in comparisons if math.isfinite(c["p_seed_means"])]
+    seed_parts = [
+        f"{_label(c['variant'])} p = {fmt_p(c['p_seed_means'])}"
+        for c in comparisons
+        if math.isfinite(c["p_seed_means"])
+    ]
     if seed_parts:
-        text += " Seed-level check (one-way ANOVA on per-seed success rates, few samples): " + ", ".join(seed_parts) + "."
+        text += (
+            " Seed-level check (one-way ANOVA on per-seed success rates, few samples): "
+            + ", ".join(seed_parts)
+            + "."
+        )
 
     # The paper's claim: PG-H-RL significantly above both of its baselines (Tables II, V).
     paper_baselines = [v for v in ("linear", "task_only") if v in present]
@@ -530,24 +692,36 @@ def _headline(task: str, success_at_train: Mapping[str, Mapping[str, Any]], seed
         names = " and ".join(_label(v) for v in paper_baselines)
         if not failed:
             # The paper's test pools episodes; a lead carried by one or two seeds passes it.
-            p_seeds = {b: stats.anova_p(seed_success[REFERENCE_VARIANT], seed_success[b]) for b in paper_baselines}
-            weak = [b for b, p in p_seeds.items() if not (math.isfinite(p) and p < SIGNIFICANCE_LEVEL)]
+            p_seeds = {
+                b: stats.anova_p(seed_success[REFERENCE_VARIANT], seed_success[b])
+                for b in paper_baselines
+            }
+            weak = [
+                b for b, p in p_seeds.items() if not (math.isfinite(p) and p < SIGNIFICANCE_LEVEL)
+            ]
             untestable = [b for b, p in p_seeds.items() if not math.isfinite(p)]
             result["paper_claim_seed_level"] = None if untestable else not weak
             text += f" The paper's claim (PG-H-RL significantly above {names}) is **reproduced** by the paper's test"
             if untestable:
-                text += (" on pooled episodes; a per-seed test is not possible here (too few seeds, or no "
-                         "spread between them) against " + " and ".join(_label(b) for b in untestable) + ".")
+                text += (
+                    " on pooled episodes; a per-seed test is not possible here (too few seeds, or no "
+                    "spread between them) against "
+                    + " and ".join(_label(b) for b in untestable)
+                    + "."
+                )
             elif weak:
-                text += (" on pooled episodes, but **not at the seed level** (per-seed success rates: "
-                         + ", ".join(f"{_label(b)} p = {fmt_p(p_seeds[b])}" for b in weak)
-                         + "): the lead rests on a few seeds.")
+                text += (
+                    " on pooled episodes, but **not at the seed level** (per-seed success rates: "
+                    + ", ".join(f"{_label(b)} p = {fmt_p(p_seeds[b])}" for b in weak)
+                    + "): the lead rests on a few seeds."
+                )
             else:
                 text += " and at the seed level."
         else:
             text += (
                 f" The paper's claim (PG-H-RL significantly above {names}) is **not reproduced** against "
-                + " and ".join(_label(v) for v in failed) + "."
+                + " and ".join(_label(v) for v in failed)
+                + "."
             )
     result["statement"] = text
     return result
@@ -565,7 +739,11 @@ def build_summary(
         "generated_by": "experiments.report",
         "significance_level": SIGNIFICANCE_LEVEL,
         "training_size": TRAINING_SIZE,
-        "units": {"success": "%", "drop rate": "%", "task_error": {t: u for t, (_, u) in TASK_ERROR_LABELS.items()}},
+        "units": {
+            "success": "%",
+            "drop rate": "%",
+            "task_error": {t: u for t, (_, u) in TASK_ERROR_LABELS.items()},
+        },
         "config": dict(config or {}),
         "tasks_present": list(grouped),
         "variants_present": {t: list(v) for t, v in grouped.items()},
@@ -577,8 +755,15 @@ def build_summary(
         variants = list(by_variant)
         reference = _reference_variant(variants)
         baselines = [v for v in variants if v != reference]
-        sizes = sorted({s for cs in by_variant.values() for c in cs for s in c["eval"]}, key=size_sort_key)
-        t: dict[str, Any] = {"variants": variants, "reference": reference, "baselines": baselines, "sizes": sizes}
+        sizes = sorted(
+            {s for cs in by_variant.values() for c in cs for s in c["eval"]}, key=size_sort_key
+        )
+        t: dict[str, Any] = {
+            "variants": variants,
+            "reference": reference,
+            "baselines": baselines,
+            "sizes": sizes,
+        }
         n_cells = {v: len(cs) for v, cs in by_variant.items()}
         t["n_cells"] = n_cells
 
@@ -604,8 +789,14 @@ def build_summary(
                 if b_name not in row:
                     continue
                 b = row[b_name]
-                chi2, p = stats.n1_chi_square(a["successes"], a["episodes"], b["successes"], b["episodes"])
-                chi[size][b_name] = {"chi2": chi2, "p": p, "significant": bool(p < SIGNIFICANCE_LEVEL)}
+                chi2, p = stats.n1_chi_square(
+                    a["successes"], a["episodes"], b["successes"], b["episodes"]
+                )
+                chi[size][b_name] = {
+                    "chi2": chi2,
+                    "p": p,
+                    "significant": bool(p < SIGNIFICANCE_LEVEL),
+                }
         t["chi_square"] = chi
 
         metrics, anova = {}, {}
@@ -626,8 +817,14 @@ def build_summary(
                 if not ref_seeds or not b_seeds:
                     continue
                 p_ep = stats.anova_p(np.concatenate(ref_seeds), np.concatenate(b_seeds))
-                p_seed = stats.anova_p(metrics[metric][reference]["seed_means"], metrics[metric][b_name]["seed_means"])
-                a_row[b_name] = {"p_episodes": p_ep, "p_seed_means": p_seed, "significant": bool(p_ep < SIGNIFICANCE_LEVEL)}
+                p_seed = stats.anova_p(
+                    metrics[metric][reference]["seed_means"], metrics[metric][b_name]["seed_means"]
+                )
+                a_row[b_name] = {
+                    "p_episodes": p_ep,
+                    "p_seed_means": p_seed,
+                    "significant": bool(p_ep < SIGNIFICANCE_LEVEL),
+                }
             if a_row:
                 anova[metric] = a_row
         t["metrics"] = metrics
@@ -666,7 +863,11 @@ DASH = "–"
 
 
 def _finite(x: Any) -> bool:
-    return x is not None and isinstance(x, (int, float, np.floating, np.integer)) and math.isfinite(float(x))
+    return (
+        x is not None
+        and isinstance(x, (int, float, np.floating, np.integer))
+        and math.isfinite(float(x))
+    )
 
 
 def _fmt(x: Any, digits: int = 4) -> str:
@@ -705,7 +906,12 @@ def _fmt_big(x: Any) -> str:
     return f"{x:.3g}"
 
 
-def _fmt_seed_cell(entry: Mapping[str, Any] | None, digits: int = 4, with_episode_std: bool = True, with_counts: bool = True) -> str:
+def _fmt_seed_cell(
+    entry: Mapping[str, Any] | None,
+    digits: int = 4,
+    with_episode_std: bool = True,
+    with_counts: bool = True,
+) -> str:
     """``mean ± std_seeds [std_episodes] (seeds/episodes)`` from a :func:`stats.seed_stats` entry."""
     if not entry or entry.get("n_episodes", 0) == 0:
         return DASH
@@ -728,22 +934,31 @@ def _fmt_success_cell(entry: Mapping[str, Any] | None) -> str:
     return text + f" ({entry['n_seeds']}/{entry['episodes']})"
 
 
-def _unmatched_episodes_note(success_by_size: Mapping[str, Mapping[str, Any]], any_invalid: bool = False) -> list[str]:
+def _unmatched_episodes_note(
+    success_by_size: Mapping[str, Mapping[str, Any]], any_invalid: bool = False
+) -> list[str]:
     """A warning where variants were evaluated on different numbers of episodes at a size: such
     cells cannot have seen the same numbered episodes (evaluations before 2026-12-16, commit
     8e80d08, drew each episode's size at random), so comparisons there are not on common
     episodes."""
-    uneven = {size: {v: e["episodes"] for v, e in row.items() if e and e.get("episodes")}
-              for size, row in success_by_size.items()}
+    uneven = {
+        size: {v: e["episodes"] for v, e in row.items() if e and e.get("episodes")}
+        for size, row in success_by_size.items()
+    }
     uneven = {size: counts for size, counts in uneven.items() if len(set(counts.values())) > 1}
     if not uneven:
         return []
-    sizes = ", ".join(f"{size}: " + " / ".join(f"{_label(v)} {n}" for v, n in counts.items())
-                      for size, counts in uneven.items())
-    return [f"Episode counts differ between variants ({sizes}): those cells were not evaluated on the "
-            "same numbered episodes (evaluations before 2026-12-16 drew each episode's cube size at "
-            f"random{'; episodes ended by non-finite physics are left out' if any_invalid else ''}), so "
-            "their comparisons at those sizes are not on common episodes.", ""]
+    sizes = ", ".join(
+        f"{size}: " + " / ".join(f"{_label(v)} {n}" for v, n in counts.items())
+        for size, counts in uneven.items()
+    )
+    return [
+        f"Episode counts differ between variants ({sizes}): those cells were not evaluated on the "
+        "same numbered episodes (evaluations before 2026-12-16 drew each episode's cube size at "
+        f"random{'; episodes ended by non-finite physics are left out' if any_invalid else ''}), so "
+        "their comparisons at those sizes are not on common episodes.",
+        "",
+    ]
 
 
 def _paper_get(paper: Mapping[str, Any], *keys: str) -> Any:
@@ -822,17 +1037,30 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
         lines += [f"* {h['statement']}"]
     lines += [""]
     ref_names = sorted({t["reference"] for t in summary["tasks"].values() if t.get("reference")})
-    lines += [HOW_TO_READ.format(alpha=alpha, ref=", ".join(_label(r) for r in ref_names) or "the reference variant"), ""]
+    lines += [
+        HOW_TO_READ.format(
+            alpha=alpha, ref=", ".join(_label(r) for r in ref_names) or "the reference variant"
+        ),
+        "",
+    ]
     lines += ["## Run configuration", ""] + _config_lines(summary.get("config") or {})
 
     sweep_cfg = (summary.get("config") or {}).get("sweep", {})
-    source = ("the training episodes' own success (exploration noise on; no evaluation during training)"
-              if sweep_cfg.get("eval_every_env_steps") == 0 else "deterministic evaluation during training")
+    source = (
+        "the training episodes' own success (exploration noise on; no evaluation during training)"
+        if sweep_cfg.get("eval_every_env_steps") == 0
+        else "deterministic evaluation during training"
+    )
     for task, t in summary["tasks"].items():
         variants, reference, baselines = t["variants"], t["reference"], t["baselines"]
         tp = paper.get(task, {}) if isinstance(paper, Mapping) else {}
         lines += [f"## {TASK_LABELS.get(task, task)}", ""]
-        lines += ["Seeds per variant: " + ", ".join(f"{_label(v)} {n}" for v, n in t["n_cells"].items()) + ".", ""]
+        lines += [
+            "Seeds per variant: "
+            + ", ".join(f"{_label(v)} {n}" for v, n in t["n_cells"].items())
+            + ".",
+            "",
+        ]
 
         for key, title, table_name in (
             ("success", "Success rate per cube size [%] (paper definition)", "Table II"),
@@ -851,17 +1079,26 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 cells_txt = [size + (" (training)" if _is_training_size(size) else "")]
                 for v in variants:
                     cells_txt.append(_fmt_success_cell(row.get(v)))
-                    if has_paper and _paper_get(tp, "success_by_size", TRAINING_SIZE, v) is not None:
+                    if (
+                        has_paper
+                        and _paper_get(tp, "success_by_size", TRAINING_SIZE, v) is not None
+                    ):
                         pv = _paper_get(tp, "success_by_size", size, v)
                         cells_txt.append(DASH if pv is None else f"{pv}")
                 rows.append(cells_txt)
-            lines += [f"### {title}" + (f" ({table_name})" if table_name else ""), ""] + _table(header, rows)
+            lines += [f"### {title}" + (f" ({table_name})" if table_name else ""), ""] + _table(
+                header, rows
+            )
             if key == "success":
                 invalid = {v: n for v, n in t.get("invalid_episodes", {}).items() if n}
                 lines += _unmatched_episodes_note(t[key], any_invalid=bool(invalid))
                 if invalid:
-                    lines += ["Evaluation episodes ended by non-finite physics, left out of every rate and mean: "
-                              + ", ".join(f"{_label(v)} {n}" for v, n in invalid.items()) + ".", ""]
+                    lines += [
+                        "Evaluation episodes ended by non-finite physics, left out of every rate and mean: "
+                        + ", ".join(f"{_label(v)} {n}" for v, n in invalid.items())
+                        + ".",
+                        "",
+                    ]
 
         if t["chi_square"] and baselines:
             has_paper = bool(_paper_get(tp, "chi_square_p"))
@@ -875,17 +1112,23 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 r = [size + (" (training)" if _is_training_size(size) else "")]
                 for b in baselines:
                     e = row.get(b)
-                    r.append(DASH if e is None else f"{_fmt_p_marked(e['p'])} ({_fmt(e['chi2'], 3)})")
+                    r.append(
+                        DASH if e is None else f"{_fmt_p_marked(e['p'])} ({_fmt(e['chi2'], 3)})"
+                    )
                     if has_paper and _paper_get(tp, "chi_square_p", TRAINING_SIZE, b) is not None:
                         r.append(fmt_p(_paper_get(tp, "chi_square_p", size, b)))
                 rows.append(r)
-            lines += ["### N-1 chi-square test on success counts (Table V)", ""] + _table(header, rows)
+            lines += ["### N-1 chi-square test on success counts (Table V)", ""] + _table(
+                header, rows
+            )
 
         if t["metrics"]:
             header = ["metric (training size)"]
             for v in variants:
                 header.append(_label(v))
-                if _paper_get(tp, "metrics") and any(_paper_get(tp, "metrics", m, v) is not None for m in t["metrics"]):
+                if _paper_get(tp, "metrics") and any(
+                    _paper_get(tp, "metrics", m, v) is not None for m in t["metrics"]
+                ):
                     header.append(f"{_label(v)} (paper)")
             rows = []
             for metric, row_label, _scale in _task_metrics(task):
@@ -894,17 +1137,26 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 r = [row_label]
                 for v in variants:
                     r.append(_fmt_seed_cell(t["metrics"][metric].get(v)))
-                    if _paper_get(tp, "metrics") and any(_paper_get(tp, "metrics", m, v) is not None for m in t["metrics"]):
+                    if _paper_get(tp, "metrics") and any(
+                        _paper_get(tp, "metrics", m, v) is not None for m in t["metrics"]
+                    ):
                         r.append(_fmt(_paper_get(tp, "metrics", metric, v)))
                 rows.append(r)
-            lines += ["### Outcome measures (Table III)", "", "`mean ± std across seeds [std over episodes] (seeds/values)`", ""]
+            lines += [
+                "### Outcome measures (Table III)",
+                "",
+                "`mean ± std across seeds [std over episodes] (seeds/values)`",
+                "",
+            ]
             lines += _table(header, rows)
 
         if t["anova"]:
             header = ["metric"]
             for b in baselines:
                 header += [f"{_label(reference)} vs {_label(b)}: p (episodes)", "p (seed means)"]
-                if _paper_get(tp, "anova_p") and any(_paper_get(tp, "anova_p", m, b) is not None for m in t["anova"]):
+                if _paper_get(tp, "anova_p") and any(
+                    _paper_get(tp, "anova_p", m, b) is not None for m in t["anova"]
+                ):
                     header.append("paper p")
             rows = []
             for metric, row_label, _scale in _task_metrics(task):
@@ -913,8 +1165,14 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 r = [row_label]
                 for b in baselines:
                     e = t["anova"][metric].get(b)
-                    r += [DASH, DASH] if e is None else [_fmt_p_marked(e["p_episodes"]), _fmt_p_marked(e["p_seed_means"])]
-                    if _paper_get(tp, "anova_p") and any(_paper_get(tp, "anova_p", m, b) is not None for m in t["anova"]):
+                    r += (
+                        [DASH, DASH]
+                        if e is None
+                        else [_fmt_p_marked(e["p_episodes"]), _fmt_p_marked(e["p_seed_means"])]
+                    )
+                    if _paper_get(tp, "anova_p") and any(
+                        _paper_get(tp, "anova_p", m, b) is not None for m in t["anova"]
+                    ):
                         r.append(fmt_p(_paper_get(tp, "anova_p", metric, b)))
                 rows.append(r)
             lines += ["### One-way ANOVA p-values (Table IV)", ""] + _table(header, rows)
@@ -922,10 +1180,22 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
         best = {v: b for v, b in t["best_run"].items() if b}
         if best:
             error_name, error_unit = TASK_ERROR_LABELS.get(task, ("task error", ""))
-            header = ["variant", "seed (of n)", "success [%]", f"mean {error_name} [std] [{error_unit}]", "Q_vew [std] (grasped)", "strict success [%]", "drop rate [%]"]
+            header = [
+                "variant",
+                "seed (of n)",
+                "success [%]",
+                f"mean {error_name} [std] [{error_unit}]",
+                "Q_vew [std] (grasped)",
+                "strict success [%]",
+                "drop rate [%]",
+            ]
             has_paper = bool(_paper_get(tp, "best_run"))
             if has_paper:
-                header += ["paper success [%]", f"paper {'object height' if task == 'lift' else 'mean error'} [std]", "paper Q_vew [std]"]
+                header += [
+                    "paper success [%]",
+                    f"paper {'object height' if task == 'lift' else 'mean error'} [std]",
+                    "paper Q_vew [std]",
+                ]
             rows = []
             for v, b in best.items():
                 r = [
@@ -940,7 +1210,11 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                 if has_paper:
                     pb = _paper_get(tp, "best_run", v)
                     if pb:
-                        r += [f"{pb['success']}", f"{_fmt(pb['error_mean'])} [{_fmt(pb['error_std'], 3)}]", f"{_fmt(pb['q_vew_mean'])} [{_fmt(pb['q_vew_std'], 3)}]"]
+                        r += [
+                            f"{pb['success']}",
+                            f"{_fmt(pb['error_mean'])} [{_fmt(pb['error_std'], 3)}]",
+                            f"{_fmt(pb['q_vew_mean'])} [{_fmt(pb['q_vew_std'], 3)}]",
+                        ]
                     else:
                         r += [DASH, DASH, DASH]
                 rows.append(r)
@@ -952,7 +1226,12 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
             for th in SUCCESS_THRESHOLDS:
                 pct = int(round(th * 100))
                 header += [f"env steps to {pct} %", f"wall s to {pct} %"]
-            header += ["final curve success [%]", "final train return", "env steps run", "wall s run"]
+            header += [
+                "final curve success [%]",
+                "final train return",
+                "env steps run",
+                "wall s run",
+            ]
             rows = []
             for v, e in eff.items():
                 if not e["n_seeds_with_history"]:
@@ -966,71 +1245,153 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
                             r.append(f"not reached (0/{cc['n_seeds']})")
                         else:
                             sd = f" ± {_fmt_big(cc['std'])}" if cc["std"] is not None else ""
-                            r.append(f"{_fmt_big(cc['mean'])}{sd} ({cc['n_reached']}/{cc['n_seeds']})")
+                            r.append(
+                                f"{_fmt_big(cc['mean'])}{sd} ({cc['n_reached']}/{cc['n_seeds']})"
+                            )
                 fs, fr = e["final_eval_success"], e["final_train_return"]
                 r.append(_fmt_seed_cell(fs, 3, with_episode_std=False, with_counts=False))
                 r.append(_fmt_seed_cell(fr, 4, with_episode_std=False, with_counts=False))
                 r.append(_fmt_big(e["total_env_steps"]["mean"]))
                 r.append(_fmt_big(e["total_wall_s"]["mean"]))
                 rows.append(r)
-            lines += ["### Learning efficiency (Fig. 5)", "",
-                      f"Curves: {source}. `mean ± std over the seeds that reached it (reached/seeds)`; "
-                      "final values: mean ± std across seeds; wall seconds include compilation and depend "
-                      "on what else shared the machine (see Training runs): compare env steps first.", ""]
+            lines += [
+                "### Learning efficiency (Fig. 5)",
+                "",
+                f"Curves: {source}. `mean ± std over the seeds that reached it (reached/seeds)`; "
+                "final values: mean ± std across seeds; wall seconds include compilation and depend "
+                "on what else shared the machine (see Training runs): compare env steps first.",
+                "",
+            ]
             lines += _table(header, rows)
             mb = t.get("matched_budget") or {}
             if mb.get("variants") and len(mb["variants"]) > 1:
-                lines += ["", f"Curve success at the same budget, {_fmt_big(mb['env_steps'])} env steps per seed "
-                          "(the most that every seed of every variant reached):", ""]
-                lines += _table(["variant", "success [%] at matched env steps"],
-                                [[_label(v), _fmt_seed_cell(e, 3, with_episode_std=False)] for v, e in mb["variants"].items()])
+                lines += [
+                    "",
+                    f"Curve success at the same budget, {_fmt_big(mb['env_steps'])} env steps per seed "
+                    "(the most that every seed of every variant reached):",
+                    "",
+                ]
+                lines += _table(
+                    ["variant", "success [%] at matched env steps"],
+                    [
+                        [_label(v), _fmt_seed_cell(e, 3, with_episode_std=False)]
+                        for v, e in mb["variants"].items()
+                    ],
+                )
         seed_rows = t.get("seed_outcomes") or {}
         if any(seed_rows.values()):
-            shown = [(k, name) for k, name in SEED_DIAGNOSTICS
-                     if any(r.get(k) is not None for rs in seed_rows.values() for r in rs)]
-            lines += ["", "### Per seed", "",
-                      "Final evaluation success at the training size; the last point of the success curve "
-                      f"({source}); and the training episodes' values at their last step (means over the "
-                      "last logged epoch's episodes; flags as fractions of episodes): bimodal outcomes and "
-                      "plateaus show here.", ""]
+            shown = [
+                (k, name)
+                for k, name in SEED_DIAGNOSTICS
+                if any(r.get(k) is not None for rs in seed_rows.values() for r in rs)
+            ]
+            lines += [
+                "",
+                "### Per seed",
+                "",
+                "Final evaluation success at the training size; the last point of the success curve "
+                f"({source}); and the training episodes' values at their last step (means over the "
+                "last logged epoch's episodes; flags as fractions of episodes): bimodal outcomes and "
+                "plateaus show here.",
+                "",
+            ]
             rows = []
             for v, rs in seed_rows.items():
                 for r in rs:
-                    rows.append([_label(v), str(r["seed"]), _fmt(r["eval_success_pct"], 3),
-                                 _fmt(None if r.get(EVAL_SUCCESS_KEY) is None else 100 * r[EVAL_SUCCESS_KEY], 3),
-                                 _fmt(r.get(TRAIN_RETURN_KEY), 4)] + [_fmt(r.get(k), 3) for k, _ in shown])
-            lines += _table(["variant", "seed", "final eval success [%]", "final curve success [%]", "final train return"]
-                            + [name for _, name in shown], rows)
+                    rows.append(
+                        [
+                            _label(v),
+                            str(r["seed"]),
+                            _fmt(r["eval_success_pct"], 3),
+                            _fmt(
+                                None
+                                if r.get(EVAL_SUCCESS_KEY) is None
+                                else 100 * r[EVAL_SUCCESS_KEY],
+                                3,
+                            ),
+                            _fmt(r.get(TRAIN_RETURN_KEY), 4),
+                        ]
+                        + [_fmt(r.get(k), 3) for k, _ in shown]
+                    )
+            lines += _table(
+                [
+                    "variant",
+                    "seed",
+                    "final eval success [%]",
+                    "final curve success [%]",
+                    "final train return",
+                ]
+                + [name for _, name in shown],
+                rows,
+            )
         runs = {v: r for v, r in (t.get("training_runs") or {}).items() if r}
         if runs:
-            lines += ["", "### Training runs", "",
-                      "One compiled program per variant trains all its seeds together; env steps are per seed. "
-                      "Runs that shared a GPU with other processes show lower env steps/s.", ""]
+            lines += [
+                "",
+                "### Training runs",
+                "",
+                "One compiled program per variant trains all its seeds together; env steps are per seed. "
+                "Runs that shared a GPU with other processes show lower env steps/s.",
+                "",
+            ]
             rows = []
             linked = any(r.get("linked_from") for r in runs.values())
             for v, r in runs.items():
-                rows.append([_label(v), _fmt_big(r["env_steps"]), _fmt_big(r["budget_env_steps"]),
-                             "yes" if r["capped"] else "no", _fmt_big(r["train_seconds"]), _fmt_big(r["compile_seconds"]),
-                             _fmt_big(r["median_env_steps_per_s_all_seeds"]), _fmt_big(r["gradient_steps_per_seed"])]
-                            + ([f"`{r['linked_from']}`" if r.get("linked_from") else "this folder"] if linked else []))
-            lines += _table(["variant", "env steps run", "budget", "stopped by time cap", "train wall s",
-                             "compile s", "env steps/s (all seeds, median)", "gradient steps per seed"]
-                            + (["trained in"] if linked else []), rows)
+                rows.append(
+                    [
+                        _label(v),
+                        _fmt_big(r["env_steps"]),
+                        _fmt_big(r["budget_env_steps"]),
+                        "yes" if r["capped"] else "no",
+                        _fmt_big(r["train_seconds"]),
+                        _fmt_big(r["compile_seconds"]),
+                        _fmt_big(r["median_env_steps_per_s_all_seeds"]),
+                        _fmt_big(r["gradient_steps_per_seed"]),
+                    ]
+                    + (
+                        [f"`{r['linked_from']}`" if r.get("linked_from") else "this folder"]
+                        if linked
+                        else []
+                    )
+                )
+            lines += _table(
+                [
+                    "variant",
+                    "env steps run",
+                    "budget",
+                    "stopped by time cap",
+                    "train wall s",
+                    "compile s",
+                    "env steps/s (all seeds, median)",
+                    "gradient steps per seed",
+                ]
+                + (["trained in"] if linked else []),
+                rows,
+            )
             notes = []
             for v, r in runs.items():
                 if (r.get("training_calls") or 1) > 1:
-                    notes.append(f"{_label(v)} was trained in {r['training_calls']} calls (resumed from checkpoints "
-                                 "without the replay buffer); seconds are summed over them.")
+                    notes.append(
+                        f"{_label(v)} was trained in {r['training_calls']} calls (resumed from checkpoints "
+                        "without the replay buffer); seconds are summed over them."
+                    )
                 lift = r.get("started_from_lift")
                 if lift and lift.get("from") == "cloned policy":
-                    notes.append(f"{_label(v)} started from the actor cloned from the scripted expert "
-                                 f"(`{lift.get('path')}`; actors only: fresh critics).")
+                    notes.append(
+                        f"{_label(v)} started from the actor cloned from the scripted expert "
+                        f"(`{lift.get('path')}`; actors only: fresh critics)."
+                    )
                 elif lift:
                     capped = " (stopped by the time cap)" if lift.get("capped") else ""
-                    start = (" (actors only, from its policy file: fresh critics)" if lift.get("from") == "policy file"
-                             else "")
-                    notes.append(f"{_label(v)} started from its lift policy at {_fmt_big(lift.get('env_steps'))} "
-                                 f"env steps{capped}{start}.")
+                    start = (
+                        " (actors only, from its policy file: fresh critics)"
+                        if lift.get("from") == "policy file"
+                        else ""
+                    )
+                    notes.append(
+                        f"{_label(v)} started from its lift policy at {_fmt_big(lift.get('env_steps'))} "
+                        f"env steps{capped}{start}."
+                    )
             if notes:
                 lines += [""] + [f"* {n}" for n in notes]
 

@@ -213,7 +213,9 @@ def success_counts(per_seed_success: Sequence[Any]) -> tuple[int, int]:
 # --------------------------------------------------------------------------------------------------
 
 
-def curve_points(history: Sequence[Mapping[str, Any]], x_key: str, y_key: str) -> tuple[np.ndarray, np.ndarray]:
+def curve_points(
+    history: Sequence[Mapping[str, Any]], x_key: str, y_key: str
+) -> tuple[np.ndarray, np.ndarray]:
     """``(x, y)`` arrays of one learning curve, rows lacking either key or with non-finite values
     skipped, sorted by x (stable, so logging order breaks ties)."""
     xs, ys = [], []

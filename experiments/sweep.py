@@ -46,9 +46,30 @@ from experiments.config import TRAINING_SIDE, SweepConfig, heldout_fields, resol
 from pghrl_jax.envs.config import TASKS
 from pghrl_jax.rewards import VARIANTS
 
-TRACE_KEYS_PREFIX = ("reward", "gate/", "stage", "q_vew", "dist_obj_hand", "object_height", "success", "cube_side")
-IGNORED_IN_CONFIG_MATCH = ("progress", "render", "max_train_seconds", "variants", "tasks", "out", "report_only", "report",
-                           "check_only", "tensorboard", "stop_on_plateau", "stall_timeout")
+TRACE_KEYS_PREFIX = (
+    "reward",
+    "gate/",
+    "stage",
+    "q_vew",
+    "dist_obj_hand",
+    "object_height",
+    "success",
+    "cube_side",
+)
+IGNORED_IN_CONFIG_MATCH = (
+    "progress",
+    "render",
+    "max_train_seconds",
+    "variants",
+    "tasks",
+    "out",
+    "report_only",
+    "report",
+    "check_only",
+    "tensorboard",
+    "stop_on_plateau",
+    "stall_timeout",
+)
 
 
 def run_record(config: SweepConfig) -> dict:
@@ -94,12 +115,18 @@ def _check_or_write_config(out: Path, record: dict) -> None:
     if path.exists():
         old = json.loads(path.read_text())
         check_saved_config(out, old, record)
-        record = dict(record, resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"), first_started=old.get("first_started"))
+        record = dict(
+            record,
+            resumed_at=time.strftime("%Y-%m-%dT%H:%M:%S"),
+            first_started=old.get("first_started"),
+        )
         # Processes training other tasks or variants into this folder recorded theirs: keep them all.
         record["env"] = {**old.get("env", {}), **record.get("env", {})}
         sweep = dict(record["sweep"])
         for key in ("tasks", "variants"):
-            sweep[key] = list(dict.fromkeys([*old.get("sweep", {}).get(key, []), *sweep.get(key, [])]))
+            sweep[key] = list(
+                dict.fromkeys([*old.get("sweep", {}).get(key, []), *sweep.get(key, [])])
+            )
         record["sweep"] = sweep
     else:
         record = dict(record, first_started=time.strftime("%Y-%m-%dT%H:%M:%S"))
@@ -138,29 +165,48 @@ def describe(config: SweepConfig) -> str:
         f"  budget per seed: lift {config.env_steps:,} env steps; relocate {config.budget('relocate'):,}, "
         f"align {config.budget('align'):,}"
         f" (fine-tuned from {'the cloned policies in ' + config.start_from if config.start_from else 'lift'})"
-        + (", each ending early once its training success plateaus" if config.stop_on_plateau else "") + "; "
+        + (
+            ", each ending early once its training success plateaus"
+            if config.stop_on_plateau
+            else ""
+        )
+        + "; "
         f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}",
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
-        + ", ".join(size_label(s) for s in config.sizes_for("lift")) + " (lift)",
+        + ", ".join(size_label(s) for s in config.sizes_for("lift"))
+        + " (lift)",
     ]
     if config.env_overrides:
-        lines.append("  training envs: " + ", ".join(f"{k}={v}" for k, v in config.env_overrides)
-                     + " (the final evaluation uses the scene's own physics)")
+        lines.append(
+            "  training envs: "
+            + ", ".join(f"{k}={v}" for k, v in config.env_overrides)
+            + " (the final evaluation uses the scene's own physics)"
+        )
     if config.heldout_physics:
-        lines.append(f"  lift's held-out physics: {', '.join(config.heldout_physics)} (training size)")
+        lines.append(
+            f"  lift's held-out physics: {', '.join(config.heldout_physics)} (training size)"
+        )
     if "mujoco" in config.final_eval_physics:
-        lines.append(f"  MuJoCo's C engine beside MJX: {config.mujoco_eval_episodes} episodes per seed for "
-                     + ", ".join(config.final_eval_physics_tasks))
+        lines.append(
+            f"  MuJoCo's C engine beside MJX: {config.mujoco_eval_episodes} episodes per seed for "
+            + ", ".join(config.final_eval_physics_tasks)
+        )
     td3 = config.td3()
     bc_alpha = td3.bc_alpha
     if config.start_from and bc_alpha is None and {"relocate", "align"} & set(config.tasks):
-        lines.append("  note: plain TD3 undid the cloned relocation grasp in the 2026-12-18 CPU check"
-                     " (95 % -> 7 %, one seed); --td3 bc_alpha=2.5 (TD3+BC) kept it")
+        lines.append(
+            "  note: plain TD3 undid the cloned relocation grasp in the 2026-12-18 CPU check"
+            " (95 % -> 7 %, one seed); --td3 bc_alpha=2.5 (TD3+BC) kept it"
+        )
     elif bc_alpha is not None:
-        lines.append(f"  TD3+BC: the actor also regresses onto the buffer's actions (bc_alpha {bc_alpha}),"
-                     " every task of this call")
+        lines.append(
+            f"  TD3+BC: the actor also regresses onto the buffer's actions (bc_alpha {bc_alpha}),"
+            " every task of this call"
+        )
     if td3.finetune_freeze_normalizer:
-        lines.append("  the inherited observation normaliser stays fixed while fine-tuning (finetune_freeze_normalizer)")
+        lines.append(
+            "  the inherited observation normaliser stays fixed while fine-tuning (finetune_freeze_normalizer)"
+        )
     return "\n".join(lines)
 
 
@@ -185,19 +231,30 @@ class CellPlan:
             return f"{name} finished earlier: skipped"
         lines = []
         if self.previous is not None:
-            then = ("resuming" if self.resuming else
-                    "its checkpoints are gone, so it trains again from the start")
-            lines.append(f"{name} was stopped at {self.previous['env_steps']:,} env steps by the time cap: {then}")
+            then = (
+                "resuming"
+                if self.resuming
+                else "its checkpoints are gone, so it trains again from the start"
+            )
+            lines.append(
+                f"{name} was stopped at {self.previous['env_steps']:,} env steps by the time cap: {then}"
+            )
         if self.lift_done is not None and self.lift_done.get("capped") and self.previous is None:
-            lines.append(f"{name} note: lift/{self.variant} was stopped by the time cap at "
-                         f"{self.lift_done['env_steps']:,} of {self.lift_done['budget_env_steps']:,} env steps; "
-                         "fine-tuning from there")
+            lines.append(
+                f"{name} note: lift/{self.variant} was stopped by the time cap at "
+                f"{self.lift_done['env_steps']:,} of {self.lift_done['budget_env_steps']:,} env steps; "
+                "fine-tuning from there"
+            )
         fresh = not self.resuming
         lines.append(
             f"{name} {'resuming' if self.resuming else 'training'}: {config.budget(self.task):,} env steps per seed"
             + (f", starting from {self.init_from}" if self.init_from and fresh else "")
-            + (f" (actors only: fresh critics learn alone for {config.td3().critic_warmup_env_steps:,} env steps)"
-               if self.start_kind == "policy file" and fresh else ""))
+            + (
+                f" (actors only: fresh critics learn alone for {config.td3().critic_warmup_env_steps:,} env steps)"
+                if self.start_kind == "policy file" and fresh
+                else ""
+            )
+        )
         return "\n".join(lines)
 
 
@@ -216,7 +273,9 @@ def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPl
         try:
             init_from, start_kind = cloned_start(config, task), "policy file"
         except ValueError as exc:
-            raise RuntimeError(f"{task}/{variant} starts from --start-from {config.start_from}, but {exc}") from None
+            raise RuntimeError(
+                f"{task}/{variant} starts from --start-from {config.start_from}, but {exc}"
+            ) from None
     elif task != "lift":
         try:
             lift_done, (init_from, start_kind) = usable_lift_cell(config, out, variant)
@@ -224,15 +283,26 @@ def plan_cell(config: SweepConfig, task: str, variant: str, out: Path) -> CellPl
             raise RuntimeError(f"{task}/{variant} fine-tunes the lift policy, but {exc}") from None
     # Only a finished checkpoint resumes: a call killed before its first one left config files
     # there, and this call starts over from the lift policy (train ignores init_from on resume).
-    return CellPlan(task, variant, previous=previous, resuming=has_checkpoint(str(cell / "checkpoints")),
-                    lift_done=lift_done, init_from=init_from, start_kind=start_kind)
+    return CellPlan(
+        task,
+        variant,
+        previous=previous,
+        resuming=has_checkpoint(str(cell / "checkpoints")),
+        lift_done=lift_done,
+        init_from=init_from,
+        start_kind=start_kind,
+    )
 
 
 def resume_step(config: SweepConfig, plan: CellPlan, out: Path) -> int:
     """The env step a cell continues from (0: fresh): cells train together only from one step."""
     from pghrl_jax.td3.checkpoint import latest_checkpoint_step
 
-    return latest_checkpoint_step(str(out / plan.task / plan.variant / "checkpoints")) if plan.resuming else 0
+    return (
+        latest_checkpoint_step(str(out / plan.task / plan.variant / "checkpoints"))
+        if plan.resuming
+        else 0
+    )
 
 
 def train_task(config: SweepConfig, task: str, out: Path) -> None:
@@ -251,8 +321,10 @@ def train_task(config: SweepConfig, task: str, out: Path) -> None:
             batches.setdefault(key, []).append(plan)
     for (step, _), batch in sorted(batches.items(), key=lambda kv: -kv[0][0]):
         if len(batches) > 1:
-            log(f"[{task}] training {', '.join(p.variant for p in batch)} together"
-                + (f" from env step {step:,}" if step else ""))
+            log(
+                f"[{task}] training {', '.join(p.variant for p in batch)} together"
+                + (f" from env step {step:,}" if step else "")
+            )
         train_cells(config, task, batch, out, code)
 
 
@@ -271,7 +343,9 @@ def _tensorboard(config: SweepConfig, out: Path, task: str, plans: list[CellPlan
     return write, loggers
 
 
-def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path, code: dict) -> None:
+def train_cells(
+    config: SweepConfig, task: str, plans: list[CellPlan], out: Path, code: dict
+) -> None:
     from pghrl_jax import td3
     from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
@@ -286,13 +360,31 @@ def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path
         cell.mkdir(parents=True, exist_ok=True)
         start_path = cell / "started_from_lift.json"  # what the first call started from
         if plan.lift_done is not None and not plan.resuming:
-            write_atomically(start_path, json.dumps(
-                {**{k: plan.lift_done.get(k) for k in ("env_steps", "budget_env_steps", "capped")},
-                 "from": plan.start_kind}))
+            write_atomically(
+                start_path,
+                json.dumps(
+                    {
+                        **{
+                            k: plan.lift_done.get(k)
+                            for k in ("env_steps", "budget_env_steps", "capped")
+                        },
+                        "from": plan.start_kind,
+                    }
+                ),
+            )
         elif plan.init_from is not None and not plan.resuming:  # --start-from
-            write_atomically(start_path, json.dumps({"from": "cloned policy", "path": plan.init_from}))
-        groups.append(td3.MemberGroup(seeds, variant_params(plan.variant), str(cell / "checkpoints"),
-                                      str(cell / "metrics.jsonl"), plan.init_from))
+            write_atomically(
+                start_path, json.dumps({"from": "cloned policy", "path": plan.init_from})
+            )
+        groups.append(
+            td3.MemberGroup(
+                seeds,
+                variant_params(plan.variant),
+                str(cell / "checkpoints"),
+                str(cell / "metrics.jsonl"),
+                plan.init_from,
+            )
+        )
     # One env for every variant: the variant is data (env_params), so one program trains them all.
     env = make_env(task, episode_length=config.episode_length, **config.train_env_overrides())
     records_fn, loggers = _tensorboard(config, out, task, plans)
@@ -300,10 +392,19 @@ def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path
     try:
         with watchdog.phase(f"[{task}] training"):  # one beat per epoch (progress_fn)
             result = td3.train(
-                env, td3_config, num_envs=config.num_envs, total_env_steps=config.budget(task), groups=groups,
-                eval_env=env, eval_every_env_steps=config.eval_every_env_steps or None,
-                eval_episodes=config.eval_episodes, resume=True, progress=config.progress,
-                progress_fn=watchdog.beat, records_fn=records_fn, max_wall_seconds=config.max_train_seconds,
+                env,
+                td3_config,
+                num_envs=config.num_envs,
+                total_env_steps=config.budget(task),
+                groups=groups,
+                eval_env=env,
+                eval_every_env_steps=config.eval_every_env_steps or None,
+                eval_episodes=config.eval_episodes,
+                resume=True,
+                progress=config.progress,
+                progress_fn=watchdog.beat,
+                records_fn=records_fn,
+                max_wall_seconds=config.max_train_seconds,
                 should_stop=plateau_rule(config.budget(task)) if config.stop_on_plateau else None,
             )
     finally:
@@ -311,12 +412,25 @@ def train_cells(config: SweepConfig, task: str, plans: list[CellPlan], out: Path
             logger.close()
     train_seconds = time.time() - t0
     episodes = config.final_eval_episodes * len(config.eval_sides(task))
-    with watchdog.phase(f"[{task}] final evaluation ({episodes} episodes per seed, {len(result.seeds)} members)",
-                        allowance=eval_allowance(result, episodes, env.episode_length)):
+    with watchdog.phase(
+        f"[{task}] final evaluation ({episodes} episodes per seed, {len(result.seeds)} members)",
+        allowance=eval_allowance(result, episodes, env.episode_length),
+    ):
         res = final_evaluation(config, task, result)
     for plan, (a, b) in zip(plans, result.group_slices):
-        write_cell(config, plan, out, result, res, a, b, scene, code, train_seconds,
-                   [p.variant for p in plans])
+        write_cell(
+            config,
+            plan,
+            out,
+            result,
+            res,
+            a,
+            b,
+            scene,
+            code,
+            train_seconds,
+            [p.variant for p in plans],
+        )
     physics_checks(config, task, plans, out, result)
 
 
@@ -344,14 +458,21 @@ def final_evaluation(config: SweepConfig, task: str, result) -> dict:
     in_turn = tuple(sorted(sides, key=lambda side: side != TRAINING_SIDE))
     eval_env = make_env(task, episode_length=config.episode_length, cube_side_choices=in_turn)
     res = td3.evaluate(
-        eval_env, result.policy_params, result.normalizer,
-        num_episodes=config.final_eval_episodes * len(sides), rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
-        config=config.td3(), return_trajectory=True, env_params=result.env_params,
+        eval_env,
+        result.policy_params,
+        result.normalizer,
+        num_episodes=config.final_eval_episodes * len(sides),
+        rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
+        config=config.td3(),
+        return_trajectory=True,
+        env_params=result.env_params,
     )
     return jax.device_get(res)
 
 
-def physics_checks(config: SweepConfig, task: str, plans: list[CellPlan], out: Path, result) -> None:
+def physics_checks(
+    config: SweepConfig, task: str, plans: list[CellPlan], out: Path, result
+) -> None:
     """Lift's held-out physics (eval_heldout.json) and the C-engine check (eval_mujoco.json) of
     every cell, at the training size, on the final evaluation's episodes."""
     import jax
@@ -367,29 +488,49 @@ def physics_checks(config: SweepConfig, task: str, plans: list[CellPlan], out: P
     n = config.final_eval_episodes
     per_cell = {p.variant: {} for p in plans}
     for spec in heldout:
-        env = make_env(task, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE,
-                       **heldout_fields(spec))
-        with watchdog.phase(f"[{task}] held-out physics {spec} ({n} episodes per seed)",
-                            allowance=eval_allowance(result, n, env.episode_length)):
-            res = jax.device_get(td3.evaluate(env, result.policy_params, result.normalizer, num_episodes=n,
-                                              rng=rng, config=config.td3(), env_params=result.env_params))
+        env = make_env(
+            task,
+            episode_length=config.episode_length,
+            fixed_cube_side=TRAINING_SIDE,
+            **heldout_fields(spec),
+        )
+        with watchdog.phase(
+            f"[{task}] held-out physics {spec} ({n} episodes per seed)",
+            allowance=eval_allowance(result, n, env.episode_length),
+        ):
+            res = jax.device_get(
+                td3.evaluate(
+                    env,
+                    result.policy_params,
+                    result.normalizer,
+                    num_episodes=n,
+                    rng=rng,
+                    config=config.td3(),
+                    env_params=result.env_params,
+                )
+            )
         for plan, (a, b) in zip(plans, result.group_slices):
-            per_cell[plan.variant][spec] = {str(result.seeds[i]): eval_entry(res, i, np.ones(n, bool))
-                                            for i in range(a, b)}
+            per_cell[plan.variant][spec] = {
+                str(result.seeds[i]): eval_entry(res, i, np.ones(n, bool)) for i in range(a, b)
+            }
     from pghrl_jax.distributed import is_main_process
 
     for plan in plans:
         if heldout and is_main_process():
-            write_atomically(out / task / plan.variant / "eval_heldout.json", json.dumps(per_cell[plan.variant]))
+            write_atomically(
+                out / task / plan.variant / "eval_heldout.json", json.dumps(per_cell[plan.variant])
+            )
     if use_mujoco:
         for plan, (a, b) in zip(plans, result.group_slices):
             with watchdog.phase(f"[{task}/{plan.variant}] C-engine check"):
                 check = engine_check(config, task, plan.variant, result, a, b)
             if is_main_process():
                 write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
-            log(f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
+            log(
+                f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
                 f"{check['mjx_success']:.3f} on the same {check['episodes']} episodes per seed "
-                f"(paired exact McNemar p = {check['p_value']:.3g})")
+                f"(paired exact McNemar p = {check['p_value']:.3g})"
+            )
 
 
 def engine_check(config: SweepConfig, task: str, variant: str, result, a: int, b: int) -> dict:
@@ -409,21 +550,55 @@ def engine_check(config: SweepConfig, task: str, variant: str, result, a: int, b
     out = {}
     for physics in ("mjx", "mujoco"):
         with watchdog.phase(f"{physics}: {n} episodes per seed at the training size"):
-            res = jax.device_get(evaluate_with_physics(env, actor, normalizer, num_episodes=n, rng=rng,
-                                                        config=config.td3(), physics=physics, env_params=params,
-                                                        progress=config.progress))
-        out[physics] = {str(result.seeds[a + j]): eval_entry(res, j, np.ones(n, bool)) for j in range(b - a)}
-    pairs = [(x, y) for s in out["mjx"] for x, y in zip(out["mjx"][s]["success"], out["mujoco"][s]["success"])
-             if x is not None and y is not None]
+            res = jax.device_get(
+                evaluate_with_physics(
+                    env,
+                    actor,
+                    normalizer,
+                    num_episodes=n,
+                    rng=rng,
+                    config=config.td3(),
+                    physics=physics,
+                    env_params=params,
+                    progress=config.progress,
+                )
+            )
+        out[physics] = {
+            str(result.seeds[a + j]): eval_entry(res, j, np.ones(n, bool)) for j in range(b - a)
+        }
+    pairs = [
+        (x, y)
+        for s in out["mjx"]
+        for x, y in zip(out["mjx"][s]["success"], out["mujoco"][s]["success"])
+        if x is not None and y is not None
+    ]
     mjx, mujoco = (np.array([p[i] for p in pairs], float) for i in (0, 1))
-    return {"episodes": n, "physics": out, "mjx_success": float(mjx.mean()), "mujoco_success": float(mujoco.mean()),
-            "difference": float(mujoco.mean() - mjx.mean()),
-            "p_value": mcnemar_exact(int(np.sum((mjx > 0.5) & (mujoco < 0.5))), int(np.sum((mjx < 0.5) & (mujoco > 0.5)))),
-            "test": "exact McNemar on the paired episodes, pooled over seeds"}
+    return {
+        "episodes": n,
+        "physics": out,
+        "mjx_success": float(mjx.mean()),
+        "mujoco_success": float(mujoco.mean()),
+        "difference": float(mujoco.mean() - mjx.mean()),
+        "p_value": mcnemar_exact(
+            int(np.sum((mjx > 0.5) & (mujoco < 0.5))), int(np.sum((mjx < 0.5) & (mujoco > 0.5)))
+        ),
+        "test": "exact McNemar on the paired episodes, pooled over seeds",
+    }
 
 
-def write_cell(config: SweepConfig, plan: CellPlan, out: Path, result, res: dict, a: int, b: int,
-               scene: str, code: dict, train_seconds: float, together: list[str]) -> None:
+def write_cell(
+    config: SweepConfig,
+    plan: CellPlan,
+    out: Path,
+    result,
+    res: dict,
+    a: int,
+    b: int,
+    scene: str,
+    code: dict,
+    train_seconds: float,
+    together: list[str],
+) -> None:
     """One cell's files from members [a, b) of a (possibly joint) training call."""
     import jax
 
@@ -444,9 +619,9 @@ def write_cell(config: SweepConfig, plan: CellPlan, out: Path, result, res: dict
             per_size[size_label(rel)] = eval_entry(res, i, mask)
         evals[str(seed)] = per_size
         traces[str(seed)] = {
-            k[len("trajectory/"):]: float32_tolist(v[i])
+            k[len("trajectory/") :]: float32_tolist(v[i])
             for k, v in res.items()
-            if k.startswith("trajectory/") and k[len("trajectory/"):].startswith(TRACE_KEYS_PREFIX)
+            if k.startswith("trajectory/") and k[len("trajectory/") :].startswith(TRACE_KEYS_PREFIX)
         }
     members = lambda tree: jax.tree_util.tree_map(lambda x: x[a:b], tree)
     # Every process of a jax.distributed run reads the members; process 0 writes the files.
@@ -459,32 +634,46 @@ def write_cell(config: SweepConfig, plan: CellPlan, out: Path, result, res: dict
     success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
     earlier = plan.previous or {}
     reached_budget = result.env_steps >= config.budget(task)
-    done = {"env_steps": result.env_steps, "budget_env_steps": config.budget(task),
-            "capped": not reached_budget and not result.stopped_early,
-            "stopped_on_plateau": bool(result.stopped_early),
-            # Summed over the training calls this cell took (resumes lose the replay buffer), from
-            # the checkpoints: a call killed by a hard time limit after one left no done.json.
-            # Training-loop wall, each earlier call up to its last checkpoint; shared by the cells
-            # that trained together (trained_with).
-            "train_seconds": result.wall_seconds,
-            "compile_seconds": result.compile_seconds,
-            "training_calls": result.training_calls,
-            "trained_with": [v for v in together if v != variant],
-            "seeds": list(seeds), "success_at_training_size": success0,
-            "scene_sha256": scene, "code": code_since(code)}
+    done = {
+        "env_steps": result.env_steps,
+        "budget_env_steps": config.budget(task),
+        "capped": not reached_budget and not result.stopped_early,
+        "stopped_on_plateau": bool(result.stopped_early),
+        # Summed over the training calls this cell took (resumes lose the replay buffer), from
+        # the checkpoints: a call killed by a hard time limit after one left no done.json.
+        # Training-loop wall, each earlier call up to its last checkpoint; shared by the cells
+        # that trained together (trained_with).
+        "train_seconds": result.wall_seconds,
+        "compile_seconds": result.compile_seconds,
+        "training_calls": result.training_calls,
+        "trained_with": [v for v in together if v != variant],
+        "seeds": list(seeds),
+        "success_at_training_size": success0,
+        "scene_sha256": scene,
+        "code": code_since(code),
+    }
     if task != "lift":
         start_path = cell / "started_from_lift.json"
-        done["started_from_lift"] = (json.loads(start_path.read_text()) if start_path.exists()
-                                     else earlier.get("started_from_lift"))
+        done["started_from_lift"] = (
+            json.loads(start_path.read_text())
+            if start_path.exists()
+            else earlier.get("started_from_lift")
+        )
     if writer:
         write_atomically(cell / "done.json", json.dumps(done, indent=2))
     barrier(f"cell {task}/{variant}")  # the next task plans from these files, on every process
     # A capped cell says so here: its log line is often all a user reads of a GPU call.
-    reached = (f"stopped by the time cap at {done['env_steps']:,} of {done['budget_env_steps']:,} env steps"
-               f" per seed (re-run to resume)" if done["capped"] else f"{done['env_steps']:,} env steps per seed"
-               + (" (training success had plateaued)" if done["stopped_on_plateau"] else ""))
-    log(f"[{task}/{variant}] done in {train_seconds:.0f} s, {reached}; success at 0% per seed: "
-        + ", ".join(f"{x:.2f}" for x in success0))
+    reached = (
+        f"stopped by the time cap at {done['env_steps']:,} of {done['budget_env_steps']:,} env steps"
+        f" per seed (re-run to resume)"
+        if done["capped"]
+        else f"{done['env_steps']:,} env steps per seed"
+        + (" (training success had plateaued)" if done["stopped_on_plateau"] else "")
+    )
+    log(
+        f"[{task}/{variant}] done in {train_seconds:.0f} s, {reached}; success at 0% per seed: "
+        + ", ".join(f"{x:.2f}" for x in success0)
+    )
 
 
 def plateau_rule(budget: int):
@@ -498,8 +687,17 @@ def plateau_rule(budget: int):
             return False
         if steps[-1] < PLATEAU_MIN_FRACTION * budget:
             return False
-        curve = [np.mean([r["train/success"] for r in history if r["env_steps"] == s
-                          and r.get("train/success") is not None] or [np.nan]) for s in steps]
+        curve = [
+            np.mean(
+                [
+                    r["train/success"]
+                    for r in history
+                    if r["env_steps"] == s and r.get("train/success") is not None
+                ]
+                or [np.nan]
+            )
+            for s in steps
+        ]
         before, window = np.nanmax(curve[:-PLATEAU_WINDOW]), np.nanmax(curve[-PLATEAU_WINDOW:])
         return bool(np.isfinite(before) and window < before + PLATEAU_DELTA)
 
@@ -573,14 +771,24 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                 continue
             evals = json.loads((cell / "eval.json").read_text())
             trace = json.loads((cell / "trace.json").read_text())
-            rows = [json.loads(l) for l in (cell / "metrics.jsonl").read_text().splitlines() if l.strip()]
+            rows = [
+                json.loads(l)
+                for l in (cell / "metrics.jsonl").read_text().splitlines()
+                if l.strip()
+            ]
             training = json.loads((cell / "done.json").read_text())
             # A cell linked in from another folder was trained in another run (report: runs_note).
             real = cell.resolve()
-            linked_from = None if real == out.resolve() / task / variant else os.path.relpath(real, out.resolve())
+            linked_from = (
+                None
+                if real == out.resolve() / task / variant
+                else os.path.relpath(real, out.resolve())
+            )
             for seed, per_size in evals.items():
                 history = [
-                    {**r, "wall_s": r.get("wall_seconds")} for r in rows if str(r.get("seed")) == seed
+                    {**r, "wall_s": r.get("wall_seconds")}
+                    for r in rows
+                    if str(r.get("seed")) == seed
                 ]
                 if not any("eval/success" in r for r in history):
                     # No deterministic evaluation during training: curves use the training
@@ -588,22 +796,30 @@ def load_cells(config: SweepConfig, out: Path) -> tuple[list[dict], dict]:
                     for r in history:
                         if r.get("train/success") is not None:
                             r["eval/success"] = r["train/success"]
-                evaluation = {size: {k: from_json_values(v) for k, v in m.items()}
-                              for size, m in per_size.items()}
+                evaluation = {
+                    size: {k: from_json_values(v) for k, v in m.items()}
+                    for size, m in per_size.items()
+                }
                 for m in evaluation.values():
                     m.update(derived_outcomes(m))
-                cells.append({
-                    "task": task, "variant": variant, "seed": int(seed),
-                    "training": training,
-                    "linked_from": linked_from,
-                    "eval": evaluation,
-                    "history": history,
-                })
+                cells.append(
+                    {
+                        "task": task,
+                        "variant": variant,
+                        "seed": int(seed),
+                        "training": training,
+                        "linked_from": linked_from,
+                        "eval": evaluation,
+                        "history": history,
+                    }
+                )
             # Trace of the variant's best seed, by Table VI's rule (report.best_cell), so the plotted
             # episode is the run the table and the filmstrip show when they pick this variant.
             best = best_cell([c for c in cells if c["task"] == task and c["variant"] == variant])
             best_seed = str(best["seed"]) if best is not None else next(iter(evals))
-            traces.setdefault(task, {})[variant] = {k: np.asarray(v, dtype=float) for k, v in trace[best_seed].items()}
+            traces.setdefault(task, {})[variant] = {
+                k: np.asarray(v, dtype=float) for k, v in trace[best_seed].items()
+            }
     return cells, traces
 
 
@@ -623,21 +839,29 @@ def write_results(config: SweepConfig, out: Path) -> None:
     try:
         from experiments import plots
 
-        label = ("evaluation success [%]" if config.eval_every_env_steps
-                 else "training-episode success [%] (exploration on)")
+        label = (
+            "evaluation success [%]"
+            if config.eval_every_env_steps
+            else "training-episode success [%] (exploration on)"
+        )
         with watchdog.phase("plots"):
-            figures = plots.make_all_plots(str(out), cells, traces=traces, control_period_s=0.05,
-                                           success_label=label)
+            figures = plots.make_all_plots(
+                str(out), cells, traces=traces, control_period_s=0.05, success_label=label
+            )
         figures = [os.path.relpath(f, out) for f in figures]  # summary.md links relative to itself
     except ImportError as exc:
-        log(f"plots skipped: matplotlib is not importable ({exc}); run `python -m experiments.sweep "
-            f"--out {out} ...` again on a machine with matplotlib to draw them")
+        log(
+            f"plots skipped: matplotlib is not importable ({exc}); run `python -m experiments.sweep "
+            f"--out {out} ...` again on a machine with matplotlib to draw them"
+        )
     if config.render:
         with watchdog.phase("filmstrip"):
             figures += render_best(config, out, cells)
     record = json.loads((out / "config.json").read_text())
     # Several processes may have trained into this folder: show what the summary covers.
-    record["sweep"] = dict(record.get("sweep", {}), tasks=list(config.tasks), variants=list(config.variants))
+    record["sweep"] = dict(
+        record.get("sweep", {}), tasks=list(config.tasks), variants=list(config.variants)
+    )
     with watchdog.phase("summary"):
         md, js = report.write_summary(str(out), cells, config=record, figures=figures)
         from experiments.physics_report import append_to_summary
@@ -656,7 +880,9 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
 
     figures = []
     for task in config.tasks:
-        best = best_cell([c for c in cells if c["task"] == task])  # Table VI's pick, over all variants
+        best = best_cell(
+            [c for c in cells if c["task"] == task]
+        )  # Table VI's pick, over all variants
         if best is None:
             continue
         variant, seed = best["variant"], best["seed"]
@@ -665,20 +891,31 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
         if not policy_path.exists():  # results kept without it
             if path.exists():
                 figures.append(path.name)
-                log(f"kept the earlier {path.name}, rendered from the run that was best then: the best run "
-                    f"now is {task}/{variant} seed {seed}, which has no policy file to render")
+                log(
+                    f"kept the earlier {path.name}, rendered from the run that was best then: the best run "
+                    f"now is {task}/{variant} seed {seed}, which has no policy file to render"
+                )
             else:
                 log(f"filmstrip skipped for {task}: {task}/{variant} has no policy file")
             continue
         try:
-            env = make_env(task, variant, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE)
+            env = make_env(
+                task, variant, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE
+            )
             networks = make_networks(config.td3(), env.observation_size, env.action_size)
             policy = make_policy(networks, config.td3())
             seeds = json.loads((out / task / variant / "done.json").read_text())["seeds"]
             template = policy_template(networks, env.observation_size, len(seeds))
             params, normalizer = load_policy(policy_path, *template, seeds.index(seed))
-            render_filmstrip(env, policy, params, normalizer, path, seed=seed,
-                             label=f"{VARIANT_LABELS.get(variant, variant)} seed {seed}, the best run at the training size")
+            render_filmstrip(
+                env,
+                policy,
+                params,
+                normalizer,
+                path,
+                seed=seed,
+                label=f"{VARIANT_LABELS.get(variant, variant)} seed {seed}, the best run at the training size",
+            )
             figures.append(path.name)
             log(f"rendered {path.name} ({task}, best run: {variant} seed {seed})")
         except RenderUnavailable as exc:
@@ -700,12 +937,14 @@ def saved_config(out: Path, render: bool) -> SweepConfig:
 def with_found_cells(config: SweepConfig, out: Path) -> SweepConfig:
     """``config`` with tasks and variants set to the finished cells in ``out`` (several processes
     may have trained different tasks or variants into one folder; a summary covers them all)."""
-    found = [(t, v) for t in TASKS for v in VARIANTS
-             if (out / t / v / "done.json").exists()]
+    found = [(t, v) for t in TASKS for v in VARIANTS if (out / t / v / "done.json").exists()]
     if not found:
         return config
-    return dataclasses.replace(config, tasks=tuple(dict.fromkeys(t for t, _ in found)),
-                               variants=tuple(dict.fromkeys(v for _, v in found)))
+    return dataclasses.replace(
+        config,
+        tasks=tuple(dict.fromkeys(t for t, _ in found)),
+        variants=tuple(dict.fromkeys(v for _, v in found)),
+    )
 
 
 def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict, tuple[str, str]]:
@@ -721,15 +960,21 @@ def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict
     done = json.loads(done_path.read_text())
     seeds = list(range(config.first_seed, config.first_seed + config.seeds))
     if "seeds" in done and len(done["seeds"]) > 1 and list(done["seeds"]) != seeds:
-        raise ValueError(f"lift/{variant} in {out} was trained with seeds {done['seeds']}, this call trains "
-                         f"seeds {seeds} (--seeds, --first-seed): seed k fine-tunes lift seed k (a one-seed "
-                         "lift cell would start every seed)")
+        raise ValueError(
+            f"lift/{variant} in {out} was trained with seeds {done['seeds']}, this call trains "
+            f"seeds {seeds} (--seeds, --first-seed): seed k fine-tunes lift seed k (a one-seed "
+            "lift cell would start every seed)"
+        )
     if done.get("scene_sha256") != scene_fingerprint():
-        raise ValueError(f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
-                         "(done.json scene_sha256); retrain lift on this scene first")
+        raise ValueError(
+            f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
+            "(done.json scene_sha256); retrain lift on this scene first"
+        )
     start = lift_start(out, variant)
     if start is None:
-        raise ValueError(f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from")
+        raise ValueError(
+            f"lift/{variant} in {out} has neither a checkpoint nor a policy file to fine-tune from"
+        )
     return done, start
 
 
@@ -750,8 +995,10 @@ def cloned_start(config: SweepConfig, task: str) -> str:
     folder = Path(config.start_from) / task / CELL
     policy, record = folder / "policy.msgpack", folder / "bc.json"
     if not policy.exists() or not record.exists():
-        raise ValueError(f"{folder} holds no policy.msgpack and bc.json (make them with "
-                         f"`python -m experiments.imitate --task {task} --out {config.start_from}`)")
+        raise ValueError(
+            f"{folder} holds no policy.msgpack and bc.json (make them with "
+            f"`python -m experiments.imitate --task {task} --out {config.start_from}`)"
+        )
     try:
         bc = json.loads(record.read_text())
         scene, seeds, cloned_td3 = bc["scene_sha256"], bc["config"]["seeds"], bc["td3_config"]
@@ -759,17 +1006,23 @@ def cloned_start(config: SweepConfig, task: str) -> str:
     except (KeyError, TypeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{record} is not a record of experiments.imitate ({exc!r})") from None
     if scene != scene_fingerprint():
-        raise ValueError(f"{record} was cloned on another MJCF scene than mjcf/ now holds (scene_sha256)")
+        raise ValueError(
+            f"{record} was cloned on another MJCF scene than mjcf/ now holds (scene_sha256)"
+        )
     if length != config.env_config(task).horizon:
-        raise ValueError(f"{policy} was cloned on episodes of {length} steps, this call's {task} episodes have "
-                         f"{config.env_config(task).horizon}")
+        raise ValueError(
+            f"{policy} was cloned on episodes of {length} steps, this call's {task} episodes have "
+            f"{config.env_config(task).horizon}"
+        )
     if seeds not in (1, config.seeds):
         raise ValueError(f"{policy} holds {seeds} seeds, this call trains {config.seeds}")
     ours = jsonable(config.td3().to_dict())
     differ = [f for f in CLONE_FIELDS if cloned_td3.get(f) != ours[f]]
     if differ:
-        raise ValueError(f"{policy} was cloned under another actor or normaliser: "
-                         + ", ".join(f"{f} {cloned_td3.get(f)!r} (now {ours[f]!r})" for f in differ))
+        raise ValueError(
+            f"{policy} was cloned under another actor or normaliser: "
+            + ", ".join(f"{f} {cloned_td3.get(f)!r} (now {ours[f]!r})" for f in differ)
+        )
     return str(policy)
 
 
@@ -797,7 +1050,9 @@ def lift_cell_problems(config: SweepConfig, out: Path) -> list[str]:
 
 def cells_in_training_order(config: SweepConfig) -> list[tuple[str, str]]:
     """(task, variant) in the order a call trains them: lift first (relocate/align fine-tune it)."""
-    return [(t, v) for t in ("lift", "relocate", "align") if t in config.tasks for v in config.variants]
+    return [
+        (t, v) for t in ("lift", "relocate", "align") if t in config.tasks for v in config.variants
+    ]
 
 
 def input_problems(config: SweepConfig, out: Path) -> list[str]:
@@ -815,9 +1070,17 @@ def input_problems(config: SweepConfig, out: Path) -> list[str]:
             return None
 
     if (out / "config.json").exists():
-        check(validate.read_json, out / "config.json", validate.SWEEP_CONFIG_JSON, "a sweep's config.json")
-    cells = [(t, v) for t in TASKS for v in VARIANTS if (out / t / v / "done.json").exists()] \
-        if config.report_only else cells_in_training_order(config)
+        check(
+            validate.read_json,
+            out / "config.json",
+            validate.SWEEP_CONFIG_JSON,
+            "a sweep's config.json",
+        )
+    cells = (
+        [(t, v) for t in TASKS for v in VARIANTS if (out / t / v / "done.json").exists()]
+        if config.report_only
+        else cells_in_training_order(config)
+    )
     starts_from_lift = not config.start_from and not config.report_only
     finetuned = {v for t, v in cells if t != "lift"} if starts_from_lift else set()
     dones = {}
@@ -832,12 +1095,21 @@ def input_problems(config: SweepConfig, out: Path) -> list[str]:
     for variant in sorted(finetuned):  # the lift policy files relocate/align start from
         done, policy = dones.get(("lift", variant)), out / "lift" / variant / "policy.msgpack"
         trained_again = "lift" in config.tasks and (done is None or done.get("capped"))
-        if done is not None and not trained_again and lift_start(out, variant) == (str(policy), "policy file"):
+        if (
+            done is not None
+            and not trained_again
+            and lift_start(out, variant) == (str(policy), "policy file")
+        ):
             check(validate.policy_file, policy)
     for task in [t for t in ("relocate", "align") if t in config.tasks and config.start_from]:
         folder = Path(config.start_from) / task / CELL
         if (folder / "bc.json").exists():  # missing files: cloned_start says how to make them
-            check(validate.read_json, folder / "bc.json", validate.BC_JSON, "a record of experiments.imitate")
+            check(
+                validate.read_json,
+                folder / "bc.json",
+                validate.BC_JSON,
+                "a record of experiments.imitate",
+            )
         if (folder / "policy.msgpack").exists():
             check(validate.policy_file, folder / "policy.msgpack")
     return problems
@@ -847,17 +1119,23 @@ def _done_record(path: Path) -> dict:
     """A cell's done.json; a capped one must say where the cap stopped it (the plan reports it)."""
     done = validate.read_json(path, validate.DONE_JSON, "a cell's done.json")
     if done.get("capped") and not {"env_steps", "budget_env_steps"} <= set(done):
-        raise validate.BadInput(f"{path} is not a cell's done.json (capped, without env_steps and budget_env_steps)")
+        raise validate.BadInput(
+            f"{path} is not a cell's done.json (capped, without env_steps and budget_env_steps)"
+        )
     return done
 
 
 def _finished_cell(cell: Path) -> None:
     """The files --report-only reads of a finished cell, shape-checked."""
     evals = validate.read_json(cell / "eval.json", validate.EVAL_JSON, "a cell's eval.json")
-    trace = validate.read_json(cell / "trace.json", validate.Each(dict, "seeds"), "a cell's trace.json")
+    trace = validate.read_json(
+        cell / "trace.json", validate.Each(dict, "seeds"), "a cell's trace.json"
+    )
     missing = sorted(set(evals) - set(trace))
     if missing:
-        raise validate.BadInput(f"{cell / 'trace.json'} has no trace of seeds {missing} (eval.json has them)")
+        raise validate.BadInput(
+            f"{cell / 'trace.json'} has no trace of seeds {missing} (eval.json has them)"
+        )
     path = cell / "metrics.jsonl"
     try:
         lines = path.read_text().splitlines()
@@ -871,12 +1149,19 @@ def _finished_cell(cell: Path) -> None:
         if not isinstance(row, dict):
             raise validate.BadInput(f"{path} line {number} is not a JSON object")
     if (cell / "eval_mujoco.json").exists():
-        validate.read_json(cell / "eval_mujoco.json", {**validate.EVAL_MUJOCO_JSON, "p_value": (validate.NUMBER, None)},
-                           "a C-engine check (eval_mujoco.json)")
+        validate.read_json(
+            cell / "eval_mujoco.json",
+            {**validate.EVAL_MUJOCO_JSON, "p_value": (validate.NUMBER, None)},
+            "a C-engine check (eval_mujoco.json)",
+        )
     if (cell / "eval_heldout.json").exists():
-        validate.read_json(cell / "eval_heldout.json", validate.EVAL_HELDOUT_JSON, "a held-out physics check")
+        validate.read_json(
+            cell / "eval_heldout.json", validate.EVAL_HELDOUT_JSON, "a held-out physics check"
+        )
         if not all("0%" in per_size for per_size in evals.values()):
-            raise validate.BadInput(f"{cell / 'eval.json'} has no 0% entry for every seed (eval_heldout.json compares with it)")
+            raise validate.BadInput(
+                f"{cell / 'eval.json'} has no 0% entry for every seed (eval_heldout.json compares with it)"
+            )
 
 
 def check_only(config: SweepConfig, out: Path) -> int:
@@ -884,7 +1169,9 @@ def check_only(config: SweepConfig, out: Path) -> int:
     problems = []
     if (out / "config.json").exists():
         try:
-            check_saved_config(out, json.loads((out / "config.json").read_text()), run_record(config))
+            check_saved_config(
+                out, json.loads((out / "config.json").read_text()), run_record(config)
+            )
         except ValueError as exc:
             problems.append(str(exc))
     lift_trained_here = set()  # variants whose lift cell this call trains (or resumes) first
@@ -916,8 +1203,11 @@ def join_distributed(argv) -> None:
     args = build_parser().parse_args(argv)
     settings = settings_from(args)
     if settings is not None:  # print, not log: JAX must not start before it has joined
-        print(f"jax.distributed ({settings.source}): joining {settings.coordinator or 'the cluster'}'s "
-              "coordinator; this waits until every process of the run has joined", flush=True)
+        print(
+            f"jax.distributed ({settings.source}): joining {settings.coordinator or 'the cluster'}'s "
+            "coordinator; this waits until every process of the run has joined",
+            flush=True,
+        )
     try:
         initialize_from(args, log=log)
     except (RuntimeError, OSError) as exc:  # jaxlib's errors: unreachable, timed out, refused
@@ -927,7 +1217,9 @@ def join_distributed(argv) -> None:
 
 def main(argv=None) -> int:
     try:
-        config = resolve(argv)  # every argument first: nothing below may wait or compile on a bad one
+        config = resolve(
+            argv
+        )  # every argument first: nothing below may wait or compile on a bad one
         join_distributed(argv)
         out = Path(config.out)
         if config.report_only and not (out / "config.json").exists():
@@ -942,17 +1234,26 @@ def main(argv=None) -> int:
             print(f"error: {problem}", file=sys.stderr)
         return validate.EXIT_BAD_INPUT
     if config.report_only:
-        log(f"pghrl_jax sweep: summarising the finished cells in {out.resolve()} (--report-only): "
-            f"tasks {list(config.tasks)}, variants {list(config.variants)}")
+        log(
+            f"pghrl_jax sweep: summarising the finished cells in {out.resolve()} (--report-only): "
+            f"tasks {list(config.tasks)}, variants {list(config.variants)}"
+        )
         with watchdog.Watchdog("experiments.sweep", config.stall_timeout, log=log):
             write_results(config, out)
         return 0
     problems = lift_cell_problems(config, out)
     if problems:
-        print("error: relocate and align start from " + (
-            f"the cloned policies in --start-from {config.start_from}:" if config.start_from else
-            "the lift policy: include lift in --tasks, or train lift into this folder first:")
-            + "\n  " + "\n  ".join(problems), file=sys.stderr)
+        print(
+            "error: relocate and align start from "
+            + (
+                f"the cloned policies in --start-from {config.start_from}:"
+                if config.start_from
+                else "the lift policy: include lift in --tasks, or train lift into this folder first:"
+            )
+            + "\n  "
+            + "\n  ".join(problems),
+            file=sys.stderr,
+        )
         return 2
     log(describe(config))
     if config.check_only:
@@ -962,7 +1263,11 @@ def main(argv=None) -> int:
         check_or_write_config(out, run_record(config))
     except ValueError as exc:
         return validate.refuse(exc, argv)
-    log(json.dumps({"sweep": config.to_dict(), "td3": config.td3().to_dict()}, indent=1, default=str))
+    log(
+        json.dumps(
+            {"sweep": config.to_dict(), "td3": config.td3().to_dict()}, indent=1, default=str
+        )
+    )
     with watchdog.Watchdog("experiments.sweep", config.stall_timeout, log=log):
         try:
             for task in [t for t in ("lift", "relocate", "align") if t in config.tasks]:
@@ -973,12 +1278,20 @@ def main(argv=None) -> int:
         if config.report:
             write_results(with_found_cells(config, out), out)
         else:
-            log(f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`")
-    finished = [(t, v) for t, v in cells_in_training_order(config) if (out / t / v / "policy.msgpack").exists()]
+            log(
+                f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`"
+            )
+    finished = [
+        (t, v)
+        for t, v in cells_in_training_order(config)
+        if (out / t / v / "policy.msgpack").exists()
+    ]
     if finished:
         task, variant = finished[0]
-        log(f"watch a trained policy: python -m experiments.play {out / task / variant} --video {task}_{variant}.gif"
-            + (f"\nlearning curves: tensorboard --logdir {out}" if config.tensorboard else ""))
+        log(
+            f"watch a trained policy: python -m experiments.play {out / task / variant} --video {task}_{variant}.gif"
+            + (f"\nlearning curves: tensorboard --logdir {out}" if config.tensorboard else "")
+        )
     return 0
 
 

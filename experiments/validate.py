@@ -53,8 +53,11 @@ def prog(module: str) -> str:
 
 
 def add_debug(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--debug", action="store_true",
-                        help="show the traceback of a bad-input error instead of one line")
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="show the traceback of a bad-input error instead of one line",
+    )
 
 
 def refuse(exc: BaseException, argv: Sequence[str] | None = None) -> int:
@@ -141,12 +144,28 @@ def episodes(value: Any, option: str) -> int:
     return integer(value, option, 1, MAX_EPISODES)
 
 
-def number(value: Any, option: str, *, above: float | None = None, at_least: float | None = None,
-           why: str = "") -> float:
+def number(
+    value: Any,
+    option: str,
+    *,
+    above: float | None = None,
+    at_least: float | None = None,
+    why: str = "",
+) -> float:
     """A finite real, > ``above`` or >= ``at_least`` where given."""
     real = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    bound = f" > {above:g}" if above is not None else f" >= {at_least:g}" if at_least is not None else ""
-    if not real or (above is not None and not value > above) or (at_least is not None and value < at_least):
+    bound = (
+        f" > {above:g}"
+        if above is not None
+        else f" >= {at_least:g}"
+        if at_least is not None
+        else ""
+    )
+    if (
+        not real
+        or (above is not None and not value > above)
+        or (at_least is not None and value < at_least)
+    ):
         raise BadInput(f"{option} must be a finite number{bound}{why}, got {_shown(value)}")
     return float(value)
 
@@ -174,7 +193,9 @@ def coordinator(text: str | None) -> None:
         return
     host, _, port = text.rpartition(":")
     if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise BadInput(f"--coordinator must be HOST:PORT (a port in 1..65535) or auto, got {text!r}")
+        raise BadInput(
+            f"--coordinator must be HOST:PORT (a port in 1..65535) or auto, got {text!r}"
+        )
 
 
 # ----------------------------------------------------------------- config fields (--env, --td3)
@@ -191,7 +212,9 @@ def _matches(value: Any, hint: Any) -> bool:
     if hint is int:
         return isinstance(value, int) and not isinstance(value, bool)
     if hint is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        return (
+            isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        )
     if hint is str:
         return isinstance(value, str)
     if origin is tuple:
@@ -211,13 +234,19 @@ def _describe(hint: Any) -> str:
         if len(args) == 2 and args[1] is Ellipsis:
             return f"a list of {_plural(_describe(args[0]))}"
         return f"a list of {len(args)} {_plural(_describe(args[0]))}"
-    names = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string",
-             type(None): "null"}
+    names = {
+        bool: "true or false",
+        int: "an integer",
+        float: "a finite number",
+        str: "a string",
+        type(None): "null",
+    }
     return names.get(hint, str(hint))
 
 
-def config_fields(cls: type, pairs: Iterable[tuple[str, Any]], option: str,
-                  reserved: dict[str, str] | None = None) -> None:
+def config_fields(
+    cls: type, pairs: Iterable[tuple[str, Any]], option: str, reserved: dict[str, str] | None = None
+) -> None:
     """Every (FIELD, VALUE) of ``option`` names a field of dataclass ``cls`` (not one of
     ``reserved``: field -> what sets it instead) and has its type; BadInput naming the first that
     does not. Ranges are the config's own checks."""
@@ -226,10 +255,14 @@ def config_fields(cls: type, pairs: Iterable[tuple[str, Any]], option: str,
         if name in (reserved or {}):
             raise BadInput(f"{option} {name}: {reserved[name]}")
         if name not in hints:
-            raise BadInput(f"{option} {name}: unknown field of {cls.__name__}; valid fields: {sorted(hints)}")
+            raise BadInput(
+                f"{option} {name}: unknown field of {cls.__name__}; valid fields: {sorted(hints)}"
+            )
         if not _matches(value, hints[name]):
-            raise BadInput(f"{option} {name}={json.dumps(value, default=str)}: expected "
-                           f"{_describe(hints[name])}")
+            raise BadInput(
+                f"{option} {name}={json.dumps(value, default=str)}: expected "
+                f"{_describe(hints[name])}"
+            )
 
 
 def no_repeats(pairs: Iterable[tuple[str, Any]], option: str) -> None:
@@ -254,18 +287,26 @@ NUMBER = "number"  # int or float, not bool
 SUCCESS = [(NUMBER, None)]  # a per-episode list: numbers, null for an invalid episode
 PER_SEED = Each({"success": SUCCESS}, "seeds")  # seed -> per-episode outcomes
 EVAL_JSON = Each(Each({"success": SUCCESS}, "cube sizes"), "seeds")  # seed -> size -> outcomes
-DONE_JSON = {"env_steps?": int, "budget_env_steps?": int, "capped?": bool, "seeds?": [int],
-             "scene_sha256?": (str, None)}
+DONE_JSON = {
+    "env_steps?": int,
+    "budget_env_steps?": int,
+    "capped?": bool,
+    "seeds?": [int],
+    "scene_sha256?": (str, None),
+}
 EVAL_MUJOCO_JSON = {"physics": {"mjx": PER_SEED, "mujoco": PER_SEED}}
 EVAL_HELDOUT_JSON = Each(PER_SEED, "held-out physics", empty=True)
 SCENE = {"sha256?": (str, None)}
-SWEEP_CONFIG_JSON = {"sweep": {"tasks?": [str], "variants?": [str], "td3_overrides?": dict,
-                               "env_overrides?": dict}, "scene?": SCENE, "env?": dict}
+SWEEP_CONFIG_JSON = {
+    "sweep": {"tasks?": [str], "variants?": [str], "td3_overrides?": dict, "env_overrides?": dict},
+    "scene?": SCENE,
+    "env?": dict,
+}
 BC_JSON = {"scene_sha256": str, "config": {"seeds": int}, "td3_config": dict, "episode_length": int}
 
 
 def _plural(kind: str) -> str:
-    """"a number or null" -> "numbers or nulls"."""
+    """ "a number or null" -> "numbers or nulls"."""
     return " or ".join(k.removeprefix("a ").removeprefix("an ") + "s" for k in kind.split(" or "))
 
 
@@ -276,13 +317,26 @@ def _kind(shape: Any) -> str:
         return "an object"
     if isinstance(shape, list):
         return f"a list of {_plural(_kind(shape[0]))}"
-    return {NUMBER: "a number", None: "null", int: "an integer", bool: "true or false", str: "a string",
-            list: "a list"}.get(shape, str(shape))
+    return {
+        NUMBER: "a number",
+        None: "null",
+        int: "an integer",
+        bool: "true or false",
+        str: "a string",
+        list: "a list",
+    }.get(shape, str(shape))
 
 
 def _got(value: Any) -> str:
-    return {dict: "an object", list: "a list", str: "a string", bool: "a bool", int: "an integer",
-            float: "a number", type(None): "null"}.get(type(value), type(value).__name__)
+    return {
+        dict: "an object",
+        list: "a list",
+        str: "a string",
+        bool: "a bool",
+        int: "an integer",
+        float: "a number",
+        type(None): "null",
+    }.get(type(value), type(value).__name__)
 
 
 def shape_error(value: Any, shape: Any, where: str = "") -> str | None:
@@ -291,14 +345,20 @@ def shape_error(value: Any, shape: Any, where: str = "") -> str | None:
     (an object with those keys, "key?" optional, others allowed); or Each."""
     at = where or "the top level"
     if isinstance(shape, tuple):
-        return None if any(shape_error(value, s, where) is None for s in shape) else \
-            f"{at} must be {_kind(shape)}, got {_got(value)}"
+        return (
+            None
+            if any(shape_error(value, s, where) is None for s in shape)
+            else f"{at} must be {_kind(shape)}, got {_got(value)}"
+        )
     if isinstance(shape, Each):
         if not isinstance(value, dict):
             return f"{at} must be an object, got {_got(value)}"
         if not value and not shape.empty:
             return f"{at} holds no {shape.what}"
-        return next((e for k, v in value.items() if (e := shape_error(v, shape.shape, f"{where}[{k!r}]"))), None)
+        return next(
+            (e for k, v in value.items() if (e := shape_error(v, shape.shape, f"{where}[{k!r}]"))),
+            None,
+        )
     if isinstance(shape, dict):
         if not isinstance(value, dict):
             return f"{at} must be an object, got {_got(value)}"
@@ -314,7 +374,10 @@ def shape_error(value: Any, shape: Any, where: str = "") -> str | None:
     if isinstance(shape, list):
         if not isinstance(value, list):
             return f"{at} must be {_kind(shape)}, got {_got(value)}"
-        return next((e for i, v in enumerate(value) if (e := shape_error(v, shape[0], f"{where}[{i}]"))), None)
+        return next(
+            (e for i, v in enumerate(value) if (e := shape_error(v, shape[0], f"{where}[{i}]"))),
+            None,
+        )
     if shape is None:
         ok = value is None
     elif shape == NUMBER:
@@ -339,7 +402,9 @@ def read_json(path: str | os.PathLike, shape: Any = None, expected: str = "") ->
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise BadInput(f"{path} is not valid JSON ({exc})") from None
     if shape is not None and (problem := shape_error(value, shape)) is not None:
-        raise BadInput(f"{path} is not {expected} ({problem})" if expected else f"{path}: {problem}")
+        raise BadInput(
+            f"{path} is not {expected} ({problem})" if expected else f"{path}: {problem}"
+        )
     return value
 
 
@@ -358,7 +423,9 @@ def policy_file(path: str | os.PathLike) -> int:
     except OSError as exc:
         raise BadInput(f"cannot read {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # msgpack raises several types for a truncated or foreign file
-        raise BadInput(f"{path}: not a policy file, or a truncated one ({type(exc).__name__})") from None
+        raise BadInput(
+            f"{path}: not a policy file, or a truncated one ({type(exc).__name__})"
+        ) from None
     if not isinstance(tree, dict) or not {"actor", "normalizer"} <= set(tree):
         raise BadInput(f"{path}: not a policy file (no actor and normalizer)")
     leading = set()
@@ -393,8 +460,10 @@ def _probe(path: Path, option: str, as_file: bool) -> None:
     try:
         probe = Path(tempfile.mkdtemp(prefix=".pghrl-write-check-", dir=base))
     except OSError as exc:
-        raise BadInput(f"{option}: cannot write {str(path)!r} (nothing can be created in {base}: "
-                       f"{exc.strerror or exc})") from None
+        raise BadInput(
+            f"{option}: cannot write {str(path)!r} (nothing can be created in {base}: "
+            f"{exc.strerror or exc})"
+        ) from None
     try:
         rel = target.relative_to(base)
         inner = probe / rel
@@ -433,16 +502,24 @@ def same_path(a: str | os.PathLike, b: str | os.PathLike) -> bool:
     return os.path.realpath(a) == os.path.realpath(b)
 
 
-def output_file(path: str | os.PathLike, option: str, *, force: bool = False,
-                inputs: Iterable[str | os.PathLike] = (), suffixes: Sequence[str] = ()) -> None:
+def output_file(
+    path: str | os.PathLike,
+    option: str,
+    *,
+    force: bool = False,
+    inputs: Iterable[str | os.PathLike] = (),
+    suffixes: Sequence[str] = (),
+) -> None:
     """An output file: never one of ``inputs`` (even with --force), not an existing file unless
     ``force``, not a folder, ending in one of ``suffixes`` where given, and writable."""
     _nonempty(path, option)
     path = Path(path)
     for given in inputs:
         if same_path(path, given):
-            raise BadInput(f"{option} {path} is one of this command's inputs: it would be overwritten;"
-                           " write elsewhere")
+            raise BadInput(
+                f"{option} {path} is one of this command's inputs: it would be overwritten;"
+                " write elsewhere"
+            )
     if suffixes and path.suffix.lower() not in suffixes:
         raise BadInput(f"{option} {path}: the file must end in {' or '.join(suffixes)}")
     if path.is_dir():

@@ -112,8 +112,9 @@ class Watchdog:
 
     def _arm_backstop(self) -> None:
         if self.stall_seconds is not None and not self._done.is_set():
-            faulthandler.dump_traceback_later(self._limit() + BACKSTOP_SECONDS, repeat=False,
-                                              file=self._fault_file(), exit=True)
+            faulthandler.dump_traceback_later(
+                self._limit() + BACKSTOP_SECONDS, repeat=False, file=self._fault_file(), exit=True
+            )
 
     def _limit(self) -> float:
         return self.stall_seconds + sum(self._allowances)
@@ -126,13 +127,20 @@ class Watchdog:
 
     def _fire(self, idle: float) -> None:
         s = self._stream
-        print(f"\n{self.command}: no progress in phase '{self.current}' for {idle:.0f} s "
-              f"(stall timeout {self._limit():g} s); every thread's Python stack:", file=s, flush=True)
+        print(
+            f"\n{self.command}: no progress in phase '{self.current}' for {idle:.0f} s "
+            f"(stall timeout {self._limit():g} s); every thread's Python stack:",
+            file=s,
+            flush=True,
+        )
         s.flush()
         faulthandler.dump_traceback(file=self._fault_file(), all_threads=True)
-        print(f"error: {self.command} stalled in phase '{self.current}' and was stopped after {idle:.0f} s "
-              "without progress; finished work is kept and the same command resumes the rest",
-              file=s, flush=True)
+        print(
+            f"error: {self.command} stalled in phase '{self.current}' and was stopped after {idle:.0f} s "
+            "without progress; finished work is kept and the same command resumes the rest",
+            file=s,
+            flush=True,
+        )
         os._exit(EXIT_STALLED)
 
 

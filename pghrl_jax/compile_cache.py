@@ -32,8 +32,10 @@ def enable_compile_cache(path: str | Path | None = None) -> Path | None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:  # a read-only home: run without the cache, and say so
-        raise RuntimeError(f"cannot create the compile cache {folder} ({exc}); "
-                           f"set {ENV_VAR}=off or to a writable folder") from None
+        raise RuntimeError(
+            f"cannot create the compile cache {folder} ({exc}); "
+            f"set {ENV_VAR}=off or to a writable folder"
+        ) from None
     jax.config.update("jax_compilation_cache_dir", str(folder))
     # Every program counts: the MJX programs take seconds, the small ones add up in tests.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

@@ -69,7 +69,9 @@ def triangular_solve_rows(a, b, *, left_side, lower, transpose_a, conjugate_a, u
     def row(step, x):
         i = step if lower else m - 1 - step  # forward or backward substitution
         a_i = lax.dynamic_index_in_dim(a, i, axis=-2, keepdims=False)  # (..., m)
-        r = lax.dynamic_index_in_dim(b, i, axis=-2, keepdims=False) - jnp.einsum("...k,...kn->...n", a_i, x)
+        r = lax.dynamic_index_in_dim(b, i, axis=-2, keepdims=False) - jnp.einsum(
+            "...k,...kn->...n", a_i, x
+        )
         if not unit_diagonal:
             r = r / lax.dynamic_index_in_dim(a_i, i, axis=-1, keepdims=True)
         return lax.dynamic_update_index_in_dim(x, r[..., None, :], i, axis=-2)
@@ -103,10 +105,14 @@ def use_loop_linalg_on_cpu() -> str:
             triangular_solve_p,
         )
     except ImportError as exc:  # a jax without them: say so rather than risk the deadlock
-        raise ImportError(f"pghrl_jax.cpu_linalg: this jax lacks {exc.name}; set {ENV_VAR}=lapack "
-                          "to run with jaxlib's LAPACK kernels (may deadlock on few cores)") from exc
+        raise ImportError(
+            f"pghrl_jax.cpu_linalg: this jax lacks {exc.name}; set {ENV_VAR}=lapack "
+            "to run with jaxlib's LAPACK kernels (may deadlock on few cores)"
+        ) from exc
     chol = mlir.lower_fun(cholesky_columns, multiple_results=False)
     solve = mlir.lower_fun(triangular_solve_rows, multiple_results=False)
     mlir.register_lowering(cholesky_p, _real(chol, _cholesky_lowering), platform="cpu")
-    mlir.register_lowering(triangular_solve_p, _real(solve, _triangular_solve_lowering), platform="cpu")
+    mlir.register_lowering(
+        triangular_solve_p, _real(solve, _triangular_solve_lowering), platform="cpu"
+    )
     return "loop"

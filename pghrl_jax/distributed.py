@@ -54,8 +54,9 @@ class DistributedSettings:
             raise ValueError(f"--process-id must be in [0, {count}), got {pid}")
 
 
-def settings_from(args: Any = None,
-                  environ: Mapping[str, str] | None = None) -> DistributedSettings | None:
+def settings_from(
+    args: Any = None, environ: Mapping[str, str] | None = None
+) -> DistributedSettings | None:
     """The settings given by ``args`` (attributes ``coordinator``, ``num_processes``,
     ``process_id``; missing ones count as not given) or ``environ``; None for one process."""
     environ = os.environ if environ is None else environ
@@ -63,13 +64,16 @@ def settings_from(args: Any = None,
     if given["num_processes"] == 1:
         return None  # one process, whatever the launcher says
     if given["coordinator"] == AUTO:
-        return DistributedSettings(None, given["num_processes"], given["process_id"],
-                                   "cluster detection")
+        return DistributedSettings(
+            None, given["num_processes"], given["process_id"], "cluster detection"
+        )
     if any(v is not None for v in given.values()):
         missing = [f"--{k.replace('_', '-')}" for k, v in given.items() if v is None]
         if missing:
-            raise ValueError("give --coordinator, --num-processes and --process-id together "
-                             f"(missing {', '.join(missing)}), or --coordinator auto on a cluster")
+            raise ValueError(
+                "give --coordinator, --num-processes and --process-id together "
+                f"(missing {', '.join(missing)}), or --coordinator auto on a cluster"
+            )
         return DistributedSettings(*given.values(), "command line")
     return _settings_from_environment(environ)
 
@@ -78,14 +82,21 @@ def _settings_from_environment(environ: Mapping[str, str]) -> DistributedSetting
     if environ.get(ENV_COORDINATOR):
         count, pid = environ.get(ENV_NUM_PROCESSES), environ.get(ENV_PROCESS_ID)
         if (count is None) != (pid is None):
-            raise ValueError(f"set {ENV_NUM_PROCESSES} and {ENV_PROCESS_ID} together (or neither, "
-                             "for a cluster JAX detects)")
-        return DistributedSettings(environ[ENV_COORDINATOR], _int(count, ENV_NUM_PROCESSES),
-                                   _int(pid, ENV_PROCESS_ID), "environment")
+            raise ValueError(
+                f"set {ENV_NUM_PROCESSES} and {ENV_PROCESS_ID} together (or neither, "
+                "for a cluster JAX detects)"
+            )
+        return DistributedSettings(
+            environ[ENV_COORDINATOR],
+            _int(count, ENV_NUM_PROCESSES),
+            _int(pid, ENV_PROCESS_ID),
+            "environment",
+        )
     for variable, launcher in CLUSTER_TASK_COUNTS.items():
         if _int(environ.get(variable), variable) not in (None, 1):
-            return DistributedSettings(None, None, None,
-                                       f"{launcher}, {variable}={environ[variable]}")
+            return DistributedSettings(
+                None, None, None, f"{launcher}, {variable}={environ[variable]}"
+            )
     return None
 
 
@@ -98,8 +109,9 @@ def _int(text: str | None, name: str) -> int | None:
         raise ValueError(f"{name} must be an integer, got {text!r}") from None
 
 
-def initialize_from(args: Any = None, environ: Mapping[str, str] | None = None, *,
-                    log=print) -> int:
+def initialize_from(
+    args: Any = None, environ: Mapping[str, str] | None = None, *, log=print
+) -> int:
     """Start ``jax.distributed`` from ``args`` / ``environ`` (``settings_from``) unless it is
     one process or already started; returns the process count. Must run before anything asks
     JAX for devices."""
@@ -107,10 +119,13 @@ def initialize_from(args: Any = None, environ: Mapping[str, str] | None = None, 
     if settings is None:
         return jax.process_count() if jax.distributed.is_initialized() else 1
     if not jax.distributed.is_initialized():
-        jax.distributed.initialize(settings.coordinator, settings.num_processes,
-                                   settings.process_id)
-    log(f"jax.distributed ({settings.source}): process {jax.process_index()} of "
-        f"{jax.process_count()}, {jax.local_device_count()} of {jax.device_count()} devices here")
+        jax.distributed.initialize(
+            settings.coordinator, settings.num_processes, settings.process_id
+        )
+    log(
+        f"jax.distributed ({settings.source}): process {jax.process_index()} of "
+        f"{jax.process_count()}, {jax.local_device_count()} of {jax.device_count()} devices here"
+    )
     return jax.process_count()
 
 

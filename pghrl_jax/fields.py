@@ -11,4 +11,6 @@ def check_known_fields(cls: type, names: Iterable[str]) -> None:
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(names) - known)
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; valid fields: {sorted(known)}")
+        raise ValueError(
+            f"unknown {cls.__name__} field(s) {unknown}; valid fields: {sorted(known)}"
+        )

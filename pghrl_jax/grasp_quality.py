@@ -153,9 +153,17 @@ def no_contact_quality(dtype=jnp.float32) -> GraspQuality:
     """``grasp_quality`` of a contact set with no active contact (every field 0 / False), without
     the SVD: an env's reset, where nothing touches, needs no decomposition."""
     zero_i, zero_f = jnp.zeros((), jnp.int32), jnp.zeros((), dtype)
-    return GraspQuality(n_contacts=zero_i, rank=zero_i, nullspace_dim=zero_i, graspable=jnp.zeros((), bool),
-                        q_vew=zero_f, sigma=jnp.zeros((6,), dtype), sigma_min=zero_f, sigma_max=zero_f,
-                        isotropy=zero_f)
+    return GraspQuality(
+        n_contacts=zero_i,
+        rank=zero_i,
+        nullspace_dim=zero_i,
+        graspable=jnp.zeros((), bool),
+        q_vew=zero_f,
+        sigma=jnp.zeros((6,), dtype),
+        sigma_min=zero_f,
+        sigma_max=zero_f,
+        isotropy=zero_f,
+    )
 
 
 def grasp_quality(
@@ -380,7 +388,9 @@ def ferrari_canny_epsilon(
     return jnp.where(jnp.any(mask), eps, jnp.zeros((), dtype))
 
 
-def squeeze_ratio(frame: jax.Array, force: jax.Array, active: jax.Array, min_total: float = 1e-3) -> jax.Array:
+def squeeze_ratio(
+    frame: jax.Array, force: jax.Array, active: jax.Array, min_total: float = 1e-3
+) -> jax.Array:
     """How much of the hand's contact force squeezes the object instead of pushing it.
 
     ``1 - |sum_i f_i| / sum_i f_n,i`` with ``f_i = frame[i].T @ force[i]`` the world force of

@@ -18,7 +18,16 @@ def environment_record() -> dict:
     import importlib.metadata as md
 
     versions = {}
-    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint", "numpy"):
+    for pkg in (
+        "jax",
+        "jaxlib",
+        "mujoco",
+        "mujoco-mjx",
+        "flax",
+        "optax",
+        "orbax-checkpoint",
+        "numpy",
+    ):
         try:
             versions[pkg] = md.version(pkg)
         except md.PackageNotFoundError:
@@ -47,20 +56,42 @@ def code_record(root: Path | None = None) -> dict:
     tracked files differ from it."""
     root = Path(__file__).resolve().parents[1] if root is None else Path(root)
     digest = hashlib.sha256()
-    for path in sorted(p for d in CODE_DIRS for p in (root / d).rglob("*")
-                       if p.suffix in (".py", ".xml", ".sh") and p.is_file()):
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    for path in sorted(
+        p
+        for d in CODE_DIRS
+        for p in (root / d).rglob("*")
+        if p.suffix in (".py", ".xml", ".sh") and p.is_file()
+    ):
+        digest.update(
+            path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0"
+        )
     record = {"source_sha256": digest.hexdigest()[:16], "git_commit": None, "git_dirty": None}
     try:
         git = ["git", "--no-optional-locks", "-C", str(root)]
-        top = subprocess.run(git + ["rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True, timeout=10)
+        top = subprocess.run(
+            git + ["rev-parse", "--show-toplevel", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
         lines = top.stdout.split()
         # Only this project's own repository (not one that happens to hold the folder).
         if top.returncode == 0 and len(lines) == 2 and Path(lines[0]).resolve() == root.resolve():
             # Dirty where the hashed sources differ from the commit, not where results were written.
-            status = subprocess.run(git + ["status", "--porcelain", "--untracked-files=no", "--", *CODE_DIRS,
-                                           ":(exclude)benchmarks/results"],
-                                    capture_output=True, text=True, timeout=10)
+            status = subprocess.run(
+                git
+                + [
+                    "status",
+                    "--porcelain",
+                    "--untracked-files=no",
+                    "--",
+                    *CODE_DIRS,
+                    ":(exclude)benchmarks/results",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=10,
+            )
             record.update(git_commit=lines[1], git_dirty=bool(status.stdout.strip()))
     except (OSError, subprocess.SubprocessError):
         pass  # no git on this machine: the source hash stands alone

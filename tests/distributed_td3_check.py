@@ -16,8 +16,9 @@ import sys
 
 ROLE = sys.argv[1]
 DEVICES = 2 if ROLE == "worker" else 4  # per process
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                           + f" --xla_force_host_platform_device_count={DEVICES}")
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={DEVICES}"
+)
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import json  # noqa: E402
@@ -34,8 +35,13 @@ from pghrl_jax.td3 import td3_preset, train  # noqa: E402
 
 ENV = PointMassReach()
 # 2 epochs of 32 steps x 8 envs; updates start inside the first (learning_starts 64).
-CFG = td3_preset("smoke", log_every_env_steps=256, learning_starts=64, save_replay=True,
-                 normalize_observations=True)
+CFG = td3_preset(
+    "smoke",
+    log_every_env_steps=256,
+    learning_starts=64,
+    save_replay=True,
+    normalize_observations=True,
+)
 FULL, HALF = 512, 256
 RUN = dict(num_envs=8, seed=0, num_seeds=2, eval_every_env_steps=256, eval_episodes=2)
 TOLERANCE = 1e-4  # relative, per leaf: summation order of the cross-process all-reduce
@@ -84,8 +90,9 @@ def worker(process_id: int, port: int, out: str) -> dict:
     assert jax.device_count() == 4 and jax.local_device_count() == 2, jax.devices()
     info = {"process": process_id}
     t0 = time.perf_counter()
-    full = train(ENV, CFG, total_env_steps=FULL,
-                 metrics_path=os.path.join(out, "full_metrics.jsonl"), **RUN)
+    full = train(
+        ENV, CFG, total_env_steps=FULL, metrics_path=os.path.join(out, "full_metrics.jsonl"), **RUN
+    )
     info["full_seconds"] = time.perf_counter() - t0
     save_state(out, "two_full", full)
     ckpt = os.path.join(out, "ckpt_two")
@@ -94,8 +101,9 @@ def worker(process_id: int, port: int, out: str) -> dict:
         shutil.copytree(ckpt, os.path.join(out, "ckpt_two_half"))
     distributed.barrier("copied")
     resumed = train(ENV, CFG, total_env_steps=FULL, checkpoint_dir=ckpt, resume=True, **RUN)
-    pairs = zip(leaves(distributed.host_values(full.state)),
-                leaves(distributed.host_values(resumed.state)))
+    pairs = zip(
+        leaves(distributed.host_values(full.state)), leaves(distributed.host_values(resumed.state))
+    )
     same = [np.array_equal(a, b) for a, b in pairs]
     info["resume_bit_for_bit"] = all(same)
     assert all(same), f"{same.count(False)} leaves differ after the two-process resume"
@@ -111,22 +119,36 @@ def worker(process_id: int, port: int, out: str) -> dict:
 def single(out: str) -> dict:
     assert jax.device_count() == 4 and jax.process_count() == 1
     info = {}
-    full = train(ENV, CFG, total_env_steps=FULL,
-                 metrics_path=os.path.join(out, "single_metrics.jsonl"), **RUN)
+    full = train(
+        ENV,
+        CFG,
+        total_env_steps=FULL,
+        metrics_path=os.path.join(out, "single_metrics.jsonl"),
+        **RUN,
+    )
     mine = values_of(full)
     info["two_processes_vs_one_max_rel_diff"] = max_rel_diff(load_state(out, "two_full"), mine)
     assert info["two_processes_vs_one_max_rel_diff"] < TOLERANCE, info
     # Only process 0 wrote the metrics: one row per seed and epoch, as one process writes.
-    rows = [[(r["env_steps"], r["seed"]) for r in metric_rows(os.path.join(out, name))]
-            for name in ("full_metrics.jsonl", "single_metrics.jsonl")]
+    rows = [
+        [(r["env_steps"], r["seed"]) for r in metric_rows(os.path.join(out, name))]
+        for name in ("full_metrics.jsonl", "single_metrics.jsonl")
+    ]
     assert rows[0] == rows[1], rows
     info["metrics_rows"] = len(rows[0])
     # The two-process checkpoint (4 devices over 2 processes) resumes on 1 process of 4 devices,
     # and is refused on 2 devices (another buffer layout), before anything is restored.
     half = os.path.join(out, "ckpt_two_half")
     try:
-        train(ENV, CFG, total_env_steps=FULL, checkpoint_dir=half, resume=True,
-              devices=jax.devices()[:2], **RUN)
+        train(
+            ENV,
+            CFG,
+            total_env_steps=FULL,
+            checkpoint_dir=half,
+            resume=True,
+            devices=jax.devices()[:2],
+            **RUN,
+        )
         raise AssertionError("a 4-device checkpoint resumed on 2 devices")
     except ValueError as exc:
         assert "num_devices" in str(exc), exc
@@ -137,11 +159,13 @@ def single(out: str) -> dict:
     # Members split over 2 groups of 2 devices: as on two processes, and as each group alone.
     sharded = train(ENV, CFG, total_env_steps=FULL, member_shards=2, **RUN)
     info["member_shards_two_processes_vs_one_max_rel_diff"] = max_rel_diff(
-        load_state(out, "two_members"), values_of(sharded))
+        load_state(out, "two_members"), values_of(sharded)
+    )
     assert info["member_shards_two_processes_vs_one_max_rel_diff"] < TOLERANCE, info
     pair = train(ENV, CFG, total_env_steps=FULL, devices=jax.devices()[:2], **RUN)
-    info["member_shards_vs_unsplit_max_rel_diff"] = max_rel_diff(values_of(sharded),
-                                                                 values_of(pair))
+    info["member_shards_vs_unsplit_max_rel_diff"] = max_rel_diff(
+        values_of(sharded), values_of(pair)
+    )
     assert info["member_shards_vs_unsplit_max_rel_diff"] < TOLERANCE, info
     return info
 

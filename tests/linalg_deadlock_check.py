@@ -32,5 +32,7 @@ spd = m @ jnp.swapaxes(m, -1, -2) + SIZE * jnp.eye(SIZE)
 rhs = jnp.ones((BATCH, SIZE, 1))
 for _ in range(CALLS):
     two_branches(spd, 2 * spd, rhs).block_until_ready()
-print(f"finished {CALLS} calls on {len(os.sched_getaffinity(0))} CPU(s), linalg: {pghrl_jax.CPU_LINALG}",
-      flush=True)
+print(
+    f"finished {CALLS} calls on {len(os.sched_getaffinity(0))} CPU(s), linalg: {pghrl_jax.CPU_LINALG}",
+    flush=True,
+)

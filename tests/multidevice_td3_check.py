@@ -3,7 +3,9 @@ must be set before jax is imported). Prints one JSON line of measurements, then 
 
 import os
 
-os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+)
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import json  # noqa: E402
@@ -53,7 +55,9 @@ def main() -> None:
     p4 = get_program(env, cfg, 8, tuple(devices))
     agent = jax.tree_util.tree_map(lambda x: x[0], p1.init([0]).agent)
     keys = jax.random.split(jax.random.PRNGKey(1), 5)
-    agent = agent.replace(normalizer=normalizer_update(agent.normalizer, 2.0 + jax.random.normal(keys[0], (100, 6))))
+    agent = agent.replace(
+        normalizer=normalizer_update(agent.normalizer, 2.0 + jax.random.normal(keys[0], (100, 6)))
+    )
     batch = Transition(
         obs=jax.random.normal(keys[1], (64, 6)),
         action=jax.random.uniform(keys[2], (64, 2), minval=-1, maxval=1),
@@ -67,7 +71,9 @@ def main() -> None:
         a1, m1 = p1.update_fn()(agent, batch, jax.random.PRNGKey(2), actor_step)
         a4, m4 = p4.update_fn()(agent, batch, jax.random.PRNGKey(2), actor_step)
         diffs.append(max_rel_diff(a4, a1))
-        diffs.append(abs(float(m4["critic_loss"]) - float(m1["critic_loss"])) / abs(float(m1["critic_loss"])))
+        diffs.append(
+            abs(float(m4["critic_loss"]) - float(m1["critic_loss"])) / abs(float(m1["critic_loss"]))
+        )
         assert replicas_identical(a4)
     out["update_max_rel_diff"] = max(diffs)
     assert out["update_max_rel_diff"] < 1e-5, diffs
@@ -75,10 +81,15 @@ def main() -> None:
     # 2. The normaliser update summed over devices == one update on the whole batch.
     x = 3.0 + 2.0 * jax.random.normal(jax.random.PRNGKey(3), (32, 6))
     mask = (jnp.arange(32) % 3 != 0).astype(jnp.float32)
-    sharded = jax.jit(jax.shard_map(
-        lambda s, b, m: normalizer_update(s, b, m, axis_name=AXIS),
-        mesh=p4.mesh, in_specs=(P(), P(AXIS), P(AXIS)), out_specs=P(), check_vma=False,
-    ))
+    sharded = jax.jit(
+        jax.shard_map(
+            lambda s, b, m: normalizer_update(s, b, m, axis_name=AXIS),
+            mesh=p4.mesh,
+            in_specs=(P(), P(AXIS), P(AXIS)),
+            out_specs=P(),
+            check_vma=False,
+        )
+    )
     x, mask = jax.device_get((x, mask))
     whole = normalizer_update(normalizer_init(6), x, mask)
     split = sharded(normalizer_init(6), x, mask)
@@ -88,20 +99,35 @@ def main() -> None:
     # 3. Training on 4 devices, 2 vmapped seeds: replicas stay identical, each device fills its
     #    own buffer slice, and resume is bit-for-bit. 1,088 env steps = 4 epochs of 32 steps and
     #    a last one of 8, whose program compiles in a background thread (sharded like the rest).
-    cfg = td3_preset("smoke", log_every_env_steps=256, save_replay=True, normalize_observations=True)
+    cfg = td3_preset(
+        "smoke", log_every_env_steps=256, save_replay=True, normalize_observations=True
+    )
     t0 = time.perf_counter()
     full = train(env, cfg, num_envs=8, total_env_steps=1088, seed=0, num_seeds=2)
     out["train_seconds"] = time.perf_counter() - t0
     assert replicas_identical(full.state.agent) and replicas_identical(full.state.counters)
     sizes = np.asarray(full.state.replay.size)
     assert sizes.shape == (2, 4) and np.all(sizes == 1088 // 4), sizes
-    assert all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(full.policy_params))
+    assert all(
+        np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(full.policy_params)
+    )
     with tempfile.TemporaryDirectory() as d:
         train(env, cfg, num_envs=8, total_env_steps=512, seed=0, num_seeds=2, checkpoint_dir=d)
-        resumed = train(env, cfg, num_envs=8, total_env_steps=1088, seed=0, num_seeds=2, checkpoint_dir=d, resume=True)
+        resumed = train(
+            env,
+            cfg,
+            num_envs=8,
+            total_env_steps=1088,
+            seed=0,
+            num_seeds=2,
+            checkpoint_dir=d,
+            resume=True,
+        )
     same = all(
         np.array_equal(np.asarray(a), np.asarray(b))
-        for a, b in zip(jax.tree_util.tree_leaves(full.state), jax.tree_util.tree_leaves(resumed.state))
+        for a, b in zip(
+            jax.tree_util.tree_leaves(full.state), jax.tree_util.tree_leaves(resumed.state)
+        )
     )
     out["resume_bit_for_bit"] = same
     assert same
@@ -111,7 +137,9 @@ def main() -> None:
     #    device's envs into its own buffer slice. Replaying the buffer's actions through the plain,
     #    unsharded env from the same initial state must give the buffer's observations and rewards:
     #    a mix-up of envs, seeds or devices in that reshape would not.
-    out["replayed_env_steps"] = replay_env_steps_match(env, cfg, full.state.replay, num_envs=8, num_devices=len(devices))
+    out["replayed_env_steps"] = replay_env_steps_match(
+        env, cfg, full.state.replay, num_envs=8, num_devices=len(devices)
+    )
     assert out["replayed_env_steps"] == 2 * 1088, out  # the whole run, both seeds
 
     print(json.dumps(out))
@@ -133,17 +161,36 @@ def replay_env_steps_match(env, cfg, replay, num_envs: int, num_devices: int) ->
     def buffer_rows(leaf, step):
         """(seeds, num_envs, ...) rows of ``step``: env d * local_envs + i is row step * local_envs + i
         of device d's slice."""
-        rows = [d * local_capacity + step * local_envs + i for d in range(num_devices) for i in range(local_envs)]
+        rows = [
+            d * local_capacity + step * local_envs + i
+            for d in range(num_devices)
+            for i in range(local_envs)
+        ]
         return np.asarray(leaf)[:, rows]
 
     step_fn = jax.jit(jax.vmap(BatchedAutoReset(env, num_envs).step))
     for step in range(steps):
-        obs, action, reward, next_obs = (buffer_rows(x, step) for x in (data.obs, data.action, data.reward, data.next_obs))
-        np.testing.assert_allclose(obs, np.asarray(env_state.obs), rtol=1e-5, atol=1e-5, err_msg=f"obs, step {step}")
+        obs, action, reward, next_obs = (
+            buffer_rows(x, step) for x in (data.obs, data.action, data.reward, data.next_obs)
+        )
+        np.testing.assert_allclose(
+            obs, np.asarray(env_state.obs), rtol=1e-5, atol=1e-5, err_msg=f"obs, step {step}"
+        )
         env_state = step_fn(env_state, jnp.asarray(action))
-        np.testing.assert_allclose(next_obs, np.asarray(env_state.info["final_obs"]), rtol=1e-5, atol=1e-5,
-                                   err_msg=f"next_obs, step {step}")
-        np.testing.assert_allclose(reward, np.asarray(env_state.reward), rtol=1e-5, atol=1e-5, err_msg=f"reward, step {step}")
+        np.testing.assert_allclose(
+            next_obs,
+            np.asarray(env_state.info["final_obs"]),
+            rtol=1e-5,
+            atol=1e-5,
+            err_msg=f"next_obs, step {step}",
+        )
+        np.testing.assert_allclose(
+            reward,
+            np.asarray(env_state.reward),
+            rtol=1e-5,
+            atol=1e-5,
+            err_msg=f"reward, step {step}",
+        )
     return steps * num_envs * num_seeds
 
 

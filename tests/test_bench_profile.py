@@ -13,15 +13,32 @@ from benchmarks import bench_train, profile_train
 @pytest.mark.slow  # nine programs compiled for a benchmark tool (~60 s on 2 cores)
 def test_profile_writes_every_phase_and_a_trace(tmp_path, capsys):
     out = tmp_path / "profile.json"
-    bench_train.main(["--profile", "--tiny", "--task", "point_mass", "--members", "2", "--out", str(out),
-                      "--trace", str(tmp_path / "trace"), "--trace-epochs", "1"])
+    bench_train.main(
+        [
+            "--profile",
+            "--tiny",
+            "--task",
+            "point_mass",
+            "--members",
+            "2",
+            "--out",
+            str(out),
+            "--trace",
+            str(tmp_path / "trace"),
+            "--trace-epochs",
+            "1",
+        ]
+    )
     printed = capsys.readouterr().out
     data = json.loads(out.read_text())
     assert data["benchmark"] == "train_profile"
     assert data["environment"]["platform"] == "cpu" and data["environment"]["versions"]["jax"]
     (row,) = data["results"]
     assert row["members"] == 2 and row["total_envs"] == 2 * row["num_envs_per_member"]
-    assert row["batch_size"] == 32 and row["updates_per_step"] == data["td3_config"]["updates_per_step"]
+    assert (
+        row["batch_size"] == 32
+        and row["updates_per_step"] == data["td3_config"]["updates_per_step"]
+    )
     assert row["fused_step_s"] > 0 and row["env_steps_per_s"] > 0 and row["params_finite"]
     assert set(row["phases"]) == set(profile_train.PHASES)
     for name, phase in row["phases"].items():

@@ -20,16 +20,34 @@ from experiments import compare, imitate, play, sweep, validate
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED = ROOT / "results" / "2026-12-lift-squeeze-h200" / "lift" / "pghrl_squeeze"
-COMMANDS = {"sweep": sweep.main, "play": play.main, "compare": compare.main, "imitate": imitate.main}
-SWEEP_SMALL = ["--tasks", "relocate", "--variants", "pghrl", "--seeds", "2", "--episode-length", "40",
-               "--td3-preset", "smoke"]
+COMMANDS = {
+    "sweep": sweep.main,
+    "play": play.main,
+    "compare": compare.main,
+    "imitate": imitate.main,
+}
+SWEEP_SMALL = [
+    "--tasks",
+    "relocate",
+    "--variants",
+    "pghrl",
+    "--seeds",
+    "2",
+    "--episode-length",
+    "40",
+    "--td3-preset",
+    "smoke",
+]
 
 SWEEP = [
     # numbers: finite, integers where counted, in range
     (["--seeds", "inf"], "--seeds: expected an integer"),
     (["--seeds", "1e30", "--check-only"], "--seeds must be an integer <="),
     (["--env-steps", "1e30", "--check-only"], "--env-steps must be an integer <="),
-    (["--final-eval-episodes", "1e9", "--check-only"], "--final-eval-episodes must be an integer <="),
+    (
+        ["--final-eval-episodes", "1e9", "--check-only"],
+        "--final-eval-episodes must be an integer <=",
+    ),
     (["--align-env-steps", "-5"], "--align-env-steps must be an integer >= 1"),
     (["--align-env-steps", "0"], "--align-env-steps must be an integer >= 1"),
     (["--num-envs", "0"], "--num-envs must be an integer >= 1"),
@@ -46,40 +64,78 @@ SWEEP = [
     (["--bogus"], "unrecognized arguments: --bogus"),
     # --env / --td3 FIELD=VALUE: known, of its type, once
     (["--env", "foo=1"], "--env foo: unknown field of EnvConfig"),
-    (["--env", "lift_height=abc"], "--env lift_height=\"abc\": expected a finite number"),
+    (["--env", "lift_height=abc"], '--env lift_height="abc": expected a finite number'),
     (["--env", "task=relocate"], "--env task: set by --tasks"),
     (["--env", "episode_length=10"], "--env episode_length: set by --episode-length"),
-    (["--env", "obs_noise_std=0.1", "--env", "obs_noise_std=0.2"], "--env obs_noise_std is given twice"),
+    (
+        ["--env", "obs_noise_std=0.1", "--env", "obs_noise_std=0.2"],
+        "--env obs_noise_std is given twice",
+    ),
     (["--env", "friction_scale_range=[1,2,3]"], "expected a list of 2 finite numbers"),
     (["--env", "obs_noise_std=NaN"], "--env obs_noise_std=NaN: expected a finite number"),
-    (["--td3", "tau=x"], "--td3 tau=\"x\": expected a finite number"),
+    (["--td3", "tau=x"], '--td3 tau="x": expected a finite number'),
     (["--td3", "nope=1"], "--td3 nope: unknown field of TD3Config"),
     (["--td3", "batch_size"], "--td3: expected FIELD=VALUE"),
     (["--td3", "batch_size=1.5"], "--td3 batch_size=1.5: expected an integer"),
     # jax.distributed settings, before JAX would wait on them
     (["--coordinator", "host"], "--coordinator must be HOST:PORT"),
-    (["--coordinator", "host:99999", "--num-processes", "2", "--process-id", "0"], "--coordinator must be HOST:PORT"),
-    (["--coordinator", "host:1234", "--num-processes", "2", "--process-id", "-1"], "--process-id must be an integer >= 0"),
-    (["--coordinator", "host:1234"], "give --coordinator, --num-processes and --process-id together"),
+    (
+        ["--coordinator", "host:99999", "--num-processes", "2", "--process-id", "0"],
+        "--coordinator must be HOST:PORT",
+    ),
+    (
+        ["--coordinator", "host:1234", "--num-processes", "2", "--process-id", "-1"],
+        "--process-id must be an integer >= 0",
+    ),
+    (
+        ["--coordinator", "host:1234"],
+        "give --coordinator, --num-processes and --process-id together",
+    ),
     # output folder: made and removed now (a probe), never the current folder by accident
     (["--out", ""], "--out: expected a path, got an empty one"),
-    (["--out", "/proc/pghrl_no_such/x", "--check-only"], "--out: cannot write '/proc/pghrl_no_such/x'"),
+    (
+        ["--out", "/proc/pghrl_no_such/x", "--check-only"],
+        "--out: cannot write '/proc/pghrl_no_such/x'",
+    ),
     (["--out", "{file}/x", "--check-only"], "is a file, not a folder"),
     (["--out", "{file}", "--check-only"], "--out: '{file}' is a file, expected a folder"),
     (["--start-from", ""], "--start-from: expected a path"),
     # input files: read through and shape-checked, named in the message
-    (["--out", "{sweep_list_config}", "--check-only"], "{sweep_list_config}/config.json is not a sweep's config.json"),
-    (["--out", "{sweep_broken_config}", "--check-only"], "{sweep_broken_config}/config.json is not valid JSON"),
-    (["--out", "{sweep_done_folder}", "--check-only"], "{sweep_done_folder}/lift/pghrl/done.json is a folder"),
-    (["--out", "{sweep_done_list}", "--check-only"], "{sweep_done_list}/lift/pghrl/done.json is not a cell's done.json"),
+    (
+        ["--out", "{sweep_list_config}", "--check-only"],
+        "{sweep_list_config}/config.json is not a sweep's config.json",
+    ),
+    (
+        ["--out", "{sweep_broken_config}", "--check-only"],
+        "{sweep_broken_config}/config.json is not valid JSON",
+    ),
+    (
+        ["--out", "{sweep_done_folder}", "--check-only"],
+        "{sweep_done_folder}/lift/pghrl/done.json is a folder",
+    ),
+    (
+        ["--out", "{sweep_done_list}", "--check-only"],
+        "{sweep_done_list}/lift/pghrl/done.json is not a cell's done.json",
+    ),
     (["--out", "{sweep_capped_done}", "--check-only"], "capped, without env_steps"),
-    (["--out", "{sweep_empty_eval}", "--report-only"], "{sweep_empty_eval}/lift/pghrl/eval.json is not a cell's eval.json"),
-    (["--out", "{sweep_bad_metrics}", "--report-only"], "{sweep_bad_metrics}/lift/pghrl/metrics.jsonl line 2 is not a JSON object"),
+    (
+        ["--out", "{sweep_empty_eval}", "--report-only"],
+        "{sweep_empty_eval}/lift/pghrl/eval.json is not a cell's eval.json",
+    ),
+    (
+        ["--out", "{sweep_bad_metrics}", "--report-only"],
+        "{sweep_bad_metrics}/lift/pghrl/metrics.jsonl line 2 is not a JSON object",
+    ),
     (["--out", "{tmp}/nothing_here", "--report-only"], "holds no sweep"),
-    (SWEEP_SMALL + ["--check-only", "--start-from", "{clone}", "--out", "{tmp}/run"],
-     "{clone}/relocate/cloned/policy.msgpack: not a policy file, or a truncated one"),
+    (
+        SWEEP_SMALL + ["--check-only", "--start-from", "{clone}", "--out", "{tmp}/run"],
+        "{clone}/relocate/cloned/policy.msgpack: not a policy file, or a truncated one",
+    ),
     (SWEEP_SMALL + ["--start-from", "{clone}", "--out", "{tmp}/run"], "or a truncated one"),
-    (SWEEP_SMALL + ["--check-only", "--out", "{sweep_truncated_lift}"], "lift/pghrl/policy.msgpack: not a policy file"),
+    (
+        SWEEP_SMALL + ["--check-only", "--out", "{sweep_truncated_lift}"],
+        "lift/pghrl/policy.msgpack: not a policy file",
+    ),
 ]
 
 PLAY = [
@@ -97,31 +153,64 @@ PLAY = [
     (["{committed}", "--variant", "magic"], "--variant: unknown 'magic'"),
     (["{committed}", "--td3-preset", "nope"], "--td3-preset: unknown 'nope'"),
     # --video: checked before any episode is played
-    (["{committed}", "--video", "{tmp}/x.txt"], "--video {tmp}/x.txt: the file must end in .mp4 or .gif"),
+    (
+        ["{committed}", "--video", "{tmp}/x.txt"],
+        "--video {tmp}/x.txt: the file must end in .mp4 or .gif",
+    ),
     (["{committed}", "--video", "/proc/pghrl_no_such/x.gif"], "--video: cannot write"),
     (["{committed}", "--video", "{file}/x.gif"], "is a file, not a folder"),
     (["{committed}", "--video", "{existing_gif}"], "--video {existing_gif} exists: pass --force"),
     (["{committed}", "--video", "{folder_gif}", "--force"], "is a folder, expected a file name"),
-    (["{committed}", "--video", "{committed}/done.json", "--force"], "is one of this command's inputs"),
-    (["{committed}", "--video", "{tmp}/v.gif", "--physics", "mujoco"], "--video films MJX's episodes"),
-    (["{committed}", "--episodes", "1", "--sizes", "0", "--video", "{tmp}/v.gif", "--video-episodes", "3"],
-     "numbered 0..0"),
+    (
+        ["{committed}", "--video", "{committed}/done.json", "--force"],
+        "is one of this command's inputs",
+    ),
+    (
+        ["{committed}", "--video", "{tmp}/v.gif", "--physics", "mujoco"],
+        "--video films MJX's episodes",
+    ),
+    (
+        [
+            "{committed}",
+            "--episodes",
+            "1",
+            "--sizes",
+            "0",
+            "--video",
+            "{tmp}/v.gif",
+            "--video-episodes",
+            "3",
+        ],
+        "numbered 0..0",
+    ),
     # input files
     (["{tmp}/nothing"], "no policy file"),
     ([""], "source: expected a path"),
-    (["{play_truncated}"], "{play_truncated}/policy.msgpack: not a policy file, or a truncated one"),
+    (
+        ["{play_truncated}"],
+        "{play_truncated}/policy.msgpack: not a policy file, or a truncated one",
+    ),
     (["{play_list_config}"], "config.json is not a sweep's config.json"),
     (["{play_broken_config}"], "config.json is not valid JSON"),
     (["{play_done_shape}"], "{play_done_shape}/done.json is not a cell's done.json"),
     (["{play_done_folder}"], "{play_done_folder}/done.json is a folder"),
-    (["{play_env_type}"], "env field lift_height=\"high\": expected a finite number"),
+    (["{play_env_type}"], 'env field lift_height="high": expected a finite number'),
 ]
 
 COMPARE = [
     # never overwrite an input, nor an existing file without --force
-    (["{cell_a}", "{cell_b}", "--json", "{cell_a}/eval.json"], "--json {cell_a}/eval.json is one of this command's inputs"),
-    (["{cell_a}", "{cell_b}", "--json", "{cell_b}/done.json", "--force"], "is one of this command's inputs"),
-    (["{cell_a}", "{cell_b}", "--json", "{existing_json}"], "--json {existing_json} exists: pass --force"),
+    (
+        ["{cell_a}", "{cell_b}", "--json", "{cell_a}/eval.json"],
+        "--json {cell_a}/eval.json is one of this command's inputs",
+    ),
+    (
+        ["{cell_a}", "{cell_b}", "--json", "{cell_b}/done.json", "--force"],
+        "is one of this command's inputs",
+    ),
+    (
+        ["{cell_a}", "{cell_b}", "--json", "{existing_json}"],
+        "--json {existing_json} exists: pass --force",
+    ),
     (["{cell_a}", "{cell_b}", "--json", "{tmp}"], "is a folder, expected a file name"),
     (["{cell_a}", "{cell_b}", "--json", "/proc/pghrl_no_such/c.json"], "--json: cannot write"),
     (["{cell_a}", "{cell_b}", "--json", ""], "--json: expected a path"),
@@ -130,7 +219,10 @@ COMPARE = [
     (["{cell_a}", "{cell_b}", "{cell_a}"], "cell {cell_a} is given twice"),
     (["{cell_a}", "{cell_b}+{cell_a}"], "cell {cell_a} is given twice"),
     # input files
-    (["{cell_a}", "{empty_eval}"], "{empty_eval}/eval.json is not a cell's eval.json (the top level holds no seeds)"),
+    (
+        ["{cell_a}", "{empty_eval}"],
+        "{empty_eval}/eval.json is not a cell's eval.json (the top level holds no seeds)",
+    ),
     (["{cell_a}", "{list_eval}"], "{list_eval}/eval.json is not a cell's eval.json"),
     (["{cell_a}", "{folder_eval}"], "{folder_eval}/eval.json is a folder"),
     (["{cell_a}", "{broken_eval}"], "{broken_eval}/eval.json is not valid JSON"),
@@ -169,16 +261,25 @@ IMITATE = [
     (["--bogus"], "unrecognized arguments"),
 ]
 
-CASES = ([("sweep", *c) for c in SWEEP] + [("play", *c) for c in PLAY] + [("compare", *c) for c in COMPARE]
-         + [("imitate", *c) for c in IMITATE])
+CASES = (
+    [("sweep", *c) for c in SWEEP]
+    + [("play", *c) for c in PLAY]
+    + [("compare", *c) for c in COMPARE]
+    + [("imitate", *c) for c in IMITATE]
+)
 
 
 def _write_cell(cell: Path, evals=None, done=None) -> Path:
     cell.mkdir(parents=True)
-    evals = {"0": {"0%": {"success": [1.0, 0.0, 1.0]}}, "1": {"0%": {"success": [0.0, None, 1.0]}}} \
-        if evals is None else evals
+    evals = (
+        {"0": {"0%": {"success": [1.0, 0.0, 1.0]}}, "1": {"0%": {"success": [0.0, None, 1.0]}}}
+        if evals is None
+        else evals
+    )
     (cell / "eval.json").write_text(evals if isinstance(evals, str) else json.dumps(evals))
-    (cell / "done.json").write_text(json.dumps({"env_steps": 1024, "scene_sha256": "abc"} if done is None else done))
+    (cell / "done.json").write_text(
+        json.dumps({"env_steps": 1024, "scene_sha256": "abc"} if done is None else done)
+    )
     return cell
 
 
@@ -214,8 +315,14 @@ def ws(tmp_path_factory) -> dict[str, str]:
     (tmp / "existing.gif").write_bytes(b"GIF89a")
     (tmp / "folder.gif").mkdir()
     (tmp / "existing.json").write_text("{}")
-    paths = {"tmp": tmp, "file": tmp / "a_file", "committed": COMMITTED, "existing_gif": tmp / "existing.gif",
-             "folder_gif": tmp / "folder.gif", "existing_json": tmp / "existing.json"}
+    paths = {
+        "tmp": tmp,
+        "file": tmp / "a_file",
+        "committed": COMMITTED,
+        "existing_gif": tmp / "existing.gif",
+        "folder_gif": tmp / "folder.gif",
+        "existing_json": tmp / "existing.json",
+    }
     # compare
     paths["cell_a"] = _write_cell(tmp / "run1" / "lift" / "pghrl")
     paths["cell_b"] = _write_cell(tmp / "run2" / "lift" / "task_only")
@@ -224,12 +331,18 @@ def ws(tmp_path_factory) -> dict[str, str]:
     folder_eval = tmp / "folder" / "lift" / "pghrl"
     (folder_eval / "eval.json").mkdir(parents=True)
     paths["folder_eval"] = folder_eval
-    paths["broken_eval"] = _write_cell(tmp / "broken" / "lift" / "pghrl", evals='{"0": {"0%": {"succ')
-    paths["text_success"] = _write_cell(tmp / "text" / "lift" / "pghrl", evals={"0": {"0%": {"success": "yes"}}})
+    paths["broken_eval"] = _write_cell(
+        tmp / "broken" / "lift" / "pghrl", evals='{"0": {"0%": {"succ'
+    )
+    paths["text_success"] = _write_cell(
+        tmp / "text" / "lift" / "pghrl", evals={"0": {"0%": {"success": "yes"}}}
+    )
     paths["list_done"] = _write_cell(tmp / "listdone" / "lift" / "pghrl", done=[1024])
     paths["bad_mujoco"] = _write_cell(tmp / "mujoco" / "lift" / "pghrl")
     (paths["bad_mujoco"] / "eval_mujoco.json").write_text("{}")
-    paths["other_sizes"] = _write_cell(tmp / "sizes" / "lift" / "pghrl", evals={"0": {"+5%": {"success": [1.0]}}})
+    paths["other_sizes"] = _write_cell(
+        tmp / "sizes" / "lift" / "pghrl", evals={"0": {"+5%": {"success": [1.0]}}}
+    )
     # sweep
     paths["sweep_list_config"] = _sweep_folder(tmp / "sw_list", '{"sweep": []}').parent.parent
     paths["sweep_broken_config"] = _sweep_folder(tmp / "sw_broken", '{"sweep": {').parent.parent
@@ -239,17 +352,23 @@ def ws(tmp_path_factory) -> dict[str, str]:
     paths["sweep_done_list"] = tmp / "sw_done_list"
     (_sweep_folder(tmp / "sw_capped", None) / "done.json").write_text('{"capped": true}')
     paths["sweep_capped_done"] = tmp / "sw_capped"
-    for name, metrics in (("sweep_empty_eval", ""), ("sweep_bad_metrics", '{"env_steps": 1}\n[1]\n')):
+    for name, metrics in (
+        ("sweep_empty_eval", ""),
+        ("sweep_bad_metrics", '{"env_steps": 1}\n[1]\n'),
+    ):
         cell = _sweep_folder(tmp / name)
         (cell / "done.json").write_text('{"seeds": [0]}')
-        (cell / "eval.json").write_text("{}" if name == "sweep_empty_eval" else
-                                        json.dumps({"0": {"0%": {"success": [1.0]}}}))
+        (cell / "eval.json").write_text(
+            "{}" if name == "sweep_empty_eval" else json.dumps({"0": {"0%": {"success": [1.0]}}})
+        )
         (cell / "trace.json").write_text('{"0": {}}')
         (cell / "metrics.jsonl").write_text(metrics)
         paths[name] = tmp / name
     truncated = (COMMITTED / "policy.msgpack").read_bytes()[:5000]
     lift = _sweep_folder(tmp / "sw_truncated_lift", None)
-    (lift / "done.json").write_text(json.dumps({"seeds": [0, 1], "scene_sha256": "x", "env_steps": 1}))
+    (lift / "done.json").write_text(
+        json.dumps({"seeds": [0, 1], "scene_sha256": "x", "env_steps": 1})
+    )
     (lift / "policy.msgpack").write_bytes(truncated)
     paths["sweep_truncated_lift"] = tmp / "sw_truncated_lift"
     paths["clone"] = _clone_folder(tmp / "clone", truncated)
@@ -284,9 +403,16 @@ def _clone_folder(root: Path, policy: bytes) -> Path:
     cloned = root / "relocate" / "cloned"
     cloned.mkdir(parents=True)
     (cloned / "policy.msgpack").write_bytes(policy)
-    (cloned / "bc.json").write_text(json.dumps({
-        "config": {"seeds": 2}, "scene_sha256": scene_fingerprint(), "episode_length": 40,
-        "td3_config": config.td3().to_dict()}))
+    (cloned / "bc.json").write_text(
+        json.dumps(
+            {
+                "config": {"seeds": 2},
+                "scene_sha256": scene_fingerprint(),
+                "episode_length": 40,
+                "td3_config": config.td3().to_dict(),
+            }
+        )
+    )
     return root
 
 
@@ -342,19 +468,41 @@ def test_compare_writes_a_new_file_and_overwrites_only_with_force(ws, tmp_path, 
 
 
 def test_good_arguments_pass_the_checks(ws, tmp_path):
-    config, out, _, _ = imitate.parse(["--out", str(tmp_path / "imit"), "--learning-rate", "3e-4",
-                                       "--td3-preset", "smoke", "--steps", "2e3"])
-    assert config.steps == 2000 and config.learning_rate == 3e-4 and not (tmp_path / "imit").exists()
-    assert imitate.parse(["--out", ws["imitate_done"], "--force"])[3]  # an earlier clone, replaced on purpose
+    config, out, _, _ = imitate.parse(
+        [
+            "--out",
+            str(tmp_path / "imit"),
+            "--learning-rate",
+            "3e-4",
+            "--td3-preset",
+            "smoke",
+            "--steps",
+            "2e3",
+        ]
+    )
+    assert (
+        config.steps == 2000 and config.learning_rate == 3e-4 and not (tmp_path / "imit").exists()
+    )
+    assert imitate.parse(["--out", ws["imitate_done"], "--force"])[
+        3
+    ]  # an earlier clone, replaced on purpose
     args = play.parse_args([ws["committed"], "--video", str(tmp_path / "v.gif"), "--episodes", "2"])
     assert args.episodes == 2 and not (tmp_path / "v.gif").exists()
-    assert validate.parse_int("2e7") == 20_000_000 and validate.parse_int("12345678901234567") == 12345678901234567
+    assert (
+        validate.parse_int("2e7") == 20_000_000
+        and validate.parse_int("12345678901234567") == 12345678901234567
+    )
 
 
 def test_the_module_exits_2_in_one_line():
     """`python -m experiments.imitate` (its exit code is the process's, not main's return value)."""
-    done = subprocess.run([sys.executable, "-m", "experiments.imitate", "--learning-rate", "inf"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.imitate", "--learning-rate", "inf"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 2, done.stderr
     errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and "--learning-rate" in errors[0] and "Traceback" not in done.stderr
@@ -363,7 +511,9 @@ def test_the_module_exits_2_in_one_line():
 def test_shape_errors_say_where(tmp_path):
     path = tmp_path / "eval.json"
     path.write_text(json.dumps({"0": {"0%": {"success": [1, "x"]}}}))
-    with pytest.raises(validate.BadInput, match=r"\['0'\]\['0%'\]\['success'\]\[1\] must be a number or null"):
+    with pytest.raises(
+        validate.BadInput, match=r"\['0'\]\['0%'\]\['success'\]\[1\] must be a number or null"
+    ):
         validate.read_json(path, validate.EVAL_JSON)
     assert validate.shape_error({"a": 1}, {"a": int, "b?": str}) is None
     assert validate.shape_error({"a": True}, {"a": int}) == "['a'] must be an integer, got a bool"

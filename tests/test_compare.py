@@ -16,17 +16,35 @@ def _write_cell(root, task, variant, rates, episodes, seed):
     rng = np.random.default_rng(seed)
     cell = root / task / variant
     cell.mkdir(parents=True)
-    evals = {str(s): {size: {"success": [float(x) for x in rng.random(episodes[s]) < rate[s]]}
-                      for size, rate in rates.items()} for s in range(len(episodes))}
+    evals = {
+        str(s): {
+            size: {"success": [float(x) for x in rng.random(episodes[s]) < rate[s]]}
+            for size, rate in rates.items()
+        }
+        for s in range(len(episodes))
+    }
     (cell / "eval.json").write_text(json.dumps(evals))
     (cell / "done.json").write_text(json.dumps({"env_steps": 1024, "scene_sha256": "abc"}))
     return cell, evals
 
 
 def test_compare_matches_scipy_on_random_cells(tmp_path, capsys):
-    a, ev_a = _write_cell(tmp_path / "run1", "lift", "pghrl", {"0%": [0.9, 0.8, 0.95], "+5%": [0.5, 0.6, 0.7]},
-                          [40, 35, 50], seed=1)
-    b, ev_b = _write_cell(tmp_path / "run2", "lift", "task_only", {"0%": [0.6, 0.7, 0.5, 0.9]}, [30, 30, 45, 20], seed=2)
+    a, ev_a = _write_cell(
+        tmp_path / "run1",
+        "lift",
+        "pghrl",
+        {"0%": [0.9, 0.8, 0.95], "+5%": [0.5, 0.6, 0.7]},
+        [40, 35, 50],
+        seed=1,
+    )
+    b, ev_b = _write_cell(
+        tmp_path / "run2",
+        "lift",
+        "task_only",
+        {"0%": [0.6, 0.7, 0.5, 0.9]},
+        [30, 30, 45, 20],
+        seed=2,
+    )
     out = tmp_path / "cmp.json"
     assert compare.main([str(a), str(b), "--json", str(out)]) == 0
     assert "p pooled" in capsys.readouterr().out
@@ -43,7 +61,9 @@ def test_compare_matches_scipy_on_random_cells(tmp_path, capsys):
     assert row["chi2"] == pytest.approx(expected_chi2, rel=1e-12)
     assert row["p_pooled_episodes"] == pytest.approx(sps.chi2.sf(expected_chi2, 1), rel=1e-9)
     assert row["first_pct"] == pytest.approx(100 * sa / na) and row["other_episodes"] == nb
-    expected_seed_p = sps.f_oneway([x.mean() for x in per_seed_a], [x.mean() for x in per_seed_b]).pvalue
+    expected_seed_p = sps.f_oneway(
+        [x.mean() for x in per_seed_a], [x.mean() for x in per_seed_b]
+    ).pvalue
     assert row["p_seed_means"] == pytest.approx(expected_seed_p, rel=1e-9)
     assert row["first_seed_means_pct"] == pytest.approx([100 * x.mean() for x in per_seed_a])
     assert record["cells"][1]["variant"] == "task_only" and "success" not in record["cells"][1]
@@ -61,7 +81,9 @@ def test_compare_refuses_bad_input(tmp_path, capsys):
 
 
 def test_cells_joined_by_plus_pool_their_seeds(tmp_path, capsys):
-    a1, ev_a1 = _write_cell(tmp_path / "s0", "relocate", "pghrl", {"0%": [0.9], "+5%": [0.4]}, [60], seed=3)
+    a1, ev_a1 = _write_cell(
+        tmp_path / "s0", "relocate", "pghrl", {"0%": [0.9], "+5%": [0.4]}, [60], seed=3
+    )
     a2, ev_a2 = _write_cell(tmp_path / "s1", "relocate", "pghrl", {"0%": [0.7]}, [50], seed=4)
     b1, ev_b1 = _write_cell(tmp_path / "s0", "relocate", "task_only", {"0%": [0.6]}, [60], seed=5)
     b2, ev_b2 = _write_cell(tmp_path / "s1", "relocate", "task_only", {"0%": [0.5]}, [50], seed=6)
@@ -75,7 +97,10 @@ def test_cells_joined_by_plus_pool_their_seeds(tmp_path, capsys):
     assert row["first_seed_means_pct"] == pytest.approx([100 * x.mean() for x in a])
     expected = sps.f_oneway([x.mean() for x in a], [x.mean() for x in b]).pvalue
     assert row["p_seed_means"] == pytest.approx(expected, rel=1e-9)
-    assert record["cells"][0]["seeds"] == [f"{a1}:0", f"{a2}:0"] and record["cells"][0]["variant"] == "pghrl"
+    assert (
+        record["cells"][0]["seeds"] == [f"{a1}:0", f"{a2}:0"]
+        and record["cells"][0]["variant"] == "pghrl"
+    )
     other_task, _ = _write_cell(tmp_path / "s2", "align", "pghrl", {"0%": [0.5]}, [10], seed=7)
     assert compare.main([f"{a1}+{other_task}", str(b1)]) == 2
     assert "different tasks" in capsys.readouterr().err
@@ -90,7 +115,9 @@ def test_physics_checks_are_compared_like_sizes(tmp_path):
     cells = []
     for run, with_heldout in (("run1", True), ("run2", False)):
         cell, _ = _write_cell(tmp_path / run, "lift", "pghrl", {"0%": [0.9, 0.8]}, [20, 20], seed=9)
-        draw = lambda: {str(s): {"success": [float(x) for x in rng.random(16) < 0.7]} for s in range(2)}  # noqa: E731
+        draw = lambda: {
+            str(s): {"success": [float(x) for x in rng.random(16) < 0.7]} for s in range(2)
+        }  # noqa: E731
         check = {"episodes": 16, "physics": {"mjx": draw(), "mujoco": draw()}}
         (cell / "eval_mujoco.json").write_text(json.dumps(check))
         if with_heldout:

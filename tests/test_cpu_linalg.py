@@ -42,10 +42,12 @@ def test_cholesky_and_solves_match_numpy_float64(n):
     x = jax.scipy.linalg.cho_solve((c, low), jnp.asarray(b, jnp.float32))
     np.testing.assert_allclose(np.tril(np.asarray(c)), lower, rtol=2e-5, atol=2e-5)
     np.testing.assert_allclose(np.asarray(x), np.linalg.solve(a, b), rtol=1e-4, atol=1e-4)
-    y = jax.scipy.linalg.solve_triangular(jnp.asarray(lower, jnp.float32), jnp.asarray(b, jnp.float32),
-                                          lower=True, trans=1)
-    np.testing.assert_allclose(np.asarray(y), np.linalg.solve(np.swapaxes(lower, -1, -2), b),
-                               rtol=1e-4, atol=1e-4)
+    y = jax.scipy.linalg.solve_triangular(
+        jnp.asarray(lower, jnp.float32), jnp.asarray(b, jnp.float32), lower=True, trans=1
+    )
+    np.testing.assert_allclose(
+        np.asarray(y), np.linalg.solve(np.swapaxes(lower, -1, -2), b), rtol=1e-4, atol=1e-4
+    )
 
 
 @pytest.mark.parametrize("left_side", [True, False])
@@ -55,17 +57,27 @@ def test_cholesky_and_solves_match_numpy_float64(n):
 def test_every_triangular_solve_form_matches_numpy(left_side, lower, transpose_a, unit_diagonal):
     rng = np.random.default_rng(7)
     n, k = 6, 3
-    a = rng.standard_normal((4, n, n)) + 4 * np.eye(n)  # the other triangle holds numbers too: unread
+    a = rng.standard_normal((4, n, n)) + 4 * np.eye(
+        n
+    )  # the other triangle holds numbers too: unread
     b = rng.standard_normal((4, n, k) if left_side else (4, k, n))
     tri = np.tril(a) if lower else np.triu(a)
     if unit_diagonal:  # the solver reads no diagonal: the reference's is ones
         tri = tri * (1 - np.eye(n)) + np.eye(n)
     op = np.swapaxes(tri, -1, -2) if transpose_a else tri
-    want = np.linalg.solve(op, b) if left_side else np.swapaxes(np.linalg.solve(np.swapaxes(op, -1, -2),
-                                                                                np.swapaxes(b, -1, -2)), -1, -2)
-    got = jax.lax.linalg.triangular_solve(jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32),
-                                          left_side=left_side, lower=lower, transpose_a=transpose_a,
-                                          unit_diagonal=unit_diagonal)
+    want = (
+        np.linalg.solve(op, b)
+        if left_side
+        else np.swapaxes(np.linalg.solve(np.swapaxes(op, -1, -2), np.swapaxes(b, -1, -2)), -1, -2)
+    )
+    got = jax.lax.linalg.triangular_solve(
+        jnp.asarray(a, jnp.float32),
+        jnp.asarray(b, jnp.float32),
+        left_side=left_side,
+        lower=lower,
+        transpose_a=transpose_a,
+        unit_diagonal=unit_diagonal,
+    )
     np.testing.assert_allclose(np.asarray(got), want, rtol=1e-4, atol=1e-4)
 
 
@@ -76,8 +88,14 @@ def test_not_positive_definite_gives_nan_as_lapack_does():
 
 
 def _run_check(**env):
-    return subprocess.run([sys.executable, CHECK], capture_output=True, text=True, timeout=CHECK_TIMEOUT,
-                          env={**os.environ, **env}, cwd=REPO)
+    return subprocess.run(
+        [sys.executable, CHECK],
+        capture_output=True,
+        text=True,
+        timeout=CHECK_TIMEOUT,
+        env={**os.environ, **env},
+        cwd=REPO,
+    )
 
 
 def test_two_concurrent_batched_factorisations_finish_on_two_cores():
@@ -91,5 +109,10 @@ def test_two_concurrent_batched_factorisations_finish_on_two_cores():
 def test_lapack_kernels_deadlock_on_two_cores():
     """The cause, shown: with jaxlib's kernels the same program never finishes."""
     with pytest.raises(subprocess.TimeoutExpired):
-        subprocess.run([sys.executable, CHECK], capture_output=True, timeout=60,
-                       env={**os.environ, "PGHRL_CPU_LINALG": "lapack"}, cwd=REPO)
+        subprocess.run(
+            [sys.executable, CHECK],
+            capture_output=True,
+            timeout=60,
+            env={**os.environ, "PGHRL_CPU_LINALG": "lapack"},
+            cwd=REPO,
+        )

@@ -21,8 +21,9 @@ TIMEOUT = 900  # seconds per role; about 260 s for the workers and 160 s alone o
 
 
 def cli(coordinator=None, num_processes=None, process_id=None):
-    return SimpleNamespace(coordinator=coordinator, num_processes=num_processes,
-                           process_id=process_id)
+    return SimpleNamespace(
+        coordinator=coordinator, num_processes=num_processes, process_id=process_id
+    )
 
 
 def test_command_line_settings_need_all_three():
@@ -44,15 +45,15 @@ def test_one_process_unless_told_otherwise():
 
 
 def test_environment_and_cluster_settings():
-    env = {"JAX_COORDINATOR_ADDRESS": "head:5000", "JAX_NUM_PROCESSES": "2",
-           "JAX_PROCESS_ID": "1"}
+    env = {"JAX_COORDINATOR_ADDRESS": "head:5000", "JAX_NUM_PROCESSES": "2", "JAX_PROCESS_ID": "1"}
     want = DistributedSettings("head:5000", 2, 1, "environment")
     assert settings_from(cli(), environ=env) == want
     # The command line wins over the environment.
     assert settings_from(cli("other:1", 3, 0), environ=env).coordinator == "other:1"
     with pytest.raises(ValueError, match="together"):
-        settings_from(cli(), environ={"JAX_COORDINATOR_ADDRESS": "head:5000",
-                                      "JAX_PROCESS_ID": "1"})
+        settings_from(
+            cli(), environ={"JAX_COORDINATOR_ADDRESS": "head:5000", "JAX_PROCESS_ID": "1"}
+        )
     # A launcher of several tasks, or --coordinator auto: JAX's cluster detection fills in all.
     slurm = settings_from(cli(), environ={"SLURM_STEP_NUM_TASKS": "8"})
     assert (slurm.coordinator, slurm.num_processes, slurm.process_id) == (None, None, None)
@@ -95,18 +96,29 @@ def test_two_processes_match_one_and_resume(tmp_path):
     env = dict(os.environ, PYTHONPATH=REPO, JAX_PLATFORMS="cpu")
     env.pop("XLA_FLAGS", None)
     port = _free_port()
-    workers = [subprocess.Popen([sys.executable, SCRIPT, "worker", str(i), str(port),
-                                 str(tmp_path)], env=env, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
-               for i in range(2)]
+    workers = [
+        subprocess.Popen(
+            [sys.executable, SCRIPT, "worker", str(i), str(port), str(tmp_path)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for i in range(2)
+    ]
     try:
         outputs = [_finish(w, f"process {i}") for i, w in enumerate(workers)]
     finally:
         for w in workers:  # one failed: the other would wait for it until the runtime's timeout
             if w.poll() is None:
                 w.kill()
-    proc = subprocess.Popen([sys.executable, SCRIPT, "single", str(tmp_path)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, SCRIPT, "single", str(tmp_path)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     outputs.append(_finish(proc, "one process of 4 devices"))
     for out in outputs:
         print(out.strip().splitlines()[-2])

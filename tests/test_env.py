@@ -28,7 +28,11 @@ def simple_reward(inputs, params=None):
     """A reward that depends only on env outputs, so env tests do not depend on reward code."""
     r = -inputs.dist_obj_hand
     # A potential (for shaping variants) the env must hand back as the next step's prev_potential.
-    return r, {"reward/dist": r, "potential": 10.0 * r, "seen_prev_potential": inputs.prev_potential}
+    return r, {
+        "reward/dist": r,
+        "potential": 10.0 * r,
+        "seen_prev_potential": inputs.prev_potential,
+    }
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -46,8 +50,14 @@ def dh_forward_kinematics(q):
     for i in range(6):
         th = sign[i] * q[i] + offset[i]
         ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(alpha[i]), np.sin(alpha[i])
-        t = t @ np.array([[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st],
-                          [0, sa, ca, d[i]], [0, 0, 0, 1]])
+        t = t @ np.array(
+            [
+                [ct, -st * ca, st * sa, a[i] * ct],
+                [st, ct * ca, -ct * sa, a[i] * st],
+                [0, sa, ca, d[i]],
+                [0, 0, 0, 1],
+            ]
+        )
     return t
 
 
@@ -95,7 +105,9 @@ def test_scene_fingerprint_sees_the_model_not_the_comments(tmp_path, monkeypatch
     text = arm.read_text()
     arm.write_text(text.replace("<worldbody>", "<worldbody>\n  <!-- a new comment -->\n", 1))
     assert scene_fingerprint() == here  # comments and layout do not count
-    arm.write_text(text.replace('name="grasp_point" pos="0 0 -0.178"', 'name="grasp_point" pos="0 0 -0.148"'))
+    arm.write_text(
+        text.replace('name="grasp_point" pos="0 0 -0.178"', 'name="grasp_point" pos="0 0 -0.148"')
+    )
     assert scene_fingerprint() != here  # a moved site does
 
 
@@ -106,8 +118,18 @@ def test_open_hand_fits_the_cube_at_the_grasp_point():
     m = load_mj_model()
     d = mujoco.MjData(m)
     obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
-    hand_bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in (
-        "hand", "finger_1", "finger_2", "finger_3", "finger_tip_1", "finger_tip_2", "finger_tip_3")}
+    hand_bodies = {
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
+        for b in (
+            "hand",
+            "finger_1",
+            "finger_2",
+            "finger_3",
+            "finger_tip_1",
+            "finger_tip_2",
+            "finger_tip_3",
+        )
+    }
     adr = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")]
     centre = np.array([0.02, -0.41, 0.0325])  # training-size cube resting on the table
 
@@ -115,10 +137,15 @@ def test_open_hand_fits_the_cube_at_the_grasp_point():
         q = solve_hand_down(m, centre + [0.0, 0.0, dz], q, hand_yaw=yaw)
         mujoco.mj_resetData(m, d)
         d.qpos[:6], d.qpos[6:9] = q, 0.2
-        d.qpos[adr:adr + 7] = [*centre, 1, 0, 0, 0]
+        d.qpos[adr : adr + 7] = [*centre, 1, 0, 0, 0]
         mujoco.mj_forward(m, d)
-        hits = [c for c in d.contact[:d.ncon] if c.dist < 0 and obj in (c.geom1, c.geom2)
-                and ({int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])} & hand_bodies)]
+        hits = [
+            c
+            for c in d.contact[: d.ncon]
+            if c.dist < 0
+            and obj in (c.geom1, c.geom2)
+            and ({int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])} & hand_bodies)
+        ]
         return bool(hits), q
 
     q, pressed = np.array(READY_ARM_POSE), []
@@ -146,7 +173,7 @@ def test_pressing_the_cube_down_squeezes_little():
         q0 = solve_hand_down(m, centre + [0.0, 0.0, 0.01], np.array(READY_ARM_POSE), hand_yaw=yaw)
         q1 = solve_hand_down(m, centre + [0.0, 0.0, -0.04], q0, hand_yaw=yaw)  # 4 cm too low
         mujoco.mj_resetData(m, d)
-        d.qpos[:6], d.qpos[6:9], d.qpos[adr:adr + 7] = q0, 0.2, [*centre, 1, 0, 0, 0]
+        d.qpos[:6], d.qpos[6:9], d.qpos[adr : adr + 7] = q0, 0.2, [*centre, 1, 0, 0, 0]
         d.ctrl[:6], d.ctrl[6:9] = q0, 0.2
         for t in range(100):  # 1 s: the servo targets slide down over 0.5 s, then hold
             d.ctrl[:6] = q0 + min(1.0, t / 50) * (q1 - q0)
@@ -164,8 +191,13 @@ def test_pressing_the_cube_down_squeezes_little():
                 frames.append(frame if c.geom2 == obj else -frame)  # normal into the object
                 forces.append(f[:3])
         assert len(frames) >= 3, yaw  # the hand does touch the cube: Q_vew > 0 is possible
-        squeeze = float(squeeze_ratio(jnp.asarray(np.array(frames), jnp.float32),
-                                      jnp.asarray(np.array(forces), jnp.float32), jnp.ones(len(frames), bool)))
+        squeeze = float(
+            squeeze_ratio(
+                jnp.asarray(np.array(frames), jnp.float32),
+                jnp.asarray(np.array(forces), jnp.float32),
+                jnp.ones(len(frames), bool),
+            )
+        )
         assert squeeze < RewardConfig().squeeze_min - 0.1, (yaw, squeeze)
 
 
@@ -180,12 +212,16 @@ def test_scripted_expert_ik_reaches_the_pose_the_short_way(monkeypatch):
     rng = np.random.default_rng(7)
     seed = np.array(READY_ARM_POSE)
     for _ in range(6):
-        target = np.array([rng.uniform(-0.08, 0.08), rng.uniform(-0.48, -0.32), rng.uniform(0.04, 0.2)])
+        target = np.array(
+            [rng.uniform(-0.08, 0.08), rng.uniform(-0.48, -0.32), rng.uniform(0.04, 0.2)]
+        )
         yaw = _hand_yaw(m, seed) + rng.uniform(-np.pi, np.pi)
         q = _ik(m, target, seed, yaw)
         p, rot = grasp_point_pose(m, q)
         assert np.linalg.norm(p - target) < 1e-3
-        assert abs(_wrap(_hand_yaw(m, q) - yaw)) < 1e-2 and rot[2, 2] > 0.999  # hand axis vertical: fingers down
+        assert (
+            abs(_wrap(_hand_yaw(m, q) - yaw)) < 1e-2 and rot[2, 2] > 0.999
+        )  # hand axis vertical: fingers down
         assert np.all(np.abs(q - seed) <= np.pi + 1e-9), q - seed
         seed = q
     # A solver answer a whole turn away on a joint (the same pose) is brought back near the seed.
@@ -212,11 +248,20 @@ def test_scripted_expert_lifts_the_cube_by_the_lift_tasks_height():
     from pghrl_jax.envs.scripted import GRASP_HEIGHT, LIFT_HEIGHT, ScriptedExpert
 
     m = load_mj_model()
-    env = SimpleNamespace(mj_model=m, _max_delta=np.ones(9), config=SimpleNamespace(lift_height=0.05))
+    env = SimpleNamespace(
+        mj_model=m, _max_delta=np.ones(9), config=SimpleNamespace(lift_height=0.05)
+    )
     cube = np.array([0.03, -0.42, 0.0325])
-    for task, lift_z in (("lift", cube[2] + GRASP_HEIGHT + 0.05), ("relocate", cube[2] + LIFT_HEIGHT)):
-        expert = ScriptedExpert(env, task, np.array(READY_ARM_POSE), cube, cube + [0.12, 0.0, 0.08], 0.0, 0.3)
-        assert abs(grasp_point_pose(m, expert.q_grasp)[0][2] - (cube[2] + GRASP_HEIGHT)) < 1e-3, task
+    for task, lift_z in (
+        ("lift", cube[2] + GRASP_HEIGHT + 0.05),
+        ("relocate", cube[2] + LIFT_HEIGHT),
+    ):
+        expert = ScriptedExpert(
+            env, task, np.array(READY_ARM_POSE), cube, cube + [0.12, 0.0, 0.08], 0.0, 0.3
+        )
+        assert abs(grasp_point_pose(m, expert.q_grasp)[0][2] - (cube[2] + GRASP_HEIGHT)) < 1e-3, (
+            task
+        )
         assert abs(grasp_point_pose(m, expert.q_lift)[0][2] - lift_z) < 1e-3, task
 
 
@@ -244,8 +289,16 @@ def scripted_grasp(long_env):
     half, xy = 0.0325, np.array([0.02, -0.41])
     q_grasp = solve_hand_down(m, np.array([*xy, half + GRASP_HEIGHT]), np.array(READY_ARM_POSE))
     q_lift = solve_hand_down(m, np.array([*xy, half + 0.09]), q_grasp)
-    s = reset_to(jax.random.PRNGKey(0), half, np.array([*xy, half]), 0.3, q_grasp,
-                 np.full(3, 0.2), np.array([*xy, half + 0.05]), 0.0)
+    s = reset_to(
+        jax.random.PRNGKey(0),
+        half,
+        np.array([*xy, half]),
+        0.3,
+        q_grasp,
+        np.full(3, 0.2),
+        np.array([*xy, half + 0.05]),
+        0.0,
+    )
     trace = {"closed": None, "ctrl": []}
     for _ in range(25):
         a = _toward(env, s, q_grasp, 1.0)
@@ -262,7 +315,11 @@ def scripted_grasp(long_env):
 
 
 def test_scripted_grasp_lifts_and_holds_cube(scripted_grasp):
-    closed, lifted, held = scripted_grasp["closed"], scripted_grasp["lifted"], scripted_grasp["held"]
+    closed, lifted, held = (
+        scripted_grasp["closed"],
+        scripted_grasp["lifted"],
+        scripted_grasp["held"],
+    )
     assert float(closed.metrics["n_contacts"]) >= 3
     assert float(closed.metrics["graspable"]) == 1.0
     h_lift = float(lifted.metrics["object_height"])
@@ -280,14 +337,24 @@ def test_scripted_grasp_lifts_and_holds_cube(scripted_grasp):
 
 def test_env_hands_the_reward_potential_back(long_env):
     env, reset_to, step = long_env
-    s0 = reset_to(jax.random.PRNGKey(1), 0.0325, np.array([0.0, -0.4, 0.0325]), 0.0, np.array(READY_ARM_POSE),
-                  np.full(3, 0.2), np.array([0.0, -0.4, 0.0825]), 0.0)
+    s0 = reset_to(
+        jax.random.PRNGKey(1),
+        0.0325,
+        np.array([0.0, -0.4, 0.0325]),
+        0.0,
+        np.array(READY_ARM_POSE),
+        np.full(3, 0.2),
+        np.array([0.0, -0.4, 0.0825]),
+        0.0,
+    )
     # the start state's own potential, not 0: no one-off shaping bonus at the first step
     dist0 = float(jnp.linalg.norm(s0.data.xpos[env._obj_body] - s0.data.site_xpos[env._grasp_site]))
     assert float(s0.info["reward_potential"]) == pytest.approx(-10.0 * dist0, rel=1e-5)
     s1 = step(s0, jnp.zeros(9))
     s2 = step(s1, jnp.full(9, 0.5))
-    assert float(s1.metrics["seen_prev_potential"]) == pytest.approx(float(s0.info["reward_potential"]))
+    assert float(s1.metrics["seen_prev_potential"]) == pytest.approx(
+        float(s0.info["reward_potential"])
+    )
     assert float(s2.metrics["seen_prev_potential"]) == pytest.approx(float(s1.metrics["potential"]))
     assert float(s2.info["reward_potential"]) == pytest.approx(float(s2.metrics["potential"]))
 
@@ -303,8 +370,12 @@ def test_object_side_gives_the_world_force_on_the_object(long_env):
     frames = Rotation.random(8, random_state=1).as_matrix()  # rows: normal, t1, t2
     forces = np.concatenate([rng.uniform(0, 5, (8, 1)), rng.normal(0, 2, (8, 2))], -1)
     sign = np.array([1, -1] * 4, np.float64)  # -1: the object is geom1
-    fr, fo = map(np.asarray, object_side(jnp.asarray(frames), jnp.asarray(forces), jnp.asarray(sign)))
-    on_object = sign[:, None] * np.einsum("kji,kj->ki", frames, forces)  # -force on geom1 where it is geom1
+    fr, fo = map(
+        np.asarray, object_side(jnp.asarray(frames), jnp.asarray(forces), jnp.asarray(sign))
+    )
+    on_object = sign[:, None] * np.einsum(
+        "kji,kj->ki", frames, forces
+    )  # -force on geom1 where it is geom1
     np.testing.assert_allclose(np.einsum("kji,kj->ki", fr, fo), on_object, atol=1e-6)
     np.testing.assert_allclose(fr[:, 0], sign[:, None] * frames[:, 0])  # normal into the object
     np.testing.assert_allclose(np.linalg.det(fr), 1.0, atol=1e-6)  # still right-handed
@@ -330,9 +401,13 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
     dx = jax.jit(mjx.forward)(env.model_for(s.info), s.data)
     # The layout (read without running physics) is the one a full mjx.forward produces.
     c = dx._impl.contact
-    full = ContactLayout.from_slots(m, np.asarray(c.geom), np.asarray(c.dim), np.asarray(c.efc_address))
+    full = ContactLayout.from_slots(
+        m, np.asarray(c.geom), np.asarray(c.dim), np.asarray(c.efc_address)
+    )
     for field in dataclasses.fields(ContactLayout):
-        np.testing.assert_array_equal(getattr(env.contacts, field.name), getattr(full, field.name), err_msg=field.name)
+        np.testing.assert_array_equal(
+            getattr(env.contacts, field.name), getattr(full, field.name), err_msg=field.name
+        )
     summary, _ = env.contacts.summarize(dx)
     obj = g
     cpu = {}
@@ -355,7 +430,10 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
     # C MuJoCo (margin 0) reports penetrating contacts only; MJX's slots count as touching from
     # 1 mm apart (ACTIVE_DISTANCE): compare the geoms that penetrate.
     dist = np.asarray(dx._impl.contact.dist)[slots]
-    penetrating = {int(geoms[k][0] if geoms[k][1] == obj else geoms[k][1]) for k in np.flatnonzero(active & (dist < 0))}
+    penetrating = {
+        int(geoms[k][0] if geoms[k][1] == obj else geoms[k][1])
+        for k in np.flatnonzero(active & (dist < 0))
+    }
     assert penetrating == set(cpu), (penetrating, set(cpu))
     assert set(cpu) <= set(mjx_by_geom)
     total_mjx = sum(f for v in mjx_by_geom.values() for _, f in v)
@@ -365,7 +443,9 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
     # the held, nearly static cube: its weight. Decoded frames, signs or cone rows that were wrong
     # would break that balance.
     weight = 9.81 * float(m.body_mass[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")])
-    net_mjx = np.einsum("kji,kj->i", np.asarray(summary.frame)[active], np.asarray(summary.force)[active])
+    net_mjx = np.einsum(
+        "kji,kj->i", np.asarray(summary.frame)[active], np.asarray(summary.force)[active]
+    )
     net_cpu = np.zeros(3)
     for i in range(d.ncon):
         c = d.contact[i]
@@ -388,7 +468,11 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
         if len(contacts) > 2:  # box-box (the palm): inside the box around MJX's points
             pts = np.array([p for p, _ in contacts])
             for q, _ in cpu.get(geom_id, []):
-                assert np.all(q > pts.min(0) - 5e-3) and np.all(q < pts.max(0) + 5e-3), (geom_id, q, pts)
+                assert np.all(q > pts.min(0) - 5e-3) and np.all(q < pts.max(0) + 5e-3), (
+                    geom_id,
+                    q,
+                    pts,
+                )
             continue
         a, b = contacts[0][0], contacts[-1][0]
         for q, _ in cpu.get(geom_id, []):
@@ -444,11 +528,17 @@ def test_nan_in_one_env_is_counted_and_reset(batched):
     assert np.asarray(out.metrics["nan_resets"]).sum() == 1
     assert np.asarray(out.done)[2] == 1.0
     # The episode's cube size survives the placeholders (evaluation sorts episodes by it).
-    np.testing.assert_allclose(np.asarray(out.metrics["cube_side"]), 2 * np.asarray(s.info["cube_half"]), rtol=1e-6)
-    for leaf in jax.tree_util.tree_leaves((out.obs, out.reward, out.metrics, out.data.qpos, out.data.qvel)):
+    np.testing.assert_allclose(
+        np.asarray(out.metrics["cube_side"]), 2 * np.asarray(s.info["cube_half"]), rtol=1e-6
+    )
+    for leaf in jax.tree_util.tree_leaves(
+        (out.obs, out.reward, out.metrics, out.data.qpos, out.data.qvel)
+    ):
         assert np.all(np.isfinite(np.asarray(leaf)))
     keep = [0, 1, 3, 4, 5]
-    np.testing.assert_allclose(np.asarray(out.obs)[keep], np.asarray(ref.obs)[keep], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(out.obs)[keep], np.asarray(ref.obs)[keep], rtol=1e-5, atol=1e-6
+    )
 
 
 def test_fixed_cube_side_sets_consistent_model(batched):
@@ -459,7 +549,9 @@ def test_fixed_cube_side_sets_consistent_model(batched):
     g, b = env._obj_geom, env._obj_body
     np.testing.assert_allclose(np.asarray(mx.geom_size[g]), [half] * 3, rtol=1e-6)
     np.testing.assert_allclose(float(mx.body_mass[b]), 0.1 * 1.05**3, rtol=1e-5)
-    np.testing.assert_allclose(np.asarray(mx.body_inertia[b]), [0.1 * 1.05**3 * (2 * half) ** 2 / 6] * 3, rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(mx.body_inertia[b]), [0.1 * 1.05**3 * (2 * half) ** 2 / 6] * 3, rtol=1e-5
+    )
     fixed = config_only_env(fixed_cube_side=0.06)
     assert float(fixed.sample_cube_half(jax.random.PRNGKey(0))) == pytest.approx(0.03)
     # Numbered evaluation episodes cycle through the size choices (equal counts per size);
@@ -468,7 +560,9 @@ def test_fixed_cube_side_sets_consistent_model(batched):
     keys = jax.random.split(jax.random.PRNGKey(1), 12)
     numbered = jax.vmap(choices.sample_cube_half)(keys, jnp.arange(12))
     np.testing.assert_allclose(np.asarray(numbered), np.tile([0.03, 0.0325, 0.035], 4), rtol=1e-6)
-    drawn = np.asarray(jax.vmap(choices.sample_cube_half)(jax.random.split(jax.random.PRNGKey(1), 300)))
+    drawn = np.asarray(
+        jax.vmap(choices.sample_cube_half)(jax.random.split(jax.random.PRNGKey(1), 300))
+    )
     counts = [int(np.isclose(drawn, h, rtol=1e-6).sum()) for h in (0.03, 0.0325, 0.035)]
     assert sum(counts) == 300 and min(counts) > 70 and counts != [100, 100, 100]
 
@@ -482,10 +576,13 @@ def test_targets_follow_the_spec(task):
     keys = jax.random.split(jax.random.PRNGKey(3), 3 * n).reshape(n, 3, 2)
     rng = np.random.default_rng(0)
     half = rng.uniform(0.03, 0.035, n).astype(np.float32)
-    obj_pos = np.stack([rng.uniform(-0.1, 0.1, n), rng.uniform(-0.5, -0.3, n), half], 1).astype(np.float32)
+    obj_pos = np.stack([rng.uniform(-0.1, 0.1, n), rng.uniform(-0.5, -0.3, n), half], 1).astype(
+        np.float32
+    )
     yaw = rng.uniform(0, 2 * np.pi, n).astype(np.float32)
-    pos, tyaw = jax.vmap(env._sample_target)(keys[:, 0], keys[:, 1], jnp.asarray(obj_pos),
-                                             jnp.asarray(half), jnp.asarray(yaw))
+    pos, tyaw = jax.vmap(env._sample_target)(
+        keys[:, 0], keys[:, 1], jnp.asarray(obj_pos), jnp.asarray(half), jnp.asarray(yaw)
+    )
     pos, tyaw = np.asarray(pos, np.float64), np.asarray(tyaw, np.float64)
     d_yaw = np.angle(np.exp(1j * (tyaw - yaw)))  # wrapped to (-pi, pi]
     if task == "lift":
@@ -497,7 +594,9 @@ def test_targets_follow_the_spec(task):
         height = pos[:, 2] - half
         assert radius.min() >= 0.12 - 1e-6 and radius.max() <= 0.20 + 1e-6
         assert height.min() >= 0.05 - 1e-6 and height.max() <= 0.12 + 1e-6
-        assert radius.max() - radius.min() > 0.07 and height.max() - height.min() > 0.06  # spans the range
+        assert (
+            radius.max() - radius.min() > 0.07 and height.max() - height.min() > 0.06
+        )  # spans the range
         direction = np.arctan2(*(pos[:, :2] - obj_pos[:, :2]).T[::-1])
         assert np.histogram(direction, bins=8, range=(-np.pi, np.pi))[0].min() > n / 8 * 0.7
         np.testing.assert_allclose(d_yaw, 0.0, atol=1e-6)
@@ -513,9 +612,14 @@ def test_targets_follow_the_spec(task):
 # --------------------------------------------------------------------------- errors
 @pytest.mark.parametrize(
     "kwargs, field",
-    [({"task": "juggle"}, "task"), ({"cube_side": -0.01}, "cube_side"),
-     ({"episode_length": 0}, "episode_length"), ({"sim_dt": 0.003}, "ctrl_dt"),
-     ({"fixed_cube_side": 0.5}, "fixed_cube_side"), ({"cube_side_rel_range": (0.1, -0.1)}, "cube_side_rel_range")],
+    [
+        ({"task": "juggle"}, "task"),
+        ({"cube_side": -0.01}, "cube_side"),
+        ({"episode_length": 0}, "episode_length"),
+        ({"sim_dt": 0.003}, "ctrl_dt"),
+        ({"fixed_cube_side": 0.5}, "fixed_cube_side"),
+        ({"cube_side_rel_range": (0.1, -0.1)}, "cube_side_rel_range"),
+    ],
 )
 def test_bad_config_names_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -529,8 +633,17 @@ def test_bad_action_shape_and_unknown_names(batched):
         benv.step(s, jnp.zeros((6, 7)))
     single = jax.tree_util.tree_map(lambda x: x[0], s)
     with pytest.raises(ValueError, match="expects"):
-        benv.env.step(State(single.data, single.obs, single.reward, single.done, single.metrics,
-                            {k: v for k, v in single.info.items() if k != "final_obs"}), jnp.zeros(4))
+        benv.env.step(
+            State(
+                single.data,
+                single.obs,
+                single.reward,
+                single.done,
+                single.metrics,
+                {k: v for k, v in single.info.items() if k != "final_obs"},
+            ),
+            jnp.zeros(4),
+        )
     with pytest.raises(ValueError, match="unknown task"):
         make_env("juggle")
     with pytest.raises(ValueError, match="unknown EnvConfig field"):

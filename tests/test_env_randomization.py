@@ -27,14 +27,22 @@ RANGES = {
     "actuator_gain_scale_range": (0.8, 1.2),
     "joint_damping_scale_range": (0.7, 1.3),
 }
-SCALE_OF_RANGE = {"friction": "friction_scale_range", "mass": "mass_scale_range",
-                  "gain": "actuator_gain_scale_range", "damping": "joint_damping_scale_range"}
+SCALE_OF_RANGE = {
+    "friction": "friction_scale_range",
+    "mass": "mass_scale_range",
+    "gain": "actuator_gain_scale_range",
+    "damping": "joint_damping_scale_range",
+}
 NOISE = 0.02
 HORIZON = 120  # long enough for the scripted grasp below (85 steps) without a truncation
 NUM_ENVS = 6
 # The palm's pair and each finger sphere's (<segment>_object, <segment>_object_1 .. _3).
 HAND_OBJECT_PAIRS = ("palm_object",) + tuple(
-    f"{seg}_{i}_object{k}" for seg in ("prox", "dist") for i in (1, 2, 3) for k in ("", "_1", "_2", "_3"))
+    f"{seg}_{i}_object{k}"
+    for seg in ("prox", "dist")
+    for i in (1, 2, 3)
+    for k in ("", "_1", "_2", "_3")
+)
 
 
 def simple_reward(inputs, params=None):
@@ -57,18 +65,21 @@ def randomized():
 
 
 # --------------------------------------------------------------------------- config
-@pytest.mark.parametrize("field, value", [
-    ("friction_scale_range", (1.2, 0.8)),
-    ("friction_scale_range", (0.0, 1.0)),
-    ("mass_scale_range", (1.0, 20.0)),
-    ("mass_scale_range", (1.0,)),
-    ("actuator_gain_scale_range", (float("nan"), 1.0)),
-    ("joint_damping_scale_range", 1.0),
-    ("fixed_friction_scale", 0.0),
-    ("fixed_mass_scale", float("inf")),
-    ("obs_noise_std", -0.01),
-    ("obs_noise_std", float("nan")),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("friction_scale_range", (1.2, 0.8)),
+        ("friction_scale_range", (0.0, 1.0)),
+        ("mass_scale_range", (1.0, 20.0)),
+        ("mass_scale_range", (1.0,)),
+        ("actuator_gain_scale_range", (float("nan"), 1.0)),
+        ("joint_damping_scale_range", 1.0),
+        ("fixed_friction_scale", 0.0),
+        ("fixed_mass_scale", float("inf")),
+        ("obs_noise_std", -0.01),
+        ("obs_noise_std", float("nan")),
+    ],
+)
 def test_bad_randomisation_config_raises_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f"EnvConfig.{field}"):
         EnvConfig(**{field: value})
@@ -148,8 +159,9 @@ def test_model_fields_follow_the_scales(randomized):
         np.testing.assert_allclose(pf[pairs, :2], m.pair_friction[pairs, :2] * f, rtol=1e-6)
         np.testing.assert_allclose(pf[pairs, 2:], m.pair_friction[pairs, 2:], rtol=1e-6)
         np.testing.assert_allclose(pf[others], m.pair_friction[others], rtol=1e-6)  # the table's
-        np.testing.assert_allclose(np.asarray(mx.actuator_gainprm)[:, 0], m.actuator_gainprm[:, 0] * k,
-                                   rtol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(mx.actuator_gainprm)[:, 0], m.actuator_gainprm[:, 0] * k, rtol=1e-6
+        )
         bias = np.asarray(mx.actuator_biasprm)
         np.testing.assert_allclose(bias[:, 1], m.actuator_biasprm[:, 1] * k, rtol=1e-6)
         np.testing.assert_allclose(bias[:, 2], m.actuator_biasprm[:, 2], rtol=1e-6)  # kv kept
@@ -161,15 +173,20 @@ def test_model_fields_follow_the_scales(randomized):
         half = float(info["cube_half"])
         mass = 0.1 * (2 * half / 0.065) ** 3 * ms
         np.testing.assert_allclose(float(mx.body_mass[b]), mass, rtol=1e-5)
-        np.testing.assert_allclose(np.asarray(mx.body_inertia[b]), [mass * (2 * half) ** 2 / 6] * 3,
-                                   rtol=1e-5)
+        np.testing.assert_allclose(
+            np.asarray(mx.body_inertia[b]), [mass * (2 * half) ** 2 / 6] * 3, rtol=1e-5
+        )
         ref = copy.deepcopy(m)
         ref.geom_size[g], ref.body_mass[b] = half, mass
         ref.body_inertia[b] = mass * (2 * half) ** 2 / 6
         mujoco.mj_setConst(ref, mujoco.MjData(ref))
-        np.testing.assert_allclose(np.asarray(mx.body_invweight0[b]), ref.body_invweight0[b], rtol=1e-4)
+        np.testing.assert_allclose(
+            np.asarray(mx.body_invweight0[b]), ref.body_invweight0[b], rtol=1e-4
+        )
     # Whatever steps the physics copies EPISODE_MODEL_FIELDS: every field model_for changes.
-    arrays = [fl.name for fl in dataclasses.fields(mx) if isinstance(getattr(mx, fl.name), jax.Array)]
+    arrays = [
+        fl.name for fl in dataclasses.fields(mx) if isinstance(getattr(mx, fl.name), jax.Array)
+    ]
     changed = {n for n in arrays if not np.array_equal(getattr(mx, n), getattr(env.mjx_model, n))}
     assert {"pair_friction", "actuator_gainprm", "actuator_biasprm", "dof_damping"} <= changed
     assert changed <= set(EPISODE_MODEL_FIELDS), changed - set(EPISODE_MODEL_FIELDS)
@@ -178,7 +195,9 @@ def test_model_fields_follow_the_scales(randomized):
     assert np.all(np.asarray(s1.done) == 0.0)
     friction = np.asarray(s1.data._impl.contact.friction)[:, env.contacts.hand_object, :2]
     scale = np.asarray(s0.info["physics"]["friction"])
-    np.testing.assert_allclose(friction, 1.5 * scale[:, None, None] * np.ones_like(friction), rtol=1e-6)
+    np.testing.assert_allclose(
+        friction, 1.5 * scale[:, None, None] * np.ones_like(friction), rtol=1e-6
+    )
 
 
 # --------------------------------------------------------------------------- noise, defaults
@@ -195,7 +214,9 @@ def test_defaults_keep_the_draws_and_the_scene(randomized, default_reset):
     benv, _, _, s0 = randomized
     default_env, d0 = default_reset
     for key in ("cube_half", "target_pos", "target_yaw"):
-        np.testing.assert_array_equal(np.asarray(s0.info[key]), np.asarray(d0.info[key]), err_msg=key)
+        np.testing.assert_array_equal(
+            np.asarray(s0.info[key]), np.asarray(d0.info[key]), err_msg=key
+        )
     np.testing.assert_array_equal(np.asarray(s0.data.qpos), np.asarray(d0.data.qpos))
     np.testing.assert_array_equal(np.asarray(s0.data.site_xpos), np.asarray(d0.data.site_xpos))
     noise = (np.asarray(s0.obs) - np.asarray(d0.obs)).ravel()
@@ -208,8 +229,9 @@ def test_defaults_keep_the_draws_and_the_scene(randomized, default_reset):
     info = dict(_one(s0.info, 0))
     mx = default_env.model_for(info)
     for name in ("pair_friction", "actuator_gainprm", "actuator_biasprm", "dof_damping"):
-        np.testing.assert_array_equal(np.asarray(getattr(mx, name)),
-                                      np.asarray(getattr(env.mjx_model, name)), err_msg=name)
+        np.testing.assert_array_equal(
+            np.asarray(getattr(mx, name)), np.asarray(getattr(env.mjx_model, name)), err_msg=name
+        )
     size_only = default_env.model_for({"cube_half": info["cube_half"]})
     np.testing.assert_array_equal(np.asarray(mx.body_mass), np.asarray(size_only.body_mass))
 
@@ -225,7 +247,9 @@ def test_obs_noise_does_not_touch_physics_reward_or_metrics(randomized):
     np.testing.assert_array_equal(np.asarray(a.data.qpos), np.asarray(b.data.qpos))
     np.testing.assert_array_equal(np.asarray(a.reward), np.asarray(b.reward))
     for key in a.metrics:
-        np.testing.assert_array_equal(np.asarray(a.metrics[key]), np.asarray(b.metrics[key]), err_msg=key)
+        np.testing.assert_array_equal(
+            np.asarray(a.metrics[key]), np.asarray(b.metrics[key]), err_msg=key
+        )
     diff = (np.asarray(a.obs) - np.asarray(b.obs)).ravel()
     assert abs(diff.std() / (np.sqrt(2) * NOISE) - 1) < 0.2, diff.std()
 
@@ -245,9 +269,21 @@ def test_low_friction_grasp_holds_worse(randomized):
     q_grasp = solve_hand_down(m, np.array([*xy, half + 0.003]), np.array(READY_ARM_POSE))
     q_lift = solve_hand_down(m, np.array([*xy, half + 0.09]), q_grasp)
     scales = jnp.array([0.3, 1.0] * (NUM_ENVS // 2))
-    start = jax.jit(jax.vmap(lambda f: env.reset_to(
-        jax.random.PRNGKey(0), half, np.array([*xy, half]), 0.3, q_grasp, np.full(3, 0.2),
-        np.array([*xy, half + 0.05]), 0.0, physics={"friction": f})))
+    start = jax.jit(
+        jax.vmap(
+            lambda f: env.reset_to(
+                jax.random.PRNGKey(0),
+                half,
+                np.array([*xy, half]),
+                0.3,
+                q_grasp,
+                np.full(3, 0.2),
+                np.array([*xy, half + 0.05]),
+                0.0,
+                physics={"friction": f},
+            )
+        )
+    )
     s = start(scales)
 
     def toward(q_goal):
@@ -261,6 +297,8 @@ def test_low_friction_grasp_holds_worse(randomized):
     height, held = np.asarray(s.metrics["object_height"]), np.asarray(s.metrics["held"])
     low, nominal = np.asarray(scales) == 0.3, np.asarray(scales) == 1.0
     assert np.all(height[nominal] > 0.05) and np.all(held[nominal] == 1.0), height
-    assert np.all(height[low] > 0.05) and np.all(held[low] == 1.0), height  # 130 N of squeeze holds it
+    assert np.all(height[low] > 0.05) and np.all(held[low] == 1.0), (
+        height
+    )  # 130 N of squeeze holds it
     # The friction reaches the contacts: the cube ends lower (2.2 mm measured).
     assert height[low].max() < height[nominal].min() - 0.001, height

@@ -447,8 +447,10 @@ def fc_cases():
 
 def test_ferrari_canny_matches_convex_hull(fc_cases):
     fn = jax.jit(jax.vmap(ferrari_canny_epsilon))
-    args = [fc_cases[k].astype(np.float32) if k != "active" else fc_cases[k]
-            for k in ("pos", "frame", "active", "center", "length_scale", "friction")]
+    args = [
+        fc_cases[k].astype(np.float32) if k != "active" else fc_cases[k]
+        for k in ("pos", "frame", "active", "center", "length_scale", "friction")
+    ]
     eps = np.asarray(fn(*args))
     assert np.all(np.isfinite(eps))
     err = eps - fc_cases["exact"]
@@ -522,12 +524,19 @@ def test_squeeze_ratio_matches_reference_on_random_contacts():
     fn = jax.jit(jax.vmap(squeeze_ratio))
     batch, slots = 64, 8
     frames = Rotation.random(batch * slots, random_state=3).as_matrix().reshape(batch, slots, 3, 3)
-    forces = np.concatenate([rng.uniform(0, 20, (batch, slots, 1)), rng.normal(0, 3, (batch, slots, 2))], -1)
+    forces = np.concatenate(
+        [rng.uniform(0, 20, (batch, slots, 1)), rng.normal(0, 3, (batch, slots, 2))], -1
+    )
     active = rng.random((batch, slots)) < 0.6
     frames_stale = np.where(active[..., None, None], frames, np.nan)  # stale slots must not leak
     forces_stale = np.where(active[..., None], forces, np.nan)
-    got = np.asarray(fn(jnp.asarray(frames_stale, jnp.float32), jnp.asarray(forces_stale, jnp.float32),
-                        jnp.asarray(active)))
+    got = np.asarray(
+        fn(
+            jnp.asarray(frames_stale, jnp.float32),
+            jnp.asarray(forces_stale, jnp.float32),
+            jnp.asarray(active),
+        )
+    )
     want = np.array([squeeze_reference(frames[b], forces[b], active[b]) for b in range(batch)])
     np.testing.assert_allclose(got, want, atol=2e-5)
     assert 0.05 < want.mean() < 0.95  # the random sets cover a range, not one saturated end
@@ -535,15 +544,23 @@ def test_squeeze_ratio_matches_reference_on_random_contacts():
 
 def test_squeeze_ratio_physical_cases():
     x, y, z = np.eye(3)
-    frames = jnp.asarray(np.stack([np.stack([x, y, z]), np.stack([-x, z, y]), np.stack([-z, x, y])]), jnp.float32)
+    frames = jnp.asarray(
+        np.stack([np.stack([x, y, z]), np.stack([-x, z, y]), np.stack([-z, x, y])]), jnp.float32
+    )
     act = lambda *k: jnp.asarray([i in k for i in range(3)])
     f = lambda *rows: jnp.asarray(rows, jnp.float32)
     # two fingers pressing opposite faces equally: all force cancels
-    assert float(squeeze_ratio(frames, f((5, 0, 0), (5, 0, 0), (0, 0, 0)), act(0, 1))) == pytest.approx(1.0)
+    assert float(
+        squeeze_ratio(frames, f((5, 0, 0), (5, 0, 0), (0, 0, 0)), act(0, 1))
+    ) == pytest.approx(1.0)
     # one contact pushing (a hand pressing the cube down onto the table): nothing cancels
-    assert float(squeeze_ratio(frames, f((0, 0, 0), (0, 0, 0), (8, 0, 0)), act(2))) == pytest.approx(0.0)
+    assert float(
+        squeeze_ratio(frames, f((0, 0, 0), (0, 0, 0), (8, 0, 0)), act(2))
+    ) == pytest.approx(0.0)
     # unbalanced pair: 1 - |5 - 3| / 8
-    assert float(squeeze_ratio(frames, f((5, 0, 0), (3, 0, 0), (0, 0, 0)), act(0, 1))) == pytest.approx(0.75)
+    assert float(
+        squeeze_ratio(frames, f((5, 0, 0), (3, 0, 0), (0, 0, 0)), act(0, 1))
+    ) == pytest.approx(0.75)
     # touching without force, or no contact at all: 0
     assert float(squeeze_ratio(frames, f((0, 0, 0), (0, 0, 0), (0, 0, 0)), act(0, 1))) == 0.0
     assert float(squeeze_ratio(frames, f((5, 0, 0), (5, 0, 0), (0, 0, 0)), act())) == 0.0
@@ -556,7 +573,16 @@ def test_no_contact_quality_is_grasp_quality_of_no_active_contact():
     pos, frame = rng.normal(size=(7, 3)), np.stack([np.eye(3)] * 7)
     ref = grasp_quality(pos, frame, np.zeros(7, bool), np.zeros(3), 0.03)
     fast = no_contact_quality()
-    for field in ("n_contacts", "rank", "nullspace_dim", "graspable", "q_vew", "sigma", "sigma_min",
-                  "sigma_max", "isotropy"):
+    for field in (
+        "n_contacts",
+        "rank",
+        "nullspace_dim",
+        "graspable",
+        "q_vew",
+        "sigma",
+        "sigma_min",
+        "sigma_max",
+        "isotropy",
+    ):
         a, b = np.asarray(getattr(ref, field)), np.asarray(getattr(fast, field))
         assert a.dtype == b.dtype and np.array_equal(a, b), field

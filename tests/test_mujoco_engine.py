@@ -188,7 +188,12 @@ def _axis_ends(m, g):
 
 def _cube_pairs(m, g):
     obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
-    return int(np.sum(((m.pair_geom1 == g) & (m.pair_geom2 == obj)) | ((m.pair_geom2 == g) & (m.pair_geom1 == obj))))
+    return int(
+        np.sum(
+            ((m.pair_geom1 == g) & (m.pair_geom2 == obj))
+            | ((m.pair_geom2 == g) & (m.pair_geom1 == obj))
+        )
+    )
 
 
 def test_finger_geometry_the_mjcf_and_its_refits():
@@ -200,9 +205,15 @@ def test_finger_geometry_the_mjcf_and_its_refits():
     gid = lambda mm, n: mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_GEOM, n)
     vis = gid(m, "finger_dist_2_vis")
     ends = _axis_ends(m, vis)
-    pieces = [gid(m, n) for n in ("finger_dist_2", "finger_dist_2_1", "finger_dist_2_2", "finger_dist_2_3")]
+    pieces = [
+        gid(m, n)
+        for n in ("finger_dist_2", "finger_dist_2_1", "finger_dist_2_2", "finger_dist_2_3")
+    ]
     for k, g in enumerate(pieces):
-        assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE and m.geom_size[g][0] == m.geom_size[vis][0]
+        assert (
+            m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+            and m.geom_size[g][0] == m.geom_size[vis][0]
+        )
         assert _cube_pairs(m, g) == 1
         dist = np.linalg.norm(ends - m.geom_pos[g], axis=1)
         length = np.linalg.norm(ends[1] - ends[0])
@@ -218,10 +229,15 @@ def test_finger_geometry_the_mjcf_and_its_refits():
 
     capsules = PhysicsSettings(finger_shape="capsule").apply(m)
     cap = gid(capsules, "finger_dist_2")
-    assert capsules.geom_type[cap] == mujoco.mjtGeom.mjGEOM_CAPSULE and gid(capsules, "finger_dist_2_1") < 0
+    assert (
+        capsules.geom_type[cap] == mujoco.mjtGeom.mjGEOM_CAPSULE
+        and gid(capsules, "finger_dist_2_1") < 0
+    )
     np.testing.assert_allclose(_axis_ends(capsules, cap), _axis_ends(m, vis), atol=1e-9)
     assert capsules.npair == m.npair - 6 * 3 and _cube_pairs(capsules, cap) == 1
-    assert (gid(capsules, "table"), cap) in set(zip(capsules.pair_geom1.tolist(), capsules.pair_geom2.tolist()))
+    assert (gid(capsules, "table"), cap) in set(
+        zip(capsules.pair_geom1.tolist(), capsules.pair_geom2.tolist())
+    )
     np.testing.assert_allclose(capsules.body_mass, m.body_mass)
     from pghrl_jax.envs.contacts import FINGER_GEOMS
     from pghrl_jax.envs.mico import archived_scene
@@ -231,13 +247,19 @@ def test_finger_geometry_the_mjcf_and_its_refits():
     for name in FINGER_GEOMS:  # the capsule scene's fingers, as the archive keeps them
         a, b = gid(capsules, name), gid(old, name)
         for field in ("geom_type", "geom_size", "geom_pos", "geom_quat", "geom_bodyid"):
-            np.testing.assert_allclose(getattr(capsules, field)[a], getattr(old, field)[b], atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(
+                getattr(capsules, field)[a], getattr(old, field)[b], atol=1e-12, err_msg=name
+            )
     boxes = PhysicsSettings(finger_shape="box").apply(m)
     r, h = capsules.geom_size[cap][:2]
     assert boxes.geom_type[cap] == mujoco.mjtGeom.mjGEOM_BOX
     np.testing.assert_allclose(boxes.geom_size[cap], [r, r, h + r])
     three = PhysicsSettings(finger_spheres=3).apply(m)
-    assert three.ngeom == m.ngeom - 6 and three.npair == m.npair - 6 and three.opt.timestep == m.opt.timestep
+    assert (
+        three.ngeom == m.ngeom - 6
+        and three.npair == m.npair - 6
+        and three.opt.timestep == m.opt.timestep
+    )
     mid = three.geom_pos[gid(three, "finger_dist_2_1")]
     np.testing.assert_allclose(mid, _axis_ends(m, vis).mean(0), atol=1e-9)
     with pytest.raises(ValueError, match="finger_spheres"):

@@ -67,7 +67,9 @@ def make_inputs(
         frame[i] = np.stack(rows)
         active[i] = True
     f32 = lambda x: jnp.asarray(x, jnp.float32)
-    quality = grasp_quality(jnp.asarray(pos), jnp.asarray(frame), jnp.asarray(active), f32(CENTER), f32(HALF))
+    quality = grasp_quality(
+        jnp.asarray(pos), jnp.asarray(frame), jnp.asarray(active), f32(CENTER), f32(HALF)
+    )
     return RewardInputs(
         dist_obj_hand=f32(dist),
         finger_angles=f32(finger_angles),
@@ -128,13 +130,20 @@ def test_term_values(reward_fns):
     assert m["reward/p_target"] == pytest.approx(-0.5)
     _, m = evaluate(reward_fns, "linear", dist=3.0)
     assert m["reward/p_target"] == pytest.approx(-1.0)
-    for dist, expect in [(0.1, 0.0), (0.05, 0.0), (0.04, 1 - math.exp(2 - 2.5)),
-                         (0.02, 1 - math.exp(2 - 5)), (0.0, 1.0)]:
+    for dist, expect in [
+        (0.1, 0.0),
+        (0.05, 0.0),
+        (0.04, 1 - math.exp(2 - 2.5)),
+        (0.02, 1 - math.exp(2 - 5)),
+        (0.0, 1.0),
+    ]:
         _, m = evaluate(reward_fns, "linear", dist=dist)
         assert m["reward/r_dist"] == pytest.approx(expect, abs=1e-6), dist
     # r_dist is monotone and continuous at the lambda boundary
-    values = [evaluate(reward_fns, "linear", dist=d)[1]["reward/r_dist"]
-              for d in np.linspace(0.0, 0.06, 13)]
+    values = [
+        evaluate(reward_fns, "linear", dist=d)[1]["reward/r_dist"]
+        for d in np.linspace(0.0, 0.06, 13)
+    ]
     assert np.all(np.diff(values) <= 1e-7) and values[-2] == pytest.approx(0.0, abs=1e-6)
 
     q3 = q_of("three")
@@ -249,8 +258,12 @@ def test_hierarchy_zeroes_lower_terms(reward_fns):
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_reward_is_sum_of_contributions(reward_fns, variant):
-    for kwargs in ({}, {"dist": 0.3, "finger_angles": (1.2, 1.2, 1.2), "finger_finger": True},
-                   {"dist": 0.01, "lifted": True, "task_error": 0.01}, {"layout": "none"}):
+    for kwargs in (
+        {},
+        {"dist": 0.3, "finger_angles": (1.2, 1.2, 1.2), "finger_finger": True},
+        {"dist": 0.01, "lifted": True, "task_error": 0.01},
+        {"layout": "none"},
+    ):
         total, m = evaluate(reward_fns, variant, **kwargs)
         assert total == pytest.approx(sum(contributions(m).values()), abs=1e-6)
         assert m["reward/total"] == pytest.approx(total)
@@ -259,8 +272,10 @@ def test_reward_is_sum_of_contributions(reward_fns, variant):
 
 
 def test_linear_sums_every_term(reward_fns):
-    for kwargs in ({"dist": 0.06, "layout": "three", "finger_finger": True},
-                   {"dist": 0.02, "layout": "two", "lifted": True, "task_error": 0.02}):
+    for kwargs in (
+        {"dist": 0.06, "layout": "three", "finger_finger": True},
+        {"dist": 0.02, "layout": "two", "lifted": True, "task_error": 0.02},
+    ):
         total, m = evaluate(reward_fns, "linear", **kwargs)
         expect = sum(CONFIG.scale(t) * m[f"reward/{t}"] for t in TERM_NAMES)
         assert total == pytest.approx(expect, abs=1e-6)
@@ -269,8 +284,9 @@ def test_linear_sums_every_term(reward_fns):
 def test_task_only_ignores_physics(reward_fns):
     base = dict(dist=0.02, lifted=True, task_error=0.02)
     totals = {
-        evaluate(reward_fns, "task_only", layout=layout, finger_finger=ff,
-                 finger_angles=angles, **base)[0]
+        evaluate(
+            reward_fns, "task_only", layout=layout, finger_finger=ff, finger_angles=angles, **base
+        )[0]
         for layout in LAYOUTS
         for ff in (False, True)
         for angles in ((0.2, 0.2, 0.2), (1.2, 1.2, 1.2))
@@ -300,8 +316,11 @@ def test_soft_hierarchy_partial_credit(reward_fns):
 def test_potential_based_shaping(reward_fns):
     shaped_terms = ("r_dist", "r_graspable", "r_vew")
     gamma = CONFIG.shaping_gamma
-    for kwargs in ({"dist": 0.02, "layout": "three"}, {"dist": 0.3, "layout": "none", "finger_finger": True},
-                   {"dist": 0.01, "layout": "two", "lifted": True, "task_error": 0.01}):
+    for kwargs in (
+        {"dist": 0.02, "layout": "three"},
+        {"dist": 0.3, "layout": "none", "finger_finger": True},
+        {"dist": 0.01, "layout": "two", "lifted": True, "task_error": 0.01},
+    ):
         total_h, hier = evaluate(reward_fns, "pghrl", **kwargs)
         phi = sum(hier[f"reward_w/{t}"] for t in shaped_terms)  # pghrl pays these directly
         for prev in (0.0, 0.7):
@@ -331,8 +350,9 @@ def test_task_term_identical_in_every_variant():
 def test_no_nan_at_zero_distance_and_empty_contacts(reward_fns):
     for variant in VARIANTS:
         for layout in ("none", "three", "collinear"):
-            total, m = evaluate(reward_fns, variant, dist=0.0, layout=layout, lifted=True,
-                                task_error=0.0)
+            total, m = evaluate(
+                reward_fns, variant, dist=0.0, layout=layout, lifted=True, task_error=0.0
+            )
             finite = math.isfinite(total) and all(math.isfinite(v) for v in m.values())
             assert finite, (variant, layout)
 
@@ -364,9 +384,15 @@ def test_variant_validation():
 
 
 def test_vmap_batch_and_dtypes(reward_fns):
-    cases = [dict(dist=d, layout=l, lifted=lifted, task_error=e)
-             for d, l, lifted, e in [(0.3, "none", False, 0.05), (0.03, "two", False, 0.05),
-                                     (0.02, "three", True, 0.01), (0.0, "collinear", True, 0.0)]]
+    cases = [
+        dict(dist=d, layout=l, lifted=lifted, task_error=e)
+        for d, l, lifted, e in [
+            (0.3, "none", False, 0.05),
+            (0.03, "two", False, 0.05),
+            (0.02, "three", True, 0.01),
+            (0.0, "collinear", True, 0.0),
+        ]
+    ]
     batch = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[make_inputs(**c) for c in cases])
     keys = None
     for name in VARIANTS:
@@ -390,9 +416,17 @@ def test_squeeze_gate_pays_r_vew_only_for_a_squeeze(reward_fns):
     r_vew = q3 / (q3 + 10.0)
     # "three" is two contacts on the -x face against one on +x: balanced when the lone one
     # carries both others' force, a one-sided push when only the -x pair presses.
-    for forces, squeezes in (((5.0, 5.0, 10.0), True), ((5.0, 5.0, 0.2), False), ((6.0, 5.0, 9.0), True)):
-        total_s, sq = evaluate(reward_fns, "pghrl_squeeze", dist=0.02, layout="three", normal_forces=forces)
-        total_h, hier = evaluate(reward_fns, "pghrl", dist=0.02, layout="three", normal_forces=forces)
+    for forces, squeezes in (
+        ((5.0, 5.0, 10.0), True),
+        ((5.0, 5.0, 0.2), False),
+        ((6.0, 5.0, 9.0), True),
+    ):
+        total_s, sq = evaluate(
+            reward_fns, "pghrl_squeeze", dist=0.02, layout="three", normal_forces=forces
+        )
+        total_h, hier = evaluate(
+            reward_fns, "pghrl", dist=0.02, layout="three", normal_forces=forces
+        )
         assert hier["gate/nu"] == 1.0 and hier["reward_w/r_vew"] == pytest.approx(r_vew, rel=1e-5)
         assert sq["gate/nu_squeeze"] == float(squeezes), forces
         assert sq["reward_w/r_vew"] == pytest.approx(r_vew if squeezes else 0.0, rel=1e-5)
@@ -400,7 +434,9 @@ def test_squeeze_gate_pays_r_vew_only_for_a_squeeze(reward_fns):
     # no force at all (touching): no squeeze; and nu_squeeze never opens where nu is closed
     _, sq = evaluate(reward_fns, "pghrl_squeeze", dist=0.02, layout="three")
     assert sq["gate/nu_squeeze"] == 0.0
-    _, sq = evaluate(reward_fns, "pghrl_squeeze", dist=0.06, layout="three", normal_forces=(5.0, 5.0, 10.0))
+    _, sq = evaluate(
+        reward_fns, "pghrl_squeeze", dist=0.06, layout="three", normal_forces=(5.0, 5.0, 10.0)
+    )
     assert sq["gate/nu"] == 0.0 and sq["gate/nu_squeeze"] == 0.0
 
 

@@ -29,7 +29,9 @@ _P_SUCCESS = {"pghrl": 0.63, "linear": 0.22, "task_only": 0.30, "pghrl_soft": 0.
 
 
 def synthetic_eval(rng, variant, task, n_episodes, size_shift=0.0):
-    p = float(np.clip(_P_SUCCESS[variant] - 1.5 * abs(size_shift) + rng.normal(0, 0.05), 0.01, 0.99))
+    p = float(
+        np.clip(_P_SUCCESS[variant] - 1.5 * abs(size_shift) + rng.normal(0, 0.05), 0.01, 0.99)
+    )
     success = (rng.random(n_episodes) < p).astype(float)
     scale = 20.0 if task == "align" else 0.05
     task_error = np.abs(rng.normal(0, scale, n_episodes)) + (1 - success) * scale
@@ -54,27 +56,48 @@ def synthetic_history(rng, variant, n_rows=40, steps_per_row=25_000):
     for i in range(1, n_rows + 1):
         wall += steps_per_row / rng.uniform(4000, 6000)
         progress = 1 - math.exp(-speed * i)
-        row = {"env_steps": i * steps_per_row, "wall_s": wall, "train/episode_return": 150 * progress + rng.normal(0, 5)}
+        row = {
+            "env_steps": i * steps_per_row,
+            "wall_s": wall,
+            "train/episode_return": 150 * progress + rng.normal(0, 5),
+        }
         if i % 2 == 0:  # evaluation only every other row
             row["eval/success"] = float(np.clip(p_final * progress + rng.normal(0, 0.04), 0, 1))
         rows.append(row)
     return rows
 
 
-def synthetic_cells(tasks=("lift", "relocate", "align"), variants=("pghrl", "linear", "task_only", "pghrl_soft"), seeds=(0, 1, 2), n_episodes=60, seed=0):
+def synthetic_cells(
+    tasks=("lift", "relocate", "align"),
+    variants=("pghrl", "linear", "task_only", "pghrl_soft"),
+    seeds=(0, 1, 2),
+    n_episodes=60,
+    seed=0,
+):
     rng = np.random.default_rng(seed)
     cells = []
     for task in tasks:
-        sizes = {"-15%": -0.15, "-5%": -0.05, "0%": 0.0, "+5%": 0.05, "+15%": 0.15} if task == "lift" else {"0%": 0.0}
+        sizes = (
+            {"-15%": -0.15, "-5%": -0.05, "0%": 0.0, "+5%": 0.05, "+15%": 0.15}
+            if task == "lift"
+            else {"0%": 0.0}
+        )
         for variant in variants:
             if task == "align" and variant == "linear":
                 continue  # as in the paper
             for s in seeds:
-                cells.append({
-                    "task": task, "variant": variant, "seed": s,
-                    "eval": {label: synthetic_eval(rng, variant, task, n_episodes, shift) for label, shift in sizes.items()},
-                    "history": synthetic_history(rng, variant),
-                })
+                cells.append(
+                    {
+                        "task": task,
+                        "variant": variant,
+                        "seed": s,
+                        "eval": {
+                            label: synthetic_eval(rng, variant, task, n_episodes, shift)
+                            for label, shift in sizes.items()
+                        },
+                        "history": synthetic_history(rng, variant),
+                    }
+                )
     return cells
 
 
@@ -95,7 +118,16 @@ def synthetic_trace(rng, n_steps=80):
         "r_obj_height": (stage == 3) * np.minimum((steps - 33) / 20, 1.0),
     }
     trace = {f"reward_w/{k}": v for k, v in terms.items()}
-    trace.update({"reward": sum(terms.values()), "gate/lambda": lam, "gate/mu": mu, "gate/nu": nu, "stage": stage, "q_vew": q})
+    trace.update(
+        {
+            "reward": sum(terms.values()),
+            "gate/lambda": lam,
+            "gate/mu": mu,
+            "gate/nu": nu,
+            "stage": stage,
+            "q_vew": q,
+        }
+    )
     return trace
 
 
@@ -111,7 +143,10 @@ def test_anova_matches_scipy_and_drops_nans():
     assert stats.anova_p(a, b) == pytest.approx(expected.pvalue, rel=1e-12)
     f, p = stats.anova(a, b, c)
     exp3 = sps.f_oneway(a, b, c)
-    assert (f, p) == (pytest.approx(exp3.statistic, rel=1e-12), pytest.approx(exp3.pvalue, rel=1e-12))
+    assert (f, p) == (
+        pytest.approx(exp3.statistic, rel=1e-12),
+        pytest.approx(exp3.pvalue, rel=1e-12),
+    )
     # NaNs are dropped, not propagated
     a_nan = np.concatenate([a, [np.nan, np.nan]])
     assert stats.anova_p(a_nan, b) == pytest.approx(expected.pvalue, rel=1e-12)
@@ -204,11 +239,16 @@ def test_first_crossing_and_not_reached():
 
 def test_matched_budget_compares_at_the_shortest_run():
     def history(steps, success):
-        return [{"env_steps": x, "wall_s": x / 100, "eval/success": y} for x, y in zip(steps, success)]
+        return [
+            {"env_steps": x, "wall_s": x / 100, "eval/success": y} for x, y in zip(steps, success)
+        ]
+
     by_variant = {
         # a long run (its value at 300 is 0.5, not its final 0.9) and a short one ending at 300
-        "a": [{"history": history([100, 200, 300, 400], [0.1, 0.2, 0.5, 0.9])},
-              {"history": history([100, 200, 300], [0.0, 0.3, 0.7])}],
+        "a": [
+            {"history": history([100, 200, 300, 400], [0.1, 0.2, 0.5, 0.9])},
+            {"history": history([100, 200, 300], [0.0, 0.3, 0.7])},
+        ],
         "b": [{"history": history([100, 250, 350], [0.0, 0.4, 1.0])}],
     }
     mb = report._matched_budget(by_variant)
@@ -234,15 +274,25 @@ def test_curve_mean_std_interpolates_within_each_seed():
 
 def test_best_cell_breaks_ties_by_error_then_seed_then_variant():
     def cell(variant, seed, success, error):
-        return {"variant": variant, "seed": seed,
-                "eval": {"0%": {"success": np.array(success, float), "task_error": np.array(error, float)}}}
+        return {
+            "variant": variant,
+            "seed": seed,
+            "eval": {
+                "0%": {"success": np.array(success, float), "task_error": np.array(error, float)}
+            },
+        }
 
     a = cell("pghrl", 0, [1, 0], [0.2, 0.2])
     b = cell("linear", 3, [1, 0], [0.1, np.nan])  # same success, lower error (NaN dropped)
     c = cell("task_only", 1, [0, 0], [0.0, 0.0])
     assert report.best_cell([a, b, c]) is b
-    assert report.best_cell([a, cell("linear", 0, [1, 0], [0.2, 0.2])])["variant"] == "linear"  # all else equal
-    assert report.best_cell([cell("pghrl", 2, [1, 0], [0.3]), cell("pghrl", 1, [1, 0], [0.3])])["seed"] == 1
+    assert (
+        report.best_cell([a, cell("linear", 0, [1, 0], [0.2, 0.2])])["variant"] == "linear"
+    )  # all else equal
+    assert (
+        report.best_cell([cell("pghrl", 2, [1, 0], [0.3]), cell("pghrl", 1, [1, 0], [0.3])])["seed"]
+        == 1
+    )
     assert report.best_cell([{"variant": "pghrl", "seed": 0, "eval": {"5%": {}}}]) is None
 
 
@@ -250,11 +300,20 @@ def test_report_full_sweep(tmp_path):
     cells = synthetic_cells()
     for c in cells:  # fine-tuned cells say where they started (a note under their Training runs)
         if c["task"] != "lift":
-            c["training"] = {"env_steps": 1000, "budget_env_steps": 2000, "capped": True, "training_calls": 1,
-                             "started_from_lift": {"env_steps": 5000, "capped": False, "from": "checkpoint"}}
+            c["training"] = {
+                "env_steps": 1000,
+                "budget_env_steps": 2000,
+                "capped": True,
+                "training_calls": 1,
+                "started_from_lift": {"env_steps": 5000, "capped": False, "from": "checkpoint"},
+            }
         if c["task"] == "relocate" and c["variant"] == "task_only":  # linked in from another run
             c["linked_from"] = "../other/relocate/task_only"
-    config = {"train": {"num_envs": 1024, "total_env_steps": 1_000_000}, "eval": {"episodes": 60}, "seeds": [0, 1, 2]}
+    config = {
+        "train": {"num_envs": 1024, "total_env_steps": 1_000_000},
+        "eval": {"episodes": 60},
+        "seeds": [0, 1, 2],
+    }
     md_path, json_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS, config=config)
     md = _read(md_path)
     data = json.loads(_read(json_path))
@@ -283,9 +342,20 @@ def test_report_full_sweep(tmp_path):
     assert "linear" not in data["tasks"]["align"]["variants"]
     # headline: computed winner, in the markdown
     winner = data["tasks"]["lift"]["headline"]["winner"]
-    assert winner == max(lift["success"]["0%"], key=lambda v: lift["success"]["0%"][v]["pooled_pct"])
+    assert winner == max(
+        lift["success"]["0%"], key=lambda v: lift["success"]["0%"][v]["pooled_pct"]
+    )
     assert report.VARIANT_LABELS[winner] in md.split("## How to read this")[0]
-    for table in ("Table II", "Table III", "Table IV", "Table V", "Table VI", "Learning efficiency", "How to read this", "Run configuration"):
+    for table in (
+        "Table II",
+        "Table III",
+        "Table IV",
+        "Table V",
+        "Table VI",
+        "Learning efficiency",
+        "How to read this",
+        "Run configuration",
+    ):
         assert table in md
     assert "`train.num_envs`" in md
     # every task's learning-efficiency section names its curves (a note of the previous task's
@@ -294,7 +364,10 @@ def test_report_full_sweep(tmp_path):
     assert "started from its lift policy at 5k env steps." in md
     assert "Episode counts differ" not in md  # every cell saw the same 60 episodes per size
     # the cell of another run: named in its Training runs table, and the verdict says so
-    assert "Task Only from `../other/relocate/task_only`" in data["tasks"]["relocate"]["headline"]["runs_note"]
+    assert (
+        "Task Only from `../other/relocate/task_only`"
+        in data["tasks"]["relocate"]["headline"]["runs_note"]
+    )
     assert "runs_note" not in data["tasks"]["lift"]["headline"]
     assert md.count("| trained in |") == 1 and "| `../other/relocate/task_only` |" in md
     # markdown tables are well formed: every row of a table has the header's column count
@@ -322,19 +395,25 @@ def _check_markdown_tables(md):
 
 
 def test_report_warns_where_variants_saw_different_episodes(tmp_path):
-    cells = synthetic_cells(tasks=("lift",), variants=("pghrl", "linear"), seeds=(0, 1), n_episodes=40)
+    cells = synthetic_cells(
+        tasks=("lift",), variants=("pghrl", "linear"), seeds=(0, 1), n_episodes=40
+    )
     for c in cells:  # Linear evaluated under the old scheme: another number of episodes at +15 %
         if c["variant"] == "linear":
             c["eval"]["+15%"] = {k: v[:30] for k, v in c["eval"]["+15%"].items()}
     md = _read(report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)[0])
     note = [line for line in md.splitlines() if line.startswith("Episode counts differ")]
-    assert len(note) == 1 and "+15%: PG-H-RL 80 / Linear Summed 60" in note[0] and "-5%" not in note[0]
+    assert (
+        len(note) == 1 and "+15%: PG-H-RL 80 / Linear Summed 60" in note[0] and "-5%" not in note[0]
+    )
 
 
 def test_float32_lists_read_back_exactly_in_fewer_bytes():
     rng = np.random.default_rng(0)
     bits = rng.integers(0, 2**32, size=(3, 4000), dtype=np.uint64).astype(np.uint32)
-    values = bits.view(np.float32)  # random bit patterns: subnormals, huge values, inf, nan among them
+    values = bits.view(
+        np.float32
+    )  # random bit patterns: subnormals, huge values, inf, nan among them
     values[0, :500] = rng.uniform(0, 0.1, 500).astype(np.float32)  # eval.json's typical range
     text = json.dumps(sweep.float32_tolist(values))
     back = np.asarray(json.loads(text), dtype=np.float32)
@@ -344,21 +423,31 @@ def test_float32_lists_read_back_exactly_in_fewer_bytes():
     np.testing.assert_array_equal(np.isnan(back), np.isnan(values))
     np.testing.assert_array_equal(back[np.isinf(values)], values[np.isinf(values)])
     typical = values[0, :500]
-    assert len(json.dumps(sweep.float32_tolist(typical))) < 0.7 * len(json.dumps(typical.astype(float).tolist()))
+    assert len(json.dumps(sweep.float32_tolist(typical))) < 0.7 * len(
+        json.dumps(typical.astype(float).tolist())
+    )
     assert json.dumps(sweep.float32_tolist(np.float32(0.065))) == "0.065"
 
 
 def test_derived_outcomes_keep_invalid_episodes_invalid_and_need_their_records():
-    success, lifted, dropped = np.array([1, 1, 0, np.nan]), np.array([1, 0, 0, np.nan]), np.array([0, 1, 1, np.nan])
+    success, lifted, dropped = (
+        np.array([1, 1, 0, np.nan]),
+        np.array([1, 0, 0, np.nan]),
+        np.array([0, 1, 1, np.nan]),
+    )
     both = sweep.derived_outcomes({"success": success, "lifted": lifted, "dropped": dropped})
     np.testing.assert_array_equal(both["success_lifted"], [1, 0, 0, np.nan])
     np.testing.assert_array_equal(both["success_dropped"], [0, 1, 0, np.nan])
     # eval.json before 2026-12-16 has no `lifted`: only the drop-based outcome can be derived
-    assert set(sweep.derived_outcomes({"success": success, "dropped": dropped})) == {"success_dropped"}
+    assert set(sweep.derived_outcomes({"success": success, "dropped": dropped})) == {
+        "success_dropped"
+    }
 
 
 def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
-    cells = synthetic_cells(tasks=("relocate",), variants=("pghrl", "linear"), seeds=(0, 1), n_episodes=20)
+    cells = synthetic_cells(
+        tasks=("relocate",), variants=("pghrl", "linear"), seeds=(0, 1), n_episodes=20
+    )
     rng = np.random.default_rng(3)
     for c in cells:
         m = c["eval"]["0%"]
@@ -368,21 +457,46 @@ def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
         m["invalid"] = np.zeros(20)
         if c["variant"] == "linear" and c["seed"] == 1:
             m["invalid"][[2, 7]] = 1
-            for key in ("success", "lifted", "dropped", "success_lifted", "success_dropped", "task_error"):
+            for key in (
+                "success",
+                "lifted",
+                "dropped",
+                "success_lifted",
+                "success_dropped",
+                "task_error",
+            ):
                 m[key][[2, 7]] = np.nan
     md_path, js_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)
     t = json.loads(_read(js_path))["tasks"]["relocate"]
     assert t["invalid_episodes"] == {"pghrl": 0, "linear": 2}
-    old = json.loads(_read(report.write_summary(tmp_path / "old", synthetic_cells(tasks=("lift",), variants=("pghrl",)),
-                                                report.PAPER_NUMBERS)[1]))
-    assert old["tasks"]["lift"]["invalid_episodes"] == {"pghrl": None}  # eval.json without the count
-    carried = [np.nanmean(100 * c["eval"]["0%"]["success_lifted"]) for c in cells if c["variant"] == "pghrl"]
+    old = json.loads(
+        _read(
+            report.write_summary(
+                tmp_path / "old",
+                synthetic_cells(tasks=("lift",), variants=("pghrl",)),
+                report.PAPER_NUMBERS,
+            )[1]
+        )
+    )
+    assert old["tasks"]["lift"]["invalid_episodes"] == {
+        "pghrl": None
+    }  # eval.json without the count
+    carried = [
+        np.nanmean(100 * c["eval"]["0%"]["success_lifted"])
+        for c in cells
+        if c["variant"] == "pghrl"
+    ]
     assert t["metrics"]["success_lifted"]["pghrl"]["mean"] == pytest.approx(np.mean(carried))
     assert t["success"]["0%"]["linear"]["episodes"] == 38  # the invalid episodes left out
     md = _read(md_path)
-    dropped_on_target = [np.nanmean(100 * c["eval"]["0%"]["success"] * c["eval"]["0%"]["dropped"])
-                         for c in cells if c["variant"] == "linear"]
-    assert t["metrics"]["success_dropped"]["linear"]["mean"] == pytest.approx(np.mean(dropped_on_target))
+    dropped_on_target = [
+        np.nanmean(100 * c["eval"]["0%"]["success"] * c["eval"]["0%"]["dropped"])
+        for c in cells
+        if c["variant"] == "linear"
+    ]
+    assert t["metrics"]["success_dropped"]["linear"]["mean"] == pytest.approx(
+        np.mean(dropped_on_target)
+    )
     assert "on target and lifted at the end [%]" in md
     assert "on target, but dropped back on the table [%]" in md
     assert "non-finite physics, left out of every rate and mean: Linear Summed 2." in md
@@ -392,8 +506,15 @@ def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
 def test_report_smoke_run_with_missing_variants(tmp_path):
     # a smoke run: lift only, one variant, one seed, only the training size, history without eval rows
     rng = np.random.default_rng(3)
-    cells = [{"task": "lift", "variant": "pghrl", "seed": 0, "eval": {"0%": synthetic_eval(rng, "pghrl", "lift", 8)},
-              "history": [{"env_steps": 1000, "wall_s": 3.0, "train/episode_return": 1.0}]}]
+    cells = [
+        {
+            "task": "lift",
+            "variant": "pghrl",
+            "seed": 0,
+            "eval": {"0%": synthetic_eval(rng, "pghrl", "lift", 8)},
+            "history": [{"env_steps": 1000, "wall_s": 3.0, "train/episode_return": 1.0}],
+        }
+    ]
     md_path, json_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS)
     data = json.loads(_read(json_path))
     md = _read(md_path)
@@ -417,33 +538,68 @@ def test_report_smoke_run_with_missing_variants(tmp_path):
     reloc = data["tasks"]["relocate"]
     assert reloc["reference"] == "linear" and reloc["baselines"] == ["task_only"]
     assert reloc["metrics"]["q_vew"]["task_only"]["n_episodes"] == 0
-    assert reloc["anova"]["q_vew"]["task_only"]["p_episodes"] is None  # NaN in, null in the JSON, "–" in the table
+    assert (
+        reloc["anova"]["q_vew"]["task_only"]["p_episodes"] is None
+    )  # NaN in, null in the JSON, "–" in the table
     _check_markdown_tables(_read(md_path))
 
 
 def test_headline_significance_is_computed():
     n = 200
-    strong = [{"task": "lift", "variant": v, "seed": s, "eval": {"0%": {"success": (np.arange(n) < k + 10 * s).astype(float)}}}
-              for v, k in (("pghrl", 150), ("linear", 40)) for s in (0, 1, 2)]
+    strong = [
+        {
+            "task": "lift",
+            "variant": v,
+            "seed": s,
+            "eval": {"0%": {"success": (np.arange(n) < k + 10 * s).astype(float)}},
+        }
+        for v, k in (("pghrl", 150), ("linear", 40))
+        for s in (0, 1, 2)
+    ]
     h = report.build_summary(strong)["headline"][0]
     assert h["winner"] == "pghrl" and h["significant_vs_all"]
     assert "significantly better" in h["statement"] and "than every other variant" in h["statement"]
     assert h["paper_claim_reproduced"] is True and h["paper_claim_seed_level"] is True
     assert "and at the seed level" in h["statement"]
     # One seed of three carries the lead: pooled episodes pass, per-seed rates do not.
-    carried = [{"task": "lift", "variant": v, "seed": s, "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}}}
-               for v, ks in (("pghrl", (200, 30, 40)), ("linear", (50, 40, 45))) for s, k in enumerate(ks)]
+    carried = [
+        {
+            "task": "lift",
+            "variant": v,
+            "seed": s,
+            "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}},
+        }
+        for v, ks in (("pghrl", (200, 30, 40)), ("linear", (50, 40, 45)))
+        for s, k in enumerate(ks)
+    ]
     h = report.build_summary(carried)["headline"][0]
     assert h["paper_claim_reproduced"] is True and h["paper_claim_seed_level"] is False
     assert "**not at the seed level**" in h["statement"]
     # One seed each: no per-seed test, and the headline says so instead of "not at the seed level".
-    single = [{"task": "lift", "variant": v, "seed": 0, "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}}}
-              for v, k in (("pghrl", 150), ("linear", 40))]
+    single = [
+        {
+            "task": "lift",
+            "variant": v,
+            "seed": 0,
+            "eval": {"0%": {"success": (np.arange(n) < k).astype(float)}},
+        }
+        for v, k in (("pghrl", 150), ("linear", 40))
+    ]
     h = report.build_summary(single)["headline"][0]
     assert h["paper_claim_reproduced"] is True and h["paper_claim_seed_level"] is None
-    assert "per-seed test is not possible" in h["statement"] and "not at the seed level" not in h["statement"]
-    weak = [{"task": "lift", "variant": v, "seed": 0, "eval": {"0%": {"success": (np.arange(20) < k).astype(float)}}}
-            for v, k in (("pghrl", 10), ("task_only", 11))]
+    assert (
+        "per-seed test is not possible" in h["statement"]
+        and "not at the seed level" not in h["statement"]
+    )
+    weak = [
+        {
+            "task": "lift",
+            "variant": v,
+            "seed": 0,
+            "eval": {"0%": {"success": (np.arange(20) < k).astype(float)}},
+        }
+        for v, k in (("pghrl", 10), ("task_only", 11))
+    ]
     h = report.build_summary(weak)["headline"][0]
     assert h["winner"] == "task_only" and not h["significant_vs_all"]
     assert "**not reproduced**" in h["statement"] and "**not significant**" in h["statement"]
@@ -465,16 +621,32 @@ def _assert_png(path):
 def test_plots_write_pngs(tmp_path):
     rng = np.random.default_rng(4)
     cells = synthetic_cells(tasks=("lift", "align"), seeds=(0, 1), n_episodes=30)
-    traces = {"lift": synthetic_trace(rng), "align": {"pghrl": synthetic_trace(rng), "task_only": synthetic_trace(rng)}}
+    traces = {
+        "lift": synthetic_trace(rng),
+        "align": {"pghrl": synthetic_trace(rng), "task_only": synthetic_trace(rng)},
+    }
     paths = plots.make_all_plots(tmp_path, cells, traces)
     assert len(paths) == 4 * 2 + 2 + 1  # curves, per-seed curves, outcomes, sizes per task; traces
     assert any(p.endswith("learning_curves_per_seed_lift.png") for p in paths)
     for p in paths:
         _assert_png(p)
     # single functions on edge-case data
-    _assert_png(plots.plot_learning_curves({"pghrl": [[{"env_steps": 1, "wall_s": 1.0, "train/episode_return": 0.0}]]}, tmp_path / "one.png"))
-    _assert_png(plots.plot_seed_curves({"pghrl": [[{"env_steps": 1, "train/episode_return": 0.0}], []]}, tmp_path / "seed.png"))
-    _assert_png(plots.plot_outcome_comparison({"pghrl": {"q_vew": np.full(5, np.nan)}}, tmp_path / "nan.png", metrics=("q_vew",)))
+    _assert_png(
+        plots.plot_learning_curves(
+            {"pghrl": [[{"env_steps": 1, "wall_s": 1.0, "train/episode_return": 0.0}]]},
+            tmp_path / "one.png",
+        )
+    )
+    _assert_png(
+        plots.plot_seed_curves(
+            {"pghrl": [[{"env_steps": 1, "train/episode_return": 0.0}], []]}, tmp_path / "seed.png"
+        )
+    )
+    _assert_png(
+        plots.plot_outcome_comparison(
+            {"pghrl": {"q_vew": np.full(5, np.nan)}}, tmp_path / "nan.png", metrics=("q_vew",)
+        )
+    )
     _assert_png(plots.plot_reward_evolution({"reward": np.zeros(5)}, tmp_path / "bare.png"))
 
 
@@ -487,7 +659,9 @@ def test_headline_budget_note_names_capped_variants():
     note = _budget_note({"pghrl": full, "pghrl_squeeze": short, "linear": None})
     assert note.startswith("Unequal training") and "squeeze-gated at 3.15M of 6M" in note
     same = {"env_steps": 2_883_584, "budget_env_steps": 4_000_000, "capped": True}
-    assert _budget_note({"pghrl": same, "linear": same}).startswith("Every variant stopped at 2.88M of 4M")
+    assert _budget_note({"pghrl": same, "linear": same}).startswith(
+        "Every variant stopped at 2.88M of 4M"
+    )
 
 
 def test_headline_runs_note_names_cells_trained_in_other_runs():
@@ -495,13 +669,26 @@ def test_headline_runs_note_names_cells_trained_in_other_runs():
 
     here = [{"linked_from": None}]
     assert _runs_note({"pghrl": here, "linear": here}) is None
-    one_elsewhere = {"pghrl": here, "task_only": [{"linked_from": "../2026-12-lift-paper-h200/lift/task_only"}]}
+    one_elsewhere = {
+        "pghrl": here,
+        "task_only": [{"linked_from": "../2026-12-lift-paper-h200/lift/task_only"}],
+    }
     note = _runs_note(one_elsewhere)
-    assert "different runs" in note and "Task Only from `../2026-12-lift-paper-h200/lift/task_only`" in note
+    assert (
+        "different runs" in note
+        and "Task Only from `../2026-12-lift-paper-h200/lift/task_only`" in note
+    )
     assert "lift/task_only`; PG-H-RL here)" in note  # the cells of this folder are named too
     # All linked from one other folder's run: one run, no note.
-    assert _runs_note({"pghrl": [{"linked_from": "../a/lift/pghrl"}],
-                       "linear": [{"linked_from": "../a/lift/linear"}]}) is None
+    assert (
+        _runs_note(
+            {
+                "pghrl": [{"linked_from": "../a/lift/pghrl"}],
+                "linear": [{"linked_from": "../a/lift/linear"}],
+            }
+        )
+        is None
+    )
 
 
 def test_mcnemar_exact_matches_the_binomial_tail():

@@ -17,10 +17,33 @@ import pytest
 from experiments import sweep
 from experiments.config import resolve
 
-ARGS = ["--tasks", "lift", "--variants", "pghrl", "--seeds", "2", "--num-envs", "8",
-        "--env-steps", "512", "--eval-every-env-steps", "0", "--log-every-env-steps", "256",
-        "--eval-episodes", "2", "--final-eval-episodes", "3", "--episode-length", "40",
-        "--td3", "learning_starts=128", "--td3", "batch_size=32", "--no-progress"]
+ARGS = [
+    "--tasks",
+    "lift",
+    "--variants",
+    "pghrl",
+    "--seeds",
+    "2",
+    "--num-envs",
+    "8",
+    "--env-steps",
+    "512",
+    "--eval-every-env-steps",
+    "0",
+    "--log-every-env-steps",
+    "256",
+    "--eval-episodes",
+    "2",
+    "--final-eval-episodes",
+    "3",
+    "--episode-length",
+    "40",
+    "--td3",
+    "learning_starts=128",
+    "--td3",
+    "batch_size=32",
+    "--no-progress",
+]
 
 
 @pytest.fixture(scope="module")
@@ -55,9 +78,15 @@ def test_smoke_sweep_writes_a_readable_folder(smoke_run):
     assert all(r["env_steps"] > 0 for r in rows)
     evals = json.loads((cell / "eval.json").read_text())
     assert set(evals) == {"0", "1"}
-    assert {size: len(m["success"]) for size, m in evals["0"].items()} == {"-5%": 3, "0%": 3, "+5%": 3}
+    assert {size: len(m["success"]) for size, m in evals["0"].items()} == {
+        "-5%": 3,
+        "0%": 3,
+        "+5%": 3,
+    }
     trace = json.loads((cell / "trace.json").read_text())["0"]
-    assert all(abs(x - 0.065) < 1e-6 for x in trace["cube_side"])  # the traced episode: training size
+    assert all(
+        abs(x - 0.065) < 1e-6 for x in trace["cube_side"]
+    )  # the traced episode: training size
     assert all(x in (0.0, 1.0) for m in evals["0"].values() for x in m["success"])
     assert all(m["invalid"] == [0, 0, 0] and len(m["lifted"]) == 3 for m in evals["0"].values())
     summary = json.loads((out / "summary.json").read_text())
@@ -100,7 +129,9 @@ def test_report_only_without_policy_files(smoke_run, tmp_path, capsys):
     import shutil
 
     out = tmp_path / "no_policies"
-    shutil.copytree(smoke_run[0], out, ignore=shutil.ignore_patterns("checkpoints", "policy.msgpack"))
+    shutil.copytree(
+        smoke_run[0], out, ignore=shutil.ignore_patterns("checkpoints", "policy.msgpack")
+    )
     (out / "filmstrip_lift.png").write_bytes(b"earlier")
     assert sweep.main(["--report-only", "--out", str(out)]) == 0
     assert "kept the earlier filmstrip_lift.png" in capsys.readouterr().out
@@ -117,7 +148,9 @@ def test_report_names_cells_linked_from_another_run(smoke_run, tmp_path):
     (out / "lift" / "pghrl").symlink_to(smoke_run[0] / "lift" / "pghrl")
     assert sweep.main(["--report-only", "--out", str(out), "--no-render"]) == 0
     runs = json.loads((out / "summary.json").read_text())["tasks"]["lift"]["training_runs"]
-    assert runs["pghrl"]["linked_from"] == os.path.relpath((smoke_run[0] / "lift" / "pghrl").resolve(), out.resolve())
+    assert runs["pghrl"]["linked_from"] == os.path.relpath(
+        (smoke_run[0] / "lift" / "pghrl").resolve(), out.resolve()
+    )
     assert "| trained in |" in (out / "summary.md").read_text()
 
 
@@ -146,22 +179,39 @@ def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path
         # relocate's budget as lift's: resuming it is one epoch, not seven (same programs)
         lift_budget = a[a.index("--env-steps") + 1]
         # no summary: nothing here reads it, and each costs ~14 s of plotting on 2 cores
-        return a + ["--out", str(out), "--no-render", "--no-report", "--finetune-env-steps", lift_budget]
+        return a + [
+            "--out",
+            str(out),
+            "--no-render",
+            "--no-report",
+            "--finetune-env-steps",
+            lift_budget,
+        ]
 
     # A time cap of 0 s stops each cell after its first epoch (256 of 512 env steps).
     assert sweep.main(args("lift,relocate") + ["--max-train-seconds", "0"]) == 0
     lift = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
     relocate = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
-    assert lift["capped"] and lift["env_steps"] < lift["budget_env_steps"] and lift["training_calls"] == 1
-    assert relocate["started_from_lift"] == {"env_steps": lift["env_steps"], "budget_env_steps": 512, "capped": True,
-                                             "from": "checkpoint"}
+    assert (
+        lift["capped"]
+        and lift["env_steps"] < lift["budget_env_steps"]
+        and lift["training_calls"] == 1
+    )
+    assert relocate["started_from_lift"] == {
+        "env_steps": lift["env_steps"],
+        "budget_env_steps": 512,
+        "capped": True,
+        "from": "checkpoint",
+    }
     assert "was stopped by the time cap" in capsys.readouterr().out
     # Without the cap the capped lift cell resumes; its done.json sums both calls.
     assert sweep.main(args("lift")) == 0
     resumed = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
     assert not resumed["capped"] and resumed["env_steps"] >= 512 and resumed["training_calls"] == 2
     assert resumed["train_seconds"] > lift["train_seconds"]
-    rows = [json.loads(l) for l in (out / "lift" / "pghrl" / "metrics.jsonl").read_text().splitlines()]
+    rows = [
+        json.loads(l) for l in (out / "lift" / "pghrl" / "metrics.jsonl").read_text().splitlines()
+    ]
     steps = [(r["seed"], r["env_steps"]) for r in rows]
     assert len(steps) == len(set(steps))  # no curve row logged twice
     # A call killed by a hard time limit after its checkpoint leaves no done.json: the resumed
@@ -183,12 +233,23 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     import shutil
 
     out = tmp_path / "from_results"
-    shutil.copytree(smoke_run[0] / "lift" / "pghrl", out / "lift" / "pghrl",
-                    ignore=shutil.ignore_patterns("checkpoints"))
+    shutil.copytree(
+        smoke_run[0] / "lift" / "pghrl",
+        out / "lift" / "pghrl",
+        ignore=shutil.ignore_patterns("checkpoints"),
+    )
     a = list(ARGS)
     a[a.index("--tasks") + 1] = "relocate"
-    a += ["--out", str(out), "--no-render", "--no-report", "--td3", "critic_warmup_env_steps=64",
-          "--finetune-env-steps", "256"]
+    a += [
+        "--out",
+        str(out),
+        "--no-render",
+        "--no-report",
+        "--td3",
+        "critic_warmup_env_steps=64",
+        "--finetune-env-steps",
+        "256",
+    ]
     assert sweep.main(a) == 0
     text = capsys.readouterr().out
     assert "policy.msgpack (actors only: fresh critics learn alone for 64 env steps)" in text
@@ -213,7 +274,10 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     assert "seed k fine-tunes lift seed k" in capsys.readouterr().err
     (out / "lift" / "pghrl" / "policy.msgpack").unlink()
     assert sweep.main(a) == 2
-    assert "lift/pghrl in" in (err := capsys.readouterr().err) and "neither a checkpoint nor a policy file" in err
+    assert (
+        "lift/pghrl in" in (err := capsys.readouterr().err)
+        and "neither a checkpoint nor a policy file" in err
+    )
 
 
 def write_clone_folder(folder, **record) -> dict:
@@ -229,10 +293,17 @@ def write_clone_folder(folder, **record) -> dict:
     (folder / "relocate" / "cloned").mkdir(parents=True)
     rng = np.random.default_rng(0)
     obs, actions = rng.normal(size=(64, 52)), rng.uniform(-1, 1, size=(64, 9))
-    params, normalizer, _ = behavior_cloning(td3_preset("smoke"), 52, 9, obs, actions, [0, 1], steps=2, batch_size=8)
+    params, normalizer, _ = behavior_cloning(
+        td3_preset("smoke"), 52, 9, obs, actions, [0, 1], steps=2, batch_size=8
+    )
     save_policy(str(folder / "relocate" / "cloned" / "policy.msgpack"), params, normalizer)
-    bc = {"config": {"seeds": 2, "td3_preset": "smoke"}, "scene_sha256": scene_fingerprint(), "episode_length": 40,
-          "td3_config": json.loads(json.dumps(td3_preset("smoke").to_dict())), **record}
+    bc = {
+        "config": {"seeds": 2, "td3_preset": "smoke"},
+        "scene_sha256": scene_fingerprint(),
+        "episode_length": 40,
+        "td3_config": json.loads(json.dumps(td3_preset("smoke").to_dict())),
+        **record,
+    }
     (folder / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
     return bc
 
@@ -252,13 +323,27 @@ def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
     out = tmp_path / "run"
     a = list(ARGS)
     a[a.index("--tasks") + 1] = "relocate"
-    a += ["--out", str(out), "--no-render", "--td3", "critic_warmup_env_steps=64", "--finetune-env-steps", "256",
-          "--start-from", str(clone)]
-    for broken, needle in [({**bc, "scene_sha256": "0" * 16}, "another MJCF scene"),
-                           ({**bc, "config": {"seeds": 3, "td3_preset": "smoke"}}, "holds 3 seeds"),
-                           ({**bc, "episode_length": 150}, "episodes of 150 steps"),
-                           ({**bc, "td3_config": td3_preset("parallel").to_dict()}, "actor_hidden_sizes [512, 256, 128]"),
-                           ({"config": {}}, "not a record of experiments.imitate")]:
+    a += [
+        "--out",
+        str(out),
+        "--no-render",
+        "--td3",
+        "critic_warmup_env_steps=64",
+        "--finetune-env-steps",
+        "256",
+        "--start-from",
+        str(clone),
+    ]
+    for broken, needle in [
+        ({**bc, "scene_sha256": "0" * 16}, "another MJCF scene"),
+        ({**bc, "config": {"seeds": 3, "td3_preset": "smoke"}}, "holds 3 seeds"),
+        ({**bc, "episode_length": 150}, "episodes of 150 steps"),
+        (
+            {**bc, "td3_config": td3_preset("parallel").to_dict()},
+            "actor_hidden_sizes [512, 256, 128]",
+        ),
+        ({"config": {}}, "not a record of experiments.imitate"),
+    ]:
         (clone / "relocate" / "cloned" / "bc.json").write_text(json.dumps(broken))
         assert sweep.main(a + ["--check-only"]) == 2 and needle in capsys.readouterr().err
     (clone / "relocate" / "cloned" / "bc.json").write_text(json.dumps(bc))
@@ -266,7 +351,10 @@ def test_fine_tune_from_a_cloned_policy(smoke_run, tmp_path, capsys):
     text = capsys.readouterr().out
     assert f"starting from {clone / 'relocate' / 'cloned' / 'policy.msgpack'} (actors only" in text
     done = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
-    assert done["started_from_lift"] == {"from": "cloned policy", "path": str(clone / "relocate" / "cloned" / "policy.msgpack")}
+    assert done["started_from_lift"] == {
+        "from": "cloned policy",
+        "path": str(clone / "relocate" / "cloned" / "policy.msgpack"),
+    }
     assert "cloned from the scripted expert" in (out / "summary.md").read_text()
     (clone / "relocate" / "cloned" / "policy.msgpack").unlink()
     shutil.rmtree(out)
@@ -278,7 +366,9 @@ def test_a_clone_folder_of_some_seeds_starts_a_call_of_that_many(tmp_path):
     from experiments import clone_seeds
 
     source, out = tmp_path / "clone", tmp_path / "seed1"
-    bc = write_clone_folder(source, rows=[{"seed": 0, "success_pct": 10.0}, {"seed": 1, "success_pct": 20.0}])
+    bc = write_clone_folder(
+        source, rows=[{"seed": 0, "success_pct": 10.0}, {"seed": 1, "success_pct": 20.0}]
+    )
     a = list(ARGS)
     a[a.index("--tasks") + 1], a[a.index("--seeds") + 1] = "relocate", "1"
     with pytest.raises(ValueError, match="holds 2 seeds, this call trains 1"):
@@ -288,7 +378,8 @@ def test_a_clone_folder_of_some_seeds_starts_a_call_of_that_many(tmp_path):
     assert record["config"]["seeds"] == 1 and record["rows"] == [bc["rows"][1]]
     assert record["selected_from"] == {"folder": str(source), "seeds": [1]}
     assert sweep.cloned_start(resolve(a + ["--start-from", str(out)]), "relocate") == str(
-        out / "relocate" / "cloned" / "policy.msgpack")
+        out / "relocate" / "cloned" / "policy.msgpack"
+    )
     assert clone_seeds.main([str(source), str(out), "--tasks", "align", "--seeds", "0"]) == 2
 
 
@@ -303,12 +394,17 @@ def test_a_folder_saved_before_a_new_option_still_resumes(smoke_run, tmp_path, c
     (copy / "config.json").write_text(json.dumps(saved))
     assert sweep.main(ARGS + ["--out", str(copy), "--check-only"]) == 0
     assert sweep.main(ARGS + ["--out", str(copy), "--check-only", "--start-from", "clones/"]) == 2
-    assert "start_from: saved None, now 'clones'" in capsys.readouterr().err  # one spelling: normpath
+    assert (
+        "start_from: saved None, now 'clones'" in capsys.readouterr().err
+    )  # one spelling: normpath
 
 
 def _tree(root):
     """Paths under root, and each file's modification time (folders' change when the test renames)."""
-    return sorted((str(p.relative_to(root)), p.stat().st_mtime_ns if p.is_file() else 0) for p in root.rglob("*"))
+    return sorted(
+        (str(p.relative_to(root)), p.stat().st_mtime_ns if p.is_file() else 0)
+        for p in root.rglob("*")
+    )
 
 
 def test_check_only_makes_the_checks_and_writes_nothing(smoke_run, tmp_path, capsys):
@@ -320,7 +416,11 @@ def test_check_only_makes_the_checks_and_writes_nothing(smoke_run, tmp_path, cap
     assert sweep.main(ARGS + ["--out", str(out), "--check-only"]) == 0
     assert "[lift/pghrl] finished earlier: skipped" in capsys.readouterr().out
     copy = tmp_path / "copy"
-    shutil.copytree(out / "lift" / "pghrl", copy / "lift" / "pghrl", ignore=shutil.ignore_patterns("checkpoints"))
+    shutil.copytree(
+        out / "lift" / "pghrl",
+        copy / "lift" / "pghrl",
+        ignore=shutil.ignore_patterns("checkpoints"),
+    )
     shutil.copy(out / "config.json", copy / "config.json")
     relocate = [*ARGS, "--out", str(copy), "--tasks", "relocate", "--check-only"]
     copied = _tree(copy)
@@ -333,7 +433,10 @@ def test_check_only_makes_the_checks_and_writes_nothing(smoke_run, tmp_path, cap
     # lift trained by the same call: relocate waits for it, no error
     assert sweep.main([*ARGS, "--out", str(copy), "--tasks", "lift,relocate", "--check-only"]) == 0
     text = capsys.readouterr().out
-    assert "[lift/pghrl] training" in text and "would fine-tune lift/pghrl once this call has trained it" in text
+    assert (
+        "[lift/pghrl] training" in text
+        and "would fine-tune lift/pghrl once this call has trained it" in text
+    )
     assert sweep.main(relocate) == 2 and "include lift" in capsys.readouterr().err
     (copy / "lift" / "pghrl" / "done.moved").rename(copy / "lift" / "pghrl" / "done.json")
     assert _tree(out) == before and _tree(copy) == copied  # nothing written anywhere
@@ -348,18 +451,31 @@ def test_run_sweep_sh_check_only(smoke_run, tmp_path):
     import sys
 
     # a folder linking the cell of an earlier run, as results/2026-12-relocate-align-pbrs-h100 does
-    shutil.copytree(smoke_run[0] / "lift" / "pghrl", tmp_path / "earlier" / "lift" / "pghrl",
-                    ignore=shutil.ignore_patterns("checkpoints"))
+    shutil.copytree(
+        smoke_run[0] / "lift" / "pghrl",
+        tmp_path / "earlier" / "lift" / "pghrl",
+        ignore=shutil.ignore_patterns("checkpoints"),
+    )
     lift_from = tmp_path / "results"
     (lift_from / "lift").mkdir(parents=True)
     (lift_from / "lift" / "pghrl").symlink_to(os.path.join("..", "..", "earlier", "lift", "pghrl"))
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"],
-               LIFT_FROM=str(lift_from), SEEDS="2")
+    env = dict(
+        os.environ,
+        PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"],
+        LIFT_FROM=str(lift_from),
+        SEEDS="2",
+    )
 
     def run(check, jobs):
-        return subprocess.run(["bash", "benchmarks/gpu/run_sweep.sh", jobs, "60", "120", "--num-envs", "8"],
-                              cwd=repo, env=dict(env, CHECK_ONLY=check), capture_output=True, text=True, timeout=300)
+        return subprocess.run(
+            ["bash", "benchmarks/gpu/run_sweep.sh", jobs, "60", "120", "--num-envs", "8"],
+            cwd=repo,
+            env=dict(env, CHECK_ONLY=check),
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
 
     ok = run("fresh", "relocate:pghrl")
     assert ok.returncode == 0, ok.stdout + ok.stderr
@@ -373,13 +489,19 @@ def test_a_folder_of_another_scene_does_not_resume(tmp_path):
     record = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path)]))
     sweep.check_or_write_config(tmp_path, record)  # writes config.json
     sweep.check_or_write_config(tmp_path, record)  # same scene: resumes
-    other = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path), "--tasks", "align", "--variants", "task_only"]))
+    other = sweep.run_record(
+        resolve(ARGS + ["--out", str(tmp_path), "--tasks", "align", "--variants", "task_only"])
+    )
     sweep.check_or_write_config(tmp_path, other)  # another process's cells: both recorded
     saved = json.loads((tmp_path / "config.json").read_text())["sweep"]
     assert saved["tasks"] == [*record["sweep"]["tasks"], "align"]
     assert saved["variants"] == [*record["sweep"]["variants"], "task_only"]
-    changed = sweep.run_record(resolve(ARGS + ["--out", str(tmp_path), "--final-eval-episodes", "5"]))
-    with pytest.raises(ValueError, match="final_eval_episodes: saved 3, now 5"):  # names both values
+    changed = sweep.run_record(
+        resolve(ARGS + ["--out", str(tmp_path), "--final-eval-episodes", "5"])
+    )
+    with pytest.raises(
+        ValueError, match="final_eval_episodes: saved 3, now 5"
+    ):  # names both values
         sweep.check_or_write_config(tmp_path, changed)
     for scene in ({"path": "scene_cube.xml", "sha256": "0" * 16}, None):
         old = json.loads((tmp_path / "config.json").read_text())
@@ -396,7 +518,9 @@ def test_capped_cell_without_checkpoints_says_it_starts_over(tmp_path):
     # Results unpacked without their checkpoints: the cell trains again, and the plan says so.
     cell = tmp_path / "lift" / "pghrl"
     cell.mkdir(parents=True)
-    (cell / "done.json").write_text(json.dumps({"capped": True, "env_steps": 1024, "budget_env_steps": 2048}))
+    (cell / "done.json").write_text(
+        json.dumps({"capped": True, "env_steps": 1024, "budget_env_steps": 2048})
+    )
     config = resolve(["--out", str(tmp_path)])
     plan = sweep.plan_cell(config, "lift", "pghrl", tmp_path)
     assert not plan.skip and not plan.resuming
@@ -408,27 +532,35 @@ def test_drop_rows_after(tmp_path):
     from pghrl_jax.td3.resume import drop_rows_after as _drop_rows_after
 
     path = tmp_path / "m.jsonl"
-    path.write_text("".join(json.dumps({"env_steps": s, "seed": 0}) + "\n" for s in (256, 512, 768)))
+    path.write_text(
+        "".join(json.dumps({"env_steps": s, "seed": 0}) + "\n" for s in (256, 512, 768))
+    )
     _drop_rows_after(str(path), 512)
     assert [json.loads(l)["env_steps"] for l in path.read_text().splitlines()] == [256, 512]
     _drop_rows_after(str(tmp_path / "missing.jsonl"), 0)  # no file: nothing to do
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--tasks", "juggle"], "unknown task"),
-    (["--variants", "magic"], "unknown variant"),
-    (["--preset", "huge"], "unknown preset"),
-    (["--env-steps", "-5"], "env-steps"),
-    (["--tasks", "relocate", "--out", "{tmp}/empty"], "include lift"),
-    (["--report-only", "--out", "{tmp}/empty"], "holds no sweep"),
-    (["--check-only", "--report-only"], "choose one"),
-    (["--out", "{file}/x"], "cannot write"),
-    (["--eval-sizes=-0.05,0.05"], "include 0"),
-    (["--lift-extra-eval-sizes", "0.4"], "cube_side_choices"),  # 0.091 m: beyond the hand's span
-    (["--max-train-seconds", "-1"], "max-train-seconds"),
-    (["--variants", "pghrl_pbrs", "--td3", "gamma=0.95"], "optimal policy"),
-    (["--td3", "finetune_freeze_normalizer=true"], "lift trains from scratch"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--tasks", "juggle"], "unknown task"),
+        (["--variants", "magic"], "unknown variant"),
+        (["--preset", "huge"], "unknown preset"),
+        (["--env-steps", "-5"], "env-steps"),
+        (["--tasks", "relocate", "--out", "{tmp}/empty"], "include lift"),
+        (["--report-only", "--out", "{tmp}/empty"], "holds no sweep"),
+        (["--check-only", "--report-only"], "choose one"),
+        (["--out", "{file}/x"], "cannot write"),
+        (["--eval-sizes=-0.05,0.05"], "include 0"),
+        (
+            ["--lift-extra-eval-sizes", "0.4"],
+            "cube_side_choices",
+        ),  # 0.091 m: beyond the hand's span
+        (["--max-train-seconds", "-1"], "max-train-seconds"),
+        (["--variants", "pghrl_pbrs", "--td3", "gamma=0.95"], "optimal policy"),
+        (["--td3", "finetune_freeze_normalizer=true"], "lift trains from scratch"),
+    ],
+)
 def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
@@ -438,14 +570,21 @@ def test_bad_input_fails_before_work(argv, needle, capsys, tmp_path):
 
 
 def test_config_resolves_presets_and_overrides():
-    c = resolve(["--preset", "gpu", "--seeds", "7", "--env-steps", "2e7", "--td3", "batch_size=1024"])
+    c = resolve(
+        ["--preset", "gpu", "--seeds", "7", "--env-steps", "2e7", "--td3", "batch_size=1024"]
+    )
     assert c.seeds == 7 and c.env_steps == 20_000_000 and c.td3().batch_size == 1024
     assert c.td3().normalize_observations  # the parallel preset
     # Optional fields take JSON's null or Python's None; the string 'None' never reaches the config.
     for spelling in ("null", "None", "none"):
         c = resolve(["--preset", "gpu", "--td3", f"finetune_normalizer_count={spelling}"])
         assert c.td3().finetune_normalizer_count is None
-    assert resolve(["--preset", "gpu", "--td3", "finetune_normalizer_count=4096"]).td3().finetune_normalizer_count == 4096
+    assert (
+        resolve(["--preset", "gpu", "--td3", "finetune_normalizer_count=4096"])
+        .td3()
+        .finetune_normalizer_count
+        == 4096
+    )
 
 
 def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
@@ -454,7 +593,11 @@ def test_runs_record_the_code_that_made_them(smoke_run, tmp_path):
     out, _ = smoke_run
     done = json.loads((out / "lift" / "pghrl" / "done.json").read_text())
     config = json.loads((out / "config.json").read_text())
-    assert done["code"]["source_sha256"] == config["machine"]["code"]["source_sha256"] == code_record()["source_sha256"]
+    assert (
+        done["code"]["source_sha256"]
+        == config["machine"]["code"]["source_sha256"]
+        == code_record()["source_sha256"]
+    )
     # The hash follows the sources and nothing else; outside git the commit is unknown, not made up.
     (tmp_path / "pghrl_jax").mkdir()
     (tmp_path / "pghrl_jax" / "a.py").write_text("x = 1\n")

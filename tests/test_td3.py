@@ -63,7 +63,9 @@ LEARN = td3_preset(
 
 def leaves_equal(a, b) -> bool:
     la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
-    return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb)
+    )
 
 
 def max_abs_diff(a, b) -> float:
@@ -80,7 +82,10 @@ def assert_trees_close(a, b, rtol: float) -> None:
         x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
         assert x.shape == y.shape, jax.tree_util.keystr(path)
         err = np.max(np.abs(x - y)) if x.size else 0.0
-        assert err <= rtol * (np.max(np.abs(y)) if y.size else 0.0) + 1e-6, (jax.tree_util.keystr(path), err)
+        assert err <= rtol * (np.max(np.abs(y)) if y.size else 0.0) + 1e-6, (
+            jax.tree_util.keystr(path),
+            err,
+        )
 
 
 def seed_slice(tree, i):
@@ -144,7 +149,9 @@ def test_replay_insert_drops_invalid_and_wraps():
 
     def batch(values):
         v = jnp.asarray(values, jnp.float32)
-        return Transition(obs=v[:, None], action=v[:, None], reward=v, next_obs=v[:, None], discount=v)
+        return Transition(
+            obs=v[:, None], action=v[:, None], reward=v, next_obs=v[:, None], discount=v
+        )
 
     buf = replay_insert(buf, batch([1, 2, 3]), jnp.array([True, False, True]))
     assert int(buf.size) == 2 and int(buf.position) == 2
@@ -179,7 +186,10 @@ def test_normalizer_reweight_is_a_prior_of_that_weight():
     state = normalizer_update(normalizer_init(3), jnp.asarray(source, jnp.float32))
     tuned = normalizer_update(normalizer_reweight(state, 50), jnp.asarray(new, jnp.float32))
     w = np.array([50.0, 200.0])
-    means, variances = np.stack([source.mean(0), new.mean(0)]), np.stack([source.var(0), new.var(0)])
+    means, variances = (
+        np.stack([source.mean(0), new.mean(0)]),
+        np.stack([source.var(0), new.var(0)]),
+    )
     mean = (w[:, None] * means).sum(0) / w.sum()
     var = (w[:, None] * (variances + (means - mean) ** 2)).sum(0) / w.sum()
     assert float(tuned.count) == 250
@@ -235,8 +245,16 @@ def test_clipped_double_q_target(fast_program, one_agent):
     nets = fast_program.networks
     b = random_batch(32)
     target = td3_target(
-        nets, one_agent.target_actor_params, one_agent.target_critic_params, b.reward, b.discount,
-        b.next_obs, jax.random.PRNGKey(0), gamma=0.9, target_noise=0.0, target_noise_clip=0.5,
+        nets,
+        one_agent.target_actor_params,
+        one_agent.target_critic_params,
+        b.reward,
+        b.discount,
+        b.next_obs,
+        jax.random.PRNGKey(0),
+        gamma=0.9,
+        target_noise=0.0,
+        target_noise_clip=0.5,
     )
     next_action = nets.act(one_agent.target_actor_params, b.next_obs)
     q = nets.q_values(one_agent.target_critic_params, b.next_obs, next_action)
@@ -245,8 +263,16 @@ def test_clipped_double_q_target(fast_program, one_agent):
     np.testing.assert_allclose(target, expected, rtol=1e-6, atol=1e-6)
     # Smoothing noise is clipped: with a huge std every perturbed action lands on +-clip or +-1.
     noisy = td3_target(
-        nets, one_agent.target_actor_params, one_agent.target_critic_params, b.reward, b.discount,
-        b.next_obs, jax.random.PRNGKey(0), gamma=0.9, target_noise=100.0, target_noise_clip=0.05,
+        nets,
+        one_agent.target_actor_params,
+        one_agent.target_critic_params,
+        b.reward,
+        b.discount,
+        b.next_obs,
+        jax.random.PRNGKey(0),
+        gamma=0.9,
+        target_noise=100.0,
+        target_noise_clip=0.05,
     )
     assert np.all(np.isfinite(noisy)) and not np.allclose(noisy, target)
 
@@ -271,16 +297,22 @@ def test_td3_bc_actor_loss(fast_program, one_agent):
     q = np.asarray(nets.q_values(critic, b.obs, nets.act(actor, b.obs))[0], np.float64)
     assert float(actor_loss(actor, critic, nets, b.obs)) == pytest.approx(-q.mean(), rel=1e-5)
     # -alpha/mean|Q| mean Q + mean squared distance to the batch's actions (float64 reference).
-    expected = -2.5 / np.abs(q).mean() * q.mean() + np.mean((pi - np.asarray(b.action, np.float64)) ** 2)
+    expected = -2.5 / np.abs(q).mean() * q.mean() + np.mean(
+        (pi - np.asarray(b.action, np.float64)) ** 2
+    )
     loss = lambda p, c: actor_loss(p, c, nets, b.obs, b.action, 2.5)  # noqa: E731
     assert float(loss(actor, critic)) == pytest.approx(expected, rel=1e-5)
     # The Q term does not depend on Q's scale: a critic 1000 times larger changes nothing.
     scaled = _ScaledQ(nets, 1000.0)
-    assert float(actor_loss(actor, critic, scaled, b.obs, b.action, 2.5)) == pytest.approx(expected, rel=1e-5)
+    assert float(actor_loss(actor, critic, scaled, b.obs, b.action, 2.5)) == pytest.approx(
+        expected, rel=1e-5
+    )
     # No gradient through lambda: the gradient is that of the loss with lambda held constant.
     lam = 2.5 / np.abs(q).mean()
-    fixed = lambda p: (-lam * jnp.mean(nets.q_values(critic, b.obs, nets.act(p, b.obs))[0])  # noqa: E731
-                       + jnp.mean((nets.act(p, b.obs) - b.action) ** 2))
+    fixed = lambda p: (
+        -lam * jnp.mean(nets.q_values(critic, b.obs, nets.act(p, b.obs))[0])  # noqa: E731
+        + jnp.mean((nets.act(p, b.obs) - b.action) ** 2)
+    )
     assert max_abs_diff(jax.grad(loss)(actor, critic), jax.grad(fixed)(actor)) < 1e-6
 
 
@@ -305,7 +337,9 @@ def test_delayed_actor_and_exact_polyak(fast_program, one_agent):
         (after2.target_critic_params, after.target_critic_params, after2.critic_params),
     ):
         expected = jax.tree_util.tree_map(
-            lambda t, o: np.float32(1 - tau) * np.asarray(t) + np.float32(tau) * np.asarray(o), old, online
+            lambda t, o: np.float32(1 - tau) * np.asarray(t) + np.float32(tau) * np.asarray(o),
+            old,
+            online,
         )
         # Exact up to float32 rounding (XLA may fuse the multiply-add): within a few ulp.
         assert max_abs_diff(target, expected) < 1e-7
@@ -362,8 +396,14 @@ def test_time_outs_bootstrap_with_final_obs_and_terminations_do_not():
 def test_point_mass_learns_to_reach():
     start = time.perf_counter()
     result = train(
-        ENV, LEARN, num_envs=8, total_env_steps=32_000, seed=0, num_seeds=2,
-        eval_every_env_steps=32_000, eval_episodes=128,
+        ENV,
+        LEARN,
+        num_envs=8,
+        total_env_steps=32_000,
+        seed=0,
+        num_seeds=2,
+        eval_every_env_steps=32_000,
+        eval_episodes=128,
     )
     elapsed = time.perf_counter() - start
     success = np.asarray(result.final_eval["success"])
@@ -408,8 +448,11 @@ def test_train_compiles_its_shorter_last_epoch_ahead(monkeypatch):
     # 4 envs x 16 steps per epoch; 72 steps = 4 epochs and one of 8 steps.
     started = []
     real = TD3Program.compile_epoch_in_background
-    monkeypatch.setattr(TD3Program, "compile_epoch_in_background",
-                        lambda self, state, length: (started.append(length), real(self, state, length)))
+    monkeypatch.setattr(
+        TD3Program,
+        "compile_epoch_in_background",
+        lambda self, state, length: (started.append(length), real(self, state, length)),
+    )
     cfg = dataclasses.replace(FAST, log_every_env_steps=64)
     result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0)
     assert started == [8] and result.env_steps == 288
@@ -434,6 +477,7 @@ def test_wall_cap_stops_before_an_epoch_that_would_pass_it(monkeypatch):
         def timed(s):
             clock[0] += 10.0 * length / 16
             return epoch(s)
+
         return timed
 
     monkeypatch.setattr(TD3Program, "compile_epoch", compile_epoch)
@@ -441,7 +485,9 @@ def test_wall_cap_stops_before_an_epoch_that_would_pass_it(monkeypatch):
     ends = {}
     for cap in (25.0, 40.0, 45.0):
         clock[0] = 0.0
-        ends[cap] = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0, max_wall_seconds=cap).env_steps
+        ends[cap] = train(
+            ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0, max_wall_seconds=cap
+        ).env_steps
     # 25 s: epochs end at 10 and 20 s, a third would end at 30. 40 s: four full epochs, and the
     # shorter fifth (8 steps, 5 s at that pace) would end at 45. 45 s: everything.
     assert ends == {25.0: 128, 40.0: 256, 45.0: 288}
@@ -451,8 +497,16 @@ def test_evaluations_and_checkpoints_more_often_than_the_log_interval_still_happ
     # Both happen between compiled epochs; an epoch as long as the log interval (4096 here)
     # would have evaluated and saved only at the end.
     cfg = dataclasses.replace(FAST, log_every_env_steps=4096, checkpoint_every_env_steps=256)
-    result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=1024, seed=0, eval_every_env_steps=512,
-                   eval_episodes=4, checkpoint_dir=str(tmp_path / "ckpt"))
+    result = train(
+        ENV,
+        cfg,
+        num_envs=FAST_ENVS,
+        total_env_steps=1024,
+        seed=0,
+        eval_every_env_steps=512,
+        eval_episodes=4,
+        checkpoint_dir=str(tmp_path / "ckpt"),
+    )
     assert sorted({r["env_steps"] for r in result.history if "eval/success" in r}) == [512, 1024]
     assert ckpt.CheckpointStore(str(tmp_path / "ckpt"), keep=2).all_steps() == [768, 1024]
 
@@ -463,9 +517,16 @@ def fast_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("fast_run")
     calls = []
     result = train(
-        ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, seed=0,
-        eval_every_env_steps=1024, eval_episodes=8, checkpoint_dir=str(d / "ckpt"),
-        metrics_path=str(d / "metrics.jsonl"), progress_fn=lambda s, m: calls.append((s, m)),
+        ENV,
+        FAST,
+        num_envs=FAST_ENVS,
+        total_env_steps=2048,
+        seed=0,
+        eval_every_env_steps=1024,
+        eval_episodes=8,
+        checkpoint_dir=str(d / "ckpt"),
+        metrics_path=str(d / "metrics.jsonl"),
+        progress_fn=lambda s, m: calls.append((s, m)),
     )
     return result, d, calls
 
@@ -478,23 +539,51 @@ def fast_history(fast_run):
 def test_resume_is_bit_for_bit(fast_run, tmp_path):
     straight, _, _ = fast_run
     d = str(tmp_path / "ckpt")
-    first = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d,
-                  eval_every_env_steps=1024, eval_episodes=8)
+    first = train(
+        ENV,
+        FAST,
+        num_envs=FAST_ENVS,
+        total_env_steps=1024,
+        checkpoint_dir=d,
+        eval_every_env_steps=1024,
+        eval_episodes=8,
+    )
     assert ckpt.CheckpointStore(d, keep=2).latest_step() == 1024
-    assert (first.training_calls, first.prior_wall_seconds, first.prior_compile_seconds) == (1, 0.0, 0.0)
-    again = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d, resume=True)
+    assert (first.training_calls, first.prior_wall_seconds, first.prior_compile_seconds) == (
+        1,
+        0.0,
+        0.0,
+    )
+    again = train(
+        ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d, resume=True
+    )
     assert again.env_steps == 1024 and again.training_calls == 1  # nothing left to train: no call
-    resumed = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=d, resume=True,
-                    eval_every_env_steps=1024, eval_episodes=8)
+    resumed = train(
+        ENV,
+        FAST,
+        num_envs=FAST_ENVS,
+        total_env_steps=2048,
+        checkpoint_dir=d,
+        resume=True,
+        eval_every_env_steps=1024,
+        eval_episodes=8,
+    )
     assert resumed.history[0]["env_steps"] == 1280
     # The checkpoint carries the first call's count and seconds (all a killed call leaves behind).
     assert resumed.training_calls == 2
-    assert {r["training_call"] for r in first.history} == {1} and {r["training_call"] for r in resumed.history} == {2}
-    assert 0 < resumed.prior_wall_seconds <= first.history[-1]["wall_seconds"]  # taken before saving
+    assert {r["training_call"] for r in first.history} == {1} and {
+        r["training_call"] for r in resumed.history
+    } == {2}
+    assert (
+        0 < resumed.prior_wall_seconds <= first.history[-1]["wall_seconds"]
+    )  # taken before saving
     assert resumed.history[0]["wall_seconds"] > resumed.prior_wall_seconds
     assert resumed.prior_compile_seconds == pytest.approx(first.compile_seconds)
     # Both totals count every call: this one's part is what it adds to the first's.
-    assert resumed.compile_seconds > resumed.prior_compile_seconds and resumed.wall_seconds > resumed.prior_wall_seconds
+    assert (
+        resumed.compile_seconds > resumed.prior_compile_seconds
+        and resumed.wall_seconds > resumed.prior_wall_seconds
+    )
     assert leaves_equal(resumed.state, straight.state)
     for key in ("success", "episode_return"):
         np.testing.assert_array_equal(resumed.final_eval[key], straight.final_eval[key])
@@ -506,7 +595,9 @@ def test_resume_without_saved_replay_refills_before_updating(tmp_path):
     first = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=512, checkpoint_dir=d)
     assert int(first.state.counters.update_steps) == 65  # warm-up of 64 steps, then 1 update a step
     assert not (tmp_path / "ckpt" / "512" / "replay").exists()
-    resumed = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d, resume=True)
+    resumed = train(
+        ENV, cfg, num_envs=FAST_ENVS, total_env_steps=1024, checkpoint_dir=d, resume=True
+    )
     # A fresh buffer: 64 steps of policy-driven refill, then updates again.
     assert int(resumed.state.replay.size[0, 0]) == 512
     assert int(resumed.state.counters.update_steps) == 130
@@ -518,8 +609,14 @@ def test_resume_refuses_other_config_and_unasked_overwrite(fast_run):
     with pytest.raises(FileExistsError, match="resume=True"):
         train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=str(d / "ckpt"))
     with pytest.raises(ValueError, match="tau"):
-        train(ENV, dataclasses.replace(FAST, tau=0.01), num_envs=FAST_ENVS, total_env_steps=4096,
-              checkpoint_dir=str(d / "ckpt"), resume=True)
+        train(
+            ENV,
+            dataclasses.replace(FAST, tau=0.01),
+            num_envs=FAST_ENVS,
+            total_env_steps=4096,
+            checkpoint_dir=str(d / "ckpt"),
+            resume=True,
+        )
 
 
 def test_checkpoint_layout_and_keep_two(fast_run):
@@ -547,7 +644,9 @@ def test_unfinalised_step_is_ignored_and_removed(fast_run, tmp_path):
     root = tmp_path / "ckpt"
     shutil.copytree(fast_run[1] / "ckpt", root)
     shutil.copytree(root / "2048", root / "2304.orbax-checkpoint-tmp")
-    shutil.copytree(root / "2048" / "agent", root / "2304.orbax-checkpoint-tmp" / "agent.orbax-checkpoint-tmp")
+    shutil.copytree(
+        root / "2048" / "agent", root / "2304.orbax-checkpoint-tmp" / "agent.orbax-checkpoint-tmp"
+    )
     store = ckpt.CheckpointStore(str(root), keep=2)
     assert store.latest_step() == 2048
     assert sorted(p.name for p in root.iterdir()) == ["2048", "run.json", "td3_config.json"]
@@ -559,7 +658,9 @@ def test_vmapped_seeds_match_separate_runs(fast_run):
     for i, alone in enumerate((fast_run[0], alone_1)):
         # float32 reassociation in batched matmuls drifts by ~1e-6 per update; Adam carries it on.
         for part in ("agent", "collect"):
-            assert_trees_close(seed_slice(getattr(together.state, part), i), getattr(alone.state, part), 2e-3)
+            assert_trees_close(
+                seed_slice(getattr(together.state, part), i), getattr(alone.state, part), 2e-3
+            )
         assert_trees_close(seed_slice(together.policy_params, i), alone.policy_params, 1e-4)
     assert together.seeds == (0, 1)
 
@@ -568,8 +669,18 @@ def test_metrics_jsonl_and_progress_fn(fast_run):
     result, d, calls = fast_run
     lines = [json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
     assert lines == result.history and len(lines) == 8
-    for key in ("env_steps", "seed", "wall_seconds", "sps", "gradient_steps", "critic_loss",
-                "actor_loss", "train/episode_return", "train/success", "invalid_transitions"):
+    for key in (
+        "env_steps",
+        "seed",
+        "wall_seconds",
+        "sps",
+        "gradient_steps",
+        "critic_loss",
+        "actor_loss",
+        "train/episode_return",
+        "train/success",
+        "invalid_transitions",
+    ):
         assert key in lines[-1], key
     assert "eval/success" in lines[3] and "eval/success" not in lines[2]
     assert [s for s, _ in calls] == [256 * (i + 1) for i in range(8)]
@@ -578,36 +689,70 @@ def test_metrics_jsonl_and_progress_fn(fast_run):
 
 def test_evaluate_outputs_and_trajectory(fast_run):
     result = fast_run[0]
-    out = evaluate(ENV, result.policy_params, result.normalizer, num_episodes=5,
-                   rng=jax.random.PRNGKey(0), config=FAST, return_trajectory=True)
+    out = evaluate(
+        ENV,
+        result.policy_params,
+        result.normalizer,
+        num_episodes=5,
+        rng=jax.random.PRNGKey(0),
+        config=FAST,
+        return_trajectory=True,
+    )
     assert out["success"].shape == (1,) and out["success/per_episode"].shape == (1, 5)
     assert out["episode_return/per_episode"].shape == (1, 5)
     np.testing.assert_allclose(out["episode_length/per_episode"], 50)
     assert out["trajectory/final_distance"].shape == (1, 50)
-    np.testing.assert_allclose(out["trajectory/reward"].sum(-1), out["episode_return/per_episode"][:, 0], rtol=1e-5)
-    np.testing.assert_allclose(out["trajectory/final_distance"][:, -1], out["final_distance/per_episode"][:, 0])
+    np.testing.assert_allclose(
+        out["trajectory/reward"].sum(-1), out["episode_return/per_episode"][:, 0], rtol=1e-5
+    )
+    np.testing.assert_allclose(
+        out["trajectory/final_distance"][:, -1], out["final_distance/per_episode"][:, 0]
+    )
     with pytest.raises(ValueError, match="leading seed axis"):
-        evaluate(ENV, jax.tree_util.tree_map(lambda x: x[0], result.policy_params), result.normalizer,
-                 num_episodes=2, rng=jax.random.PRNGKey(0), config=FAST)
+        evaluate(
+            ENV,
+            jax.tree_util.tree_map(lambda x: x[0], result.policy_params),
+            result.normalizer,
+            num_episodes=2,
+            rng=jax.random.PRNGKey(0),
+            config=FAST,
+        )
     # Configs that differ only in host-loop fields share the compiled evaluation.
     from pghrl_jax.td3.evaluate import _compiled_evaluate
 
     misses = _compiled_evaluate.cache_info().misses
-    again = evaluate(ENV, result.policy_params, result.normalizer, num_episodes=5, rng=jax.random.PRNGKey(0),
-                     config=dataclasses.replace(FAST, critic_warmup_env_steps=64, log_every_env_steps=32),
-                     return_trajectory=True)
+    again = evaluate(
+        ENV,
+        result.policy_params,
+        result.normalizer,
+        num_episodes=5,
+        rng=jax.random.PRNGKey(0),
+        config=dataclasses.replace(FAST, critic_warmup_env_steps=64, log_every_env_steps=32),
+        return_trajectory=True,
+    )
     assert _compiled_evaluate.cache_info().misses == misses
     np.testing.assert_array_equal(again["success/per_episode"], out["success/per_episode"])
 
 
 def test_evaluate_freezes_finished_episodes(fast_run):
     result = fast_run[0]
-    done_at_once = PointMassReach(PointMassConfig(terminate_on_success=True, success_threshold=10.0))
-    out = evaluate(done_at_once, result.policy_params, result.normalizer, num_episodes=4,
-                   rng=jax.random.PRNGKey(0), config=FAST, return_trajectory=True)
+    done_at_once = PointMassReach(
+        PointMassConfig(terminate_on_success=True, success_threshold=10.0)
+    )
+    out = evaluate(
+        done_at_once,
+        result.policy_params,
+        result.normalizer,
+        num_episodes=4,
+        rng=jax.random.PRNGKey(0),
+        config=FAST,
+        return_trajectory=True,
+    )
     np.testing.assert_array_equal(out["episode_length/per_episode"], 1)
     np.testing.assert_array_equal(out["success/per_episode"], 1)
-    np.testing.assert_allclose(out["episode_return/per_episode"][0, 0], out["trajectory/reward"][0, 0])
+    np.testing.assert_allclose(
+        out["episode_return/per_episode"][0, 0], out["trajectory/reward"][0, 0]
+    )
     np.testing.assert_array_equal(out["trajectory/alive"][0, 1:], 0)
 
 
@@ -624,31 +769,48 @@ def test_seeds_batched_flat_match_one_seed_at_a_time():
 
     flaky = PointMassReach(PointMassConfig(nan_probability=0.03))
     seeds, episodes = 3, 8
-    normalizing = dataclasses.replace(FAST, normalize_observations=True)  # so each seed's normaliser counts
+    normalizing = dataclasses.replace(
+        FAST, normalize_observations=True
+    )  # so each seed's normaliser counts
     networks = make_networks(normalizing, flaky.observation_size, flaky.action_size)
     params = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(0), seeds))
     shift = lambda x: x + 0.3 * jnp.arange(seeds).reshape((seeds,) + (1,) * x.ndim).astype(x.dtype)  # noqa: E731
     norm = jax.tree_util.tree_map(shift, normalizer_init(flaky.observation_size))
     rngs = jax.random.split(jax.random.PRNGKey(7), seeds)
-    run = jax.jit(functools.partial(evaluate_agents, flaky, make_policy(networks, normalizing), num_episodes=episodes,
-                                    with_trajectory=True))
+    run = jax.jit(
+        functools.partial(
+            evaluate_agents,
+            flaky,
+            make_policy(networks, normalizing),
+            num_episodes=episodes,
+            with_trajectory=True,
+        )
+    )
     together = run(params, norm, rngs)
     invalid = np.asarray(together["episode_invalid/per_episode"])
     assert invalid.any() and not invalid.all()  # the valid-only means are really exercised
     assert len({tuple(row) for row in np.asarray(together["episode_return/per_episode"])}) == seeds
     for i in range(seeds):
-        take = lambda t: jax.tree_util.tree_map(lambda x: x[i:i + 1], t)  # noqa: E731
-        alone = run(take(params), take(norm), rngs[i:i + 1])
+        take = lambda t: jax.tree_util.tree_map(lambda x: x[i : i + 1], t)  # noqa: E731
+        alone = run(take(params), take(norm), rngs[i : i + 1])
         assert set(alone) == set(together)
         for key in together:
-            np.testing.assert_allclose(np.asarray(together[key][i]), np.asarray(alone[key][0]), atol=1e-5,
-                                       err_msg=f"seed {i}, {key}")
+            np.testing.assert_allclose(
+                np.asarray(together[key][i]),
+                np.asarray(alone[key][0]),
+                atol=1e-5,
+                err_msg=f"seed {i}, {key}",
+            )
     program = get_program(flaky, FAST, FAST_ENVS, tuple(jax.local_devices()))
     per_seed = jax.jit(jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).step))
     step_flat = jax.jit(program._step_envs)
-    state = jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).reset)(jax.random.split(jax.random.PRNGKey(3), seeds))
+    state = jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).reset)(
+        jax.random.split(jax.random.PRNGKey(3), seeds)
+    )
     for t in range(20):
-        action = jax.random.uniform(jax.random.PRNGKey(t), (seeds, FAST_ENVS, flaky.action_size), minval=-1, maxval=1)
+        action = jax.random.uniform(
+            jax.random.PRNGKey(t), (seeds, FAST_ENVS, flaky.action_size), minval=-1, maxval=1
+        )
         flat = step_flat(state, action)
         assert leaves_equal(flat, per_seed(state, action)), f"step {t}"
         state = flat
@@ -658,8 +820,15 @@ def test_finetune_loads_params_with_fresh_buffer(fast_run):
     source = fast_run[0].state.agent
     # 256 env steps refill the fresh buffer; the last of them runs the first update, a critic-only
     # one (policy delay), so actor and targets must still be exactly the loaded ones, per seed.
-    tuned = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=256, seed=5, num_seeds=2,
-                  init_from=str(fast_run[1] / "ckpt"))
+    tuned = train(
+        ENV,
+        FAST,
+        num_envs=FAST_ENVS,
+        total_env_steps=256,
+        seed=5,
+        num_seeds=2,
+        init_from=str(fast_run[1] / "ckpt"),
+    )
     agent = tuned.state.agent
     for i in range(2):
         for name in ("actor_params", "target_actor_params", "target_critic_params"):
@@ -668,8 +837,13 @@ def test_finetune_loads_params_with_fresh_buffer(fast_run):
     assert int(tuned.state.replay.size[0, 0]) == 256 and int(tuned.state.counters.update_steps) == 1
     assert int(tuned.state.counters.random_action_train_steps) == 0
     with pytest.raises(ValueError, match="actor_hidden_sizes"):
-        train(ENV, dataclasses.replace(FAST, actor_hidden_sizes=(16,)), num_envs=FAST_ENVS,
-              total_env_steps=8, init_from=str(fast_run[1] / "ckpt"))
+        train(
+            ENV,
+            dataclasses.replace(FAST, actor_hidden_sizes=(16,)),
+            num_envs=FAST_ENVS,
+            total_env_steps=8,
+            init_from=str(fast_run[1] / "ckpt"),
+        )
 
 
 def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_path):
@@ -678,15 +852,21 @@ def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_pat
     # A source normaliser that saw a million observations (variance 4 in every feature), whose
     # feature 0 sits far from anything the env produces (mean 1000): only that one is refitted.
     n = source.normalizer
-    seen = NormalizerState(count=jnp.full_like(n.count, 1e6), mean=jnp.full_like(n.mean, 0.5).at[..., 0].set(1e3),
-                           m2=jnp.full_like(n.m2, 4e6))
+    seen = NormalizerState(
+        count=jnp.full_like(n.count, 1e6),
+        mean=jnp.full_like(n.mean, 0.5).at[..., 0].set(1e3),
+        m2=jnp.full_like(n.m2, 4e6),
+    )
     ckpt.save_policy(path, source.actor_params, seen)
     # Updates start at training step 63 (0-based; 256 env steps of 4 envs fill the buffer); the
     # actor then stays frozen for 65 more steps (260 env steps): steps 0..127, all 512 env steps
     # of this run, move only the critics and their targets.
-    cfg = dataclasses.replace(FAST, critic_warmup_env_steps=260, finetune_refit_rms=4.0,
-                              finetune_normalizer_count=100)
-    frozen = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=512, seed=3, num_seeds=2, init_from=path)
+    cfg = dataclasses.replace(
+        FAST, critic_warmup_env_steps=260, finetune_refit_rms=4.0, finetune_normalizer_count=100
+    )
+    frozen = train(
+        ENV, cfg, num_envs=FAST_ENVS, total_env_steps=512, seed=3, num_seeds=2, init_from=path
+    )
     agent = frozen.state.agent
     # The inherited statistics count as 100 observations per seed (FAST does not normalise, so
     # nothing was added): same mean and variance, weight cut.
@@ -696,7 +876,10 @@ def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_pat
     np.testing.assert_allclose(agent.normalizer.mean[:, 1:], 0.5)
     assert np.all(np.abs(agent.normalizer.mean[:, 0]) < 10) and np.all(variance[:, 0] < 4.0)
     assert int(frozen.state.counters.actor_frozen_train_steps) == 128
-    assert int(frozen.state.counters.update_steps) > 32 and int(frozen.state.counters.random_action_train_steps) == 0
+    assert (
+        int(frozen.state.counters.update_steps) > 32
+        and int(frozen.state.counters.random_action_train_steps) == 0
+    )
     for i in range(2):
         assert leaves_equal(seed_slice(agent.actor_params, i), source.actor_params)
         assert leaves_equal(seed_slice(agent.target_actor_params, i), source.actor_params)
@@ -705,24 +888,43 @@ def test_finetune_from_a_policy_file_warms_the_critic_up_first(fast_run, tmp_pat
     fresh = get_program(ENV, cfg, FAST_ENVS, tuple(jax.local_devices())).init((3, 4)).agent
     assert not leaves_equal(agent.target_critic_params, fresh.target_critic_params)
     assert all(r["actor_updates"] == 0 for r in frozen.history)
-    moved = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=768, seed=3, num_seeds=2, init_from=path)
+    moved = train(
+        ENV, cfg, num_envs=FAST_ENVS, total_env_steps=768, seed=3, num_seeds=2, init_from=path
+    )
     assert not leaves_equal(seed_slice(moved.state.agent.actor_params, 0), source.actor_params)
     assert moved.history[-1]["actor_updates"] > 0
     for changed in (dict(actor_hidden_sizes=(16,)), dict(layer_norm=True)):
         with pytest.raises(ValueError, match="other network sizes"):
-            train(ENV, dataclasses.replace(FAST, **changed), num_envs=FAST_ENVS, total_env_steps=8, init_from=path)
+            train(
+                ENV,
+                dataclasses.replace(FAST, **changed),
+                num_envs=FAST_ENVS,
+                total_env_steps=8,
+                init_from=path,
+            )
 
 
 def test_finetune_can_keep_the_inherited_normaliser_fixed(fast_run, tmp_path):
     source = fast_run[0].state.agent
     path = str(tmp_path / "policy.msgpack")
     n = source.normalizer
-    seen = NormalizerState(count=jnp.full_like(n.count, 1e3), mean=jnp.full_like(n.mean, 0.5), m2=jnp.full_like(n.m2, 4e3))
+    seen = NormalizerState(
+        count=jnp.full_like(n.count, 1e3),
+        mean=jnp.full_like(n.mean, 0.5),
+        m2=jnp.full_like(n.m2, 4e3),
+    )
     ckpt.save_policy(path, source.actor_params, seen)
     base = dataclasses.replace(FAST, normalize_observations=True, finetune_normalizer_count=None)
     normalizers = {
-        freeze: train(ENV, dataclasses.replace(base, finetune_freeze_normalizer=freeze), num_envs=FAST_ENVS,
-                      total_env_steps=64, seed=3, num_seeds=2, init_from=path).state.agent.normalizer
+        freeze: train(
+            ENV,
+            dataclasses.replace(base, finetune_freeze_normalizer=freeze),
+            num_envs=FAST_ENVS,
+            total_env_steps=64,
+            seed=3,
+            num_seeds=2,
+            init_from=path,
+        ).state.agent.normalizer
         for freeze in (False, True)
     }
     kept, moved = normalizers[True], normalizers[False]
@@ -732,7 +934,12 @@ def test_finetune_can_keep_the_inherited_normaliser_fixed(fast_run, tmp_path):
     # Without the flag the same run adds its observations (the env's are nowhere near mean 0.5).
     assert np.all(moved.count > 1e3) and not np.allclose(moved.mean, 0.5)
     with pytest.raises(ValueError, match="needs init_from"):
-        train(ENV, dataclasses.replace(base, finetune_freeze_normalizer=True), num_envs=FAST_ENVS, total_env_steps=8)
+        train(
+            ENV,
+            dataclasses.replace(base, finetune_freeze_normalizer=True),
+            num_envs=FAST_ENVS,
+            total_env_steps=8,
+        )
 
 
 def test_policy_seeds_are_selected_in_the_order_asked(tmp_path):
@@ -741,9 +948,15 @@ def test_policy_seeds_are_selected_in_the_order_asked(tmp_path):
     nets = make_networks(FAST, ENV.observation_size, ENV.action_size)
     template = ckpt.policy_template(nets, ENV.observation_size, num_seeds=3)
     # Every leaf holds its seed's number plus a per-element ramp: seeds are told apart everywhere.
-    numbered = lambda t: jax.tree_util.tree_map(  # noqa: E731
-        lambda x: (jnp.arange(3).reshape(-1, *[1] * (x.ndim - 1)) + jnp.linspace(0, 0.5, int(np.prod(x.shape[1:])))
-                   .reshape(x.shape[1:])).astype(x.dtype), t)
+    numbered = (
+        lambda t: jax.tree_util.tree_map(  # noqa: E731
+            lambda x: (
+                jnp.arange(3).reshape(-1, *[1] * (x.ndim - 1))
+                + jnp.linspace(0, 0.5, int(np.prod(x.shape[1:]))).reshape(x.shape[1:])
+            ).astype(x.dtype),
+            t,
+        )
+    )
     actor, norm = numbered(template[0]), numbered(template[1])
     ckpt.save_policy(str(tmp_path / "all.msgpack"), actor, norm)
     ckpt.select_policy_seeds(str(tmp_path / "all.msgpack"), str(tmp_path / "two.msgpack"), [2, 0])
@@ -760,8 +973,12 @@ def test_checkpoint_without_an_appended_field_restores_it_as_zero(tmp_path):
     import types
 
     store = ckpt.CheckpointStore(str(tmp_path), keep=2)
-    old = types.SimpleNamespace(counters={"a": jnp.int32(3), "b": jnp.int32(4)}, agent={"w": jnp.ones(2)},
-                                collect={"c": jnp.zeros(2)}, replay=None)
+    old = types.SimpleNamespace(
+        counters={"a": jnp.int32(3), "b": jnp.int32(4)},
+        agent={"w": jnp.ones(2)},
+        collect={"c": jnp.zeros(2)},
+        replay=None,
+    )
     store.save(8, old, save_replay=False, meta={"env_steps": 8})
     scalar = jax.ShapeDtypeStruct((), jnp.int32)
     restored = store.restore(8, {"counters": {"a": scalar, "b": scalar, "c": scalar}, "meta": None})
@@ -816,7 +1033,9 @@ def test_nan_params_raise_and_keep_last_good_checkpoint(tmp_path):
     d = str(tmp_path / "ckpt")
     cfg = dataclasses.replace(FAST, learning_starts=260, checkpoint_every_env_steps=256)
     env = NaNReward()
-    with pytest.raises(TrainingDiverged, match=r"after env step 260 .*last good checkpoint: env step 256"):
+    with pytest.raises(
+        TrainingDiverged, match=r"after env step 260 .*last good checkpoint: env step 256"
+    ):
         train(env, cfg, num_envs=FAST_ENVS, total_env_steps=2048, checkpoint_dir=d)
     store = ckpt.CheckpointStore(d, keep=2)
     assert store.all_steps() == [256]
@@ -827,7 +1046,12 @@ def test_nan_params_raise_and_keep_last_good_checkpoint(tmp_path):
     bad = program.init([0])
     nan_params = jax.tree_util.tree_map(lambda x: x * jnp.nan, bad.agent.actor_params)
     with pytest.raises(TrainingDiverged, match="refusing to checkpoint"):
-        store.save(512, bad.replace(agent=bad.agent.replace(actor_params=nan_params)), save_replay=False, meta={})
+        store.save(
+            512,
+            bad.replace(agent=bad.agent.replace(actor_params=nan_params)),
+            save_replay=False,
+            meta={},
+        )
     assert store.latest_step() == 256
 
 
@@ -847,8 +1071,12 @@ def test_kill_9_mid_training_resumes_from_last_complete_checkpoint(tmp_path):
     most of its time saving, is SIGKILLed; the directory still resumes from a complete step."""
     d = tmp_path / "ckpt"
     env = dict(os.environ, PYTHONPATH=REPO, JAX_PLATFORMS="cpu")
-    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(d)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILL_SCRIPT, str(d)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
     deadline = time.time() + 90
     while time.time() < deadline and proc.poll() is None:
         steps = [p for p in d.iterdir() if p.name.isdigit()] if d.exists() else []
@@ -864,6 +1092,13 @@ def test_kill_9_mid_training_resumes_from_last_complete_checkpoint(tmp_path):
     latest = store.latest_step()
     store.close()
     assert latest is not None and latest >= 256
-    result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=latest + 256, checkpoint_dir=str(d), resume=True)
+    result = train(
+        ENV,
+        cfg,
+        num_envs=FAST_ENVS,
+        total_env_steps=latest + 256,
+        checkpoint_dir=str(d),
+        resume=True,
+    )
     assert result.env_steps == latest + 256 and result.history[0]["env_steps"] == latest + 256
     assert not [p.name for p in d.iterdir() if "tmp" in p.name]

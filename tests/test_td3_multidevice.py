@@ -12,6 +12,10 @@ SCRIPT = os.path.join(REPO, "tests", "multidevice_td3_check.py")
 def test_four_devices_match_one_and_resume_exactly():
     env = dict(os.environ, PYTHONPATH=REPO, JAX_PLATFORMS="cpu")
     env.pop("XLA_FLAGS", None)
-    proc = subprocess.run([sys.executable, SCRIPT], env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, SCRIPT], env=env, capture_output=True, text=True, timeout=300
+    )
     print(proc.stdout[-2000:])
-    assert proc.returncode == 0 and proc.stdout.strip().endswith("OK"), proc.stdout[-3000:] + proc.stderr[-5000:]
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("OK"), (
+        proc.stdout[-3000:] + proc.stderr[-5000:]
+    )

@@ -18,7 +18,9 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _run(body: str, timeout: float = 60):
     code = "import time\nfrom experiments import watchdog\n" + textwrap.dedent(body)
     t0 = time.monotonic()
-    got = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=timeout)
+    got = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=timeout
+    )
     return got, time.monotonic() - t0
 
 

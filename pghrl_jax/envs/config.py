@@ -20,8 +20,12 @@ READY_ARM_POSE = (4.5557, 4.0176, 1.9598, 5.928, 1.2759, 1.3233)
 
 # Per-episode physics scales (EnvConfig fields, each a (lo, hi) range) and their allowed span:
 # beyond 0.1x-10x a scale is a typo, not a robustness test.
-PHYSICS_SCALE_RANGES = ("friction_scale_range", "mass_scale_range", "actuator_gain_scale_range",
-                        "joint_damping_scale_range")
+PHYSICS_SCALE_RANGES = (
+    "friction_scale_range",
+    "mass_scale_range",
+    "actuator_gain_scale_range",
+    "joint_damping_scale_range",
+)
 MIN_PHYSICS_SCALE, MAX_PHYSICS_SCALE = 0.1, 10.0
 
 
@@ -130,8 +134,11 @@ class EnvConfig:
         """Scale ranges within [MIN, MAX]_PHYSICS_SCALE, fixed scales too, noise std >= 0."""
         for name in PHYSICS_SCALE_RANGES:
             value = getattr(self, name)
-            ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(
-                isinstance(v, (int, float)) and math.isfinite(v) for v in value)
+            ok = (
+                isinstance(value, (tuple, list))
+                and len(value) == 2
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)
+            )
             if not (ok and MIN_PHYSICS_SCALE <= value[0] <= value[1] <= MAX_PHYSICS_SCALE):
                 raise ValueError(
                     f"EnvConfig.{name} must be (lo, hi) with {MIN_PHYSICS_SCALE} <= lo <= hi <= "

@@ -21,8 +21,12 @@ from pghrl_jax.types import ContactSummary
 
 HAND_GEOMS = (
     "palm",
-    "finger_prox_1", "finger_prox_2", "finger_prox_3",
-    "finger_dist_1", "finger_dist_2", "finger_dist_3",
+    "finger_prox_1",
+    "finger_prox_2",
+    "finger_prox_3",
+    "finger_dist_1",
+    "finger_dist_2",
+    "finger_dist_3",
 )
 FINGER_GEOMS = HAND_GEOMS[1:]
 # A contact counts as real when its signed distance is below this (m): penetrating, or within
@@ -67,16 +71,21 @@ class ContactLayout:
         full mjx.forward."""
         d = mjx.make_data(mx, device=jax.local_devices()[0])
         geom = np.asarray(jax.jit(lambda mx, d: mjx.collision(mx, d)._impl.contact.geom)(mx, d))
-        return cls.from_slots(m, geom, np.asarray(d._impl.contact.dim), np.asarray(d._impl.contact.efc_address))
+        return cls.from_slots(
+            m, geom, np.asarray(d._impl.contact.dim), np.asarray(d._impl.contact.efc_address)
+        )
 
     @classmethod
-    def from_slots(cls, m: mujoco.MjModel, geom: np.ndarray, dim: np.ndarray,
-                   efc_address: np.ndarray) -> ContactLayout:
+    def from_slots(
+        cls, m: mujoco.MjModel, geom: np.ndarray, dim: np.ndarray, efc_address: np.ndarray
+    ) -> ContactLayout:
         """The layout from each slot's geom pair (nslot, 2), condim and first constraint row."""
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
         obj, table = gid("object"), gid("table")
-        index = {g: hand_geom_index(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g))
-                 for g in range(m.ngeom)}
+        index = {
+            g: hand_geom_index(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g))
+            for g in range(m.ngeom)
+        }
         hand_ids = {g: i for g, i in index.items() if i is not None}
         finger_ids = {g for g, i in hand_ids.items() if i > 0}
         ho, ho_geom, ho_sign, ff, ot, ht = [], [], [], [], [], []
@@ -97,10 +106,13 @@ class ContactLayout:
             raise ValueError("scene has no hand-object or object-table contact pairs")
         rows = efc_address[:, None] + np.arange(4)[None]
         return cls(
-            hand_object=np.array(ho), hand_object_geom=np.array(ho_geom),
+            hand_object=np.array(ho),
+            hand_object_geom=np.array(ho_geom),
             hand_object_sign=np.array(ho_sign, dtype=np.float32),
-            finger_finger=np.array(ff, dtype=int), object_table=np.array(ot),
-            hand_table=np.array(ht, dtype=int), efc_rows=rows,
+            finger_finger=np.array(ff, dtype=int),
+            object_table=np.array(ot),
+            hand_table=np.array(ht, dtype=int),
+            efc_rows=rows,
             all_condim3=bool(np.all(dim == 3)),
         )
 
@@ -127,12 +139,18 @@ class ContactLayout:
             frame=frame,
             force=ho_force,
             active=active,
-            finger_finger=jnp.any(touching[self.finger_finger]) if len(self.finger_finger) else jnp.array(False),
+            finger_finger=jnp.any(touching[self.finger_finger])
+            if len(self.finger_finger)
+            else jnp.array(False),
             object_table=jnp.any(touching[self.object_table]),
-            hand_table=jnp.any(touching[self.hand_table]) if len(self.hand_table) else jnp.array(False),
+            hand_table=jnp.any(touching[self.hand_table])
+            if len(self.hand_table)
+            else jnp.array(False),
         )
-        per_geom = jnp.zeros(len(HAND_GEOMS)).at[jnp.asarray(self.hand_object_geom)].max(
-            active.astype(jnp.float32)
+        per_geom = (
+            jnp.zeros(len(HAND_GEOMS))
+            .at[jnp.asarray(self.hand_object_geom)]
+            .max(active.astype(jnp.float32))
         )
         return summary, per_geom
 

@@ -7,8 +7,12 @@ import numpy as np
 from scipy.optimize import least_squares
 
 ARM_BOUNDS = (
-    (-2 * np.pi, 2 * np.pi), (0.8727, 5.4105), (0.6109, 5.6723),
-    (-2 * np.pi, 2 * np.pi), (-2 * np.pi, 2 * np.pi), (-2 * np.pi, 2 * np.pi),
+    (-2 * np.pi, 2 * np.pi),
+    (0.8727, 5.4105),
+    (0.6109, 5.6723),
+    (-2 * np.pi, 2 * np.pi),
+    (-2 * np.pi, 2 * np.pi),
+    (-2 * np.pi, 2 * np.pi),
 )
 
 
@@ -22,8 +26,9 @@ def grasp_point_pose(m: mujoco.MjModel, q_arm: np.ndarray, fingers: float = 0.2)
     return d.site("grasp_point").xpos.copy(), d.xmat[hand].reshape(3, 3).copy()
 
 
-def solve_hand_down(m: mujoco.MjModel, target: np.ndarray, q_init: np.ndarray,
-                    hand_yaw: float | None = None) -> np.ndarray:
+def solve_hand_down(
+    m: mujoco.MjModel, target: np.ndarray, q_init: np.ndarray, hand_yaw: float | None = None
+) -> np.ndarray:
     """Arm angles putting the grasp point at `target` with the fingers pointing straight down.
 
     `hand_yaw` (rad), if given, also fixes the direction of the hand's x axis in the table plane.
@@ -38,7 +43,9 @@ def solve_hand_down(m: mujoco.MjModel, target: np.ndarray, q_init: np.ndarray,
             res.append(r[:2, 0] - np.array([np.cos(hand_yaw), np.sin(hand_yaw)]))
         return np.concatenate(res)
 
-    sol = least_squares(residual, np.clip(q_init, lo + 1e-3, hi - 1e-3), bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
+    sol = least_squares(
+        residual, np.clip(q_init, lo + 1e-3, hi - 1e-3), bounds=(lo, hi), xtol=1e-12, ftol=1e-12
+    )
     p, _ = grasp_point_pose(m, sol.x)
     if np.linalg.norm(p - target) > 1e-3:
         raise RuntimeError(f"IK did not reach {target} (error {np.linalg.norm(p - target):.4f} m)")

@@ -106,9 +106,18 @@ def _contact_layout(path: str, sim_dt: float) -> ContactLayout:
 
 # The mjx.Model fields `MicoGraspEnv.model_for` sets per episode: whatever steps the physics
 # (MJX, or MuJoCo's C engine in evaluation) must take exactly these from the episode's model.
-EPISODE_MODEL_FIELDS = ("geom_size", "geom_rbound", "body_mass", "body_subtreemass", "body_inertia",
-                        "body_invweight0", "pair_friction", "actuator_gainprm", "actuator_biasprm",
-                        "dof_damping")
+EPISODE_MODEL_FIELDS = (
+    "geom_size",
+    "geom_rbound",
+    "body_mass",
+    "body_subtreemass",
+    "body_inertia",
+    "body_invweight0",
+    "pair_friction",
+    "actuator_gainprm",
+    "actuator_biasprm",
+    "dof_damping",
+)
 
 # An episode's physics scales (info["physics"]); 1 = the scene's own value.
 NOMINAL_PHYSICS = {"friction": 1.0, "mass": 1.0, "gain": 1.0, "damping": 1.0}
@@ -123,8 +132,10 @@ def hand_object_pairs(m: mujoco.MjModel) -> np.ndarray:
     obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
     table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
     if m.geom_contype[obj] or m.geom_conaffinity[obj]:
-        raise ValueError("the cube geom collides outside <pair>s (contype/conaffinity != 0): "
-                         "those contacts' geom_friction would escape the friction scale")
+        raise ValueError(
+            "the cube geom collides outside <pair>s (contype/conaffinity != 0): "
+            "those contacts' geom_friction would escape the friction scale"
+        )
     g1, g2 = m.pair_geom1, m.pair_geom2
     ids = np.flatnonzero(((g1 == obj) | (g2 == obj)) & (g1 != table) & (g2 != table))
     if ids.size == 0:
@@ -172,7 +183,9 @@ class MicoGraspEnv(Env):
         # Actuator i drives joint jid[i]: check, since the control code relies on it.
         for i, j in enumerate(jid):
             if m.actuator_trnid[i, 0] != j:
-                raise ValueError(f"actuator {i} does not drive joint {ARM_JOINTS + FINGER_JOINTS}[{i}]")
+                raise ValueError(
+                    f"actuator {i} does not drive joint {ARM_JOINTS + FINGER_JOINTS}[{i}]"
+                )
         self._ctrl_lo = jnp.asarray(m.actuator_ctrlrange[:, 0], jnp.float32)
         self._ctrl_hi = jnp.asarray(m.actuator_ctrlrange[:, 1], jnp.float32)
         speed = np.array(list(config.arm_speed) + [config.finger_speed] * 3, np.float32)
@@ -257,7 +270,9 @@ class MicoGraspEnv(Env):
         if c.cube_side_choices is not None:
             choices = jnp.asarray(c.cube_side_choices, jnp.float32)
             n = len(c.cube_side_choices)
-            index = jax.random.randint(rng, (), 0, n) if episode is None else jnp.asarray(episode) % n
+            index = (
+                jax.random.randint(rng, (), 0, n) if episode is None else jnp.asarray(episode) % n
+            )
             return choices[index] / 2
         lo, hi = c.cube_side_rel_range
         return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
@@ -288,8 +303,10 @@ class MicoGraspEnv(Env):
         if unknown:
             raise ValueError(f"physics: unknown scales {unknown}; known: {sorted(NOMINAL_PHYSICS)}")
         if given and not self.config.scales_physics:
-            raise ValueError("physics given, but this env's config scales none (its model_for "
-                             "keeps the scene's): set a *_scale_range or fixed_*_scale")
+            raise ValueError(
+                "physics given, but this env's config scales none (its model_for "
+                "keeps the scene's): set a *_scale_range or fixed_*_scale"
+            )
         return {k: jnp.asarray(given.get(k, v), jnp.float32) for k, v in NOMINAL_PHYSICS.items()}
 
     def reset(self, rng: jax.Array, params: Any = None) -> State:
@@ -307,7 +324,10 @@ class MicoGraspEnv(Env):
         half = self.sample_cube_half(k_size, episode)
         center = jnp.asarray(c.cube_region_center)
         xy = center + jax.random.uniform(
-            k_xy, (2,), minval=-jnp.asarray(c.cube_region_half), maxval=jnp.asarray(c.cube_region_half)
+            k_xy,
+            (2,),
+            minval=-jnp.asarray(c.cube_region_half),
+            maxval=jnp.asarray(c.cube_region_half),
         )
         yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2 * jnp.pi)
         arm = self._ready + jax.random.uniform(
@@ -316,11 +336,23 @@ class MicoGraspEnv(Env):
         fingers = c.finger_start + jax.random.uniform(k_fing, (3,), minval=0.0, maxval=0.05)
         obj_pos = jnp.concatenate([xy, half[None]])
         target_pos, target_yaw = self._sample_target(k_tgt, k_tgt2, obj_pos, half, yaw)
-        return self.reset_to(rng, half, obj_pos, yaw, arm, fingers, target_pos, target_yaw, params,
-                             physics)
+        return self.reset_to(
+            rng, half, obj_pos, yaw, arm, fingers, target_pos, target_yaw, params, physics
+        )
 
-    def reset_to(self, rng, cube_half, obj_pos, obj_yaw, arm, fingers, target_pos, target_yaw,
-                 params: Any = None, physics: dict | None = None) -> State:
+    def reset_to(
+        self,
+        rng,
+        cube_half,
+        obj_pos,
+        obj_yaw,
+        arm,
+        fingers,
+        target_pos,
+        target_yaw,
+        params: Any = None,
+        physics: dict | None = None,
+    ) -> State:
         """An episode start from explicit values (scripted tests, demos); `reset` samples them.
         ``physics``: scales by ``NOMINAL_PHYSICS``' keys, each 1 unless given."""
         half, yaw = jnp.asarray(cube_half, jnp.float32), jnp.asarray(obj_yaw, jnp.float32)
@@ -360,8 +392,12 @@ class MicoGraspEnv(Env):
         }
         obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9), touching=False)
         _, reward_metrics = self.reward_fn(reward_inputs, info["params"])
-        info["reward_potential"] = _potential(reward_metrics)  # Phi(s_0): no one-off first-step bonus
-        metrics = self._finish_metrics(metrics, info, reward_metrics, jnp.zeros(()), jnp.array(False))
+        info["reward_potential"] = _potential(
+            reward_metrics
+        )  # Phi(s_0): no one-off first-step bonus
+        metrics = self._finish_metrics(
+            metrics, info, reward_metrics, jnp.zeros(()), jnp.array(False)
+        )
         # Same pytree as step's metrics (lax.scan needs it), zeroed: no transition happened yet.
         metrics = {k: jnp.zeros_like(v) for k, v in metrics.items()}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
@@ -398,8 +434,11 @@ class MicoGraspEnv(Env):
         # Never run physics on non-finite numbers (an env flagged invalid that is stepped again,
         # as in evaluation without auto-reset): MJX's iterative collision and solver loops are
         # not guaranteed to terminate quickly on NaN. Such an env stays flagged invalid.
-        bad_in = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-                   & jnp.all(jnp.isfinite(data.ctrl)))
+        bad_in = ~(
+            jnp.all(jnp.isfinite(data.qpos))
+            & jnp.all(jnp.isfinite(data.qvel))
+            & jnp.all(jnp.isfinite(data.ctrl))
+        )
         data = data.replace(
             qpos=jnp.where(bad_in, self._qpos0, data.qpos),
             qvel=jnp.where(bad_in, 0.0, data.qvel),
@@ -491,8 +530,18 @@ class MicoGraspEnv(Env):
         summary, per_geom_touch = self.contacts.summarize(data)
         # Once per env step: the reward reads this (RewardInputs.quality). A reset, where nothing
         # touches (its contact slots are marked separated), skips the SVD: the result is all zero.
-        quality = (gq.grasp_quality(summary.pos, summary.frame, summary.active, obj_pos, half,
-                                    rank_rtol=c.grasp_rank_rtol) if touching else gq.no_contact_quality())
+        quality = (
+            gq.grasp_quality(
+                summary.pos,
+                summary.frame,
+                summary.active,
+                obj_pos,
+                half,
+                rank_rtol=c.grasp_rank_rtol,
+            )
+            if touching
+            else gq.no_contact_quality()
+        )
 
         # Lowest point of the (possibly tilted) box above the table.
         bottom = obj_pos[2] - half * jnp.sum(jnp.abs(obj_rot[2, :]))
@@ -516,7 +565,11 @@ class MicoGraspEnv(Env):
             success = (height_error < c.lift_success_error) & ~on_table
             strict = (height_error < c.lift_strict_error) & hold_ok
         elif c.task == "relocate":
-            task_error, task_error_metric, scale = position_error, position_error, c.relocate_radius[1] + 0.1
+            task_error, task_error_metric, scale = (
+                position_error,
+                position_error,
+                c.relocate_radius[1] + 0.1,
+            )
             success = position_error < c.relocate_success_error
             strict = position_error < c.relocate_strict_error
         else:
@@ -547,21 +600,23 @@ class MicoGraspEnv(Env):
 
         rel_yaw = _wrap_angle(info["target_yaw"] - yaw)
         t_frac = info["step"].astype(jnp.float32) / self.episode_length
-        obs = jnp.concatenate([
-            q[:6] - self._ready,
-            fingers,
-            0.1 * qd,
-            grasp_pt,
-            obj_pos,
-            obj_pos - grasp_pt,
-            obj_rot[:, :2].reshape(-1),
-            obj_vel,
-            info["target_pos"],
-            info["target_pos"] - obj_pos,
-            jnp.array([jnp.sin(rel_yaw), jnp.cos(rel_yaw)]),
-            per_geom_touch,
-            t_frac[None],
-        ]).astype(jnp.float32)
+        obs = jnp.concatenate(
+            [
+                q[:6] - self._ready,
+                fingers,
+                0.1 * qd,
+                grasp_pt,
+                obj_pos,
+                obj_pos - grasp_pt,
+                obj_rot[:, :2].reshape(-1),
+                obj_vel,
+                info["target_pos"],
+                info["target_pos"] - obj_pos,
+                jnp.array([jnp.sin(rel_yaw), jnp.cos(rel_yaw)]),
+                per_geom_touch,
+                t_frac[None],
+            ]
+        ).astype(jnp.float32)
         if c.obs_noise_std > 0:  # a Python branch: without noise the program stays as it was
             # Its own stream of the episode's key and step, never shared with physics or reward.
             stream = jax.random.fold_in(info["rng"], _OBS_NOISE_STREAM)

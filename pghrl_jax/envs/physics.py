@@ -185,15 +185,28 @@ def _fingers_refit(m: mujoco.MjModel, shape: str, n: int) -> mujoco.MjModel:
             spec.delete(p)
     for name, (body, start, end, r, keep) in pieces.items():
         if shape == "capsule":
-            body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*start, *end],
-                          size=[r, 0, 0], contype=0, conaffinity=0, **keep)
+            body.add_geom(
+                name=name,
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                fromto=[*start, *end],
+                size=[r, 0, 0],
+                contype=0,
+                conaffinity=0,
+                **keep,
+            )
             tips[name] = [name]
             continue
         names = [name] + [f"{name}_{k}" for k in range(1, n)]
         for k, piece in enumerate(names):
-            body.add_geom(name=piece, type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                          pos=start + (end - start) * k / (n - 1), size=[r, 0, 0], contype=0,
-                          conaffinity=0, **keep)
+            body.add_geom(
+                name=piece,
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                pos=start + (end - start) * k / (n - 1),
+                size=[r, 0, 0],
+                contype=0,
+                conaffinity=0,
+                **keep,
+            )
         tips[name] = names
     seen = set()
     for pair in pairs:
@@ -206,8 +219,12 @@ def _fingers_refit(m: mujoco.MjModel, shape: str, n: int) -> mujoco.MjModel:
             finger = next(x for x in key if x in pieces)
             for k, piece in enumerate(tips[finger]):
                 g1, g2 = (piece if x == finger else x for x in key)
-                spec.add_pair(name=pair["name"] if k == 0 else f"{pair['name']}_{k}",
-                              geomname1=g1, geomname2=g2, **fields)
+                spec.add_pair(
+                    name=pair["name"] if k == 0 else f"{pair['name']}_{k}",
+                    geomname1=g1,
+                    geomname2=g2,
+                    **fields,
+                )
         else:
             g1, g2 = (tips[x][-1] if x in pieces else x for x in key)
             spec.add_pair(name=pair["name"], geomname1=g1, geomname2=g2, **fields)

@@ -28,14 +28,20 @@ class PointMassConfig:
     goal_range: float = 0.8  # goals are drawn in [-goal_range, goal_range]^2
     success_threshold: float = 0.1
     action_cost: float = 0.01
-    terminate_on_success: bool = False  # end the episode (terminated, not truncated) on reaching the goal
+    terminate_on_success: bool = (
+        False  # end the episode (terminated, not truncated) on reaching the goal
+    )
     nan_probability: float = 0.0  # per-step chance of a simulated physics blow-up
 
     def __post_init__(self):
         if self.episode_length < 1:
-            raise ValueError(f"PointMassConfig.episode_length must be >= 1, got {self.episode_length}")
+            raise ValueError(
+                f"PointMassConfig.episode_length must be >= 1, got {self.episode_length}"
+            )
         if not 0.0 <= self.nan_probability <= 1.0:
-            raise ValueError(f"PointMassConfig.nan_probability must be in [0, 1], got {self.nan_probability}")
+            raise ValueError(
+                f"PointMassConfig.nan_probability must be in [0, 1], got {self.nan_probability}"
+            )
         if not 0.0 < self.goal_range <= self.arena:
             raise ValueError("PointMassConfig.goal_range must be in (0, arena]")
 
@@ -83,8 +89,15 @@ class PointMassReach(Env):
             "success": (distance < c.success_threshold).astype(jnp.float32),
             "nan_resets": zero,
         }
-        info = {"rng": rng, "truncated": zero, "invalid": zero, "params": {} if params is None else params}
-        return State(data=data, obs=self._obs(data), reward=zero, done=zero, metrics=metrics, info=info)
+        info = {
+            "rng": rng,
+            "truncated": zero,
+            "invalid": zero,
+            "params": {} if params is None else params,
+        }
+        return State(
+            data=data, obs=self._obs(data), reward=zero, done=zero, metrics=metrics, info=info
+        )
 
     def step(self, state: State, action: jax.Array) -> State:
         self.check_action(action)
@@ -119,8 +132,12 @@ class PointMassReach(Env):
             "success": f(reached & ~invalid),
             "nan_resets": f(invalid),
         }
-        info = {"rng": rng, "truncated": f(time_up & ~terminated), "invalid": f(invalid),
-                "params": state.info["params"]}
+        info = {
+            "rng": rng,
+            "truncated": f(time_up & ~terminated),
+            "invalid": f(invalid),
+            "params": state.info["params"],
+        }
         return State(data=data, obs=obs, reward=reward, done=f(done), metrics=metrics, info=info)
 
     @staticmethod

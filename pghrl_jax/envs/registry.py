@@ -28,7 +28,9 @@ def make_env(task: str, variant: str = "pghrl", reward_config=None, **env_overri
     check_known_fields(EnvConfig, env_overrides)
     from pghrl_jax.envs.mico import scene_path
 
-    overrides = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in env_overrides.items()))
+    overrides = tuple(
+        sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in env_overrides.items())
+    )
     return _mico_env(task, variant, reward_config, overrides, str(scene_path()))
 
 

@@ -10,6 +10,7 @@ cube's size). Host-side (scipy IK per episode), so it runs at tens of episodes p
 thousands: a feasibility check (`benchmarks/scripted_expert.py`) and a demonstration source
 (`experiments/imitate.py`), not a training-time component.
 """
+
 from __future__ import annotations
 
 import functools
@@ -32,12 +33,19 @@ ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
 # imitate's 256 demonstration starts relocation went 79.7 -> 84.8 % (p = 0.13), alignment 93.4 -> 93.0 %.
 ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, -0.015, 0.055
 OPEN, CLOSE = -1.0, 1.0  # finger velocity actions
-CORRECT_AT = (LIFT_END, 115, 135)  # control steps where relocation / alignment re-aim from the held cube
+CORRECT_AT = (
+    LIFT_END,
+    115,
+    135,
+)  # control steps where relocation / alignment re-aim from the held cube
 FINAL_METRICS = ("success", "success_strict", "task_error", "dropped", "object_table")
 #: What defines the expert's behaviour, saved with every recording of it (a changed expert is not
 #: the one a saved recording came from).
-EXPERT_SETTINGS = {"phase_ends": [ABOVE_END, DOWN_END, CLOSE_END, LIFT_END], "correct_at": list(CORRECT_AT),
-                   "heights_m": {"above": ABOVE_HEIGHT, "grasp": GRASP_HEIGHT, "lift": LIFT_HEIGHT}}
+EXPERT_SETTINGS = {
+    "phase_ends": [ABOVE_END, DOWN_END, CLOSE_END, LIFT_END],
+    "correct_at": list(CORRECT_AT),
+    "heights_m": {"above": ABOVE_HEIGHT, "grasp": GRASP_HEIGHT, "lift": LIFT_HEIGHT},
+}
 
 
 def _wrap(angle: float) -> float:
@@ -71,8 +79,17 @@ def _ik(m, target, seed, hand_yaw) -> np.ndarray:
 class ScriptedExpert:
     """Waypoints for one episode, from its start state; `action(step, q, ...)` follows them."""
 
-    def __init__(self, env, task: str, q_start, cube_pos, target_pos, target_yaw, cube_yaw,
-                 grasp_height: float = GRASP_HEIGHT):
+    def __init__(
+        self,
+        env,
+        task: str,
+        q_start,
+        cube_pos,
+        target_pos,
+        target_yaw,
+        cube_yaw,
+        grasp_height: float = GRASP_HEIGHT,
+    ):
         m = env.mj_model
         self.env, self.task, self.max_delta = env, task, np.asarray(env._max_delta[:6])
         x, y, z = cube_pos
@@ -127,8 +144,16 @@ def batched_reset_and_step(env):
     return jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
 
 
-def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=None,
-            grasp_height: float = GRASP_HEIGHT, step_fn=None) -> dict[str, np.ndarray]:
+def rollout(
+    env,
+    keys,
+    batch: int,
+    record: bool = False,
+    progress=None,
+    policy=None,
+    grasp_height: float = GRASP_HEIGHT,
+    step_fn=None,
+) -> dict[str, np.ndarray]:
     """Scripted episodes of `env`'s task from `env.reset(key)` for each of `keys`, `batch` envs
     stepped at once (the env does not auto-reset: each episode's final metrics are its own).
 
@@ -152,7 +177,7 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
     length = env.episode_length
     finals = []
     for lo in range(0, len(keys), batch):
-        k = keys[lo:lo + batch]
+        k = keys[lo : lo + batch]
         state = reset(k)
         data, info = jax.device_get((state.data, state.info))
         experts, obs, actions, alive = [], [], [], []
@@ -161,9 +186,18 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
         for i in range(len(k)):
             obj = data.xpos[i, env._obj_body]
             try:
-                experts.append(ScriptedExpert(env, task, data.qpos[i, :6], obj,
-                                              info["target_pos"][i], float(info["target_yaw"][i]),
-                                              _yaw(data.xmat[i, env._obj_body].reshape(3, 3)), grasp_height))
+                experts.append(
+                    ScriptedExpert(
+                        env,
+                        task,
+                        data.qpos[i, :6],
+                        obj,
+                        info["target_pos"][i],
+                        float(info["target_yaw"][i]),
+                        _yaw(data.xmat[i, env._obj_body].reshape(3, 3)),
+                        grasp_height,
+                    )
+                )
             except RuntimeError:  # a waypoint out of reach: the episode runs with zero actions
                 experts.append(None)
         for t in range(length):
@@ -175,14 +209,20 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
                 for i, ex in enumerate(experts):
                     if ex is not None:
                         ex.correct(q[i], grasp_pt[i], obj[i], _yaw(rot[i]))
-            actions_t = np.stack([ex.action(t, q[i]) if ex is not None else np.zeros(9, np.float32)
-                                for i, ex in enumerate(experts)])
+            actions_t = np.stack(
+                [
+                    ex.action(t, q[i]) if ex is not None else np.zeros(9, np.float32)
+                    for i, ex in enumerate(experts)
+                ]
+            )
             if record:
                 obs.append(np.asarray(state.obs))
                 actions.append(actions_t)
                 alive.append(~ended)
             if policy is not None:
-                actions_t = np.asarray(policy(np.asarray(state.obs), np.arange(lo, lo + len(k))), np.float32)
+                actions_t = np.asarray(
+                    policy(np.asarray(state.obs), np.arange(lo, lo + len(k))), np.float32
+                )
             state = step(state, jnp.asarray(actions_t))
             newly = (np.asarray(state.done) > 0) & ~ended  # keep each episode's metrics at its end
             if newly.any() or t == length - 1:
@@ -194,9 +234,12 @@ def rollout(env, keys, batch: int, record: bool = False, progress=None, policy=N
         got = dict(final)
         got["ik_failed"] = np.array([ex is None for ex in experts])
         if record:
-            got.update(obs=np.stack(obs, 1), actions=np.stack(actions, 1), alive=np.stack(alive, 1).astype(np.float32))
+            got.update(
+                obs=np.stack(obs, 1),
+                actions=np.stack(actions, 1),
+                alive=np.stack(alive, 1).astype(np.float32),
+            )
         finals.append(got)
         if progress is not None:
             progress(len(k))
     return {key: np.concatenate([f[key] for f in finals]) for key in finals[0]}
-

@@ -54,7 +54,8 @@ class BatchedAutoReset:
         keys = jax.random.split(rng, self.num_envs)
         params = self.env.default_params if params is None else params
         batched = jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(jnp.asarray(x), (self.num_envs,) + jnp.shape(x)), params)
+            lambda x: jnp.broadcast_to(jnp.asarray(x), (self.num_envs,) + jnp.shape(x)), params
+        )
         state = jax.vmap(self.env.reset)(keys, batched)
         info = dict(state.info)
         info["final_obs"] = state.obs

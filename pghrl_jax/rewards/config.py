@@ -48,7 +48,9 @@ class RewardConfig:
         if self.q_vew_ref <= 0 or self.soft_width <= 0 or self.dist_floor <= 0:
             raise ValueError("q_vew_ref, soft_width and dist_floor must be positive")
         if not 0.0 <= self.squeeze_min <= 1.0:
-            raise ValueError(f"squeeze_min is a share of the contact force, in [0, 1]; got {self.squeeze_min}")
+            raise ValueError(
+                f"squeeze_min is a share of the contact force, in [0, 1]; got {self.squeeze_min}"
+            )
 
     def scale(self, term: str) -> float:
         scales = dict(self.term_scales)

@@ -118,7 +118,9 @@ class RewardVariant:
         potential = tuple(self.potential_terms)
         missing = [t for t in potential if t not in seen]
         if missing:
-            raise ValueError(f"variant {self.name!r}: potential terms {missing} are not among its terms")
+            raise ValueError(
+                f"variant {self.name!r}: potential terms {missing} are not among its terms"
+            )
         object.__setattr__(self, "potential_terms", potential)
 
     @property
@@ -218,13 +220,17 @@ class RewardParams:
 
 def _gate_row(spec: GateSpec) -> np.ndarray:
     row = np.zeros(len(GATE_NAMES), np.float32)
-    parts = ((("always", 1.0),) if spec is None else ((spec, 1.0),) if isinstance(spec, str) else spec)
+    parts = (
+        (("always", 1.0),) if spec is None else ((spec, 1.0),) if isinstance(spec, str) else spec
+    )
     for name, w in parts:
         row[GATE_NAMES.index(name)] += w
     return row
 
 
-def variant_params(variant: RewardVariant | str, config: RewardConfig | None = None) -> RewardParams:
+def variant_params(
+    variant: RewardVariant | str, config: RewardConfig | None = None
+) -> RewardParams:
     """``variant`` (a value or a registered name) as ``RewardParams`` (numpy float32)."""
     variant = get_variant(variant) if isinstance(variant, str) else variant
     config = RewardConfig() if config is None else config
@@ -247,7 +253,9 @@ def stack_params(params: list[RewardParams]) -> RewardParams:
 
 
 def compute_reward(
-    variant: RewardParams | RewardVariant | str, inputs: RewardInputs, config: RewardConfig | None = None
+    variant: RewardParams | RewardVariant | str,
+    inputs: RewardInputs,
+    config: RewardConfig | None = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Reward of one env step and its breakdown (float32 scalars; vmap for batches).
 
@@ -273,7 +281,9 @@ def compute_reward(
     potential = jnp.sum(contribution * is_potential)
     direct = contribution * (1.0 - is_potential)
     has_potential = jnp.max(is_potential)
-    shaping = has_potential * (config.shaping_gamma * potential - jnp.asarray(inputs.prev_potential, F32))
+    shaping = has_potential * (
+        config.shaping_gamma * potential - jnp.asarray(inputs.prev_potential, F32)
+    )
     reward = jnp.sum(direct) + shaping
     metrics: dict[str, jax.Array] = {}
     for i, name in enumerate(TERM_NAMES):

@@ -10,4 +10,13 @@ from pghrl_jax.td3.evaluate import evaluate
 from pghrl_jax.td3.state import TrainResult
 from pghrl_jax.td3.train import MemberGroup, train
 
-__all__ = ["PRESETS", "MemberGroup", "TD3Config", "TrainResult", "TrainingDiverged", "evaluate", "td3_preset", "train"]
+__all__ = [
+    "PRESETS",
+    "MemberGroup",
+    "TD3Config",
+    "TrainResult",
+    "TrainingDiverged",
+    "evaluate",
+    "td3_preset",
+    "train",
+]

@@ -44,8 +44,11 @@ ORBAX_TMP_MARKER = ".orbax-checkpoint-tmp"  # in the names of steps Orbax has no
 
 
 def all_finite(tree) -> jax.Array:
-    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
-              if jnp.issubdtype(x.dtype, jnp.inexact)]
+    leaves = [
+        jnp.all(jnp.isfinite(x))
+        for x in jax.tree_util.tree_leaves(tree)
+        if jnp.issubdtype(x.dtype, jnp.inexact)
+    ]
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
 
 
@@ -104,7 +107,8 @@ def has_checkpoint(directory: str) -> bool:
     step only once the step is complete (a killed save leaves a temporary name), and the config
     files written beside the steps do not count."""
     return os.path.isdir(directory) and any(
-        n.isdigit() and os.path.isdir(os.path.join(directory, n)) for n in os.listdir(directory))
+        n.isdigit() and os.path.isdir(os.path.join(directory, n)) for n in os.listdir(directory)
+    )
 
 
 def latest_checkpoint_step(directory: str) -> int:
@@ -112,7 +116,11 @@ def latest_checkpoint_step(directory: str) -> int:
     read off the folder names without opening Orbax."""
     if not os.path.isdir(directory):
         return 0
-    steps = [int(n) for n in os.listdir(directory) if n.isdigit() and os.path.isdir(os.path.join(directory, n))]
+    steps = [
+        int(n)
+        for n in os.listdir(directory)
+        if n.isdigit() and os.path.isdir(os.path.join(directory, n))
+    ]
     return max(steps, default=0)
 
 
@@ -195,8 +203,10 @@ class CheckpointStore:
             if isinstance(tree, dict) and set(tree) < set(packed):
                 missing = sorted(set(packed) - set(tree))
                 if tree and min(missing) < max(tree):
-                    raise ValueError(f"checkpoint step {step} in {self.directory}: item {name!r} lacks "
-                                     f"leaves {missing} in the middle: written by an incompatible version")
+                    raise ValueError(
+                        f"checkpoint step {step} in {self.directory}: item {name!r} lacks "
+                        f"leaves {missing} in the middle: written by an incompatible version"
+                    )
                 packed = {k: v for k, v in packed.items() if k in tree}
             args[name] = ocp.args.StandardRestore(packed)
         restored = self._manager.restore(step, args=ocp.args.Composite(**args))
@@ -213,7 +223,10 @@ def save_policy(path: str, actor_params, normalizer) -> None:
     """Actors and normalisers of all seeds (leading seed axis) as one msgpack file, atomically."""
     from flax import serialization
 
-    _write_atomically(path, serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})))
+    _write_atomically(
+        path,
+        serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})),
+    )
 
 
 def _read_policy_file(path: str) -> dict:
@@ -237,7 +250,9 @@ def select_policy_seeds(path: str, out_path: str, seeds) -> None:
     stored = _read_policy_file(path)
     held = {int(np.shape(x)[0]) for x in jax.tree_util.tree_leaves(stored)}
     if len(held) != 1:
-        raise ValueError(f"{path}: leaves disagree on the seed count ({sorted(held)}): not a policy file")
+        raise ValueError(
+            f"{path}: leaves disagree on the seed count ({sorted(held)}): not a policy file"
+        )
     count, seeds = held.pop(), [int(s) for s in seeds]
     if not seeds or any(not 0 <= s < count for s in seeds):
         raise ValueError(f"{path} holds seeds 0..{count - 1}; asked for {seeds}")
@@ -251,7 +266,9 @@ def policy_template(networks, observation_size: int, num_seeds: int = 1):
 
     actor = jax.eval_shape(lambda k: networks.init(k)[0], jax.random.PRNGKey(0))
     norm = jax.eval_shape(lambda: normalizer_init(observation_size))
-    stack = lambda t: jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct((num_seeds, *x.shape), x.dtype), t)  # noqa: E731
+    stack = lambda t: jax.tree_util.tree_map(
+        lambda x: jax.ShapeDtypeStruct((num_seeds, *x.shape), x.dtype), t
+    )  # noqa: E731
     return stack(actor), stack(norm)
 
 
@@ -266,8 +283,10 @@ def load_policy(path: str, template_actor, template_normalizer):
     stored = _read_policy_file(path)
     # from_bytes drops entries the template lacks (a LayerNorm, say): require the same entries.
     have = {jax.tree_util.keystr(k) for k, _ in jax.tree_util.tree_flatten_with_path(stored)[0]}
-    want = {jax.tree_util.keystr(k) for k, _ in
-            jax.tree_util.tree_flatten_with_path(serialization.to_state_dict(zeros))[0]}
+    want = {
+        jax.tree_util.keystr(k)
+        for k, _ in jax.tree_util.tree_flatten_with_path(serialization.to_state_dict(zeros))[0]
+    }
     if have != want:
         raise ValueError(
             f"{path}: entries differ from these networks' (only in the file: {sorted(have - want)[:4]}; "
@@ -275,7 +294,9 @@ def load_policy(path: str, template_actor, template_normalizer):
         )
     tree = serialization.from_state_dict(zeros, stored)
     seeds = set()
-    for (where, got), want in zip(jax.tree_util.tree_flatten_with_path(tree)[0], jax.tree_util.tree_leaves(zeros)):
+    for (where, got), want in zip(
+        jax.tree_util.tree_flatten_with_path(tree)[0], jax.tree_util.tree_leaves(zeros)
+    ):
         got = jnp.asarray(got)
         if got.ndim != want.ndim or got.shape[1:] != want.shape[1:]:
             raise ValueError(

@@ -26,7 +26,9 @@ class TD3Config:
 
     # TD3 core (Table I of the paper for the ``paper`` preset).
     gamma: float = 0.99
-    tau: float = 0.005  # Polyak factor of the target networks: target <- tau*online + (1-tau)*target
+    tau: float = (
+        0.005  # Polyak factor of the target networks: target <- tau*online + (1-tau)*target
+    )
     actor_learning_rate: float = 1e-3
     critic_learning_rate: float = 1e-3
     batch_size: int = 256  # transitions per gradient update, summed over devices
@@ -97,7 +99,9 @@ class TD3Config:
     log_every_env_steps: int = 10_000
     checkpoint_every_env_steps: int | None = None  # None: only at the end of training
     keep_checkpoints: int = 2
-    save_replay: bool = False  # include the replay buffer in checkpoints (needed for bit-exact resume)
+    save_replay: bool = (
+        False  # include the replay buffer in checkpoints (needed for bit-exact resume)
+    )
     success_metric: str = "success"  # eval metric shown in the progress bar
 
     def __post_init__(self) -> None:
@@ -126,8 +130,16 @@ class TD3Config:
 
 # Fields that only steer the host loop; programs differing only in them are the same program.
 # critic_warmup_env_steps reaches the training program as a counter (Counters.actor_frozen_train_steps).
-HOST_ONLY_FIELDS = ("log_every_env_steps", "checkpoint_every_env_steps", "keep_checkpoints", "save_replay",
-                    "success_metric", "critic_warmup_env_steps", "finetune_normalizer_count", "finetune_refit_rms")
+HOST_ONLY_FIELDS = (
+    "log_every_env_steps",
+    "checkpoint_every_env_steps",
+    "keep_checkpoints",
+    "save_replay",
+    "success_metric",
+    "critic_warmup_env_steps",
+    "finetune_normalizer_count",
+    "finetune_refit_rms",
+)
 
 
 def program_config(config: TD3Config) -> TD3Config:
@@ -151,16 +163,39 @@ def _validate(c: TD3Config) -> None:
     def is_real(v: Any) -> bool:
         return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
-    for field in ("gamma", "tau", "actor_learning_rate", "critic_learning_rate",
-                  "exploration_noise_min", "exploration_noise_max", "target_noise",
-                  "target_noise_clip", "reward_scale", "weight_decay", "normalizer_clip"):
+    for field in (
+        "gamma",
+        "tau",
+        "actor_learning_rate",
+        "critic_learning_rate",
+        "exploration_noise_min",
+        "exploration_noise_max",
+        "target_noise",
+        "target_noise_clip",
+        "reward_scale",
+        "weight_decay",
+        "normalizer_clip",
+    ):
         if not is_real(getattr(c, field)):
             fail(field, "must be a finite number")
-    for field in ("batch_size", "buffer_size", "policy_delay", "updates_per_step",
-                  "learning_starts", "num_critics", "log_every_env_steps", "keep_checkpoints"):
+    for field in (
+        "batch_size",
+        "buffer_size",
+        "policy_delay",
+        "updates_per_step",
+        "learning_starts",
+        "num_critics",
+        "log_every_env_steps",
+        "keep_checkpoints",
+    ):
         if not is_int(getattr(c, field)):
             fail(field, "must be an int")
-    for field in ("layer_norm", "normalize_observations", "save_replay", "finetune_freeze_normalizer"):
+    for field in (
+        "layer_norm",
+        "normalize_observations",
+        "save_replay",
+        "finetune_freeze_normalizer",
+    ):
         if not isinstance(getattr(c, field), bool):
             fail(field, "must be a bool")
 
@@ -171,16 +206,26 @@ def _validate(c: TD3Config) -> None:
     for field in ("actor_learning_rate", "critic_learning_rate", "reward_scale", "normalizer_clip"):
         if getattr(c, field) <= 0:
             fail(field, "must be > 0")
-    for field in ("batch_size", "buffer_size", "policy_delay", "updates_per_step",
-                  "log_every_env_steps", "keep_checkpoints"):
+    for field in (
+        "batch_size",
+        "buffer_size",
+        "policy_delay",
+        "updates_per_step",
+        "log_every_env_steps",
+        "keep_checkpoints",
+    ):
         if getattr(c, field) < 1:
             fail(field, "must be >= 1")
     for field in ("learning_starts", "critic_warmup_env_steps"):
         if not (is_int(getattr(c, field)) and getattr(c, field) >= 0):
             fail(field, "must be an int >= 0")
-    if c.finetune_normalizer_count is not None and not (is_int(c.finetune_normalizer_count) and c.finetune_normalizer_count >= 0):
+    if c.finetune_normalizer_count is not None and not (
+        is_int(c.finetune_normalizer_count) and c.finetune_normalizer_count >= 0
+    ):
         fail("finetune_normalizer_count", "must be None or an int >= 0")
-    if c.finetune_refit_rms is not None and not (is_real(c.finetune_refit_rms) and c.finetune_refit_rms > 0):
+    if c.finetune_refit_rms is not None and not (
+        is_real(c.finetune_refit_rms) and c.finetune_refit_rms > 0
+    ):
         fail("finetune_refit_rms", "must be None or a finite number > 0")
     if c.num_critics < 2:
         fail("num_critics", "must be >= 2 (clipped double-Q needs at least two critics)")
@@ -188,7 +233,9 @@ def _validate(c: TD3Config) -> None:
         if getattr(c, field) < 0:
             fail(field, "must be >= 0")
     if c.exploration_noise_max < c.exploration_noise_min:
-        fail("exploration_noise_max", f"must be >= exploration_noise_min ({c.exploration_noise_min})")
+        fail(
+            "exploration_noise_max", f"must be >= exploration_noise_min ({c.exploration_noise_min})"
+        )
     if c.batch_size > c.buffer_size:
         fail("batch_size", f"must be <= buffer_size ({c.buffer_size})")
     if c.bc_alpha is not None and not (is_real(c.bc_alpha) and c.bc_alpha > 0):
@@ -201,7 +248,11 @@ def _validate(c: TD3Config) -> None:
         fail("checkpoint_every_env_steps", "must be None or an int >= 1")
     for field in ("actor_hidden_sizes", "critic_hidden_sizes"):
         sizes = getattr(c, field)
-        if not (isinstance(sizes, tuple) and len(sizes) >= 1 and all(is_int(s) and s >= 1 for s in sizes)):
+        if not (
+            isinstance(sizes, tuple)
+            and len(sizes) >= 1
+            and all(is_int(s) and s >= 1 for s in sizes)
+        ):
             fail(field, "must be a non-empty tuple of ints >= 1")
     if c.matmul_precision not in MATMUL_PRECISIONS:
         fail("matmul_precision", f"must be one of {MATMUL_PRECISIONS}")

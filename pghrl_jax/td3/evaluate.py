@@ -38,7 +38,8 @@ def broadcast_params(env: Env, env_params, num_agents: int):
     if env_params is not None:
         return jax.tree_util.tree_map(jnp.asarray, env_params)
     return jax.tree_util.tree_map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), env.default_params)
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), env.default_params
+    )
 
 
 def evaluate_agents(
@@ -74,9 +75,13 @@ def evaluate_agents(
     episodes = jnp.tile(jnp.arange(num_episodes), num_agents)
     params = broadcast_params(env, env_params, num_agents)
     params = jax.tree_util.tree_map(lambda x: jnp.repeat(x, num_episodes, axis=0), params)
-    state = jax.vmap(env.reset_episode)(jnp.reshape(keys, (total,) + keys.shape[2:]), episodes, params)
+    state = jax.vmap(env.reset_episode)(
+        jnp.reshape(keys, (total,) + keys.shape[2:]), episodes, params
+    )
     if "invalid" not in state.info:
-        raise KeyError(f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)")
+        raise KeyError(
+            f"{type(env).__name__}.reset must put info['invalid'] (see pghrl_jax/envs/base.py)"
+        )
     zeros = jnp.zeros((total,), jnp.float32)
     carry = (state, jnp.ones((total,), jnp.float32), zeros, zeros, state.metrics, zeros)
     act = jax.vmap(policy)  # over agents; each agent's policy takes its episodes as a batch
@@ -90,7 +95,8 @@ def evaluate_agents(
         def keep_live(new, old):
             return jax.tree_util.tree_map(
                 lambda n, o: jnp.where(jnp.reshape(live, live.shape + (1,) * (n.ndim - 1)), n, o),
-                new, old,
+                new,
+                old,
             )
 
         ep_return = ep_return + alive * nstate.reward
@@ -120,7 +126,9 @@ def evaluate_agents(
     for key, values in per_episode.items():
         values = per_agent(values.astype(jnp.float32))
         # Invalid episodes hold placeholders; means are over valid episodes (NaN if none).
-        out[key] = jnp.sum(jnp.where(valid > 0, values, 0.0), axis=1) / jnp.where(num_valid > 0, num_valid, jnp.nan)
+        out[key] = jnp.sum(jnp.where(valid > 0, values, 0.0), axis=1) / jnp.where(
+            num_valid > 0, num_valid, jnp.nan
+        )
         out[key + PER_EPISODE_SUFFIX] = values
     out["episode_invalid"] = jnp.mean(ep_invalid, axis=1)
     out["episode_invalid" + PER_EPISODE_SUFFIX] = ep_invalid
@@ -139,8 +147,12 @@ def _compiled_evaluate(env: Env, config: TD3Config, num_episodes: int, with_traj
 
     def same_episodes(actor_params, normalizer, rng, env_params):  # every agent gets the same key
         num_agents = jax.tree_util.tree_leaves(actor_params)[0].shape[0]
-        return agents(actor_params, normalizer, jnp.broadcast_to(rng, (num_agents,) + rng.shape),
-                      broadcast_params(env, env_params, num_agents))
+        return agents(
+            actor_params,
+            normalizer,
+            jnp.broadcast_to(rng, (num_agents,) + rng.shape),
+            broadcast_params(env, env_params, num_agents),
+        )
 
     return jax.jit(same_episodes)
 

@@ -12,8 +12,13 @@ from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.config import TD3Config
 from pghrl_jax.td3.normalizer import NormalizerState, normalizer_refit_misfits, normalizer_reweight
 
-ARCHITECTURE_FIELDS = ("actor_hidden_sizes", "critic_hidden_sizes", "layer_norm", "num_critics",
-                       "normalize_observations")
+ARCHITECTURE_FIELDS = (
+    "actor_hidden_sizes",
+    "critic_hidden_sizes",
+    "layer_norm",
+    "num_critics",
+    "normalize_observations",
+)
 
 
 def load_finetune_agent(program, init_from: str, num_seeds: int):
@@ -26,7 +31,10 @@ def load_finetune_agent(program, init_from: str, num_seeds: int):
     if mismatched:
         raise ValueError(
             f"init_from={init_from!r} was trained with a different network/normaliser: "
-            + ", ".join(f"{f}={getattr(source_config, f)!r} (now {getattr(program.config, f)!r})" for f in mismatched)
+            + ", ".join(
+                f"{f}={getattr(source_config, f)!r} (now {getattr(program.config, f)!r})"
+                for f in mismatched
+            )
         )
     for field in ("observation_size", "action_size"):
         if source_run[field] != getattr(program.env, field):
@@ -45,13 +53,19 @@ def load_finetune_agent(program, init_from: str, num_seeds: int):
     return _per_seed(agent, num_seeds)
 
 
-def finetune_normalizer(normalizer: NormalizerState, config: TD3Config, first_obs: jax.Array) -> NormalizerState:
+def finetune_normalizer(
+    normalizer: NormalizerState, config: TD3Config, first_obs: jax.Array
+) -> NormalizerState:
     """The source run's normaliser (one per seed), as the config asks: its misfit features refitted
     on the new env's first observations ``first_obs`` (seed, env, obs), then re-weighted."""
     if config.finetune_refit_rms is not None:
-        normalizer = jax.vmap(lambda n, o: normalizer_refit_misfits(n, o, config.finetune_refit_rms))(normalizer, first_obs)
+        normalizer = jax.vmap(
+            lambda n, o: normalizer_refit_misfits(n, o, config.finetune_refit_rms)
+        )(normalizer, first_obs)
     if config.finetune_normalizer_count is not None:
-        normalizer = jax.vmap(lambda n: normalizer_reweight(n, config.finetune_normalizer_count))(normalizer)
+        normalizer = jax.vmap(lambda n: normalizer_reweight(n, config.finetune_normalizer_count))(
+            normalizer
+        )
     return normalizer
 
 
@@ -88,16 +102,24 @@ def finetune_state(program, config: TD3Config, seeds, env_params, sources: list[
     ``config.critic_warmup_env_steps``) or all checkpoint directories (actors, critics, targets)."""
     files = [os.path.isfile(path) for path, _ in sources]
     if any(files) and not all(files):
-        raise ValueError(f"init_from: mix of policy files and checkpoint directories {[p for p, _ in sources]}; "
-                         "train them in separate calls")
+        raise ValueError(
+            f"init_from: mix of policy files and checkpoint directories {[p for p, _ in sources]}; "
+            "train them in separate calls"
+        )
     if all(files):
         actor, normalizer = _join([load_finetune_policy(program, p, n) for p, n in sources])
-        state = program.init(seeds, env_params, random_warmup=False,
-                             critic_warmup_env_steps=config.critic_warmup_env_steps)
+        state = program.init(
+            seeds,
+            env_params,
+            random_warmup=False,
+            critic_warmup_env_steps=config.critic_warmup_env_steps,
+        )
         # The target starts as a copy (a separate buffer: the epoch donates every state buffer).
         agent = state.agent.replace(
-            actor_params=actor, target_actor_params=jax.tree_util.tree_map(jnp.copy, actor),
-            normalizer=finetune_normalizer(normalizer, config, state.collect.env_state.obs))
+            actor_params=actor,
+            target_actor_params=jax.tree_util.tree_map(jnp.copy, actor),
+            normalizer=finetune_normalizer(normalizer, config, state.collect.env_state.obs),
+        )
     else:
         loaded = _join([load_finetune_agent(program, p, n) for p, n in sources])
         state = program.init(seeds, env_params, random_warmup=False)

@@ -25,9 +25,13 @@ from pghrl_jax.td3.networks import make_networks
 from pghrl_jax.td3.normalizer import NormalizerState, normalizer_init, normalizer_update
 
 
-def _check_demonstrations(obs: np.ndarray, actions: np.ndarray, observation_size: int, action_size: int) -> None:
+def _check_demonstrations(
+    obs: np.ndarray, actions: np.ndarray, observation_size: int, action_size: int
+) -> None:
     if obs.ndim != 2 or actions.ndim != 2 or obs.shape[0] != actions.shape[0]:
-        raise ValueError(f"demonstrations need obs (N, obs) and actions (N, actions), got {obs.shape} and {actions.shape}")
+        raise ValueError(
+            f"demonstrations need obs (N, obs) and actions (N, actions), got {obs.shape} and {actions.shape}"
+        )
     if obs.shape[1] != observation_size or actions.shape[1] != action_size:
         raise ValueError(
             f"demonstrations have obs size {obs.shape[1]} and action size {actions.shape[1]}; "
@@ -63,7 +67,9 @@ def behavior_cloning(
     steps. Returns (actor params, normaliser, loss per seed and chunk).
     """
     if steps < 1 or batch_size < 1 or chunk < 1:
-        raise ValueError(f"steps, batch_size and chunk must be >= 1, got {steps}, {batch_size}, {chunk}")
+        raise ValueError(
+            f"steps, batch_size and chunk must be >= 1, got {steps}, {batch_size}, {chunk}"
+        )
     if not seeds:
         raise ValueError("behavior_cloning needs at least one seed")
     obs = np.asarray(obs, np.float32)
@@ -84,7 +90,9 @@ def behavior_cloning(
         return params, tx.init(params)
 
     @jax.jit
-    def run_chunk(carry, keys, all_obs, all_actions):  # keys (seeds, n, 2); the data as arguments, not constants
+    def run_chunk(
+        carry, keys, all_obs, all_actions
+    ):  # keys (seeds, n, 2); the data as arguments, not constants
         def one_step(carry, key):
             params, opt_state = carry
             idx = jax.random.randint(key, (batch_size,), 0, all_obs.shape[0])
@@ -95,6 +103,7 @@ def behavior_cloning(
         def per_seed(c, k):
             c, losses = jax.lax.scan(one_step, c, k)
             return c, jnp.mean(losses)
+
         return jax.vmap(per_seed)(carry, keys)
 
     seed_keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
@@ -110,5 +119,7 @@ def behavior_cloning(
         if progress is not None:
             progress(done, losses[-1])
     params = carry[0]
-    stacked_normalizer = jax.tree_util.tree_map(lambda x: jnp.repeat(x[None], len(seeds), axis=0), normalizer)
+    stacked_normalizer = jax.tree_util.tree_map(
+        lambda x: jnp.repeat(x[None], len(seeds), axis=0), normalizer
+    )
     return params, stacked_normalizer, np.stack(losses, axis=1)

@@ -47,8 +47,12 @@ def critic_loss(
 
 
 def actor_loss(
-    actor_params, critic_params, networks: TD3Networks, obs: jax.Array,
-    action: jax.Array | None = None, bc_alpha: float | None = None,
+    actor_params,
+    critic_params,
+    networks: TD3Networks,
+    obs: jax.Array,
+    action: jax.Array | None = None,
+    bc_alpha: float | None = None,
 ) -> jax.Array:
     """Deterministic policy gradient through the first critic: -mean Q_1(s, pi(s)).
 

@@ -43,7 +43,9 @@ class Actor(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(MLP(self.hidden_sizes, self.action_size, self.layer_norm, self.precision)(obs))
+        return jnp.tanh(
+            MLP(self.hidden_sizes, self.action_size, self.layer_norm, self.precision)(obs)
+        )
 
 
 class QNetwork(nn.Module):
@@ -103,9 +105,18 @@ class TD3Networks:
 
 def make_networks(config: TD3Config, observation_size: int, action_size: int) -> TD3Networks:
     return TD3Networks(
-        actor=Actor(action_size, tuple(config.actor_hidden_sizes), config.layer_norm, config.matmul_precision),
-        critic=CriticEnsemble(config.num_critics, tuple(config.critic_hidden_sizes), config.layer_norm,
-                              config.matmul_precision),
+        actor=Actor(
+            action_size,
+            tuple(config.actor_hidden_sizes),
+            config.layer_norm,
+            config.matmul_precision,
+        ),
+        critic=CriticEnsemble(
+            config.num_critics,
+            tuple(config.critic_hidden_sizes),
+            config.layer_norm,
+            config.matmul_precision,
+        ),
         observation_size=observation_size,
         action_size=action_size,
     )

@@ -71,7 +71,9 @@ def normalizer_reweight(state: NormalizerState, count: float) -> NormalizerState
     return NormalizerState(count=new_count, mean=state.mean, m2=state.m2 * scale)
 
 
-def normalizer_refit_misfits(state: NormalizerState, batch: jax.Array, max_rms: float) -> NormalizerState:
+def normalizer_refit_misfits(
+    state: NormalizerState, batch: jax.Array, max_rms: float
+) -> NormalizerState:
     """Features the statistics cannot represent take ``batch``'s mean and variance.
 
     A feature misfits when ``batch``'s values, normalised by ``state``, have a root-mean-square

@@ -94,11 +94,19 @@ class TD3Program:
     cached, so repeated ``train`` calls (tests, sweeps) reuse compiled executables.
     """
 
-    def __init__(self, env: Env, config: TD3Config, num_envs: int, devices: Sequence[jax.Device],
-                 member_shards: int = 1):
+    def __init__(
+        self,
+        env: Env,
+        config: TD3Config,
+        num_envs: int,
+        devices: Sequence[jax.Device],
+        member_shards: int = 1,
+    ):
         if member_shards < 1 or len(devices) % member_shards:
-            raise ValueError(f"member_shards ({member_shards}) must divide the number of devices "
-                             f"({len(devices)})")
+            raise ValueError(
+                f"member_shards ({member_shards}) must divide the number of devices "
+                f"({len(devices)})"
+            )
         num_devices = len(devices) // member_shards  # along the env / buffer axis
         _check_divisible(num_envs, config, num_devices)
         self.member_shards = member_shards
@@ -149,7 +157,10 @@ class TD3Program:
         collect = CollectState(
             env_state=env_state,
             noise_scale=jax.random.uniform(
-                scale_key, (self.num_envs,), minval=c.exploration_noise_min, maxval=c.exploration_noise_max
+                scale_key,
+                (self.num_envs,),
+                minval=c.exploration_noise_min,
+                maxval=c.exploration_noise_max,
             ),
             episode_return=jnp.zeros((self.num_envs,), jnp.float32),
             episode_length=jnp.zeros((self.num_envs,), jnp.int32),
@@ -162,8 +173,13 @@ class TD3Program:
         pointer = jnp.zeros((self.num_devices,), jnp.int32)
         return replay.replace(position=pointer, size=pointer)
 
-    def _init_state(self, seed_keys: jax.Array, env_params, random_action_train_steps: jax.Array,
-                    actor_frozen_train_steps: jax.Array) -> TrainingState:
+    def _init_state(
+        self,
+        seed_keys: jax.Array,
+        env_params,
+        random_action_train_steps: jax.Array,
+        actor_frozen_train_steps: jax.Array,
+    ) -> TrainingState:
         agent, collect, replay = jax.vmap(self._init_seed)(seed_keys, env_params)
         zero = jnp.zeros((), jnp.int32)
         counters = Counters(
@@ -179,10 +195,18 @@ class TD3Program:
         """ShapeDtypeStructs of ``_init_state``'s result (nothing computed)."""
         counter = jnp.zeros((), jnp.int32)
         params = broadcast_params(self.env, None, num_seeds)
-        return jax.eval_shape(self._init_state, jnp.zeros((num_seeds, 2), jnp.uint32), params, counter, counter)
+        return jax.eval_shape(
+            self._init_state, jnp.zeros((num_seeds, 2), jnp.uint32), params, counter, counter
+        )
 
-    def init(self, seeds: Sequence[int], env_params=None, *, random_warmup: bool = True,
-             critic_warmup_env_steps: int = 0) -> TrainingState:
+    def init(
+        self,
+        seeds: Sequence[int],
+        env_params=None,
+        *,
+        random_warmup: bool = True,
+        critic_warmup_env_steps: int = 0,
+    ) -> TrainingState:
         """Fresh state of one member per entry of ``seeds``; ``env_params`` their env runtime
         params (leading member axis; None: the env's defaults). ``random_warmup``: uniform random
         actions until learning starts (off when fine-tuning: the inherited policy fills the
@@ -192,9 +216,17 @@ class TD3Program:
         params = broadcast_params(self.env, env_params, len(seeds))
         random_steps = self.random_action_train_steps if random_warmup else 0
         # Updates start at step warmup_train_steps - 1 (see _train_step's ``learning``).
-        frozen = self.warmup_train_steps - 1 + math.ceil(critic_warmup_env_steps / self.num_envs) if critic_warmup_env_steps else 0
-        return self._init_jit(_seed_keys(seeds), params, jnp.asarray(random_steps, jnp.int32),
-                              jnp.asarray(frozen, jnp.int32))
+        frozen = (
+            self.warmup_train_steps - 1 + math.ceil(critic_warmup_env_steps / self.num_envs)
+            if critic_warmup_env_steps
+            else 0
+        )
+        return self._init_jit(
+            _seed_keys(seeds),
+            params,
+            jnp.asarray(random_steps, jnp.int32),
+            jnp.asarray(frozen, jnp.int32),
+        )
 
     def empty_replay(self, num_seeds: int) -> ReplayState:
         fn = jax.jit(
@@ -217,8 +249,10 @@ class TD3Program:
 
     def check_members(self, num_members: int) -> None:
         if num_members % self.member_shards:
-            raise ValueError(f"{num_members} members do not split over member_shards="
-                             f"{self.member_shards}: train a multiple of it")
+            raise ValueError(
+                f"{num_members} members do not split over member_shards="
+                f"{self.member_shards}: train a multiple of it"
+            )
 
     def replicated(self, tree):
         """``tree`` on every device of the mesh (every process can read it); as is without a
@@ -241,8 +275,9 @@ class TD3Program:
         return jax.tree_util.tree_map(put, state, self.shardings)
 
     def _shardings(self, specs):
-        return jax.tree_util.tree_map(lambda spec: NamedSharding(self.mesh, spec), specs,
-                                      is_leaf=lambda x: isinstance(x, P))
+        return jax.tree_util.tree_map(
+            lambda spec: NamedSharding(self.mesh, spec), specs, is_leaf=lambda x: isinstance(x, P)
+        )
 
     def place(self, tree, shardings):
         return jax.tree_util.tree_map(jax.device_put, tree, shardings)
@@ -270,7 +305,9 @@ class TD3Program:
         name = type(self.env).__name__
         missing = [k for k in REQUIRED_INFO_KEYS if k not in env_state.info]
         if missing:
-            raise KeyError(f"{name}.reset must put info keys {missing} (see pghrl_jax/envs/base.py)")
+            raise KeyError(
+                f"{name}.reset must put info keys {missing} (see pghrl_jax/envs/base.py)"
+            )
         if env_state.obs.shape[-1:] != (self.env.observation_size,):
             raise ValueError(
                 f"{name} observations have shape {env_state.obs.shape[-1:]} but observation_size is "
@@ -307,7 +344,9 @@ class TD3Program:
         def per_seed(x):
             return jnp.reshape(x, (num_seeds, self.local_envs) + x.shape[1:])
 
-        nstate = BatchedAutoReset(self.env, total).step(jax.tree_util.tree_map(flat, env_state), flat(action))
+        nstate = BatchedAutoReset(self.env, total).step(
+            jax.tree_util.tree_map(flat, env_state), flat(action)
+        )
         return jax.tree_util.tree_map(per_seed, nstate)
 
     def _record(self, collect: CollectState, replay: ReplayState, action, nstate: State, scale_key):
@@ -343,7 +382,10 @@ class TD3Program:
 
         ended = done > 0.5
         fresh_scale = jax.random.uniform(
-            scale_key, collect.noise_scale.shape, minval=c.exploration_noise_min, maxval=c.exploration_noise_max
+            scale_key,
+            collect.noise_scale.shape,
+            minval=c.exploration_noise_min,
+            maxval=c.exploration_noise_max,
         )
         collect = CollectState(
             env_state=nstate,
@@ -353,7 +395,14 @@ class TD3Program:
         )
         return collect, replay, metrics
 
-    def update(self, agent: AgentState, batch: Transition, key: jax.Array, is_delay_step, actor_frozen=False):
+    def update(
+        self,
+        agent: AgentState,
+        batch: Transition,
+        key: jax.Array,
+        is_delay_step,
+        actor_frozen=False,
+    ):
         """One TD3 gradient update of one seed from a (device-local) batch of raw transitions.
 
         The critics always update; on every policy-delay step (``is_delay_step``) the target
@@ -383,15 +432,20 @@ class TD3Program:
             agent.critic_params, self.networks, obs, batch.action, target
         )
         grads, c_loss, q_mean = jax.lax.pmean((grads, c_loss, q_mean), AXIS)
-        updates, critic_opt_state = self.critic_optimizer.update(grads, agent.critic_opt_state, agent.critic_params)
+        updates, critic_opt_state = self.critic_optimizer.update(
+            grads, agent.critic_opt_state, agent.critic_params
+        )
         critic_params = optax.apply_updates(agent.critic_params, updates)
 
         def actor_step(operands):
             actor_params, actor_opt_state, target_actor = operands
-            a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, critic_params, self.networks, obs,
-                                                             batch.action, c.bc_alpha)
+            a_loss, a_grads = jax.value_and_grad(actor_loss)(
+                actor_params, critic_params, self.networks, obs, batch.action, c.bc_alpha
+            )
             a_grads, a_loss = jax.lax.pmean((a_grads, a_loss), AXIS)
-            a_updates, actor_opt_state = self.actor_optimizer.update(a_grads, actor_opt_state, actor_params)
+            a_updates, actor_opt_state = self.actor_optimizer.update(
+                a_grads, actor_opt_state, actor_params
+            )
             actor_params = optax.apply_updates(actor_params, a_updates)
             target_actor = polyak_update(target_actor, actor_params, c.tau)
             return (actor_params, actor_opt_state, target_actor), a_loss
@@ -401,7 +455,10 @@ class TD3Program:
 
         actor_updated = jnp.logical_and(is_delay_step, jnp.logical_not(actor_frozen))
         (actor_params, actor_opt_state, target_actor), a_loss = jax.lax.cond(
-            actor_updated, actor_step, keep, (agent.actor_params, agent.actor_opt_state, agent.target_actor_params)
+            actor_updated,
+            actor_step,
+            keep,
+            (agent.actor_params, agent.actor_opt_state, agent.target_actor_params),
         )
         target_critic = jax.lax.cond(
             is_delay_step,
@@ -425,10 +482,14 @@ class TD3Program:
         }
         return agent, metrics
 
-    def _sample_and_update(self, agent: AgentState, replay: ReplayState, is_delay_step, actor_frozen):
+    def _sample_and_update(
+        self, agent: AgentState, replay: ReplayState, is_delay_step, actor_frozen
+    ):
         rng, sample_key, target_key = jax.random.split(agent.rng, 3)
         batch = replay_sample(replay, _device_key(sample_key), self.local_batch)
-        agent, metrics = self.update(agent.replace(rng=rng), batch, target_key, is_delay_step, actor_frozen)
+        agent, metrics = self.update(
+            agent.replace(rng=rng), batch, target_key, is_delay_step, actor_frozen
+        )
         return agent, metrics
 
     def _train_step(self, state: TrainingState, _):
@@ -436,9 +497,13 @@ class TD3Program:
         counters = state.counters
         random_phase = counters.train_steps < counters.random_action_train_steps
         # All local envs of every seed act once; transitions enter each seed's local buffer.
-        agent, action, scale_key = jax.vmap(self._act, in_axes=(0, 0, None))(state.agent, state.collect, random_phase)
+        agent, action, scale_key = jax.vmap(self._act, in_axes=(0, 0, None))(
+            state.agent, state.collect, random_phase
+        )
         nstate = self._step_envs(state.collect.env_state, action)
-        collect, replay, collect_metrics = jax.vmap(self._record)(state.collect, state.replay, action, nstate, scale_key)
+        collect, replay, collect_metrics = jax.vmap(self._record)(
+            state.collect, state.replay, action, nstate, scale_key
+        )
         buffer_train_steps = counters.buffer_train_steps + 1
         learning = buffer_train_steps >= self.warmup_train_steps
         num_seeds = jax.tree_util.tree_leaves(agent.rng)[0].shape[0]
@@ -448,7 +513,8 @@ class TD3Program:
                 is_delay_step = (counters.update_steps + i + 1) % cfg.policy_delay == 0
                 actor_frozen = counters.train_steps < counters.actor_frozen_train_steps
                 return jax.vmap(self._sample_and_update, in_axes=(0, 0, None, None))(
-                    agent, replay, is_delay_step, actor_frozen)
+                    agent, replay, is_delay_step, actor_frozen
+                )
 
             agent, metrics = jax.lax.scan(one, agent, jnp.arange(cfg.updates_per_step))
             return agent, {
@@ -460,7 +526,12 @@ class TD3Program:
 
         def no_updates(agent):
             zeros = jnp.zeros((num_seeds,), jnp.float32)
-            return agent, {"critic_loss_sum": zeros, "q_mean_sum": zeros, "actor_loss_sum": zeros, "actor_updates": zeros}
+            return agent, {
+                "critic_loss_sum": zeros,
+                "q_mean_sum": zeros,
+                "actor_loss_sum": zeros,
+                "actor_updates": zeros,
+            }
 
         agent, update_metrics = jax.lax.cond(learning, run_updates, no_updates, agent)
         updates_done = jnp.where(learning, cfg.updates_per_step, 0).astype(jnp.int32)
@@ -480,10 +551,14 @@ class TD3Program:
     def _local_epoch(self, state: TrainingState, length: int):
         # Replay pointers carry a device axis; locally it has size 1: drop it for the step code.
         replay = state.replay
-        state = state.replace(replay=replay.replace(position=replay.position[:, 0], size=replay.size[:, 0]))
+        state = state.replace(
+            replay=replay.replace(position=replay.position[:, 0], size=replay.size[:, 0])
+        )
         state, metrics = jax.lax.scan(self._train_step, state, None, length=length)
         replay = state.replay
-        state = state.replace(replay=replay.replace(position=replay.position[:, None], size=replay.size[:, None]))
+        state = state.replace(
+            replay=replay.replace(position=replay.position[:, None], size=replay.size[:, None])
+        )
         return state, metrics
 
     def epoch_fn(self, length: int):
@@ -508,8 +583,12 @@ class TD3Program:
                 try:
                     compiled = pending.result()
                 except Exception as error:  # the run goes on: compile here, as without the thread
-                    warnings.warn(f"background compile of the {length}-step epoch failed ({error!r}); "
-                                  "compiling it now", RuntimeWarning, stacklevel=2)
+                    warnings.warn(
+                        f"background compile of the {length}-step epoch failed ({error!r}); "
+                        "compiling it now",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
             if compiled is None:
                 compiled = self.epoch_fn(length).lower(state).compile()
             self._compiled_epochs[key] = compiled
@@ -530,10 +609,18 @@ class TD3Program:
         if key in self._compiled_epochs or key in self._pending_epochs:
             return
         shapes = jax.tree_util.tree_map(
-            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None),
-                                           weak_type=getattr(getattr(x, "aval", None), "weak_type", False)), state)
+            lambda x: jax.ShapeDtypeStruct(
+                x.shape,
+                x.dtype,
+                sharding=getattr(x, "sharding", None),
+                weak_type=getattr(getattr(x, "aval", None), "weak_type", False),
+            ),
+            state,
+        )
         jitted = self.epoch_fn(length)  # created here, in the caller's thread
-        pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="compile-epoch")
+        pool = concurrent.futures.ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="compile-epoch"
+        )
         self._pending_epochs[key] = pool.submit(lambda: jitted.lower(shapes).compile())
         pool.shutdown(wait=False)
 
@@ -555,7 +642,11 @@ class TD3Program:
         key = (id(env), num_episodes, with_trajectory)
         if key not in self._evals:
             agents = functools.partial(
-                evaluate_agents, env, self.policy, num_episodes=num_episodes, with_trajectory=with_trajectory
+                evaluate_agents,
+                env,
+                self.policy,
+                num_episodes=num_episodes,
+                with_trajectory=with_trajectory,
             )
             self._evals[key] = (env, jax.jit(agents))
         return self._evals[key][1]
@@ -579,7 +670,9 @@ def _check_divisible(num_envs: int, config: TD3Config, num_devices: int) -> None
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
     if num_envs % num_devices:
-        raise ValueError(f"num_envs ({num_envs}) must be a multiple of the number of devices ({num_devices})")
+        raise ValueError(
+            f"num_envs ({num_envs}) must be a multiple of the number of devices ({num_devices})"
+        )
     if config.batch_size % num_devices:
         raise ValueError(
             f"TD3Config.batch_size ({config.batch_size}) must be a multiple of the number of devices ({num_devices})"
@@ -599,12 +692,14 @@ def _mesh(devices: Sequence[jax.Device], member_shards: int) -> Mesh:
     return Mesh(np.asarray(devices).reshape(member_shards, -1), (MEMBERS, AXIS))
 
 
-def get_program(env: Env, config: TD3Config, num_envs: int, devices: tuple,
-                member_shards: int = 1) -> TD3Program:
+def get_program(
+    env: Env, config: TD3Config, num_envs: int, devices: tuple, member_shards: int = 1
+) -> TD3Program:
     return _cached_program(env, program_config(config), num_envs, tuple(devices), member_shards)
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_program(env: Env, config: TD3Config, num_envs: int, devices: tuple,
-                    member_shards: int) -> TD3Program:
+def _cached_program(
+    env: Env, config: TD3Config, num_envs: int, devices: tuple, member_shards: int
+) -> TD3Program:
     return TD3Program(env, config, num_envs, devices, member_shards)

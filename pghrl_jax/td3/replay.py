@@ -55,7 +55,9 @@ def replay_insert(state: ReplayState, batch: Transition, valid: jax.Array) -> Re
     capacity = state.capacity
     n = valid.shape[0]
     if n > capacity:
-        raise ValueError(f"cannot insert {n} transitions at once into a buffer of capacity {capacity}")
+        raise ValueError(
+            f"cannot insert {n} transitions at once into a buffer of capacity {capacity}"
+        )
     valid = valid > 0.5 if valid.dtype != jnp.bool_ else valid
     offsets = jnp.cumsum(valid.astype(jnp.int32)) - 1
     slots = jnp.where(valid, (state.position + offsets) % capacity, capacity)  # capacity: dropped

@@ -34,7 +34,9 @@ class Prior:
 def member_slice(state: TrainingState, start: int, stop: int) -> TrainingState:
     """Members ``start:stop`` of ``state`` (counters are shared)."""
     cut = lambda tree: jax.tree_util.tree_map(lambda x: x[start:stop], tree)
-    return state.replace(agent=cut(state.agent), collect=cut(state.collect), replay=cut(state.replay))
+    return state.replace(
+        agent=cut(state.agent), collect=cut(state.collect), replay=cut(state.replay)
+    )
 
 
 class GroupStores:
@@ -51,8 +53,10 @@ class GroupStores:
     def latest_step(self) -> int | None:
         steps = {s.directory: s.latest_step() for s in self.stores}
         if len(set(steps.values())) > 1:
-            raise ValueError(f"the groups' checkpoints are at different env steps ({steps}): "
-                             "train them in separate calls")
+            raise ValueError(
+                f"the groups' checkpoints are at different env steps ({steps}): "
+                "train them in separate calls"
+            )
         return next(iter(steps.values()))
 
     def save(self, step: int, state: TrainingState, *, save_replay: bool, meta: dict) -> None:
@@ -92,19 +96,26 @@ def _check_resumable(directory: str, config: TD3Config, run_info: dict) -> TD3Co
     diff = {
         f.name: (getattr(saved_config, f.name), getattr(config, f.name))
         for f in dataclasses.fields(TD3Config)
-        if getattr(saved_config, f.name) != getattr(config, f.name) and f.name not in HOST_ONLY_FIELDS
+        if getattr(saved_config, f.name) != getattr(config, f.name)
+        and f.name not in HOST_ONLY_FIELDS
     }
     if diff:
         raise ValueError(f"cannot resume {directory}: TD3Config differs (saved, now): {diff}")
     saved_run = ckpt.read_run_info(directory)
     if saved_run != run_info:
         keys = set(saved_run) | set(run_info)
-        diff = {k: (saved_run.get(k), run_info.get(k)) for k in keys if saved_run.get(k) != run_info.get(k)}
+        diff = {
+            k: (saved_run.get(k), run_info.get(k))
+            for k in keys
+            if saved_run.get(k) != run_info.get(k)
+        }
         raise ValueError(f"cannot resume {directory}: run settings differ (saved, now): {diff}")
     return saved_config
 
 
-def restore_for_resume(program, stores: GroupStores, step: int, config: TD3Config, run_infos: list[dict]):
+def restore_for_resume(
+    program, stores: GroupStores, step: int, config: TD3Config, run_infos: list[dict]
+):
     """The training state at ``step`` from every group's store, members in group order."""
     parts, meta, counters, save_replay = [], None, None, None
     for store, run_info in zip(stores.stores, run_infos):
@@ -129,19 +140,34 @@ def restore_for_resume(program, stores: GroupStores, step: int, config: TD3Confi
     else:
         # No buffer saved: start a fresh one and wait for it to refill before updating again.
         replay = program.empty_replay(num_members)
-        counters = program.place(counters.replace(buffer_train_steps=jnp.zeros((), jnp.int32)),
-                                 program.shardings.counters)
+        counters = program.place(
+            counters.replace(buffer_train_steps=jnp.zeros((), jnp.int32)),
+            program.shardings.counters,
+        )
     state = TrainingState(counters=counters, agent=agent, collect=collect, replay=replay)
     # Checkpoints written before the call count was kept were written by at least one call.
-    prior = Prior(training_calls=int(meta.get("training_calls", 1)), wall_seconds=float(meta["wall_seconds"]),
-                  compile_seconds=float(meta.get("compile_seconds", 0.0)))
+    prior = Prior(
+        training_calls=int(meta.get("training_calls", 1)),
+        wall_seconds=float(meta["wall_seconds"]),
+        compile_seconds=float(meta.get("compile_seconds", 0.0)),
+    )
     return state, prior
 
 
-def save(stores: GroupStores, state: TrainingState, config: TD3Config, env_steps: int, prior: Prior,
-         wall_seconds: float, compile_seconds: float) -> None:
-    meta = {"env_steps": env_steps, "train_steps": int(state.counters.train_steps),
-            "wall_seconds": prior.wall_seconds + wall_seconds,
-            "compile_seconds": prior.compile_seconds + compile_seconds,
-            "training_calls": prior.training_calls + 1}
+def save(
+    stores: GroupStores,
+    state: TrainingState,
+    config: TD3Config,
+    env_steps: int,
+    prior: Prior,
+    wall_seconds: float,
+    compile_seconds: float,
+) -> None:
+    meta = {
+        "env_steps": env_steps,
+        "train_steps": int(state.counters.train_steps),
+        "wall_seconds": prior.wall_seconds + wall_seconds,
+        "compile_seconds": prior.compile_seconds + compile_seconds,
+        "training_calls": prior.training_calls + 1,
+    }
     stores.save(env_steps, state, save_replay=config.save_replay, meta=meta)

@@ -56,21 +56,39 @@ def _stack_group_params(env: Env, groups: Sequence[MemberGroup]):
     trees = []
     for g in groups:
         params = env.default_params if g.env_params is None else g.env_params
-        trees.append(jax.tree_util.tree_map(
-            lambda x, n=len(g.seeds): jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), params))
+        trees.append(
+            jax.tree_util.tree_map(
+                lambda x, n=len(g.seeds): jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)),
+                params,
+            )
+        )
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *trees)
 
 
-def _resolve_groups(groups, seed, num_seeds, checkpoint_dir, metrics_path, init_from) -> list[MemberGroup]:
+def _resolve_groups(
+    groups, seed, num_seeds, checkpoint_dir, metrics_path, init_from
+) -> list[MemberGroup]:
     if groups is None:
         if num_seeds < 1:
             raise ValueError(f"num_seeds must be >= 1, got {num_seeds}")
-        return [MemberGroup(tuple(seed + i for i in range(num_seeds)), None, checkpoint_dir, metrics_path, init_from)]
+        return [
+            MemberGroup(
+                tuple(seed + i for i in range(num_seeds)),
+                None,
+                checkpoint_dir,
+                metrics_path,
+                init_from,
+            )
+        ]
     if (checkpoint_dir, metrics_path, init_from, num_seeds) != (None, None, None, 1):
-        raise ValueError("with groups, pass checkpoint_dir / metrics_path / init_from per MemberGroup")
+        raise ValueError(
+            "with groups, pass checkpoint_dir / metrics_path / init_from per MemberGroup"
+        )
     groups = list(groups)
     if not groups or any(len(g.seeds) < 1 for g in groups):
-        raise ValueError("groups must be a non-empty list of MemberGroup with at least one seed each")
+        raise ValueError(
+            "groups must be a non-empty list of MemberGroup with at least one seed each"
+        )
     for field in ("checkpoint_dir", "init_from"):
         given = [getattr(g, field) is not None for g in groups]
         if any(given) and not all(given):
@@ -113,7 +131,7 @@ def _summarize_epoch(metrics: dict[str, np.ndarray], seed_index: int) -> dict[st
     }
     for key, values in m.items():
         if key.startswith(EPISODE_END_PREFIX):
-            record["train/" + key[len(EPISODE_END_PREFIX):]] = ratio(float(values.sum()), episodes)
+            record["train/" + key[len(EPISODE_END_PREFIX) :]] = ratio(float(values.sum()), episodes)
     return record
 
 
@@ -127,7 +145,10 @@ def _eval_summary(results: dict[str, np.ndarray], seed_index: int) -> dict[str, 
 
 def _eval_keys(seeds: Sequence[int], env_steps: int) -> jax.Array:
     return jnp.stack(
-        [jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM), env_steps) for s in seeds]
+        [
+            jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM), env_steps)
+            for s in seeds
+        ]
     )
 
 
@@ -142,15 +163,15 @@ def _run_info(env: Env, num_envs: int, seeds: Sequence[int], num_devices: int) -
     }
 
 
-def _epoch_env_steps(config: TD3Config, eval_every_env_steps: int | None, checkpointing: bool) -> int:
+def _epoch_env_steps(
+    config: TD3Config, eval_every_env_steps: int | None, checkpointing: bool
+) -> int:
     """Env steps per compiled epoch: the log interval, or the evaluation or (when checkpointing)
     checkpoint interval where that is shorter. Why: both happen only between epochs, so an epoch
     longer than their interval would skip some of them without a word (an evaluation every 16k env
     steps under the gpu preset's 262k log interval came only at the end)."""
     checkpoint_every = config.checkpoint_every_env_steps if checkpointing else None
     return min(i for i in (config.log_every_env_steps, eval_every_env_steps, checkpoint_every) if i)
-
-
 
 
 def train(
@@ -208,8 +229,10 @@ def train(
     groups = _resolve_groups(groups, seed, num_seeds, checkpoint_dir, metrics_path, init_from)
     starting = groups[0].init_from is not None
     if config.finetune_freeze_normalizer and not starting:
-        raise ValueError("finetune_freeze_normalizer keeps an inherited normaliser fixed: it needs init_from "
-                         "(a run from scratch would never normalise)")
+        raise ValueError(
+            "finetune_freeze_normalizer keeps an inherited normaliser fixed: it needs init_from "
+            "(a run from scratch would never normalise)"
+        )
     if eval_every_env_steps is not None and eval_every_env_steps < 1:
         raise ValueError(f"eval_every_env_steps must be None or >= 1, got {eval_every_env_steps}")
     if eval_episodes < 1:
@@ -239,7 +262,9 @@ def train(
     for info, (a, b) in zip(run_infos, slices):
         info["env_params"] = _params_record(jax.tree_util.tree_map(lambda x: x[a], env_params))
     if checkpointing:
-        store = GroupStores([g.checkpoint_dir for g in groups], slices, keep=config.keep_checkpoints)
+        store = GroupStores(
+            [g.checkpoint_dir for g in groups], slices, keep=config.keep_checkpoints
+        )
         latest = store.latest_step()
         if latest is not None:
             if not resume:
@@ -251,8 +276,9 @@ def train(
             store.write_config(config)  # host-only fields may have changed
     if state is None:
         if starting:
-            state = finetune_state(program, config, seeds, env_params,
-                                   [(g.init_from, len(g.seeds)) for g in groups])
+            state = finetune_state(
+                program, config, seeds, env_params, [(g.init_from, len(g.seeds)) for g in groups]
+            )
         else:
             state = program.init(seeds, env_params)
         if store is not None:
@@ -260,13 +286,17 @@ def train(
 
     train_steps = int(state.counters.train_steps)
     total_train_steps = math.ceil(total_env_steps / num_envs)
-    steps_per_epoch = max(1, math.ceil(_epoch_env_steps(config, eval_every_env_steps, store is not None) / num_envs))
+    steps_per_epoch = max(
+        1, math.ceil(_epoch_env_steps(config, eval_every_env_steps, store is not None) / num_envs)
+    )
     history: list[dict[str, Any]] = []
     final_eval = None
     compile_seconds = 0.0
     epochs_run = 0
     start_wall = _now()
-    last_saved = train_steps if store is not None and store.latest_step() == train_steps * num_envs else None
+    last_saved = (
+        train_steps if store is not None and store.latest_step() == train_steps * num_envs else None
+    )
     last_eval_results = None
     last_eval_at = None
     writer = is_main_process()  # one process writes the run's files
@@ -286,7 +316,10 @@ def train(
 
     def passes_cap(steps: int) -> bool:
         """Whether ``steps`` more training steps at the last epoch's pace would end past the cap."""
-        return max_wall_seconds is not None and _now() - start_wall + steps * seconds_per_step > max_wall_seconds
+        return (
+            max_wall_seconds is not None
+            and _now() - start_wall + steps * seconds_per_step > max_wall_seconds
+        )
 
     def next_epoch_passes_cap() -> bool:
         """Process 0's answer on every process: they all stop at the same epoch."""
@@ -322,14 +355,22 @@ def train(
                 total_train_steps = train_steps
             final = train_steps == total_train_steps
             eval_results = None
-            if evaluating and (final or _crossed(previous_env_steps, env_steps, eval_every_env_steps)):
+            if evaluating and (
+                final or _crossed(previous_env_steps, env_steps, eval_every_env_steps)
+            ):
                 eval_fn = program.evaluate_fn(eval_env, eval_episodes)
                 eval_results = host_values(
-                    eval_fn(state.agent.actor_params, state.agent.normalizer, _eval_keys(seeds, env_steps),
-                            env_params)
+                    eval_fn(
+                        state.agent.actor_params,
+                        state.agent.normalizer,
+                        _eval_keys(seeds, env_steps),
+                        env_params,
+                    )
                 )
                 last_eval_results, last_eval_at = eval_results, env_steps
-            if store is not None and (final or _crossed(previous_env_steps, env_steps, config.checkpoint_every_env_steps)):
+            if store is not None and (
+                final or _crossed(previous_env_steps, env_steps, config.checkpoint_every_env_steps)
+            ):
                 save(store, state, config, env_steps, prior, _now() - start_wall, compile_seconds)
                 last_saved = train_steps
             if not final and next_epoch_passes_cap():
@@ -377,15 +418,27 @@ def train(
                 stopped_early = True  # the final checkpoint and evaluation follow, as at the budget
                 break
         if store is not None and last_saved != train_steps:
-            save(store, state, config, train_steps * num_envs, prior, _now() - start_wall, compile_seconds)
+            save(
+                store,
+                state,
+                config,
+                train_steps * num_envs,
+                prior,
+                _now() - start_wall,
+                compile_seconds,
+            )
         if evaluating:
             if last_eval_at == train_steps * num_envs:
                 final_eval = last_eval_results
             else:
                 eval_fn = program.evaluate_fn(eval_env, eval_episodes)
                 final_eval = host_values(
-                    eval_fn(state.agent.actor_params, state.agent.normalizer,
-                            _eval_keys(seeds, train_steps * num_envs), env_params)
+                    eval_fn(
+                        state.agent.actor_params,
+                        state.agent.normalizer,
+                        _eval_keys(seeds, train_steps * num_envs),
+                        env_params,
+                    )
                 )
     finally:
         for file in metrics_files:
@@ -423,7 +476,6 @@ def _now() -> float:
     return time.perf_counter()
 
 
-
 def _raise_if_diverged(metrics, seeds, first_train_step: int, num_envs: int, store) -> None:
     finite = np.asarray(metrics["params_finite"])  # (steps, seeds)
     if finite.all():
@@ -431,7 +483,11 @@ def _raise_if_diverged(metrics, seeds, first_train_step: int, num_envs: int, sto
     step_index, seed_index = np.argwhere(~finite)[0]
     env_step = (first_train_step + int(step_index) + 1) * num_envs
     last_good = store.latest_step() if store is not None else None
-    where = f"; last good checkpoint: env step {last_good} in {store.directory}" if store is not None else ""
+    where = (
+        f"; last good checkpoint: env step {last_good} in {store.directory}"
+        if store is not None
+        else ""
+    )
     raise TrainingDiverged(
         f"non-finite parameters after env step {env_step} (training step {first_train_step + int(step_index) + 1}, "
         f"seed {seeds[seed_index]}){where}"
