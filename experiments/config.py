@@ -289,14 +289,16 @@ PRESETS: dict[str, dict[str, Any]] = {
         final_eval_episodes=200,
         lift_extra_eval_sizes=(-0.15, 0.15),
         checkpoint_every_env_steps=1_000_000,
-        # Moderate per-episode randomisation (after MuJoCo Playground's LEAP hand: x U(0.8, 1.2);
-        # friction narrower, where the scripted grasp still holds in both engines).
+        # Per-episode randomisation (after MuJoCo Playground's LEAP hand: x U(0.8, 1.2); friction
+        # wider, inside the held-out 0.5x / 1.5x), reached by a curriculum: each env starts at the
+        # scene's physics and widens after each success (docs/modelling.md says why).
         env_overrides=(
-            ("friction_scale_range", (0.8, 1.1)),
+            ("friction_scale_range", (0.6, 1.4)),
             ("mass_scale_range", (0.8, 1.2)),
             ("actuator_gain_scale_range", (0.8, 1.2)),
             ("joint_damping_scale_range", (0.8, 1.2)),
             ("obs_noise_std", 0.01),
+            ("physics_curriculum_successes", 5),
         ),
         heldout_physics=("friction=0.5", "friction=1.5", "mass=2"),
         final_eval_physics=("mjx", "mujoco"),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import types
 
 import jax
 import jax.numpy as jnp
@@ -16,6 +17,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
 from pghrl_jax.envs.kinematics import solve_hand_down
 from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS, MicoGraspEnv
@@ -115,6 +117,90 @@ def test_reset_to_refuses_scales_the_config_does_not_apply():
         _config_only_env()._episode_physics({"friction": 0.5})
     with pytest.raises(ValueError, match="unknown scales"):
         _config_only_env(**RANGES)._episode_physics({"frictoin": 0.5})
+
+
+# --------------------------------------------------------------------------- curriculum
+def test_curriculum_level_shrinks_each_range_towards_nominal():
+    env = _config_only_env(**RANGES)
+    keys = jax.random.split(jax.random.PRNGKey(3), 64)
+    full = jax.vmap(env.sample_physics)(keys)
+    for level in (0.0, 0.25, 1.0):
+        drawn = jax.vmap(lambda k, lv=level: env.sample_physics(k, jnp.float32(lv)))(keys)
+        for name, values in drawn.items():
+            want = 1.0 + level * (np.asarray(full[name], np.float64) - 1.0)
+            np.testing.assert_allclose(np.asarray(values), want, rtol=1e-6, err_msg=name)
+    fixed = _config_only_env(fixed_friction_scale=0.5, **RANGES)  # a fixed value stays fixed
+    np.testing.assert_array_equal(np.asarray(fixed.sample_physics(keys[0], 0.0)["friction"]), 0.5)
+
+
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        (-1, "an int >= 0"),
+        (2.5, "an int >= 0"),
+        (True, "an int >= 0"),
+        (5, "nothing is randomised"),
+    ],
+)
+def test_bad_curriculum_config_raises(value, match):
+    with pytest.raises(ValueError, match=match):
+        EnvConfig(physics_curriculum_successes=value)
+
+
+def test_next_episode_raises_the_level_after_a_success_only():
+    """The level after an episode: +1/N on success, capped at 1; the physics follow it."""
+    env = _config_only_env(physics_curriculum_successes=4, **RANGES)
+    seen = []
+    env._reset = lambda rng, episode, params, level: seen.append(float(level))
+    for level, success in ((0.0, 1.0), (0.5, 0.0), (0.9, 1.0), (1.0, 1.0)):
+        last = types.SimpleNamespace(
+            info={"curriculum_level": jnp.float32(level)}, metrics={"success": jnp.float32(success)}
+        )
+        env.next_episode(jax.random.PRNGKey(0), {}, last)
+    np.testing.assert_allclose(seen, [0.25, 0.5, 1.0, 1.0])
+    plain = _config_only_env(**RANGES)  # off: a plain reset, whatever the last episode did
+    plain.reset = lambda rng, params: "reset"
+    assert plain.next_episode(jax.random.PRNGKey(0), {}, None) == "reset"
+
+
+def test_auto_reset_hands_the_finished_episode_to_next_episode():
+    """BatchedAutoReset starts a finished env's next episode from the state it finished in."""
+
+    class Counting(Env):
+        episode_length = observation_size = action_size = 1
+
+        def reset(self, rng, params=None):
+            info = {"rng": rng, "params": {}, "episodes": jnp.zeros(())}
+            return State(None, jnp.zeros(1), jnp.zeros(()), jnp.zeros(()), {}, info)
+
+        def next_episode(self, rng, params, last):
+            fresh = self.reset(rng, params)
+            return fresh.replace(info={**fresh.info, "episodes": last.info["episodes"] + 1})
+
+        def step(self, state, action):
+            return state.replace(done=jnp.ones(()))  # every step ends an episode
+
+    benv = BatchedAutoReset(Counting(), 3)
+    state = benv.reset(jax.random.PRNGKey(0))
+    for _ in range(4):
+        state = benv.step(state, jnp.zeros((3, 1)))
+    np.testing.assert_array_equal(np.asarray(state.info["episodes"]), 4.0)
+
+
+def test_curriculum_starts_at_the_scene_without_noise(default_reset):
+    """A fresh env of the curriculum runs the scene's physics and sees the noise-free
+    observation: its first state equals the default env's on the same keys."""
+    _, d0 = default_reset
+    config = EnvConfig(
+        episode_length=HORIZON, obs_noise_std=NOISE, physics_curriculum_successes=3, **RANGES
+    )
+    s0 = jax.jit(BatchedAutoReset(MicoGraspEnv(config, simple_reward), NUM_ENVS).reset)(
+        jax.random.PRNGKey(7)
+    )
+    np.testing.assert_array_equal(np.asarray(s0.info["curriculum_level"]), 0.0)
+    for name, value in s0.info["physics"].items():
+        np.testing.assert_array_equal(np.asarray(value), 1.0, err_msg=name)
+    np.testing.assert_array_equal(np.asarray(s0.obs), np.asarray(d0.obs))
 
 
 # --------------------------------------------------------------------------- per episode

@@ -58,6 +58,13 @@ class Env(abc.ABC):
         del episode
         return self.reset(rng, params)
 
+    def next_episode(self, rng: jax.Array, params: Any, last: State) -> State:
+        """The episode that follows ``last`` (a finished episode) in training's auto-reset. An env
+        whose next episode depends on how the last one went (a curriculum) overrides this; by
+        default a plain reset."""
+        del last
+        return self.reset(rng, params)
+
     @abc.abstractmethod
     def step(self, state: State, action: jax.Array) -> State: ...
 

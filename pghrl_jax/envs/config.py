@@ -81,6 +81,11 @@ class EnvConfig:
     fixed_mass_scale: float | None = None
     # Gaussian noise (std, observation units) on the observation the policy sees; not on metrics.
     obs_noise_std: float = 0.0
+    # Curriculum over the randomisation above (0: off, every episode draws from the full ranges).
+    # N > 0: each training env starts at the scene's physics without noise, and each episode it
+    # ends in success moves its ranges and noise 1/N of the way from nominal to the full ones.
+    # Episodes started by reset (evaluation) run at the curriculum's start.
+    physics_curriculum_successes: int = 0
     # Success thresholds (tasks.md).
     lift_success_error: float = 0.05
     lift_strict_error: float = 0.01
@@ -157,6 +162,14 @@ class EnvConfig:
         std = self.obs_noise_std
         if not (isinstance(std, (int, float)) and math.isfinite(std) and std >= 0):
             raise ValueError(f"EnvConfig.obs_noise_std must be finite and >= 0, got {std}")
+        n = self.physics_curriculum_successes
+        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 0):
+            raise ValueError(f"EnvConfig.physics_curriculum_successes must be an int >= 0, got {n}")
+        if n and not (self.randomises_physics or std > 0):
+            raise ValueError(
+                "EnvConfig.physics_curriculum_successes is set, but nothing is randomised: set a "
+                "*_scale_range or obs_noise_std"
+            )
 
     @property
     def scales_physics(self) -> bool:
@@ -164,6 +177,20 @@ class EnvConfig:
         joint damping (else the env steps the scene's model fields untouched)."""
         ranged = any(tuple(getattr(self, n)) != (1.0, 1.0) for n in PHYSICS_SCALE_RANGES)
         return ranged or self.fixed_friction_scale is not None or self.fixed_mass_scale is not None
+
+    @property
+    def randomises_physics(self) -> bool:
+        """Whether some scale is drawn per episode (a range, not a fixed value)."""
+        return any(
+            tuple(getattr(self, n)) != (1.0, 1.0)
+            and not (n == "friction_scale_range" and self.fixed_friction_scale is not None)
+            and not (n == "mass_scale_range" and self.fixed_mass_scale is not None)
+            for n in PHYSICS_SCALE_RANGES
+        )
+
+    @property
+    def curriculum(self) -> bool:
+        return self.physics_curriculum_successes > 0
 
     @property
     def n_substeps(self) -> int:

@@ -277,9 +277,10 @@ class MicoGraspEnv(Env):
         lo, hi = c.cube_side_rel_range
         return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
 
-    def sample_physics(self, rng: jax.Array) -> dict:
+    def sample_physics(self, rng: jax.Array, level: jax.Array | None = None) -> dict:
         """This episode's physics scales (``NOMINAL_PHYSICS``' keys): the fixed value if set, else
-        U(range); a range (v, v) draws nothing, so the default program draws nothing."""
+        U(range); a range (v, v) draws nothing, so the default program draws nothing. ``level``
+        (the curriculum's, in [0, 1]) shrinks each range towards 1: U(1 + level (lo - 1), ...)."""
         c = self.config
 
         def draw(i: int, value_range: tuple[float, float], fixed: float | None = None):
@@ -287,7 +288,8 @@ class MicoGraspEnv(Env):
             if lo == hi:
                 return jnp.asarray(lo, jnp.float32)
             key = jax.random.fold_in(rng, i)
-            return jax.random.uniform(key, (), minval=lo, maxval=hi)
+            u = jax.random.uniform(key, (), minval=lo, maxval=hi)
+            return u if level is None else 1.0 + level * (u - 1.0)
 
         return {
             "friction": draw(0, c.friction_scale_range, c.fixed_friction_scale),
@@ -315,11 +317,29 @@ class MicoGraspEnv(Env):
     def reset_episode(self, rng: jax.Array, episode: jax.Array, params: Any = None) -> State:
         return self._reset(rng, episode, params)
 
-    def _reset(self, rng: jax.Array, episode: jax.Array | None, params: Any = None) -> State:
+    def next_episode(self, rng: jax.Array, params: Any, last: State) -> State:
+        """With the physics curriculum on, the next episode's level is the last one's, raised by
+        1 / physics_curriculum_successes when it ended in success; else a plain reset."""
         c = self.config
+        if not c.curriculum:
+            return self.reset(rng, params)
+        step = last.metrics["success"] / c.physics_curriculum_successes
+        level = jnp.minimum(last.info["curriculum_level"] + step, 1.0)
+        return self._reset(rng, None, params, level)
+
+    def _reset(
+        self,
+        rng: jax.Array,
+        episode: jax.Array | None,
+        params: Any = None,
+        level: jax.Array | None = None,
+    ) -> State:
+        c = self.config
+        if c.curriculum and level is None:
+            level = jnp.zeros((), jnp.float32)  # a fresh env starts the curriculum
         physics = None  # nominal, unless the config scales physics
         if c.scales_physics:
-            physics = self.sample_physics(jax.random.fold_in(rng, _PHYSICS_STREAM))
+            physics = self.sample_physics(jax.random.fold_in(rng, _PHYSICS_STREAM), level)
         rng, k_size, k_xy, k_yaw, k_arm, k_fing, k_tgt, k_tgt2 = jax.random.split(rng, 8)
         half = self.sample_cube_half(k_size, episode)
         center = jnp.asarray(c.cube_region_center)
@@ -337,7 +357,7 @@ class MicoGraspEnv(Env):
         obj_pos = jnp.concatenate([xy, half[None]])
         target_pos, target_yaw = self._sample_target(k_tgt, k_tgt2, obj_pos, half, yaw)
         return self.reset_to(
-            rng, half, obj_pos, yaw, arm, fingers, target_pos, target_yaw, params, physics
+            rng, half, obj_pos, yaw, arm, fingers, target_pos, target_yaw, params, physics, level
         )
 
     def reset_to(
@@ -352,9 +372,11 @@ class MicoGraspEnv(Env):
         target_yaw,
         params: Any = None,
         physics: dict | None = None,
+        curriculum_level: jax.Array | None = None,
     ) -> State:
         """An episode start from explicit values (scripted tests, demos); `reset` samples them.
-        ``physics``: scales by ``NOMINAL_PHYSICS``' keys, each 1 unless given."""
+        ``physics``: scales by ``NOMINAL_PHYSICS``' keys, each 1 unless given.
+        ``curriculum_level`` (with the physics curriculum on; None: 1, the full noise)."""
         half, yaw = jnp.asarray(cube_half, jnp.float32), jnp.asarray(obj_yaw, jnp.float32)
         obj_pos = jnp.asarray(obj_pos, jnp.float32)
         target_pos = jnp.asarray(target_pos, jnp.float32)
@@ -390,6 +412,9 @@ class MicoGraspEnv(Env):
             "params": self._default_params if params is None else params,
             "physics": self._episode_physics(physics),
         }
+        if self.config.curriculum:  # a key only then: other programs keep their pytrees
+            level = 1.0 if curriculum_level is None else curriculum_level
+            info["curriculum_level"] = jnp.asarray(level, jnp.float32)
         obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9), touching=False)
         _, reward_metrics = self.reward_fn(reward_inputs, info["params"])
         info["reward_potential"] = _potential(
@@ -508,6 +533,8 @@ class MicoGraspEnv(Env):
         metrics["reward"] = jnp.asarray(reward, jnp.float32)
         metrics["out_of_bounds"] = jnp.asarray(out_of_bounds, jnp.float32)
         metrics["nan_resets"] = jnp.zeros((), jnp.float32)
+        if "curriculum_level" in info:  # the training log's mean level at episode ends
+            metrics["curriculum_level"] = info["curriculum_level"]
         return metrics
 
     # ----------------------------------------------------------------- observe
@@ -621,7 +648,8 @@ class MicoGraspEnv(Env):
             # Its own stream of the episode's key and step, never shared with physics or reward.
             stream = jax.random.fold_in(info["rng"], _OBS_NOISE_STREAM)
             key = jax.random.fold_in(stream, info["step"])
-            obs = obs + c.obs_noise_std * jax.random.normal(key, obs.shape, jnp.float32)
+            std = c.obs_noise_std * info["curriculum_level"] if c.curriculum else c.obs_noise_std
+            obs = obs + std * jax.random.normal(key, obs.shape, jnp.float32)
 
         f = lambda x: jnp.asarray(x, jnp.float32)
         metrics = {

@@ -72,8 +72,9 @@ class BatchedAutoReset:
         nstate = jax.vmap(self.env.step)(state.replace(info=info), action)
         keys = jax.vmap(lambda k: jax.random.split(k))(nstate.info["rng"])
         step_keys, reset_keys = keys[:, 0], keys[:, 1]
-        # A finished env starts its next episode with the same runtime params (e.g. reward variant).
-        fresh = jax.vmap(self.env.reset)(reset_keys, state.info["params"])
+        # A finished env starts its next episode with the same runtime params (e.g. reward variant);
+        # the env may let it depend on the episode just finished (Env.next_episode).
+        fresh = jax.vmap(self.env.next_episode)(reset_keys, state.info["params"], nstate)
         ninfo = dict(nstate.info)
         ninfo["rng"] = step_keys
         nstate = nstate.replace(info=ninfo)
