@@ -14,7 +14,7 @@ import subprocess
 
 import pytest
 
-from experiments import sweep
+from experiments import cells, sweep
 from experiments.config import resolve
 
 ARGS = [
@@ -372,12 +372,12 @@ def test_a_clone_folder_of_some_seeds_starts_a_call_of_that_many(tmp_path):
     a = list(ARGS)
     a[a.index("--tasks") + 1], a[a.index("--seeds") + 1] = "relocate", "1"
     with pytest.raises(ValueError, match="holds 2 seeds, this call trains 1"):
-        sweep.cloned_start(resolve(a + ["--start-from", str(source)]), "relocate")
+        cells.cloned_start(resolve(a + ["--start-from", str(source)]), "relocate")
     assert clone_seeds.main([str(source), str(out), "--tasks", "relocate", "--seeds", "1"]) == 0
     record = json.loads((out / "relocate" / "cloned" / "bc.json").read_text())
     assert record["config"]["seeds"] == 1 and record["rows"] == [bc["rows"][1]]
     assert record["selected_from"] == {"folder": str(source), "seeds": [1]}
-    assert sweep.cloned_start(resolve(a + ["--start-from", str(out)]), "relocate") == str(
+    assert cells.cloned_start(resolve(a + ["--start-from", str(out)]), "relocate") == str(
         out / "relocate" / "cloned" / "policy.msgpack"
     )
     assert clone_seeds.main([str(source), str(out), "--tasks", "align", "--seeds", "0"]) == 2
@@ -522,7 +522,7 @@ def test_capped_cell_without_checkpoints_says_it_starts_over(tmp_path):
         json.dumps({"capped": True, "env_steps": 1024, "budget_env_steps": 2048})
     )
     config = resolve(["--out", str(tmp_path)])
-    plan = sweep.plan_cell(config, "lift", "pghrl", tmp_path)
+    plan = cells.plan_cell(config, "lift", "pghrl", tmp_path)
     assert not plan.skip and not plan.resuming
     said = plan.describe(config)
     assert "checkpoints are gone" in said and "resuming" not in said
