@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from experiments import plots, report, stats, sweep
+from experiments import common, plots, report, results, stats
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -415,7 +415,7 @@ def test_float32_lists_read_back_exactly_in_fewer_bytes():
         np.float32
     )  # random bit patterns: subnormals, huge values, inf, nan among them
     values[0, :500] = rng.uniform(0, 0.1, 500).astype(np.float32)  # eval.json's typical range
-    text = json.dumps(sweep.float32_tolist(values))
+    text = json.dumps(common.float32_tolist(values))
     back = np.asarray(json.loads(text), dtype=np.float32)
     assert back.shape == values.shape
     finite = np.isfinite(values)
@@ -423,10 +423,10 @@ def test_float32_lists_read_back_exactly_in_fewer_bytes():
     np.testing.assert_array_equal(np.isnan(back), np.isnan(values))
     np.testing.assert_array_equal(back[np.isinf(values)], values[np.isinf(values)])
     typical = values[0, :500]
-    assert len(json.dumps(sweep.float32_tolist(typical))) < 0.7 * len(
+    assert len(json.dumps(common.float32_tolist(typical))) < 0.7 * len(
         json.dumps(typical.astype(float).tolist())
     )
-    assert json.dumps(sweep.float32_tolist(np.float32(0.065))) == "0.065"
+    assert json.dumps(common.float32_tolist(np.float32(0.065))) == "0.065"
 
 
 def test_derived_outcomes_keep_invalid_episodes_invalid_and_need_their_records():
@@ -435,11 +435,11 @@ def test_derived_outcomes_keep_invalid_episodes_invalid_and_need_their_records()
         np.array([1, 0, 0, np.nan]),
         np.array([0, 1, 1, np.nan]),
     )
-    both = sweep.derived_outcomes({"success": success, "lifted": lifted, "dropped": dropped})
+    both = results.derived_outcomes({"success": success, "lifted": lifted, "dropped": dropped})
     np.testing.assert_array_equal(both["success_lifted"], [1, 0, 0, np.nan])
     np.testing.assert_array_equal(both["success_dropped"], [0, 1, 0, np.nan])
     # eval.json before 2026-12-16 has no `lifted`: only the drop-based outcome can be derived
-    assert set(sweep.derived_outcomes({"success": success, "dropped": dropped})) == {
+    assert set(results.derived_outcomes({"success": success, "dropped": dropped})) == {
         "success_dropped"
     }
 
@@ -453,7 +453,7 @@ def test_report_counts_invalid_episodes_and_carried_relocations(tmp_path):
         m = c["eval"]["0%"]
         m["lifted"] = (rng.random(20) < 0.6).astype(float)
         m["dropped"] = (rng.random(20) < 0.3).astype(float)
-        m.update(sweep.derived_outcomes(m))  # as sweep.load_cells derives them
+        m.update(results.derived_outcomes(m))  # as results.load_cells derives them
         m["invalid"] = np.zeros(20)
         if c["variant"] == "linear" and c["seed"] == 1:
             m["invalid"][[2, 7]] = 1
