@@ -85,7 +85,7 @@ class SweepConfig:
     final_eval_physics: tuple[str, ...] = ("mjx",)
     final_eval_physics_tasks: tuple[str, ...] = TASKS
     mujoco_eval_episodes: int = 50  # per seed, at the training size
-    # End a task's training early once its training success has plateaued (experiments.sweep.plateau_rule).
+    # End a task's training early once its training success has plateaued (experiments.training.plateau_rule).
     stop_on_plateau: bool = False
     # Stall watchdog: no progress (an epoch, a phase starting or ending) for this many seconds
     # stops the run with every thread's stack and exit code 3, resumable; 0 or None: off.

@@ -29,26 +29,12 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering
 
-import numpy as np
-
 from experiments import validate, watchdog
-from experiments.cells import (
-    CellPlan,
-    cells_in_training_order,
-    lift_cell_problems,
-    lift_start,
-    plan_cell,
-    resume_step,
-)
-from experiments.checks import eval_allowance, final_evaluation, physics_checks
-from experiments.common import (
-    CELL,
-    jsonable,
-    log,
-    write_atomically,
-)
+from experiments.cells import cells_in_training_order, lift_cell_problems, lift_start, plan_cell
+from experiments.common import CELL, jsonable, log, write_atomically
 from experiments.config import SweepConfig, resolve, size_label
-from experiments.results import write_cell, write_results
+from experiments.results import write_results
+from experiments.training import train_task
 from pghrl_jax.envs.config import TASKS
 from pghrl_jax.rewards import VARIANTS
 
@@ -204,168 +190,6 @@ def describe(config: SweepConfig) -> str:
             "  the inherited observation normaliser stays fixed while fine-tuning (finetune_freeze_normalizer)"
         )
     return "\n".join(lines)
-
-
-def train_task(config: SweepConfig, task: str, out: Path) -> None:
-    """Every unfinished cell of ``task``: cells at the same resume point (and, fine-tuning, from
-    the same kind of start) train as one program, each cell its own group of members."""
-    from pghrl_jax.provenance import code_at_start
-
-    code = code_at_start()  # the code this process loaded, before the cells train
-    plans = [plan_cell(config, task, v, out) for v in config.variants]
-    for plan in plans:
-        log(plan.describe(config))
-    batches: dict[tuple, list[CellPlan]] = {}
-    for plan in plans:
-        if not plan.skip:
-            key = (resume_step(config, plan, out), plan.start_kind if not plan.resuming else None)
-            batches.setdefault(key, []).append(plan)
-    for (step, _), batch in sorted(batches.items(), key=lambda kv: -kv[0][0]):
-        if len(batches) > 1:
-            log(
-                f"[{task}] training {', '.join(p.variant for p in batch)} together"
-                + (f" from env step {step:,}" if step else "")
-            )
-        train_cells(config, task, batch, out, code)
-
-
-def _tensorboard(config: SweepConfig, out: Path, task: str, plans: list[CellPlan]):
-    """records_fn writing each cell's rows to <cell>/tensorboard (None when turned off)."""
-    if not config.tensorboard:
-        return None, []
-    from experiments.tensorboard import TensorBoardLogger
-
-    loggers = [TensorBoardLogger(str(out / task / p.variant / "tensorboard")) for p in plans]
-
-    def write(records):
-        for i, logger in enumerate(loggers):
-            logger.write([r for r in records if r["group"] == i])
-
-    return write, loggers
-
-
-def train_cells(
-    config: SweepConfig, task: str, plans: list[CellPlan], out: Path, code: dict
-) -> None:
-    from pghrl_jax import td3
-    from pghrl_jax.envs.mico import scene_fingerprint
-    from pghrl_jax.envs.registry import make_env
-    from pghrl_jax.rewards import variant_params
-
-    td3_config = config.td3()
-    scene = scene_fingerprint()
-    seeds = tuple(range(config.first_seed, config.first_seed + config.seeds))
-    groups = []
-    for plan in plans:
-        cell = out / task / plan.variant
-        cell.mkdir(parents=True, exist_ok=True)
-        start_path = cell / "started_from_lift.json"  # what the first call started from
-        if plan.lift_done is not None and not plan.resuming:
-            write_atomically(
-                start_path,
-                json.dumps(
-                    {
-                        **{
-                            k: plan.lift_done.get(k)
-                            for k in ("env_steps", "budget_env_steps", "capped")
-                        },
-                        "from": plan.start_kind,
-                    }
-                ),
-            )
-        elif plan.init_from is not None and not plan.resuming:  # --start-from
-            write_atomically(
-                start_path, json.dumps({"from": "cloned policy", "path": plan.init_from})
-            )
-        groups.append(
-            td3.MemberGroup(
-                seeds,
-                variant_params(plan.variant),
-                str(cell / "checkpoints"),
-                str(cell / "metrics.jsonl"),
-                plan.init_from,
-            )
-        )
-    # One env for every variant: the variant is data (env_params), so one program trains them all.
-    env = make_env(task, episode_length=config.episode_length, **config.train_env_overrides())
-    records_fn, loggers = _tensorboard(config, out, task, plans)
-    t0 = time.time()
-    try:
-        with watchdog.phase(f"[{task}] training"):  # one beat per epoch (progress_fn)
-            result = td3.train(
-                env,
-                td3_config,
-                num_envs=config.num_envs,
-                total_env_steps=config.budget(task),
-                groups=groups,
-                eval_env=env,
-                eval_every_env_steps=config.eval_every_env_steps or None,
-                eval_episodes=config.eval_episodes,
-                resume=True,
-                progress=config.progress,
-                progress_fn=watchdog.beat,
-                records_fn=records_fn,
-                max_wall_seconds=config.max_train_seconds,
-                should_stop=plateau_rule(config.budget(task)) if config.stop_on_plateau else None,
-            )
-    finally:
-        for logger in loggers:
-            logger.close()
-    train_seconds = time.time() - t0
-    episodes = config.final_eval_episodes * len(config.eval_sides(task))
-    with watchdog.phase(
-        f"[{task}] final evaluation ({episodes} episodes per seed, {len(result.seeds)} members)",
-        allowance=eval_allowance(result, episodes, env.episode_length),
-    ):
-        res = final_evaluation(config, task, result)
-    for plan, (a, b) in zip(plans, result.group_slices):
-        write_cell(
-            config,
-            plan,
-            out,
-            result,
-            res,
-            a,
-            b,
-            scene,
-            code,
-            train_seconds,
-            [p.variant for p in plans],
-        )
-    physics_checks(config, task, plans, out, result)
-
-
-def plateau_rule(budget: int):
-    """Stop once the training success (mean over members) has not beaten its earlier best by
-    PLATEAU_DELTA over the last PLATEAU_WINDOW log rows, and at least PLATEAU_MIN_FRACTION of the
-    budget ran."""
-
-    def should_stop(history: list[dict]) -> bool:
-        steps = sorted({r["env_steps"] for r in history})
-        if not steps or len(steps) <= PLATEAU_WINDOW:
-            return False
-        if steps[-1] < PLATEAU_MIN_FRACTION * budget:
-            return False
-        curve = [
-            np.mean(
-                [
-                    r["train/success"]
-                    for r in history
-                    if r["env_steps"] == s and r.get("train/success") is not None
-                ]
-                or [np.nan]
-            )
-            for s in steps
-        ]
-        before, window = np.nanmax(curve[:-PLATEAU_WINDOW]), np.nanmax(curve[-PLATEAU_WINDOW:])
-        return bool(np.isfinite(before) and window < before + PLATEAU_DELTA)
-
-    return should_stop
-
-
-PLATEAU_WINDOW = 8  # log rows (the gpu preset: 8 x 262k = 2.1M env steps per seed)
-PLATEAU_DELTA = 0.01
-PLATEAU_MIN_FRACTION = 0.25
 
 
 def saved_config(out: Path, render: bool) -> SweepConfig:
