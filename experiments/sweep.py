@@ -16,6 +16,13 @@ writes a results folder a person can read without code:
 
 Re-running the same command into the same folder skips finished cells and resumes unfinished
 ones from their last checkpoint; Ctrl-C leaves a resumable folder.
+
+This module is the command line: ``main``, the checks of the files a call reads
+(``input_problems``), ``--check-only``, the folder's config record (config.json and its lock) and
+joining a jax.distributed run. The rest lives beside it, each module importing only those above
+it: ``experiments.cells`` (what a call does with each cell, where relocate/align start),
+``experiments.checks`` (the final evaluation, held-out physics, the C-engine check),
+``experiments.results`` (a cell's files, the summary), ``experiments.training`` (the training).
 """
 
 from __future__ import annotations
