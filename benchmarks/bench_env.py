@@ -9,7 +9,7 @@ beside CPU MuJoCo's `mujoco.rollout` on all cores of the same machine.
     python -m benchmarks.bench_env --batches 1024,4096,16384 --steps 20
     python -m benchmarks.bench_env --physics mjcf,spheres_3   # settings' cost, one run
 
-With several `--physics` settings (names of `benchmarks.engine_agreement.SETTINGS`) every row
+With several `--physics` settings (names of `experiments.studies.engine_agreement.SETTINGS`) every row
 also gets `ctrl_sps_vs_first`: its env throughput over the first setting's at the same batch.
 """
 
@@ -111,7 +111,7 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
 
-    from benchmarks.engine_agreement import SETTINGS
+    from experiments.studies.engine_agreement import SETTINGS
 
     names = args.physics.split(",")
     if any(n not in SETTINGS for n in names):

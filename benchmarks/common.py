@@ -2,34 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import os
 import time
-from pathlib import Path
 
-import jax
-import numpy as np
-
-from experiments.common import print_table  # noqa: F401
+from experiments.common import print_table, time_fn, write_json  # noqa: F401
 from pghrl_jax.provenance import code_at_start, code_record, code_since, environment_record  # noqa: F401
-
-
-def time_fn(fn, *args, repeats: int = 3) -> float:
-    """Median wall seconds of a jitted call, after one warm-up (compile) call."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
-
-
-def write_json(path: str | Path, payload: dict) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2, default=float))
-    return path
 
 
 def compile_concurrently(jobs, max_workers: int | None = None) -> list[tuple[object, float]]:

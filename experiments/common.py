@@ -1,5 +1,6 @@
-"""Names shared by the experiment scripts (sweep, imitate, play): the final evaluation's
-episodes, eval.json's per-episode layout, and small file helpers."""
+"""Names shared by the experiment scripts (sweep, imitate, play, the studies) and the
+benchmarks: the final evaluation's episodes, eval.json's per-episode layout, small file helpers,
+a timer of jitted calls and a table printer."""
 
 from __future__ import annotations
 
@@ -80,6 +81,28 @@ def log(msg: str) -> None:
 
     if jax.process_index() == 0:
         print(msg, flush=True)
+
+
+def write_json(path: str | Path, payload: dict) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2, default=float))
+    return path
+
+
+def time_fn(fn, *args, repeats: int = 3) -> float:
+    """Median wall seconds of a jitted call, after one warm-up (compile) call."""
+    import time
+
+    import jax
+
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def print_table(rows: list[dict], columns: list[str]) -> None:

@@ -29,7 +29,7 @@ from pghrl_jax.td3.evaluate_engine import evaluate_with_physics, resolve_stepper
 from pghrl_jax.td3.networks import make_networks
 from pghrl_jax.td3.normalizer import normalizer_init
 
-# Two of benchmarks/scripted_expert.py's lift starts (seed 0), lifted in both engines.
+# Two of experiments/studies/scripted_expert.py's lift starts (seed 0), lifted in both engines.
 KEYS = jax.random.split(jax.random.PRNGKey(0), 32)[:2]
 
 

@@ -16,7 +16,7 @@ cpu 2,3 PGHRL_CPU_LINALG=xla timeout 500 python3 -m benchmarks.bench_env --batch
   --no-cpu-mujoco --out "$OUT/env_cpu2_xla.json" > "$OUT/env_cpu2_xla.txt" 2>&1 &
 cpu 4,5 PGHRL_CPU_LINALG=lapack timeout 500 python3 -m benchmarks.bench_env --batches 16,128 --steps 10 \
   --no-cpu-mujoco --out "$OUT/env_cpu2_lapack.json" > "$OUT/env_cpu2_lapack.txt" 2>&1 &
-taskset -c 6-15 python3 -m benchmarks.physics_failures --out "$OUT/physics_failures_gpu.json" "$@" 2>&1 \
+taskset -c 6-15 python3 -m experiments.studies.physics_failures --out "$OUT/physics_failures_gpu.json" "$@" 2>&1 \
   | grep -v "Failed to import warp"
 wait
 tail -n 4 "$OUT"/env_cpu2_*.txt

@@ -7,7 +7,7 @@ task, deterministically, under the stored normaliser and under the refit of the 
 (normalizer_refit_misfits on the new task's reset observations), and reports the fraction of
 episodes that end lifted / held, success, and the hand-object distance.
 
-    python -m benchmarks.finetune_start --lift-from results/2026-12-lift-paper-h200 --tasks relocate,align \\
+    python -m experiments.studies.finetune_start --lift-from results/2026-12-lift-paper-h200 --tasks relocate,align \\
         --variants pghrl,task_only --seeds 3 --episodes 16
 """
 
@@ -19,8 +19,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from benchmarks.common import environment_record, print_table, write_json
+from experiments.common import print_table, write_json
 from pghrl_jax.envs.registry import make_env
+from pghrl_jax.provenance import environment_record
 from pghrl_jax.td3.checkpoint import load_policy, policy_template
 from pghrl_jax.td3.config import td3_preset
 from pghrl_jax.td3.evaluate import evaluate

@@ -7,8 +7,8 @@ rate says how far the tasks are feasible here, and whether a learner's shortfall
 issue's 80 % relocation and alignment targets) is the learner's. A simple script, tuned once (the
 grasp height, 2026-12-17): a floor on what is possible, not a ceiling.
 
-    python -m benchmarks.scripted_expert --tasks lift,relocate,align --episodes 32
-    python -m benchmarks.scripted_expert --tasks relocate --episodes 64 --batch 32 \
+    python -m experiments.studies.scripted_expert --tasks lift,relocate,align --episodes 32
+    python -m experiments.studies.scripted_expert --tasks relocate --episodes 64 --batch 32 \
         --grasp-heights 0.003,-0.008,-0.015,-0.02 --out benchmarks/results/scripted_expert_grasp_cpu.json
 
 Prints a table and writes JSON (machine, versions, episodes, success and errors per task) to
@@ -24,9 +24,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from benchmarks.common import environment_record, print_table, write_json
+from experiments.common import print_table, write_json
 from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import EXPERT_SETTINGS, GRASP_HEIGHT, rollout
+from pghrl_jax.provenance import environment_record
 
 
 def summarize(

@@ -7,8 +7,8 @@ engine (`pghrl_jax.envs.mujoco_engine`); the hold, a scripted lift held still fo
 the cube, drops, the hand's squeeze at the end); with `--policy`, a trained policy's success in
 both; and each engine's speed on this machine.
 
-    python -m benchmarks.engine_agreement --tasks lift,relocate,align --episodes 64 --settings mjcf
-    python -m benchmarks.engine_agreement --tasks lift --settings mjcf,condim_4 --hold-episodes 16 \
+    python -m experiments.studies.engine_agreement --tasks lift,relocate,align --episodes 64 --settings mjcf
+    python -m experiments.studies.engine_agreement --tasks lift --settings mjcf,condim_4 --hold-episodes 16 \
         --policy results/2026-12-lift-squeeze-h200/lift/pghrl_squeeze/policy.msgpack \
         --policy-episodes 32 --open-loop --x64 mjcf
 
@@ -35,12 +35,13 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from benchmarks.common import environment_record, print_table, write_json
+from experiments.common import print_table, write_json
 from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, forces_decodable
 from pghrl_jax.envs.physics import PhysicsSettings, env_with_physics
 from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import LIFT_END, batched_reset_and_step, rollout
+from pghrl_jax.provenance import environment_record
 
 DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's
 STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's since 2026-12-22
@@ -304,7 +305,7 @@ def _x64_open_loop(name: str, start: dict) -> tuple[np.ndarray, np.ndarray]:
             [
                 sys.executable,
                 "-m",
-                "benchmarks.engine_agreement",
+                "experiments.studies.engine_agreement",
                 "--settings",
                 name,
                 "--x64-open-loop",

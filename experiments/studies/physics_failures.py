@@ -10,8 +10,8 @@ cube linear, cube angular), beside the largest speed of each group the step befo
 also the jitted env step's time on this machine at the episodes' last step (the cube held:
 the solver's hard case), and its ratio to the first setting's.
 
-    python -m benchmarks.physics_failures --settings mjcf,iterations_8 --episodes 64 --batch 32
-    python -m benchmarks.physics_failures --settings mjcf,iterations_8,dt_0.005 --episodes 512 \
+    python -m experiments.studies.physics_failures --settings mjcf,iterations_8 --episodes 64 --batch 32
+    python -m experiments.studies.physics_failures --settings mjcf,iterations_8,dt_0.005 --episodes 512 \
         --batch 256 --friction 0.3,2 --mass 0.5,3
 
 Prints tables and writes JSON (machine, versions, settings, numbers) to
@@ -26,10 +26,11 @@ import time
 import jax
 import numpy as np
 
-from benchmarks.common import environment_record, print_table, time_fn, write_json
+from experiments.common import print_table, time_fn, write_json
 from pghrl_jax.envs.physics import PhysicsSettings, env_with_physics
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.scripted import rollout
+from pghrl_jax.provenance import environment_record
 
 # Candidate settings: (PhysicsSettings, EnvConfig overrides). "mjcf" is the scene as committed.
 SETTINGS = {
