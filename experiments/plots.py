@@ -33,10 +33,14 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter
 
 from experiments import stats
-from experiments.report import (  # one list of names for tables and plots
-    VARIANT_LABELS,
-    VARIANT_ORDER,
+from experiments.report.paper import (  # one list of names, orders and colours for tables and plots
+    TASK_ERROR_LABELS,
+    VARIANT_COLORS,
+    ordered,
+    variant_color,
+    variant_label,
 )
+from experiments.report.paper import TASK_LABELS as _TABLE_TASK_LABELS
 
 __all__ = [
     "VARIANT_COLORS",
@@ -48,16 +52,8 @@ __all__ = [
     "make_all_plots",
 ]
 
-VARIANT_COLORS = {
-    "pghrl": "#1f5fbf",
-    "linear": "#e07b00",
-    "task_only": "#2a9d3a",
-    "pghrl_soft": "#8e44ad",
-    "pghrl_pbrs": "#c0392b",
-    "pghrl_squeeze": "#d35400",
-}
-_EXTRA_COLORS = ("#c0392b", "#7f8c8d", "#b8860b", "#17becf")
-TASK_LABELS = {"lift": "basic grasping (lift)", "relocate": "relocation", "align": "alignment"}
+# The tables' task names, lower case: plot titles use them mid-sentence.
+TASK_LABELS = {task: name.lower() for task, name in _TABLE_TASK_LABELS.items()}
 STAGE_NAMES = {1: "approach", 2: "grasp", 3: "lift / carry / rotate"}
 STAGE3_BY_TASK = {"lift": "lift", "relocate": "carry", "align": "rotate"}
 STAGE_COLORS = {1: "#f2f2f2", 2: "#fdf1dc", 3: "#e3f1e3"}
@@ -74,25 +70,11 @@ METRIC_LABELS = {
     "episode_return": "episode return",
     "dropped": "dropped (0/1)",
 }
-TASK_ERROR_UNITS = {
-    "lift": "height error [m]",
-    "relocate": "position error [m]",
-    "align": "yaw error [deg]",
-}
+TASK_ERROR_UNITS = {task: f"{name} [{unit}]" for task, (name, unit) in TASK_ERROR_LABELS.items()}
 
-
-def _label(variant: str) -> str:
-    return VARIANT_LABELS.get(variant, variant)
-
-
-def _color(variant: str, index: int = 0) -> str:
-    return VARIANT_COLORS.get(variant, _EXTRA_COLORS[index % len(_EXTRA_COLORS)])
-
-
-def _ordered(names: Sequence[str]) -> list[str]:
-    return [v for v in VARIANT_ORDER if v in names] + sorted(
-        v for v in names if v not in VARIANT_ORDER
-    )
+_label = variant_label
+_color = variant_color
+_ordered = ordered  # variants in the tables' order
 
 
 def _n_seeds(n: int) -> str:

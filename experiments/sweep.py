@@ -872,7 +872,8 @@ def write_results(config: SweepConfig, out: Path) -> None:
 
 def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
     from experiments.render import RenderUnavailable, render_filmstrip
-    from experiments.report import VARIANT_LABELS, best_cell
+    from experiments.report import best_cell
+    from experiments.report.paper import variant_label
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.checkpoint import policy_template
     from pghrl_jax.td3.evaluate import make_policy
@@ -914,7 +915,7 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
                 normalizer,
                 path,
                 seed=seed,
-                label=f"{VARIANT_LABELS.get(variant, variant)} seed {seed}, the best run at the training size",
+                label=f"{variant_label(variant)} seed {seed}, the best run at the training size",
             )
             figures.append(path.name)
             log(f"rendered {path.name} ({task}, best run: {variant} seed {seed})")
