@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.report.markdown import METHOD_NOTES_HEADING
 from experiments.stats import n1_chi_square
 
 
@@ -100,12 +101,24 @@ def markdown(engine: list[dict], heldout: list[dict]) -> str:
     return "\n".join(lines) + ("\n" if lines else "")
 
 
+def _insert_sections(path: Path, text: str) -> None:
+    """``text`` into the summary with the other tables, before the method notes (at the end of a
+    summary that has none)."""
+    md = path.read_text(encoding="utf-8")
+    at = md.find(f"\n{METHOD_NOTES_HEADING}\n")
+    if at < 0:
+        md += text
+    else:
+        md = md[: at + 1] + text.lstrip("\n") + "\n" + md[at + 1 :]
+    path.write_text(md, encoding="utf-8")
+
+
 def append_to_summary(out: Path, tasks, variants) -> dict:
-    """Append the sections to summary.md and write physics_summary.json; returns what was written."""
+    """Add the sections to summary.md, after the tables and figures and before the method notes,
+    and write physics_summary.json; returns what was written."""
     engine, heldout = engine_rows(out, tasks, variants), heldout_rows(out, tasks, variants)
     if engine or heldout:
-        with open(out / "summary.md", "a") as f:
-            f.write(markdown(engine, heldout))
+        _insert_sections(out / "summary.md", markdown(engine, heldout))
         (out / "physics_summary.json").write_text(
             json.dumps({"engine": engine, "heldout": heldout}, indent=2)
         )

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from experiments import plots, report, stats, sweep
+from experiments import physics_report, plots, report, stats, sweep
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -314,7 +314,9 @@ def test_report_full_sweep(tmp_path):
         "eval": {"episodes": 60},
         "seeds": [0, 1, 2],
     }
-    md_path, json_path = report.write_summary(tmp_path, cells, report.PAPER_NUMBERS, config=config)
+    md_path, json_path = report.write_summary(
+        tmp_path, cells, report.PAPER_NUMBERS, config=config, figures=["learning_curves_lift.png"]
+    )
     md = _read(md_path)
     data = json.loads(_read(json_path))
     assert "NaN" not in _read(json_path)  # strict JSON: NaN written as null
@@ -345,7 +347,19 @@ def test_report_full_sweep(tmp_path):
     assert winner == max(
         lift["success"]["0%"], key=lambda v: lift["success"]["0%"][v]["pooled_pct"]
     )
-    assert report.VARIANT_LABELS[winner] in md.split("## How to read this")[0]
+    outcome = md.split("## Outcome")[1].split("\n## ")[0]
+    assert report.VARIANT_LABELS[winner] in outcome
+    # what a reader came for first (the outcome, the tables, the figures), then how to read
+    # them, then the configuration
+    assert _heading_order(md) == [
+        "Outcome",
+        "Basic grasping (lift)",
+        "Relocation",
+        "Alignment",
+        "Figures",
+        "How to read this",
+        "Run configuration",
+    ]
     for table in (
         "Table II",
         "Table III",
@@ -376,6 +390,40 @@ def test_report_full_sweep(tmp_path):
 
 def _read(path):
     return Path(path).read_text(encoding="utf-8")
+
+
+def _heading_order(md):
+    """The ``## `` headings of a summary, in order; every one has a blank line before it."""
+    lines = md.splitlines()
+    assert all(lines[i - 1] == "" for i, line in enumerate(lines) if line.startswith("## "))
+    return [line[3:] for line in lines if line.startswith("## ")]
+
+
+def test_physics_sections_go_before_the_method_notes(tmp_path):
+    cells = synthetic_cells(tasks=("lift",), variants=("pghrl",), seeds=(0, 1), n_episodes=10)
+    report.write_summary(tmp_path, cells, figures=["outcomes_lift.png"])
+    check = {
+        "physics": {
+            "mjx": {"0": {"success": [1.0, 0.0]}},
+            "mujoco": {"0": {"success": [1.0, 1.0], "dropped": [0.0, 0.0]}},
+        },
+        "p_value": 1.0,
+    }
+    cell = tmp_path / "lift" / "pghrl"
+    cell.mkdir(parents=True)
+    (cell / "eval_mujoco.json").write_text(json.dumps(check))
+    physics_report.append_to_summary(tmp_path, ["lift"], ["pghrl"])
+    md = _read(tmp_path / "summary.md")
+    assert _heading_order(md) == [
+        "Outcome",
+        "Basic grasping (lift)",
+        "Figures",
+        "Success in MuJoCo's C engine beside MJX (same episodes, training size)",
+        "How to read this",
+        "Run configuration",
+    ]
+    assert "| lift | pghrl | 2 | 50.0 | 100.0 | +50.0 | 0.0 | 1 |" in md
+    _check_markdown_tables(md)
 
 
 def _check_markdown_tables(md):

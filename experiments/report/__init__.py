@@ -69,8 +69,8 @@ Modules
 * :mod:`~experiments.report.summary`: the summary data (``summary.json``), table by table.
 * :mod:`~experiments.report.headline`: the verdict sentences and the notes on unequal training.
 * :mod:`~experiments.report.formatting`: numbers and p-values as table cells; strict JSON.
-* :mod:`~experiments.report.markdown`: ``summary.md``: the outcome, the method notes, the
-  configuration, the figures, and each task's section put together.
+* :mod:`~experiments.report.markdown`: ``summary.md`` put together: the outcome, each task's
+  tables, the figures, then the method notes and the configuration.
 * :mod:`~experiments.report.tables`: the paper's Tables II-VI per task, one function per table.
 * :mod:`~experiments.report.training_tables`: learning efficiency, per-seed outcomes and the
   training runs per task.

@@ -1,9 +1,10 @@
 """Rendering ``summary.md`` from the summary data, one function per section.
 
-:func:`render_markdown` takes :func:`experiments.report.build_summary`'s output and lays out: the
-outcome (the verdict sentences), how to read the tables, the run's configuration, then per task
-the paper's tables (:mod:`~experiments.report.tables`) and the training tables
-(:mod:`~experiments.report.training_tables`), and last the figures.
+:func:`render_markdown` takes :func:`experiments.report.build_summary`'s output and lays out what
+a reader came for first: the outcome (the verdict sentences), then per task the paper's tables
+(:mod:`~experiments.report.tables`) and the training tables
+(:mod:`~experiments.report.training_tables`), then the figures; after them how to read the
+tables (method notes), and last the run's configuration.
 """
 
 from __future__ import annotations
@@ -54,11 +55,14 @@ HOW_TO_READ = """\
   and rough size of the gaps are comparable. `–` = no data.
 """
 
+#: The method notes' heading: sections added to a written summary go before it.
+METHOD_NOTES_HEADING = HOW_TO_READ.splitlines()[0]
+
 Lines = list[str]
 
 
 # --------------------------------------------------------------------------------------------------
-# Outcome, method notes, configuration, figures
+# Outcome, figures, method notes, configuration
 # --------------------------------------------------------------------------------------------------
 
 
@@ -70,6 +74,16 @@ def outcome_lines(summary: Mapping[str, Any]) -> Lines:
     for h in summary["headline"]:
         lines += [f"* {h['statement']}"]
     return lines + [""]
+
+
+def figures_lines(figures: Sequence[str]) -> Lines:
+    """The figures, embedded by their relative paths."""
+    if not figures:
+        return []
+    lines = ["## Figures", ""]
+    for fig in figures:
+        lines += [f"![{os.path.basename(fig)}]({fig})", ""]
+    return lines
 
 
 def how_to_read_lines(summary: Mapping[str, Any]) -> Lines:
@@ -105,16 +119,6 @@ def _config_lines(config: Mapping[str, Any]) -> Lines:
 def config_lines(summary: Mapping[str, Any]) -> Lines:
     """The run's configuration as a flat ``setting | value`` table."""
     return ["## Run configuration", ""] + _config_lines(summary.get("config") or {})
-
-
-def figures_lines(figures: Sequence[str]) -> Lines:
-    """The figures, embedded by their relative paths."""
-    if not figures:
-        return []
-    lines = ["## Figures", ""]
-    for fig in figures:
-        lines += [f"![{os.path.basename(fig)}]({fig})", ""]
-    return lines
 
 
 def _curve_source(summary: Mapping[str, Any]) -> str:
@@ -157,12 +161,14 @@ def render_markdown(summary: Mapping[str, Any], figures: Sequence[str] = ()) -> 
     """``summary.md`` text from :func:`build_summary`'s output; ``figures`` are relative PNG paths to embed."""
     paper = summary.get("paper") or {}
     source = _curve_source(summary)
-    lines = ["# Reward-variant sweep: summary", ""]
-    lines += outcome_lines(summary)
-    lines += how_to_read_lines(summary)
-    lines += config_lines(summary)
+    sections = [outcome_lines(summary)]
     for task, t in summary["tasks"].items():
         tp = paper.get(task, {}) if isinstance(paper, Mapping) else {}
-        lines += task_section(task, t, tp, source)
-    lines += figures_lines(figures)
+        sections.append(task_section(task, t, tp, source))
+    sections += [figures_lines(figures), how_to_read_lines(summary), config_lines(summary)]
+    lines = ["# Reward-variant sweep: summary", ""]
+    for section in sections:
+        if section and lines[-1] != "":  # a blank line before every heading
+            lines.append("")
+        lines += section
     return "\n".join(lines).rstrip() + "\n"
