@@ -8,8 +8,13 @@ statistics, tables, plots).
 
 __version__ = "0.1.0"
 
-from pghrl_jax.compile_cache import enable_compile_cache
-from pghrl_jax.cpu_linalg import use_loop_linalg_on_cpu
+# First, before any backend starts: XLA reads XLA_FLAGS once (see cpu_codegen.py).
+from pghrl_jax.cpu_codegen import use_level_2_on_cpu
+
+CPU_OPT_LEVEL = use_level_2_on_cpu()
+
+from pghrl_jax.compile_cache import enable_compile_cache  # noqa: E402
+from pghrl_jax.cpu_linalg import use_loop_linalg_on_cpu  # noqa: E402
 
 # Persistent compilation cache (PGHRL_COMPILE_CACHE=off disables it; see compile_cache.py).
 COMPILE_CACHE_DIR = enable_compile_cache()

@@ -493,52 +493,8 @@ def config_only_env(**config) -> MicoGraspEnv:
 def batched():
     env = MicoGraspEnv(EnvConfig(episode_length=3), simple_reward)
     benv = BatchedAutoReset(env, 6)
-    return benv, jax.jit(benv.reset), jax.jit(benv.step)
-
-
-def test_reset_resamples_every_episode(batched):
-    benv, reset, step = batched
-    s0 = reset(jax.random.PRNGKey(1))
-    sides = np.asarray(s0.info["cube_half"])
-    assert np.unique(np.round(sides, 6)).size == sides.size
-    assert np.all((sides > 0.065 / 2 * 0.949) & (sides < 0.065 / 2 * 1.051))
-    s = s0
-    zeros = jnp.zeros((6, 9))
-    for _ in range(3):
-        s = step(s, zeros)
-    assert np.all(np.asarray(s.done) == 1.0)
-    assert np.all(np.asarray(s.info["truncated"]) == 1.0)
-    assert np.all(np.asarray(s.info["step"]) == 0)  # fresh episodes
-    new_sides = np.asarray(s.info["cube_half"])
-    assert not np.allclose(new_sides, sides)  # re-sampled, not a cached first state
-    new_pos = np.asarray(s.data.qpos[:, 9:12])
-    assert not np.allclose(new_pos, np.asarray(s0.data.qpos[:, 9:12]))
-    # The final observation of the finished episode is kept for bootstrapping.
-    assert not np.allclose(np.asarray(s.info["final_obs"]), np.asarray(s.obs))
-
-
-def test_nan_in_one_env_is_counted_and_reset(batched):
-    benv, reset, step = batched
-    s = reset(jax.random.PRNGKey(2))
-    bad = s.replace(data=s.data.replace(qvel=s.data.qvel.at[2, 0].set(jnp.nan)))
-    out = step(bad, jnp.zeros((6, 9)))
-    ref = step(s, jnp.zeros((6, 9)))
-    invalid = np.asarray(out.info["invalid"])
-    assert invalid.tolist() == [0, 0, 1, 0, 0, 0]
-    assert np.asarray(out.metrics["nan_resets"]).sum() == 1
-    assert np.asarray(out.done)[2] == 1.0
-    # The episode's cube size survives the placeholders (evaluation sorts episodes by it).
-    np.testing.assert_allclose(
-        np.asarray(out.metrics["cube_side"]), 2 * np.asarray(s.info["cube_half"]), rtol=1e-6
-    )
-    for leaf in jax.tree_util.tree_leaves(
-        (out.obs, out.reward, out.metrics, out.data.qpos, out.data.qvel)
-    ):
-        assert np.all(np.isfinite(np.asarray(leaf)))
-    keep = [0, 1, 3, 4, 5]
-    np.testing.assert_allclose(
-        np.asarray(out.obs)[keep], np.asarray(ref.obs)[keep], rtol=1e-5, atol=1e-6
-    )
+    # Reset only: the batched step's tests use test_env_randomization's compiled step.
+    return benv, jax.jit(benv.reset), None
 
 
 def test_fixed_cube_side_sets_consistent_model(batched):

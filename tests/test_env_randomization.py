@@ -226,6 +226,53 @@ def test_scales_are_drawn_per_episode_and_redrawn_on_auto_reset(randomized):
         assert not np.any(np.isclose(values, first[name])), (name, values, first[name])
 
 
+# Auto-reset and NaN handling on this compiled step (one MJX step program for both files).
+def test_reset_resamples_every_episode(randomized):
+    benv, reset, step, _ = randomized
+    s0 = reset(jax.random.PRNGKey(1))
+    sides = np.asarray(s0.info["cube_half"])
+    assert np.unique(np.round(sides, 6)).size == sides.size
+    assert np.all((sides > 0.065 / 2 * 0.949) & (sides < 0.065 / 2 * 1.051))
+    zeros = jnp.zeros((NUM_ENVS, 9))
+    s = step(s0, zeros)
+    # Two steps before the horizon: the second ends every episode by truncation.
+    s = step(s.replace(info={**s.info, "step": jnp.full((NUM_ENVS,), HORIZON - 2)}), zeros)
+    s = step(s, zeros)
+    assert np.all(np.asarray(s.done) == 1.0)
+    assert np.all(np.asarray(s.info["truncated"]) == 1.0)
+    assert np.all(np.asarray(s.info["step"]) == 0)  # fresh episodes
+    new_sides = np.asarray(s.info["cube_half"])
+    assert not np.allclose(new_sides, sides)  # re-sampled, not a cached first state
+    new_pos = np.asarray(s.data.qpos[:, 9:12])
+    assert not np.allclose(new_pos, np.asarray(s0.data.qpos[:, 9:12]))
+    # The final observation of the finished episode is kept for bootstrapping.
+    assert not np.allclose(np.asarray(s.info["final_obs"]), np.asarray(s.obs))
+
+
+def test_nan_in_one_env_is_counted_and_reset(randomized):
+    benv, reset, step, _ = randomized
+    s = reset(jax.random.PRNGKey(2))
+    bad = s.replace(data=s.data.replace(qvel=s.data.qvel.at[2, 0].set(jnp.nan)))
+    out = step(bad, jnp.zeros((NUM_ENVS, 9)))
+    ref = step(s, jnp.zeros((NUM_ENVS, 9)))
+    invalid = np.asarray(out.info["invalid"])
+    assert invalid.tolist() == [0, 0, 1, 0, 0, 0]
+    assert np.asarray(out.metrics["nan_resets"]).sum() == 1
+    assert np.asarray(out.done)[2] == 1.0
+    # The episode's cube size survives the placeholders (evaluation sorts episodes by it).
+    np.testing.assert_allclose(
+        np.asarray(out.metrics["cube_side"]), 2 * np.asarray(s.info["cube_half"]), rtol=1e-6
+    )
+    for leaf in jax.tree_util.tree_leaves(
+        (out.obs, out.reward, out.metrics, out.data.qpos, out.data.qvel)
+    ):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    keep = [0, 1, 3, 4, 5]
+    np.testing.assert_allclose(
+        np.asarray(out.obs)[keep], np.asarray(ref.obs)[keep], rtol=1e-5, atol=1e-6
+    )
+
+
 def test_model_fields_follow_the_scales(randomized):
     """model_for's fields against the scene's C model (float64), and the friction MJX actually
     gave the hand-cube contacts it stepped."""

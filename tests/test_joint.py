@@ -19,11 +19,6 @@ CFG = td3_preset(
     policy_delay=2,
 )
 VARIANTS_TOGETHER = ("pghrl", "task_only", "pghrl_pbrs")
-# float32 rounding: batched matmuls may sum in another order than a batch of one. Metrics agree
-# to 1e-6 relative; a parameter can move by up to one Adam step (the learning rate, 1e-3 per actor
-# update here) where a ~1e-9 gradient rounds the other way, since Adam divides it by its own scale.
-RTOL, ATOL = 1e-5, 1e-6
-PARAM_ATOL = 2 * CFG.actor_learning_rate
 
 
 def _run(variants, seeds=(0, 1)):
@@ -36,38 +31,35 @@ def joint():
     return _run(VARIANTS_TOGETHER)
 
 
-def test_joint_program_matches_each_variant_alone(joint):
+def test_each_member_trains_as_its_own_variant_whatever_the_others_run(joint):
+    """A member of the joint program learns exactly what it learns when every other member runs
+    its variant too: nothing of one variant reaches another. The same compiled program (one
+    compile), so bit for bit: parameters, physics and logged metrics. Programs of other member
+    counts may vectorise the env batch differently (float32 rounding); test_td3 checks those."""
     for v, (a, b) in zip(VARIANTS_TOGETHER, joint.group_slices):
-        alone = _run((v,))
+        same = _run((v,) * len(VARIANTS_TOGETHER))
+        assert same.group_slices == joint.group_slices
         pick = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[a:b], tree)
-        diffs = []
         for x, y in zip(
             jax.tree_util.tree_leaves(pick(joint.policy_params)),
-            jax.tree_util.tree_leaves(alone.policy_params),
+            jax.tree_util.tree_leaves(pick(same.policy_params)),
         ):
-            np.testing.assert_allclose(x, np.asarray(y), rtol=0, atol=PARAM_ATOL, err_msg=v)
-            diffs.append(np.abs(x - np.asarray(y)).ravel())
-        assert np.median(np.concatenate(diffs)) < 1e-6, v  # nearly all weights agree to rounding
-        # The physics of the joint program is the same, bit for bit.
+            np.testing.assert_array_equal(x, y, err_msg=v)
         np.testing.assert_array_equal(
             pick(joint.state.collect.env_state.obs),
-            np.asarray(alone.state.collect.env_state.obs),
+            pick(same.state.collect.env_state.obs),
             err_msg=v,
         )
-        rows = [r for r in joint.history if r["group"] == joint.group_slices.index((a, b))]
-        assert len(rows) == len(alone.history)
-        for r, s in zip(rows, alone.history):
-            assert (r["seed"], r["seed_index"], r["env_steps"]) == (
-                s["seed"],
-                s["seed_index"],
-                s["env_steps"],
-            )
-            for key in ("train/episode_return", "critic_loss", "q_mean", "train/success"):
-                if s.get(key) is not None:
-                    np.testing.assert_allclose(
-                        r[key], s[key], rtol=RTOL, atol=ATOL, err_msg=f"{v} {key}"
-                    )
-        assert alone.history[-1]["critic_updates"] > 0  # the epoch did learn
+        g = joint.group_slices.index((a, b))
+        rows = [r for r in joint.history if r["group"] == g]
+        same_rows = [r for r in same.history if r["group"] == g]
+        assert rows and len(rows) == len(same_rows)
+        for r, s in zip(rows, same_rows):
+            for key in ("seed", "env_steps", "train/episode_return", "critic_loss", "q_mean"):
+                assert r.get(key) == s.get(key) or (
+                    np.isnan(r.get(key)) and np.isnan(s.get(key))
+                ), (v, key)
+    assert joint.history[-1]["critic_updates"] > 0  # the epoch did learn
 
 
 def test_variants_differ_in_the_joint_program(joint):
