@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experiments import play
@@ -42,16 +43,27 @@ def copied_cell(tmp_path: Path, edit_config=None) -> Path:
 
 
 def test_plays_the_committed_lift_cell_with_a_gif(tmp_path, capsys):
+    """Seed 0 of the committed cell plays as its eval.json says it does at the training size (16
+    episodes here, 200 there: within one episode for success, two for strict success), and the
+    video holds its frames."""
     from PIL import Image
 
+    cell = committed_lift_cell()
+    episodes = 16
     video = tmp_path / "lift.gif"
-    argv = [str(committed_lift_cell()), "--episodes", "4", "--sizes", "0", "--video", str(video)]
+    argv = [str(cell), "--episodes", str(episodes), "--sizes", "0", "--video", str(video)]
     assert play.main(argv + ["--width", "64", "--height", "48"]) == 0
     out = capsys.readouterr().out
-    row = re.search(r"^\s*0%\s+65\.00\s+4\s+0\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$", out, re.M)
+    row = re.search(
+        rf"^\s*0%\s+65\.00\s+{episodes}\s+0\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)$", out, re.M
+    )
     assert row is not None, out
     success, strict, dropped = map(float, row.groups())
-    assert 0 <= strict <= success <= 100 and 0 <= dropped <= 100
+    saved = json.loads((cell / "eval.json").read_text())["0"]["0%"]
+    one = 100.0 / episodes
+    assert abs(success - 100 * np.mean(saved["success"])) <= one + 1e-6, (success, out)
+    assert abs(strict - 100 * np.mean(saved["success_strict"])) <= 2 * one + 1e-6, (strict, out)
+    assert abs(dropped - 100 * np.mean(saved["dropped"])) <= one + 1e-6, (dropped, out)
     assert re.search(r"^filmed episode 0: (success|no success)", out, re.M), out
     with Image.open(video) as gif:
         assert gif.size == (64, 48) and gif.n_frames > 1
