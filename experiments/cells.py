@@ -130,7 +130,7 @@ def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict
     ValueError saying why it cannot be fine-tuned: unfinished, trained with other seed numbers
     (seed k fine-tunes lift seed k; a one-seed lift cell starts every seed), on another MJCF scene
     (its policy would see observations it never saw), or with neither a checkpoint nor a policy file."""
-    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.scene import scene_fingerprint
 
     done_path = out / "lift" / variant / "done.json"
     if not done_path.exists():
@@ -168,7 +168,7 @@ def cloned_start(config: SweepConfig, task: str) -> str:
     the observation holds the episode's elapsed fraction), under another actor or normaliser, or
     with another number of seeds than this call trains (one cloned seed would start every seed;
     seed k of this call starts from the k-th cloned seed)."""
-    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.scene import scene_fingerprint
 
     folder = Path(config.start_from) / task / CELL
     policy, record = folder / "policy.msgpack", folder / "bc.json"

@@ -102,7 +102,7 @@ NOT_RECORDED = ("eval_episodes", "expert_batch", "dagger_rounds")
 
 
 def _recording_meta(config: ImitateConfig, env, fields) -> dict:
-    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.scene import scene_fingerprint
     from pghrl_jax.envs.scripted import EXPERT_SETTINGS
 
     return {
@@ -319,8 +319,8 @@ def round_record(
 
 
 def run(config: ImitateConfig, out: Path) -> dict:
-    from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.envs.scene import scene_fingerprint
     from pghrl_jax.provenance import code_at_start, code_since, environment_record
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset

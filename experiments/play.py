@@ -317,28 +317,30 @@ def _check_env_types(env_fields: dict[str, Any], config_path: Path | None) -> No
         raise PlayError(str(exc)) from None
 
 
-def check_scene(source: Source) -> Path | None:
-    """None to play on this MJCF, or the folder of the archived scene the policy was trained on
-    (``mjcf/archive/<sha256>``); PlayError when the policy was trained on a scene that is
-    neither."""
-    from pghrl_jax.envs.mico import archived_scene, scene_dir, scene_fingerprint
+def check_scene(source: Source, mjcf_dir: Path | None = None) -> Path | None:
+    """None to play on the scene of ``mjcf_dir`` (None: this checkout's ``mjcf/``), or the scene
+    file of the archived scene the policy was trained on (``mjcf/archive/<sha256>/``); PlayError
+    when the policy was trained on a scene that is neither."""
+    from pghrl_jax.envs.scene import MJCF_DIR, SCENE_FILE, archived_scene, scene_fingerprint
 
-    here = scene_fingerprint()
+    mjcf_dir = MJCF_DIR if mjcf_dir is None else Path(mjcf_dir)
+    here = scene_fingerprint(mjcf_dir / SCENE_FILE)
     if source.scene_sha256 is None or source.scene_sha256 == here:
         return None
-    archived = archived_scene(source.scene_sha256)
+    archived = archived_scene(source.scene_sha256, mjcf_dir)
     if archived is None:
         raise PlayError(
             f"{source.policy_path} was trained on MJCF scene {source.scene_sha256}, the scene "
             f"here is {here} and mjcf/archive/ has no copy of it: its observations would mean "
             "something else"
         )
-    with scene_dir(archived):
-        if scene_fingerprint() != source.scene_sha256:
-            raise PlayError(f"{archived} does not hold scene {source.scene_sha256}: it was edited")
+    if scene_fingerprint(archived) != source.scene_sha256:
+        raise PlayError(
+            f"{archived.parent} does not hold scene {source.scene_sha256}: it was edited"
+        )
     print(
         f"note: {source.policy_path} was trained on an earlier scene; it plays on that scene "
-        f"({archived})"
+        f"({archived.parent})"
     )
     return archived
 
@@ -349,7 +351,10 @@ def sides_in_turn(sizes: Sequence[float]) -> tuple[float, ...]:
     return tuple(sorted(sides, key=lambda side: side != TRAINING_SIDE))
 
 
-def build(source: Source, args: argparse.Namespace, sides: tuple[float, ...]) -> Setup:
+def build(
+    source: Source, args: argparse.Namespace, sides: tuple[float, ...], scene: Path | None = None
+) -> Setup:
+    """The env (on ``scene``, None: this checkout's), the policy and the seeds to play."""
     import jax
 
     from pghrl_jax.envs.config import EnvConfig
@@ -366,7 +371,9 @@ def build(source: Source, args: argparse.Namespace, sides: tuple[float, ...]) ->
             f"another version"
         )
     try:
-        env = make_env(source.task, source.variant, cube_side_choices=sides, **source.env_fields)
+        env = make_env(
+            source.task, source.variant, scene=scene, cube_side_choices=sides, **source.env_fields
+        )
     except ValueError as exc:
         raise PlayError(f"env settings rejected: {exc}") from None
     networks = make_networks(source.td3, env.observation_size, env.action_size)
@@ -529,19 +536,16 @@ def write_film(setup: Setup, played: Played, args: argparse.Namespace, renderer)
 
 
 def run(args: argparse.Namespace, source: Source | None = None) -> int:
-    from pghrl_jax.envs.mico import scene_dir
-
     source = resolve_source(args) if source is None else source
-    with scene_dir(check_scene(source)):
-        return _run(source, args)
+    return _run(source, args, check_scene(source))
 
 
-def _run(source: Source, args: argparse.Namespace) -> int:
+def _run(source: Source, args: argparse.Namespace, scene: Path | None) -> int:
     from experiments.render import RenderUnavailable, open_renderer
 
     film = args.video_episodes if args.video is not None else ()  # checked in parse_args
     sides = sides_in_turn(args.sizes)
-    setup = build(source, args, sides)
+    setup = build(source, args, sides, scene)
     if args.video is None:
         return play(setup, source, args, sides, film, renderer=None)
     check_camera(setup.env.mj_model, args.camera)

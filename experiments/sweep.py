@@ -64,13 +64,13 @@ IGNORED_IN_CONFIG_MATCH = (
 def run_record(config: SweepConfig) -> dict:
     import jax
 
-    from pghrl_jax.envs.mico import scene_fingerprint, scene_path
+    from pghrl_jax.envs.scene import DEFAULT_SCENE, scene_fingerprint
     from pghrl_jax.provenance import environment_record
     from pghrl_jax.rewards import RewardConfig
 
     return {
         "sweep": config.to_dict(),
-        "scene": {"path": scene_path().name, "sha256": scene_fingerprint()},
+        "scene": {"path": DEFAULT_SCENE.name, "sha256": scene_fingerprint()},
         "td3": config.td3().to_dict(),
         "env": {t: jsonable(config.env_config(t).__dict__) for t in config.tasks},
         "reward": jsonable(dataclasses.asdict(RewardConfig())),

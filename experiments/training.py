@@ -62,8 +62,8 @@ def train_cells(
     config: SweepConfig, task: str, plans: list[CellPlan], out: Path, code: dict
 ) -> None:
     from pghrl_jax import td3
-    from pghrl_jax.envs.mico import scene_fingerprint
     from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.envs.scene import scene_fingerprint
     from pghrl_jax.rewards import variant_params
 
     td3_config = config.td3()

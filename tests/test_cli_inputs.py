@@ -397,7 +397,7 @@ def _clone_folder(root: Path, policy: bytes) -> Path:
     """An experiments.imitate folder for relocate whose bc.json fits SWEEP_SMALL (a real run would
     start from it) and whose policy file is truncated."""
     from experiments.config import resolve
-    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.scene import scene_fingerprint
 
     config = resolve(SWEEP_SMALL + ["--out", str(root / "unused")])
     cloned = root / "relocate" / "cloned"

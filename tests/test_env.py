@@ -19,8 +19,9 @@ from pghrl_jax.envs.base import State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
 from pghrl_jax.envs.contacts import ContactLayout
 from pghrl_jax.envs.kinematics import solve_hand_down
-from pghrl_jax.envs.mico import MicoGraspEnv, load_mj_model
+from pghrl_jax.envs.mico import MicoGraspEnv
 from pghrl_jax.envs.registry import make_env
+from pghrl_jax.envs.scene import load_mj_model
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 
 
@@ -92,23 +93,23 @@ def test_end_effector_matches_kinova_dh():
         assert np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)) < np.deg2rad(1.0)
 
 
-def test_scene_fingerprint_sees_the_model_not_the_comments(tmp_path, monkeypatch):
+def test_scene_fingerprint_sees_the_model_not_the_comments(tmp_path):
     import shutil
 
-    from pghrl_jax.envs.mico import mjcf_dir, scene_fingerprint
+    from pghrl_jax.envs.scene import MJCF_DIR, SCENE_FILE, scene_fingerprint
 
     here = scene_fingerprint()
-    for f in mjcf_dir().glob("*.xml"):
+    for f in MJCF_DIR.glob("*.xml"):
         shutil.copy(f, tmp_path / f.name)
-    monkeypatch.setenv("PGHRL_MJCF_DIR", str(tmp_path))
+    copy = tmp_path / SCENE_FILE
     arm = tmp_path / "mico_m1n6s300.xml"
     text = arm.read_text()
     arm.write_text(text.replace("<worldbody>", "<worldbody>\n  <!-- a new comment -->\n", 1))
-    assert scene_fingerprint() == here  # comments and layout do not count
+    assert scene_fingerprint(copy) == here  # comments and layout do not count
     arm.write_text(
         text.replace('name="grasp_point" pos="0 0 -0.178"', 'name="grasp_point" pos="0 0 -0.148"')
     )
-    assert scene_fingerprint() != here  # a moved site does
+    assert scene_fingerprint(copy) != here  # a moved site does
 
 
 def test_open_hand_fits_the_cube_at_the_grasp_point():

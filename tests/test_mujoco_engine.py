@@ -240,9 +240,9 @@ def test_finger_geometry_the_mjcf_and_its_refits():
     )
     np.testing.assert_allclose(capsules.body_mass, m.body_mass)
     from pghrl_jax.envs.contacts import FINGER_GEOMS
-    from pghrl_jax.envs.mico import archived_scene
+    from pghrl_jax.envs.scene import archived_scene
 
-    old = mujoco.MjModel.from_xml_path(str(archived_scene("4da6c507c3d62532") / "scene_cube.xml"))
+    old = mujoco.MjModel.from_xml_path(str(archived_scene("4da6c507c3d62532")))
     assert capsules.npair == old.npair
     for name in FINGER_GEOMS:  # the capsule scene's fingers, as the archive keeps them
         a, b = gid(capsules, name), gid(old, name)

@@ -114,11 +114,11 @@ def test_without_a_gl_backend_says_so_in_one_line(tmp_path):
     assert not (tmp_path / "v.gif").exists()
 
 
-def test_a_policy_of_an_archived_scene_plays_on_that_scene(tmp_path, monkeypatch):
+def test_a_policy_of_an_archived_scene_plays_on_that_scene(tmp_path):
     """The committed cells were trained on the capsule-finger scene that mjcf/archive/ keeps:
-    check_scene names that folder, whose fingerprint is the recorded one, and a scene whose copy
-    was edited is refused."""
-    from pghrl_jax.envs.mico import mjcf_dir, scene_dir, scene_fingerprint
+    check_scene names its scene file, whose fingerprint is the recorded one, and a scene whose
+    copy was edited is refused."""
+    from pghrl_jax.envs.scene import MJCF_DIR, SCENE_FILE, scene_fingerprint
 
     source = play.resolve_source(play.parse_args([str(committed_lift_cell())]))
     here = scene_fingerprint()
@@ -126,20 +126,17 @@ def test_a_policy_of_an_archived_scene_plays_on_that_scene(tmp_path, monkeypatch
     if source.scene_sha256 == here:
         assert archived is None
         return
-    assert archived == mjcf_dir() / "archive" / source.scene_sha256
+    assert archived == MJCF_DIR / "archive" / source.scene_sha256 / SCENE_FILE
     from pghrl_jax.envs.registry import make_env
 
-    with scene_dir(archived):
-        assert scene_fingerprint() == source.scene_sha256
-        old_env = make_env("lift", "task_only")
-    assert scene_fingerprint() == here  # restored
+    assert scene_fingerprint(archived) == source.scene_sha256
+    old_env = make_env("lift", "task_only", scene=archived)
     # make_env's cache is keyed by the scene too: the archived scene's env stays its own.
     assert make_env("lift", "task_only").mj_model.ngeom != old_env.mj_model.ngeom
     edited = tmp_path / "mjcf"
-    shutil.copytree(mjcf_dir(), edited, ignore=shutil.ignore_patterns("archive"))
-    shutil.copytree(archived, edited / "archive" / source.scene_sha256)
+    shutil.copytree(MJCF_DIR, edited, ignore=shutil.ignore_patterns("archive"))
+    shutil.copytree(archived.parent, edited / "archive" / source.scene_sha256)
     arm = edited / "archive" / source.scene_sha256 / "mico_m1n6s300.xml"
     arm.write_text(arm.read_text().replace('pos="0 0 -0.178"', 'pos="0 0 -0.148"'))
-    monkeypatch.setenv("PGHRL_MJCF_DIR", str(edited))
     with pytest.raises(play.PlayError, match="edited"):
-        play.check_scene(source)
+        play.check_scene(source, edited)

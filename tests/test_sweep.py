@@ -256,7 +256,7 @@ def test_fine_tune_from_committed_lift_results_without_checkpoints(smoke_run, tm
     done = json.loads((out / "relocate" / "pghrl" / "done.json").read_text())
     assert done["started_from_lift"]["from"] == "policy file" and done["env_steps"] >= 256
     # A lift cell trained on another scene (here: one whose done.json says so) is refused up front.
-    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.scene import scene_fingerprint
 
     lift_done_path = out / "lift" / "pghrl" / "done.json"
     lift_done = json.loads(lift_done_path.read_text())
@@ -285,7 +285,7 @@ def write_clone_folder(folder, **record) -> dict:
     actors and normalisers (fitted to random pairs in a few steps) and a bc.json (returned)."""
     import numpy as np
 
-    from pghrl_jax.envs.mico import scene_fingerprint
+    from pghrl_jax.envs.scene import scene_fingerprint
     from pghrl_jax.td3.checkpoint import save_policy
     from pghrl_jax.td3.config import td3_preset
     from pghrl_jax.td3.imitation import behavior_cloning

@@ -13,14 +13,9 @@ the observation: the policy has to generalise across sizes.
 
 from __future__ import annotations
 
-import contextlib
-import functools
-import hashlib
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from xml.etree import ElementTree
 
 import jax
 import jax.numpy as jnp
@@ -31,7 +26,7 @@ from mujoco import mjx
 from pghrl_jax import grasp_quality as gq
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
-from pghrl_jax.envs.contacts import ContactLayout
+from pghrl_jax.envs.scene import DEFAULT_SCENE, contact_layout, load_mj_model
 from pghrl_jax.types import RewardInputs
 
 # (inputs, params) -> (reward, metrics); params are the episode's info["params"] (a variant as data).
@@ -40,68 +35,6 @@ RewardFn = Callable[[RewardInputs, Any], tuple[jax.Array, dict[str, jax.Array]]]
 ARM_JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
 FINGER_JOINTS = tuple(f"finger_joint_{i}" for i in range(1, 4))
 FINGER_CLOSED = 1.2  # Kinova's "close" angle (rad)
-
-
-def mjcf_dir() -> Path:
-    """The folder with the scene files (override with PGHRL_MJCF_DIR)."""
-    env = os.environ.get("PGHRL_MJCF_DIR")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "mjcf"
-
-
-def scene_path() -> Path:
-    return mjcf_dir() / "scene_cube.xml"
-
-
-def scene_fingerprint() -> str:
-    """SHA-256 (16 hex digits) of the scene's MJCF files in canonical XML (C14N 2.0 without
-    comments, whitespace-only text dropped), so editing a comment or the layout keeps it. Results
-    record it, so a policy is never fine-tuned or resumed on a scene it was not trained on (a
-    moved site changes what its observations mean)."""
-    h = hashlib.sha256()
-    for path in sorted(mjcf_dir().glob("*.xml")):
-        canonical = ElementTree.canonicalize(from_file=str(path), strip_text=True)
-        h.update(path.name.encode() + b"\0" + canonical.encode())
-    return h.hexdigest()[:16]
-
-
-def archived_scene(sha256: str) -> Path | None:
-    """The folder holding an earlier scene by its fingerprint (``mjcf/archive/<sha256>/``, kept
-    so policies trained on it still play there), or None if there is none."""
-    path = mjcf_dir() / "archive" / sha256
-    return path if (path / "scene_cube.xml").is_file() else None
-
-
-@contextlib.contextmanager
-def scene_dir(path: Path | None):
-    """Within: every scene loads from ``path`` (PGHRL_MJCF_DIR), restored on exit; None: as is."""
-    if path is None:
-        yield
-        return
-    before = os.environ.get("PGHRL_MJCF_DIR")
-    os.environ["PGHRL_MJCF_DIR"] = str(path)
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop("PGHRL_MJCF_DIR", None)
-        else:
-            os.environ["PGHRL_MJCF_DIR"] = before
-
-
-def load_mj_model(sim_dt: float = 0.01) -> mujoco.MjModel:
-    path = scene_path()
-    if not path.exists():
-        raise FileNotFoundError(f"MJCF scene not found at {path} (set PGHRL_MJCF_DIR)")
-    m = mujoco.MjModel.from_xml_path(str(path))
-    m.opt.timestep = sim_dt
-    return m
-
-
-@functools.lru_cache(maxsize=8)
-def _contact_layout(path: str, sim_dt: float) -> ContactLayout:
-    """The slot layout depends only on the scene file, so every env of one process shares it."""
-    m = load_mj_model(sim_dt)
-    return ContactLayout.from_model(m, mjx.put_model(m, impl="jax", device=jax.local_devices()[0]))
 
 
 # The mjx.Model fields `MicoGraspEnv.model_for` sets per episode: whatever steps the physics
@@ -161,15 +94,22 @@ class MicoGraspEnv(Env):
     """One MICO arm, one cube, one task. Actions in [-1, 1]^9: 6 arm joint velocities and 3
     finger velocities, as fractions of each joint's speed limit (>0 closes a finger)."""
 
-    def __init__(self, config: EnvConfig, reward_fn: RewardFn, default_params: Any = None):
+    def __init__(
+        self,
+        config: EnvConfig,
+        reward_fn: RewardFn,
+        default_params: Any = None,
+        scene: Path = DEFAULT_SCENE,
+    ):
         self.config = config
         self.reward_fn = reward_fn
         self._default_params = {} if default_params is None else default_params
-        m = load_mj_model(config.sim_dt)
+        self.scene = Path(scene).resolve()  # the MJCF file (`envs.scene`)
+        m = load_mj_model(config.sim_dt, self.scene)
         self.mj_model = m
         # On this process's device: MJX defaults to jax.devices()[0], process 0's in a multi-process run.
         self.mjx_model = mjx.put_model(m, impl="jax", device=jax.local_devices()[0])
-        self.contacts = _contact_layout(str(scene_path()), config.sim_dt)
+        self.contacts = contact_layout(self.scene, config.sim_dt)
         name = lambda t, n: mujoco.mj_name2id(m, t, n)
         self._obj_body = name(mujoco.mjtObj.mjOBJ_BODY, "object")
         self._obj_geom = name(mujoco.mjtObj.mjOBJ_GEOM, "object")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from pathlib import Path
 
 import jax
 import mujoco
@@ -17,6 +18,7 @@ import numpy as np
 from mujoco import mjx
 
 from pghrl_jax.envs.contacts import FINGER_GEOMS, ContactLayout, hand_piece
+from pghrl_jax.envs.scene import DEFAULT_SCENE
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 
@@ -77,11 +79,12 @@ class PhysicsSettings:
         """The fields set (not None): what a results file records."""
         return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
-    def apply(self, m: mujoco.MjModel) -> mujoco.MjModel:
-        """A copy of ``m`` with these settings; ``m`` itself is left as it was."""
+    def apply(self, m: mujoco.MjModel, scene: Path = DEFAULT_SCENE) -> mujoco.MjModel:
+        """A copy of ``m`` with these settings; ``m`` itself is left as it was. A finger refit
+        rebuilds the model from ``scene``, the MJCF ``m`` was loaded from."""
         if self.finger_spheres or self.finger_shape is not None:  # "box" starts from capsules
             shape = "spheres" if self.finger_spheres else "capsule"
-            m = _fingers_refit(m, shape, self.finger_spheres or 1)
+            m = _fingers_refit(m, shape, self.finger_spheres or 1, scene)
         else:
             m = copy.deepcopy(m)
         opt = m.opt
@@ -152,18 +155,17 @@ def _segment(geoms: list) -> tuple[np.ndarray, np.ndarray, float]:
     return np.array(first.pos), np.array(last.pos), float(first.size[0])
 
 
-def _fingers_refit(m: mujoco.MjModel, shape: str, n: int) -> mujoco.MjModel:
+def _fingers_refit(m: mujoco.MjModel, shape: str, n: int, scene: Path) -> mujoco.MjModel:
     """The scene with each finger segment rebuilt over the same segment and radius: as one
     capsule (``shape="capsule"``, named ``<name>``) or as ``n`` spheres spaced evenly from its
     start (``<name>``) to its tip (``<name>_1`` .. ``<name>_<n-1>``). Why spheres: a sphere-box
     contact is one point that MJX and the C engine compute alike, where their capsule-box
     colliders differ. Every piece collides with the cube (copies of the segment's cube pair); the
     table and finger-finger pairs take the tip piece. ContactLayout reads every sphere as its
-    segment's hand geom. Rebuilt from the MJCF (a compiled model cannot gain geoms), with ``m``'s
-    timestep; the bodies' masses are the MJCF's explicit inertials, so nothing else changes."""
-    from pghrl_jax.envs.mico import scene_path  # here: mico may take these settings
-
-    spec = mujoco.MjSpec.from_file(str(scene_path()))
+    segment's hand geom. Rebuilt from the MJCF ``scene`` (a compiled model cannot gain geoms), with
+    ``m``'s timestep; the bodies' masses are the MJCF's explicit inertials, so nothing else
+    changes."""
+    spec = mujoco.MjSpec.from_file(str(scene))
     pieces, tips, old = {}, {}, {}
     for name in FINGER_GEOMS:
         geoms = _segment_geoms(spec, name)
@@ -239,7 +241,7 @@ def env_with_physics(env, settings: PhysicsSettings):
     Why a copy: the env takes no physics config yet; ``env`` itself (maybe cached and shared by
     compiled programs) is left as it was."""
     out = copy.copy(env)
-    out.mj_model = settings.apply(env.mj_model)
+    out.mj_model = settings.apply(env.mj_model, env.scene)
     device = jax.local_devices()[0]  # this process's, as MicoGraspEnv places its own
     out.mjx_model = mjx.put_model(out.mj_model, impl="jax", device=device)
     out.contacts = ContactLayout.from_model(out.mj_model, out.mjx_model)
