@@ -19,8 +19,9 @@ import pytest
 
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
+from pghrl_jax.envs.episode_model import EPISODE_MODEL_FIELDS
 from pghrl_jax.envs.kinematics import solve_hand_down
-from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS, MicoGraspEnv
+from pghrl_jax.envs.mico import MicoGraspEnv
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 
 RANGES = {

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
-from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS, hand_object_pairs
+from pghrl_jax.envs.episode_model import EPISODE_MODEL_FIELDS, hand_object_pairs
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, make_stepper
 from pghrl_jax.envs.physics import PhysicsSettings
 from pghrl_jax.envs.point_mass import PointMassReach

@@ -36,7 +36,7 @@ import numpy as np
 from mujoco import mjx
 
 from experiments.common import print_table, write_json
-from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS
+from pghrl_jax.envs.episode_model import episode_model_fields
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, forces_decodable
 from pghrl_jax.envs.physics import PhysicsSettings, env_with_physics
 from pghrl_jax.envs.registry import TASKS, make_env
@@ -157,7 +157,7 @@ def hold_row(
     returns MJX's states where the hold starts (host arrays), for the open-loop hold."""
     env = setting_env("lift", settings, episode_length=HOLD_START + HOLD_STEPS)
     fields = jax.jit(
-        jax.vmap(lambda info: {f: getattr(env.model_for(info), f) for f in EPISODE_MODEL_FIELDS})
+        jax.vmap(lambda info: episode_model_fields(env.mjx_model, env.episode_spec, info))
     )
     start = {}
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)

@@ -26,6 +26,13 @@ from mujoco import mjx
 from pghrl_jax import grasp_quality as gq
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
+from pghrl_jax.envs.episode_model import (
+    EpisodeModelSpec,
+    episode_model_fields,
+    episode_physics,
+    sample_physics,
+)
+from pghrl_jax.envs.mujoco_engine import make_stepper
 from pghrl_jax.envs.scene import DEFAULT_SCENE, contact_layout, load_mj_model
 from pghrl_jax.types import RewardInputs
 
@@ -37,43 +44,8 @@ FINGER_JOINTS = tuple(f"finger_joint_{i}" for i in range(1, 4))
 FINGER_CLOSED = 1.2  # Kinova's "close" angle (rad)
 
 
-# The mjx.Model fields `MicoGraspEnv.model_for` sets per episode: whatever steps the physics
-# (MJX, or MuJoCo's C engine in evaluation) must take exactly these from the episode's model.
-EPISODE_MODEL_FIELDS = (
-    "geom_size",
-    "geom_rbound",
-    "body_mass",
-    "body_subtreemass",
-    "body_inertia",
-    "body_invweight0",
-    "pair_friction",
-    "actuator_gainprm",
-    "actuator_biasprm",
-    "dof_damping",
-)
-
-# An episode's physics scales (info["physics"]); 1 = the scene's own value.
-NOMINAL_PHYSICS = {"friction": 1.0, "mass": 1.0, "gain": 1.0, "damping": 1.0}
 # fold_in tags of the streams added after the pose draws, so those keep their keys.
 _PHYSICS_STREAM, _OBS_NOISE_STREAM = 1, 2
-
-
-def hand_object_pairs(m: mujoco.MjModel) -> np.ndarray:
-    """Ids of the contact <pair>s of the cube with a hand geom (all but the table's): the
-    contacts whose friction ``friction_scale_range`` scales. MJX reads pair contacts' friction
-    from ``pair_friction``, so the cube must collide through <pair>s only."""
-    obj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
-    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
-    if m.geom_contype[obj] or m.geom_conaffinity[obj]:
-        raise ValueError(
-            "the cube geom collides outside <pair>s (contype/conaffinity != 0): "
-            "those contacts' geom_friction would escape the friction scale"
-        )
-    g1, g2 = m.pair_geom1, m.pair_geom2
-    ids = np.flatnonzero(((g1 == obj) | (g2 == obj)) & (g1 != table) & (g2 != table))
-    if ids.size == 0:
-        raise ValueError("the scene declares no hand-cube <pair>s: nothing to scale friction on")
-    return ids
 
 
 def _yaw_quat(yaw: jax.Array) -> jax.Array:
@@ -112,7 +84,6 @@ class MicoGraspEnv(Env):
         self.contacts = contact_layout(self.scene, config.sim_dt)
         name = lambda t, n: mujoco.mj_name2id(m, t, n)
         self._obj_body = name(mujoco.mjtObj.mjOBJ_BODY, "object")
-        self._obj_geom = name(mujoco.mjtObj.mjOBJ_GEOM, "object")
         self._grasp_site = name(mujoco.mjtObj.mjOBJ_SITE, "grasp_point")
         jid = [name(mujoco.mjtObj.mjOBJ_JOINT, j) for j in ARM_JOINTS + FINGER_JOINTS]
         self._act_qadr = np.array([m.jnt_qposadr[j] for j in jid])
@@ -134,12 +105,8 @@ class MicoGraspEnv(Env):
             [config.arm_max_lead] * 6 + [config.finger_max_lead] * 3, jnp.float32
         )
         self._ready = jnp.asarray(READY_ARM_POSE, jnp.float32)
-        # Nominal cube, for re-scaling mass and inertia (constant density).
-        self._side0 = config.cube_side
-        mass0 = config.cube_mass
-        self._mass0 = mass0
-        self._invweight0 = jnp.asarray(m.body_invweight0[self._obj_body], jnp.float32)
-        self._inertia0 = mass0 * self._side0**2 / 6.0
+        # What an episode's model changes, and the nominal cube it re-scales (constant density).
+        self.episode_spec = EpisodeModelSpec.from_model(m, config, self._act_vadr)
         self._data0 = mjx.make_data(self.mjx_model, device=jax.local_devices()[0])
         self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
         self._obs_size = int(self._observe_size())
@@ -161,43 +128,16 @@ class MicoGraspEnv(Env):
     def default_params(self) -> Any:
         return self._default_params
 
+    @property
+    def _obj_geom(self) -> int:
+        return self.episode_spec.cube_geom
+
     # ----------------------------------------------------------------- model per env
     def model_for(self, info: dict) -> mjx.Model:
-        """The MJX model of this episode (``info`` from ``reset``): its cube size, mass and
-        inertia (all kept consistent) and, where the config scales physics, ``info["physics"]``
-        (a size-only ``info``: nominal). Changes only ``EPISODE_MODEL_FIELDS``."""
-        mx = self.mjx_model
-        scaled = self.config.scales_physics
-        phys = info.get("physics", NOMINAL_PHYSICS)
-        cube_half = info["cube_half"]
-        side = 2.0 * cube_half
-        scale = side / self._side0
-        mass = self._mass0 * scale**3
-        if scaled:  # else untouched: even a product with 1 moves XLA's fused arithmetic by an ulp
-            mass = mass * phys["mass"]
-        inertia = mass * side**2 / 6.0
-        g, b = self._obj_geom, self._obj_body
-        invw = self._invweight0 * jnp.array([self._mass0 / mass, self._inertia0 / inertia])
-        mx = mx.replace(
-            geom_size=mx.geom_size.at[g].set(jnp.full(3, cube_half)),
-            geom_rbound=mx.geom_rbound.at[g].set(cube_half * jnp.sqrt(3.0)),
-            body_mass=mx.body_mass.at[b].set(mass),
-            body_subtreemass=mx.body_subtreemass.at[b].set(mass),
-            body_inertia=mx.body_inertia.at[b].set(jnp.full(3, inertia)),
-            body_invweight0=mx.body_invweight0.at[b].set(invw),
-        )
-        return self._scale_contacts_and_drives(mx, phys) if scaled else mx
-
-    def _scale_contacts_and_drives(self, mx: mjx.Model, phys: dict) -> mjx.Model:
-        """Hand-cube sliding friction, servo kp and arm / finger joint damping by the scales."""
-        # Columns 0-1 of pair_friction are the two sliding coefficients (torsion, rolling kept).
-        pairs = hand_object_pairs(self.mj_model)
-        # Every actuator is a position servo: kp in gain[0], -kp in bias[1] (kv in bias[2] kept).
-        return mx.replace(
-            pair_friction=mx.pair_friction.at[pairs, :2].multiply(phys["friction"]),
-            actuator_gainprm=mx.actuator_gainprm.at[:, 0].multiply(phys["gain"]),
-            actuator_biasprm=mx.actuator_biasprm.at[:, 1].multiply(phys["gain"]),
-            dof_damping=mx.dof_damping.at[self._act_vadr].multiply(phys["damping"]),
+        """The MJX model of this episode (``info`` from ``reset``; a size-only ``info``: nominal
+        physics): ``episode_model.episode_model_fields`` written into the scene's."""
+        return self.mjx_model.replace(
+            **episode_model_fields(self.mjx_model, self.episode_spec, info)
         )
 
     # ----------------------------------------------------------------- reset
@@ -218,38 +158,12 @@ class MicoGraspEnv(Env):
         return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
 
     def sample_physics(self, rng: jax.Array, level: jax.Array | None = None) -> dict:
-        """This episode's physics scales (``NOMINAL_PHYSICS``' keys): the fixed value if set, else
-        U(range); a range (v, v) draws nothing, so the default program draws nothing. ``level``
-        (the curriculum's, in [0, 1]) shrinks each range towards 1: U(1 + level (lo - 1), ...)."""
-        c = self.config
-
-        def draw(i: int, value_range: tuple[float, float], fixed: float | None = None):
-            lo, hi = (fixed, fixed) if fixed is not None else value_range
-            if lo == hi:
-                return jnp.asarray(lo, jnp.float32)
-            key = jax.random.fold_in(rng, i)
-            u = jax.random.uniform(key, (), minval=lo, maxval=hi)
-            return u if level is None else 1.0 + level * (u - 1.0)
-
-        return {
-            "friction": draw(0, c.friction_scale_range, c.fixed_friction_scale),
-            "mass": draw(1, c.mass_scale_range, c.fixed_mass_scale),
-            "gain": draw(2, c.actuator_gain_scale_range),
-            "damping": draw(3, c.joint_damping_scale_range),
-        }
+        """This episode's physics scales: `episode_model.sample_physics` of this config."""
+        return sample_physics(self.config, rng, level)
 
     def _episode_physics(self, physics: dict | None) -> dict:
-        """The scales ``reset_to`` stores, float32: ``NOMINAL_PHYSICS`` updated by ``physics``."""
-        given = {} if physics is None else physics
-        unknown = sorted(set(given) - set(NOMINAL_PHYSICS))
-        if unknown:
-            raise ValueError(f"physics: unknown scales {unknown}; known: {sorted(NOMINAL_PHYSICS)}")
-        if given and not self.config.scales_physics:
-            raise ValueError(
-                "physics given, but this env's config scales none (its model_for "
-                "keeps the scene's): set a *_scale_range or fixed_*_scale"
-            )
-        return {k: jnp.asarray(given.get(k, v), jnp.float32) for k, v in NOMINAL_PHYSICS.items()}
+        """The scales ``reset_to`` stores: `episode_model.episode_physics` of this config."""
+        return episode_physics(self.config, physics)
 
     def reset(self, rng: jax.Array, params: Any = None) -> State:
         return self._reset(rng, None, params)
@@ -315,7 +229,7 @@ class MicoGraspEnv(Env):
         curriculum_level: jax.Array | None = None,
     ) -> State:
         """An episode start from explicit values (scripted tests, demos); `reset` samples them.
-        ``physics``: scales by ``NOMINAL_PHYSICS``' keys, each 1 unless given.
+        ``physics``: scales by ``episode_model.NOMINAL_PHYSICS``' keys, each 1 unless given.
         ``curriculum_level`` (with the physics curriculum on; None: 1, the full noise)."""
         half, yaw = jnp.asarray(cube_half, jnp.float32), jnp.asarray(obj_yaw, jnp.float32)
         obj_pos = jnp.asarray(obj_pos, jnp.float32)
@@ -459,8 +373,6 @@ class MicoGraspEnv(Env):
     def batched_stepper(self, physics: str):
         """Something whose ``step(states, actions)`` advances a batch as ``jax.vmap(self.step)``
         does, with ``physics`` "mjx" or "mujoco" (MuJoCo's C engine on the host)."""
-        from pghrl_jax.envs.mujoco_engine import make_stepper
-
         return make_stepper(self, physics)
 
     @staticmethod

@@ -3,7 +3,7 @@
 `MujocoEngine(env).step(states, actions)` mirrors `jax.vmap(env.step)`: the env's own jitted
 `control` and `finish` run before and after, and only the substeps differ. Between them, each
 env's state goes to the host, is stepped `n_substeps` times by `mj_step` on its episode's
-`MjModel` (the fields `EPISODE_MODEL_FIELDS` of `env.model_for(info)`, then `mj_setConst`), and
+`MjModel` (its `EPISODE_MODEL_FIELDS` from `episode_model_fields`, then `mj_setConst`), and
 comes back as MJX data: every public `mjx.Data` field C MuJoCo also has, and its contacts mapped
 into MJX's fixed slots (each C contact into a slot of its geom pair, its `mj_contactForce` encoded
 in the pyramid rows `ContactLayout` decodes). Envs run on a thread pool, one `MjData` per thread.
@@ -31,7 +31,7 @@ import numpy as np
 from mujoco import mjx
 
 from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
-from pghrl_jax.envs.mico import EPISODE_MODEL_FIELDS
+from pghrl_jax.envs.episode_model import EPISODE_MODEL_FIELDS, episode_model_fields
 
 # The state `mj_step` starts from (mjx.Data's leading fields); the rest is computed by it.
 INPUT_FIELDS = (
@@ -80,7 +80,7 @@ class MujocoEngine:
     """Steps batches of ``env`` states (a `MicoGraspEnv`) with MuJoCo's C engine on the host."""
 
     def __init__(self, env, num_threads: int | None = None, forces: bool = True):
-        for name in ("control", "finish", "model_for", "contacts", "mj_model", "mjx_model"):
+        for name in ("control", "finish", "episode_spec", "contacts", "mj_model", "mjx_model"):
             if not hasattr(env, name):
                 raise TypeError(
                     f"MujocoEngine needs a MicoGraspEnv-like env; "
@@ -101,7 +101,7 @@ class MujocoEngine:
         self.slots = SlotMap.from_env(env)
         self._base = _reporting_model(m)
         self._models: collections.OrderedDict = collections.OrderedDict()
-        fields = lambda info: {f: getattr(env.model_for(info), f) for f in EPISODE_MODEL_FIELDS}
+        fields = lambda info: episode_model_fields(env.mjx_model, env.episode_spec, info)
         self._episode_fields = jax.jit(jax.vmap(fields))
         # One program before the substeps, one after: on a CPU a call costs more than its work.
         self._control = jax.jit(

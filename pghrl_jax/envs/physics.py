@@ -18,6 +18,7 @@ import numpy as np
 from mujoco import mjx
 
 from pghrl_jax.envs.contacts import FINGER_GEOMS, ContactLayout, hand_piece
+from pghrl_jax.envs.episode_model import hand_object_pairs
 from pghrl_jax.envs.scene import DEFAULT_SCENE
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
@@ -99,8 +100,6 @@ class PhysicsSettings:
         if self.islands is not None:
             flag = int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
             opt.disableflags = (opt.disableflags & ~flag) | (0 if self.islands else flag)
-        from pghrl_jax.envs.mico import hand_object_pairs  # here: mico may take these settings
-
         pairs = hand_object_pairs(m)
         for name, value in (
             ("pair_dim", self.hand_condim),
@@ -246,9 +245,13 @@ def env_with_physics(env, settings: PhysicsSettings):
     out.mjx_model = mjx.put_model(out.mj_model, impl="jax", device=device)
     out.contacts = ContactLayout.from_model(out.mj_model, out.mjx_model)
     out._data0 = mjx.make_data(out.mjx_model, device=device)
-    out._obj_geom = mujoco.mj_name2id(
-        out.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "object"
-    )  # geoms added
+    # Geoms and pairs may have been added: the cube's geom id and its hand pairs, looked up again.
+    spec = env.episode_spec
+    out.episode_spec = dataclasses.replace(
+        spec,
+        cube_geom=mujoco.mj_name2id(out.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "object"),
+        hand_pairs=None if spec.hand_pairs is None else hand_object_pairs(out.mj_model),
+    )
     return out
 
 
