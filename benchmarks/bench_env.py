@@ -31,8 +31,8 @@ from benchmarks.common import (
     time_fn,
     write_json,
 )
-from pghrl_jax.envs.physics import env_with_physics
 from pghrl_jax.envs.registry import make_env
+from pghrl_jax.envs.solver_settings import env_with_settings
 from pghrl_jax.envs.wrappers import BatchedAutoReset
 
 
@@ -107,7 +107,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--cpu-threads", type=int, default=os.cpu_count())
     p.add_argument("--no-cpu-mujoco", action="store_true")
-    p.add_argument("--physics", default="mjcf", help="comma-separated PhysicsSettings names")
+    p.add_argument("--physics", default="mjcf", help="comma-separated SolverSettings names")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
 
@@ -122,7 +122,7 @@ def main(argv=None):
     out = args.out or f"benchmarks/results/env_{record['platform']}.json"
     batches = [int(b) for b in args.batches.split(",")]
     for name in names:
-        env = env_with_physics(base, SETTINGS[name]) if SETTINGS[name].changes() else base
+        env = env_with_settings(base, SETTINGS[name]) if SETTINGS[name].changes() else base
         rows += physics_rows(env, name, batches, args, rows, record, out)
     print(
         f"\n{args.task} env, {base.config.n_substeps} physics substeps per control step, "

@@ -19,10 +19,10 @@ import pytest
 from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
 from pghrl_jax.envs.episode_model import EPISODE_MODEL_FIELDS, hand_object_pairs
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, make_stepper
-from pghrl_jax.envs.physics import PhysicsSettings
 from pghrl_jax.envs.point_mass import PointMassReach
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.scripted import batched_reset_and_step, rollout
+from pghrl_jax.envs.solver_settings import SolverSettings
 from pghrl_jax.td3.config import td3_preset
 from pghrl_jax.td3.evaluate import evaluate
 from pghrl_jax.td3.evaluate_engine import evaluate_with_physics, resolve_stepper
@@ -148,7 +148,7 @@ def test_episode_model_reaches_the_c_model(lift):
 
 def test_physics_settings_change_a_copy_and_check_their_values():
     m = make_env("lift", "task_only").mj_model
-    s = PhysicsSettings(
+    s = SolverSettings(
         iterations=12,
         cone="elliptic",
         impratio=5.0,
@@ -167,7 +167,7 @@ def test_physics_settings_change_a_copy_and_check_their_values():
     np.testing.assert_array_equal(changed.pair_dim[others], m.pair_dim[others])
     np.testing.assert_allclose(changed.pair_solref[pairs], [[0.01, 1.0]] * len(pairs))
     assert m.opt.iterations != 12 and np.all(m.pair_margin == 0)  # the original is untouched
-    assert s.changes()["hand_condim"] == 4 and PhysicsSettings().changes() == {}
+    assert s.changes()["hand_condim"] == 4 and SolverSettings().changes() == {}
     for bad, field in (
         ({"cone": "round"}, "cone"),
         ({"hand_condim": 5}, "hand_condim"),
@@ -175,7 +175,7 @@ def test_physics_settings_change_a_copy_and_check_their_values():
         ({"hand_solimp": (0.9, 0.95)}, "hand_solimp"),
     ):
         with pytest.raises(ValueError, match=field):
-            PhysicsSettings(**bad)
+            SolverSettings(**bad)
 
 
 def _axis_ends(m, g):
@@ -227,7 +227,7 @@ def test_finger_geometry_the_mjcf_and_its_refits():
     pairs = set(zip(m.pair_geom1.tolist(), m.pair_geom2.tolist()))
     assert (table, tip) in pairs and (table, pieces[0]) not in pairs
 
-    capsules = PhysicsSettings(finger_shape="capsule").apply(m)
+    capsules = SolverSettings(finger_shape="capsule").apply(m)
     cap = gid(capsules, "finger_dist_2")
     assert (
         capsules.geom_type[cap] == mujoco.mjtGeom.mjGEOM_CAPSULE
@@ -250,11 +250,11 @@ def test_finger_geometry_the_mjcf_and_its_refits():
             np.testing.assert_allclose(
                 getattr(capsules, field)[a], getattr(old, field)[b], atol=1e-12, err_msg=name
             )
-    boxes = PhysicsSettings(finger_shape="box").apply(m)
+    boxes = SolverSettings(finger_shape="box").apply(m)
     r, h = capsules.geom_size[cap][:2]
     assert boxes.geom_type[cap] == mujoco.mjtGeom.mjGEOM_BOX
     np.testing.assert_allclose(boxes.geom_size[cap], [r, r, h + r])
-    three = PhysicsSettings(finger_spheres=3).apply(m)
+    three = SolverSettings(finger_spheres=3).apply(m)
     assert (
         three.ngeom == m.ngeom - 6
         and three.npair == m.npair - 6
@@ -263,9 +263,9 @@ def test_finger_geometry_the_mjcf_and_its_refits():
     mid = three.geom_pos[gid(three, "finger_dist_2_1")]
     np.testing.assert_allclose(mid, _axis_ends(m, vis).mean(0), atol=1e-9)
     with pytest.raises(ValueError, match="finger_spheres"):
-        PhysicsSettings(finger_spheres=1)
+        SolverSettings(finger_spheres=1)
     with pytest.raises(ValueError, match="exclude"):
-        PhysicsSettings(finger_spheres=3, finger_shape="capsule")
+        SolverSettings(finger_spheres=3, finger_shape="capsule")
 
 
 def test_unknown_physics_and_envs_without_a_c_engine_are_refused():

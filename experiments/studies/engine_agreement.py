@@ -1,5 +1,5 @@
 """Where MJX and MuJoCo's C engine agree: the scripted expert, a held cube and a trained policy,
-stepped by both engines from the same episodes, per physics setting (`PhysicsSettings`, applied at
+stepped by both engines from the same episodes, per solver setting (`SolverSettings`, applied at
 run time to the model both engines are built from).
 
 Per setting: the scripted expert's success and drops on each task's episodes in MJX and in the C
@@ -38,45 +38,45 @@ from mujoco import mjx
 from experiments.common import print_table, write_json
 from pghrl_jax.envs.episode_model import episode_model_fields
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, forces_decodable
-from pghrl_jax.envs.physics import PhysicsSettings, env_with_physics
 from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import LIFT_END, batched_reset_and_step, rollout
+from pghrl_jax.envs.solver_settings import SolverSettings, env_with_settings
 from pghrl_jax.provenance import environment_record
 
 DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's
 STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's since 2026-12-22
 SETTINGS = {
-    "mjcf": PhysicsSettings(),
-    "islands_off": PhysicsSettings(islands=False),
-    "iterations_8": PhysicsSettings(iterations=8, ls_iterations=8),
-    "iterations_16": PhysicsSettings(iterations=16, ls_iterations=16),
-    "iterations_20": PhysicsSettings(iterations=20, ls_iterations=20),
-    "elliptic": PhysicsSettings(cone="elliptic"),
-    "elliptic_impratio_10": PhysicsSettings(cone="elliptic", impratio=10.0),
-    "condim_4": PhysicsSettings(hand_condim=4),
-    "condim_6": PhysicsSettings(hand_condim=6),
-    "solimp_stiff": PhysicsSettings(hand_solimp=STIFF),
-    "solimp_0.99": PhysicsSettings(hand_solimp=(0.99, 0.999, 0.001, 0.5, 2.0)),
-    "solimp_stiff_condim_4": PhysicsSettings(hand_solimp=STIFF, hand_condim=4),
-    "solimp_stiff_elliptic": PhysicsSettings(hand_solimp=STIFF, cone="elliptic"),
-    "solimp_stiff_elliptic_impratio_3": PhysicsSettings(
+    "mjcf": SolverSettings(),
+    "islands_off": SolverSettings(islands=False),
+    "iterations_8": SolverSettings(iterations=8, ls_iterations=8),
+    "iterations_16": SolverSettings(iterations=16, ls_iterations=16),
+    "iterations_20": SolverSettings(iterations=20, ls_iterations=20),
+    "elliptic": SolverSettings(cone="elliptic"),
+    "elliptic_impratio_10": SolverSettings(cone="elliptic", impratio=10.0),
+    "condim_4": SolverSettings(hand_condim=4),
+    "condim_6": SolverSettings(hand_condim=6),
+    "solimp_stiff": SolverSettings(hand_solimp=STIFF),
+    "solimp_0.99": SolverSettings(hand_solimp=(0.99, 0.999, 0.001, 0.5, 2.0)),
+    "solimp_stiff_condim_4": SolverSettings(hand_solimp=STIFF, hand_condim=4),
+    "solimp_stiff_elliptic": SolverSettings(hand_solimp=STIFF, cone="elliptic"),
+    "solimp_stiff_elliptic_impratio_3": SolverSettings(
         hand_solimp=STIFF, cone="elliptic", impratio=3.0
     ),
-    "solimp_stiff_wide": PhysicsSettings(hand_solimp=(0.95, 0.99, 0.005, 0.5, 2.0)),
-    "solimp_0.98": PhysicsSettings(hand_solimp=(0.98, 0.995, 0.001, 0.5, 2.0)),
-    "solref_k20000": PhysicsSettings(hand_solref=(-20000.0, -280.0)),
-    "solref_k80000": PhysicsSettings(hand_solref=(-80000.0, -560.0)),
-    "solref_damped": PhysicsSettings(hand_solref=(0.02, 2.0)),
-    "margin_1mm": PhysicsSettings(hand_margin=0.001),
+    "solimp_stiff_wide": SolverSettings(hand_solimp=(0.95, 0.99, 0.005, 0.5, 2.0)),
+    "solimp_0.98": SolverSettings(hand_solimp=(0.98, 0.995, 0.001, 0.5, 2.0)),
+    "solref_k20000": SolverSettings(hand_solref=(-20000.0, -280.0)),
+    "solref_k80000": SolverSettings(hand_solref=(-80000.0, -560.0)),
+    "solref_damped": SolverSettings(hand_solref=(0.02, 2.0)),
+    "margin_1mm": SolverSettings(hand_margin=0.001),
     # The MJCF until 2026-12-22: capsule fingers, MuJoCo's default solimp on the hand-cube pairs.
-    "capsules": PhysicsSettings(finger_shape="capsule", hand_solimp=DEFAULT_SOLIMP),
-    "spheres_default_solimp": PhysicsSettings(hand_solimp=DEFAULT_SOLIMP),
-    "box_fingers": PhysicsSettings(finger_shape="box"),
-    "spheres_2": PhysicsSettings(finger_spheres=2),
-    "spheres_3": PhysicsSettings(finger_spheres=3),
-    "spheres_4": PhysicsSettings(finger_spheres=4),
-    "spheres_3_solimp_stiff": PhysicsSettings(finger_spheres=3, hand_solimp=STIFF),
-    "box_fingers_elliptic_impratio_10": PhysicsSettings(
+    "capsules": SolverSettings(finger_shape="capsule", hand_solimp=DEFAULT_SOLIMP),
+    "spheres_default_solimp": SolverSettings(hand_solimp=DEFAULT_SOLIMP),
+    "box_fingers": SolverSettings(finger_shape="box"),
+    "spheres_2": SolverSettings(finger_spheres=2),
+    "spheres_3": SolverSettings(finger_spheres=3),
+    "spheres_4": SolverSettings(finger_spheres=4),
+    "spheres_3_solimp_stiff": SolverSettings(finger_spheres=3, hand_solimp=STIFF),
+    "box_fingers_elliptic_impratio_10": SolverSettings(
         finger_shape="box", cone="elliptic", impratio=10.0
     ),
 }
@@ -112,14 +112,14 @@ def _gap(row: dict, key: str, name: str) -> None:
 
 
 @functools.cache
-def setting_env(task: str, settings: PhysicsSettings, episode_length: int | None = None):
+def setting_env(task: str, settings: SolverSettings, episode_length: int | None = None):
     """The task's env with ``settings`` (one per task, setting and length: compiled once)."""
     env = make_env(task, "task_only", episode_length=episode_length)
-    return env if not settings.changes() else env_with_physics(env, settings)
+    return env if not settings.changes() else env_with_settings(env, settings)
 
 
 def expert_rows(
-    name: str, settings: PhysicsSettings, tasks, episodes: int, seed: int, run: Run
+    name: str, settings: SolverSettings, tasks, episodes: int, seed: int, run: Run
 ) -> list[dict]:
     """The scripted expert on each task's ``episodes`` starts (the same keys for every engine)."""
     rows = []
@@ -150,7 +150,7 @@ def expert_rows(
 
 
 def hold_row(
-    name: str, settings: PhysicsSettings, episodes: int, seed: int, run: Run
+    name: str, settings: SolverSettings, episodes: int, seed: int, run: Run
 ) -> tuple[dict, dict]:
     """Scripted lifts held still for HOLD_STEPS steps: slip of the cube (height lost), drops and
     the hand's total normal force at the end, over the episodes held when the hold starts. Also
@@ -207,7 +207,7 @@ def hold_row(
     return row, start
 
 
-def open_loop_row(name: str, settings: PhysicsSettings, start: dict, run: Run, x64: bool) -> dict:
+def open_loop_row(name: str, settings: SolverSettings, start: dict, run: Run, x64: bool) -> dict:
     """From MJX's states where the closed-loop hold starts, HOLD_STEPS steps of physics with the
     controls frozen, in each engine (and, with ``x64``, in float64 MJX): the same start and inputs,
     so what differs is the physics. Slip (mm) and penetrating hand-cube contacts at the end."""
@@ -349,7 +349,7 @@ def _depth(env, data):
 
 def policy_row(
     name: str,
-    settings: PhysicsSettings,
+    settings: SolverSettings,
     path: Path,
     seed_index: int,
     episodes: int,

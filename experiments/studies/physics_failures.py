@@ -27,20 +27,20 @@ import jax
 import numpy as np
 
 from experiments.common import print_table, time_fn, write_json
-from pghrl_jax.envs.physics import PhysicsSettings, env_with_physics
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.scripted import rollout
+from pghrl_jax.envs.solver_settings import SolverSettings, env_with_settings
 from pghrl_jax.provenance import environment_record
 
-# Candidate settings: (PhysicsSettings, EnvConfig overrides). "mjcf" is the scene as committed.
+# Candidate settings: (SolverSettings, EnvConfig overrides). "mjcf" is the scene as committed.
 SETTINGS = {
-    "mjcf": (PhysicsSettings(), {}),
-    "iterations_8": (PhysicsSettings(iterations=8, ls_iterations=8), {}),
-    "iterations_12": (PhysicsSettings(iterations=12, ls_iterations=12), {}),
-    "iterations_16": (PhysicsSettings(iterations=16, ls_iterations=16), {}),
-    "dt_0.005": (PhysicsSettings(), {"sim_dt": 0.005}),
-    "solref_0.04": (PhysicsSettings(hand_solref=(0.04, 1.0)), {}),
-    "elliptic": (PhysicsSettings(cone="elliptic"), {}),
+    "mjcf": (SolverSettings(), {}),
+    "iterations_8": (SolverSettings(iterations=8, ls_iterations=8), {}),
+    "iterations_12": (SolverSettings(iterations=12, ls_iterations=12), {}),
+    "iterations_16": (SolverSettings(iterations=16, ls_iterations=16), {}),
+    "dt_0.005": (SolverSettings(), {"sim_dt": 0.005}),
+    "solref_0.04": (SolverSettings(hand_solref=(0.04, 1.0)), {}),
+    "elliptic": (SolverSettings(cone="elliptic"), {}),
 }
 GROUPS = ("arm", "fingers", "cube_linear", "cube_angular")
 
@@ -64,7 +64,7 @@ def run_setting(name: str, episodes: int, batch: int, friction, mass, seed: int)
         mass_scale_range=tuple(mass),
         **overrides,
     )
-    env = env_with_physics(base, settings) if settings.changes() else base
+    env = env_with_settings(base, settings) if settings.changes() else base
     step = jax.jit(jax.vmap(env.step))
     group = dof_groups(env)
     steps = []  # per batch: list of (qvel, invalid) per step

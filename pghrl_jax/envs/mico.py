@@ -301,7 +301,7 @@ class MicoGraspEnv(Env):
     # ----------------------------------------------------------------- step
     def step(self, state: State, action: jax.Array) -> State:
         data, action, bad_in = self.control(state, action)
-        data = self.physics(self.model_for(state.info), data)
+        data = self.substeps(self.model_for(state.info), data)
         return self.finish(state, data, action, bad_in)
 
     def control(self, state: State, action: jax.Array) -> tuple[mjx.Data, jax.Array, jax.Array]:
@@ -330,12 +330,12 @@ class MicoGraspEnv(Env):
         target = jnp.clip(target, self._ctrl_lo, self._ctrl_hi)
         return data.replace(ctrl=target), action, bad_in
 
-    def physics(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
-        """One control step of MJX physics (`envs.mujoco_engine` steps MuJoCo's C engine instead)."""
+    def substeps(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
+        """One control step's MJX substeps (`envs.mujoco_engine` runs MuJoCo's C engine's)."""
         return jax.lax.fori_loop(0, self.config.n_substeps, lambda _, d: mjx.step(model, d), data)
 
     def finish(self, state: State, data: mjx.Data, action: jax.Array, bad_in: jax.Array) -> State:
-        """Observation, reward, metrics and termination of the data ``physics`` reached."""
+        """Observation, reward, metrics and termination of the data ``substeps`` reached."""
         c = self.config
         invalid = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
         invalid = invalid | jnp.any(jnp.abs(data.qvel) > c.max_abs_qvel) | bad_in

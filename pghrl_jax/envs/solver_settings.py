@@ -1,9 +1,10 @@
 """Solver and contact settings over the MJCF's, applied at run time to the MuJoCo model that both
-engines (MJX and MuJoCo's C engine) are built from: what `benchmarks.engine_agreement` varies.
+engines (MJX and MuJoCo's C engine) are built from: what `experiments.studies.engine_agreement`
+varies.
 
-`PhysicsSettings()` (every field None) is the MJCF's physics unchanged. Contact fields change the
+`SolverSettings()` (every field None) is the MJCF's settings unchanged. Contact fields change the
 hand-object `<pair>`s only (every collision in the scene is an explicit pair, so geom-level values
-never reach a contact). `env_with_physics` builds a MICO env on the changed model.
+never reach a contact). `env_with_settings` builds a MICO env on the changed model.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCon
 
 
 @dataclasses.dataclass(frozen=True)
-class PhysicsSettings:
-    """Overrides of the scene's physics; None keeps the MJCF's value."""
+class SolverSettings:
+    """Overrides of the scene's solver and contact settings; None keeps the MJCF's value."""
 
     iterations: int | None = None  # solver iterations
     ls_iterations: int | None = None  # line-search iterations
@@ -47,33 +48,33 @@ class PhysicsSettings:
         _check_positive_int(self, "iterations")
         _check_positive_int(self, "ls_iterations")
         if self.cone is not None and self.cone not in CONES:
-            raise ValueError(f"PhysicsSettings.cone: {self.cone!r}; choose one of {tuple(CONES)}")
+            raise ValueError(f"SolverSettings.cone: {self.cone!r}; choose one of {tuple(CONES)}")
         if self.impratio is not None and not self.impratio >= 1.0:
-            raise ValueError(f"PhysicsSettings.impratio must be >= 1, got {self.impratio}")
+            raise ValueError(f"SolverSettings.impratio must be >= 1, got {self.impratio}")
         if self.hand_condim is not None and self.hand_condim not in (3, 4, 6):
             raise ValueError(
-                f"PhysicsSettings.hand_condim must be 3, 4 or 6, got {self.hand_condim}"
+                f"SolverSettings.hand_condim must be 3, 4 or 6, got {self.hand_condim}"
             )
         _check_tuple(self, "hand_friction", 5, lo=0.0)
         _check_tuple(self, "hand_solref", 2)
         _check_tuple(self, "hand_solimp", 5)
         if self.hand_margin is not None and not 0.0 <= self.hand_margin < 0.01:
             raise ValueError(
-                f"PhysicsSettings.hand_margin must be in [0, 0.01) m, got {self.hand_margin}"
+                f"SolverSettings.hand_margin must be in [0, 0.01) m, got {self.hand_margin}"
             )
         if self.finger_shape not in (None, "capsule", "box"):
             raise ValueError(
-                f"PhysicsSettings.finger_shape: {self.finger_shape!r}; choose 'capsule' or 'box'"
+                f"SolverSettings.finger_shape: {self.finger_shape!r}; choose 'capsule' or 'box'"
             )
         if self.finger_spheres is not None:
             if not isinstance(self.finger_spheres, int) or self.finger_spheres < 2:
                 raise ValueError(
-                    "PhysicsSettings.finger_spheres must be an int >= 2, "
+                    "SolverSettings.finger_spheres must be an int >= 2, "
                     f"got {self.finger_spheres!r}"
                 )
             if self.finger_shape is not None:
                 raise ValueError(
-                    "PhysicsSettings: finger_shape and finger_spheres exclude each other"
+                    "SolverSettings: finger_shape and finger_spheres exclude each other"
                 )
 
     def changes(self) -> dict:
@@ -234,11 +235,11 @@ def _fingers_refit(m: mujoco.MjModel, shape: str, n: int, scene: Path) -> mujoco
     return out
 
 
-def env_with_physics(env, settings: PhysicsSettings):
+def env_with_settings(env, settings: SolverSettings):
     """A copy of the MICO env ``env`` whose MuJoCo and MJX models carry ``settings``, with the
     contact layout and empty data rebuilt from them (condim and cone change the constraint rows).
-    Why a copy: the env takes no physics config yet; ``env`` itself (maybe cached and shared by
-    compiled programs) is left as it was."""
+    Why a copy: the env takes no solver settings of its own; ``env`` itself (maybe cached and
+    shared by compiled programs) is left as it was."""
     out = copy.copy(env)
     out.mj_model = settings.apply(env.mj_model, env.scene)
     device = jax.local_devices()[0]  # this process's, as MicoGraspEnv places its own
@@ -255,19 +256,19 @@ def env_with_physics(env, settings: PhysicsSettings):
     return out
 
 
-def _check_positive_int(s: PhysicsSettings, name: str) -> None:
+def _check_positive_int(s: SolverSettings, name: str) -> None:
     value = getattr(s, name)
     if value is not None and (not isinstance(value, int) or value < 1):
-        raise ValueError(f"PhysicsSettings.{name} must be an int >= 1, got {value!r}")
+        raise ValueError(f"SolverSettings.{name} must be an int >= 1, got {value!r}")
 
 
-def _check_tuple(s: PhysicsSettings, name: str, size: int, lo: float | None = None) -> None:
+def _check_tuple(s: SolverSettings, name: str, size: int, lo: float | None = None) -> None:
     value = getattr(s, name)
     if value is None:
         return
     if len(value) != size or (lo is not None and min(value) < lo):
         raise ValueError(
-            f"PhysicsSettings.{name} needs {size} values"
+            f"SolverSettings.{name} needs {size} values"
             + (f" >= {lo}" if lo is not None else "")
             + f", got {value!r}"
         )
