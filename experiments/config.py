@@ -269,9 +269,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         checkpoint_every_env_steps=100_000,
     ),
     # One GPU: thousands of envs, the parallel TD3 preset, the three paper variants and the
-    # squeeze-gated hierarchy trained together per task. Budgets from measured curves (H200,
-    # squeeze-gated, 5 seeds): lift reaches 90 % within 1-2M and holds by 6M; relocation 55.6 % at
-    # 4M, 99.4 % at 12M; alignment 67.8 % at 12M and still rising. Plateau stopping ends early.
+    # squeeze-gated hierarchy trained together per task. Budgets from the squeeze-gated cells'
+    # learning curves (docs/gpu.md, "The full study"). Plateau stopping ends early.
     "gpu": dict(
         out="runs/gpu",
         tasks=("lift", "relocate", "align"),

@@ -246,7 +246,7 @@ def demonstration_pairs(
 def evaluate_policy(config: ImitateConfig, td3_config, params, normalizer) -> dict:
     """The sweep's final evaluation of `params`, per seed the per-episode outcomes. One seed per
     call (each on the same episodes: the same key), with a progress bar: on a 2-core CPU a call
-    for all five seeds at once once hung with every thread idle (2026-12-17)."""
+    for all five seeds at once once hung with every thread idle."""
     import jax
     from tqdm import tqdm
 

@@ -149,8 +149,8 @@ def derived_outcomes(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     A relocation succeeds on position error alone, so a cube dropped back onto the table right
     under a low target counts: ``success_dropped`` (on target, lifted once, on the table at the
     end) names those episodes from ``dropped``, which every eval.json records;
-    ``success_lifted`` (on target and off the table at the end) needs ``lifted``, recorded since
-    2026-12-16 (commit fecb501).
+    ``success_lifted`` (on target and off the table at the end) needs ``lifted``, which the
+    oldest eval.json files lack (docs/research_log.md, "what a code review found").
     """
     derived = {}
     if "success" in metrics and "lifted" in metrics:

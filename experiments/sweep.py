@@ -184,8 +184,8 @@ def describe(config: SweepConfig) -> str:
     bc_alpha = td3.bc_alpha
     if config.start_from and bc_alpha is None and {"relocate", "align"} & set(config.tasks):
         lines.append(
-            "  note: plain TD3 undid the cloned relocation grasp in the 2026-12-18 CPU check"
-            " (95 % -> 7 %, one seed); --td3 bc_alpha=2.5 (TD3+BC) kept it"
+            "  note: plain TD3 undid a cloned relocation grasp (docs/research_log.md);"
+            " --td3 bc_alpha=2.5 (TD3+BC) kept it"
         )
     elif bc_alpha is not None:
         lines.append(

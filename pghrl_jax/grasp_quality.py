@@ -115,8 +115,7 @@ def _svd_via_qr(g: jax.Array, compute_uv: bool):
     ``G = R^T Q^T`` has the singular values of the 6 x 6 ``R^T``. Besides accuracy (a Householder
     QR is backward stable, unlike forming G G^T, which squares the condition number), this keeps
     the SVD at 6 x 6: on GPUs JAX's batched Jacobi SVD handles only matrices up to 32 x 32 and
-    solves larger ones one by one. Measured on one H100 (jax 0.11.2), 16384 grasp matrices of
-    6 x 48 (16 contact slots): ``jnp.linalg.svd`` 5.7 s, this path 4.8 ms.
+    solves larger ones one by one, three orders of magnitude slower (docs/gpu.md, Throughput).
     """
     a = g.T
     if a.shape[0] < 6:  # fewer than two contact slots: zero rows change no singular value

@@ -44,7 +44,7 @@ from pghrl_jax.envs.solver_settings import SolverSettings, env_with_settings
 from pghrl_jax.provenance import environment_record
 
 DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's
-STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's since 2026-12-22
+STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's hand-cube pairs'
 SETTINGS = {
     "mjcf": SolverSettings(),
     "islands_off": SolverSettings(islands=False),
@@ -68,7 +68,7 @@ SETTINGS = {
     "solref_k80000": SolverSettings(hand_solref=(-80000.0, -560.0)),
     "solref_damped": SolverSettings(hand_solref=(0.02, 2.0)),
     "margin_1mm": SolverSettings(hand_margin=0.001),
-    # The MJCF until 2026-12-22: capsule fingers, MuJoCo's default solimp on the hand-cube pairs.
+    # The archived scene (mjcf/archive/4da6c507c3d62532): capsule fingers, MuJoCo's default solimp.
     "capsules": SolverSettings(finger_shape="capsule", hand_solimp=DEFAULT_SOLIMP),
     "spheres_default_solimp": SolverSettings(hand_solimp=DEFAULT_SOLIMP),
     "box_fingers": SolverSettings(finger_shape="box"),

@@ -5,7 +5,7 @@ limits through the env's own actions; it reads only what the policy observes) ru
 `MicoGraspEnv`, episode length, random episodes and success rules as training, so its success
 rate says how far the tasks are feasible here, and whether a learner's shortfall (e.g. the
 issue's 80 % relocation and alignment targets) is the learner's. A simple script, tuned once (the
-grasp height, 2026-12-17): a floor on what is possible, not a ceiling.
+grasp height, `scripted.GRASP_HEIGHT`): a floor on what is possible, not a ceiling.
 
     python -m experiments.studies.scripted_expert --tasks lift,relocate,align --episodes 32
     python -m experiments.studies.scripted_expert --tasks relocate --episodes 64 --batch 32 \

@@ -7,7 +7,7 @@ the cube to the target, alignment turns the hand (from the start of the lift) by
 needs; both re-aim from the held cube at CORRECT_AT (where the hand holds it, how far it has
 turned). It reads only what the policy observes (cube and target poses, joint angles; not the
 cube's size). Host-side (scipy IK per episode), so it runs at tens of episodes per second, not
-thousands: a feasibility check (`benchmarks/scripted_expert.py`) and a demonstration source
+thousands: a feasibility check (`experiments/studies/scripted_expert.py`) and a demonstration source
 (`experiments/imitate.py`), not a training-time component.
 """
 
@@ -25,12 +25,9 @@ from pghrl_jax.envs.kinematics import ARM_BOUNDS, grasp_point_pose, solve_hand_d
 #: Phase ends, in control steps (0.05 s each): above the cube, down around it, close, lift, then
 #: carry / turn until the episode ends.
 ABOVE_END, DOWN_END, CLOSE_END, LIFT_END = 30, 50, 70, 90
-# Grasp point above the cube centre [m]. The grasp is 15 mm below the centre (2026-12-17; it was
-# 3 mm above): the fingers close around the cube's lower half and drop it less while carrying.
-# Chosen on relocation's 64 benchmark starts (3 mm above / 8 / 15 / 20 mm below: 82.8 / 93.8 /
-# 92.2 / 93.8 %, drops 18.8 / 9.4 / 12.5 / 9.4 %; benchmarks/results/scripted_expert_grasp_cpu.json;
-# slowing the carry instead, an untracked try, dropped more), so those starts flatter it: on
-# imitate's 256 demonstration starts relocation went 79.7 -> 84.8 % (p = 0.13), alignment 93.4 -> 93.0 %.
+# Grasp point above the cube centre [m]. The grasp is 15 mm below the centre: the fingers close
+# around the cube's lower half and drop it less while carrying (the heights tried, and how the
+# choice did on other starts: docs/research_log.md, "a lower grasp for the scripted expert").
 ABOVE_HEIGHT, GRASP_HEIGHT, LIFT_HEIGHT = 0.10, -0.015, 0.055
 OPEN, CLOSE = -1.0, 1.0  # finger velocity actions
 CORRECT_AT = (

@@ -26,18 +26,17 @@ Shipped variants (paper section IV.B):
 - ``pghrl_pbrs`` (ours, not in the paper): pghrl's terms and gates, but the gated approach and
   grasp terms (r_dist|lambda, r_graspable|mu, r_vew|nu) form a potential Phi and are paid as
   ``gamma * Phi(s') - Phi(s)`` (potential-based shaping, Ng et al. 1999), which leaves the optimal
-  policy of the remaining terms unchanged. Why: on the GPU lift sweep (the 2026-12-13 H200 lift
-  run, in git history at 58c30fd) pghrl and linear seeds stalled on a plateau worth ~1.8 per step (hand pressed on the
-  table around the cube, all three conditions met, never lifting); with shaping, holding any state earns
-  ``(gamma - 1) * Phi``, so only progress pays. Episode terminations keep Phi(s') (no terminal
-  zeroing): a bias of at most gamma^T * max Phi at a failure.
+  policy of the remaining terms unchanged. Why: pghrl and linear seeds stalled on a plateau
+  (hand pressed on the table around the cube, all three conditions met, never lifting;
+  docs/research_log.md); with shaping, holding any state earns ``(gamma - 1) * Phi``, so only
+  progress pays. Episode terminations keep Phi(s') (no terminal zeroing): a bias of at most
+  gamma^T * max Phi at a failure.
 
 - ``pghrl_squeeze`` (ours, not in the paper): pghrl with r_vew under ``nu_squeeze``: the
-  wrench-ellipsoid reward pays only while most of the contact force (``squeeze_min``) squeezes the cube
-  (``gates.py``). Why: on the corrected scene (results/2026-12-lift-paper-h200) one seed in five of
-  pghrl and of linear still stalled with the hand pressing the cube onto the table, where
-  lambda, mu and nu all hold and r_vew pays ~0.9 per step; pressing pushes one way, so its
-  squeeze is low.
+  wrench-ellipsoid reward pays only while most of the contact force (``squeeze_min``) squeezes
+  the cube (``gates.py``). Why: on the corrected scene some seeds of pghrl and linear still
+  stalled with the hand pressing the cube onto the table, where lambda, mu and nu all hold and
+  r_vew pays (docs/research_log.md); pressing pushes one way, so its squeeze is low.
 
 r_task is ungated (``None``) in every variant and computed identically: its only condition, the
 object being lifted, is part of the term (``RewardConfig.task_needs_lift``), not of the hierarchy.

@@ -53,26 +53,23 @@ class TD3Config:
     # barely move). finetune_refit_rms: features whose new-task first observations (the resets)
     # have a normalised RMS above it take those observations' mean and variance at once
     # (normalizer_refit_misfits: lift's target height, std 1 mm, is clipped in every relocate
-    # observation); None refits nothing. Default: the 2026-12-15 rule (re-weight to 65,536, no
-    # refit). On the GPU at matched 2.88M env steps it out-learned the refit alone (H100, 2026-12-16)
-    # in relocation, 19/26/53 % against 14/16/27 % training success (PG-H-RL/Linear/Task Only;
-    # significant for Task Only alone) and tied in alignment; the refit had kept more of the
-    # lift grasp at the start (CPU check, benchmarks/finetune_start.py). Resumes keep their
+    # observation); None refits nothing. Default: re-weight to 65,536, no refit: it learned
+    # relocation better than the refit alone, though the refit keeps more of the lift grasp at the
+    # start (docs/research_log.md; experiments/studies/finetune_start.py). Resumes keep their
     # normaliser.
     finetune_refit_rms: float | None = None
     finetune_normalizer_count: int | None = 65_536
     # Fine-tuning only: the inherited normaliser (after the two rules above) stays fixed, as
-    # TD3+BC fixes its states' statistics. Why: on the GPU (H100, 2026-12-21, 2,048 envs) the frozen
-    # cloned actor read 42-59 % relocation at the end of the critic warm-up against the clone's
-    # 93-95 %, with only the re-weighted normaliser changed by then (262k new observations, 80 %
-    # of its weight, all from the first 128 steps of every env's first episode).
+    # TD3+BC fixes its states' statistics. Why: a frozen cloned actor lost much of its success
+    # while only the re-weighted normaliser had changed, from the first steps of every env's
+    # first episode (docs/research_log.md, TD3+BC fine-tuning of the DAgger clones).
     finetune_freeze_normalizer: bool = False
 
     # TD3+BC (Fujimoto & Gu 2021): the actor also regresses onto the buffer's actions, weighted so
     # that bc_alpha / mean|Q| scales the Q term (their alpha 2.5; larger: less pull). None: plain
-    # TD3. Why: fine-tuning a cloned actor with plain TD3 lost its grasp (relocation seed 0,
-    # 95 % -> 7 % in 131k env steps, CPU, 2026-12-18); the pull keeps the actor near the
-    # behaviour that filled the buffer while the critic's gradient moves it.
+    # TD3. Why: fine-tuning a cloned actor with plain TD3 lost its grasp (docs/research_log.md);
+    # the pull keeps the actor near the behaviour that filled the buffer while the critic's
+    # gradient moves it.
     bc_alpha: float | None = None
 
     # Optimisation extras (off in ``paper``).

@@ -81,7 +81,7 @@ def normalizer_refit_misfits(
     only those (the lift target's height in relocation: RMS 44; TD3Config.finetune_refit_rms, off
     by default) and keep every other feature's statistics, so the inherited actor sees its
     familiar inputs where the tasks agree. The count is unchanged: a refitted feature then moves
-    as slowly as the rest (on the GPU that learned less than re-weighting, H100, 2026-12-16).
+    as slowly as the rest (it learned less than re-weighting: docs/research_log.md).
     """
     x = batch.reshape(-1, batch.shape[-1]).astype(jnp.float32)
     std = jnp.sqrt(state.variance + VARIANCE_EPSILON)
