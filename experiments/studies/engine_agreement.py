@@ -43,8 +43,10 @@ from pghrl_jax.envs.scripted import LIFT_END, batched_reset_and_step, rollout
 from pghrl_jax.envs.solver_settings import SolverSettings, env_with_settings
 from pghrl_jax.provenance import environment_record
 
+# Where the JSON goes without --out: the repository's benchmarks/results/.
+DEFAULT_OUT_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's
-STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's hand-cube pairs'
+STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's hand-cube pairs
 SETTINGS = {
     "mjcf": SolverSettings(),
     "islands_off": SolverSettings(islands=False),
@@ -518,10 +520,7 @@ def main(argv=None) -> dict:
         p.error(f"--engines: choose from mjx, mujoco; got {args.engines!r}")
     run = Run(args.threads, chosen)
     machine = environment_record()
-    out = (
-        args.out
-        or Path(__file__).parent / "results" / f"engine_agreement_{machine['platform']}.json"
-    )
+    out = args.out or DEFAULT_OUT_DIR / f"engine_agreement_{machine['platform']}.json"
     result = {
         "benchmark": "engine_agreement",
         "machine": machine,

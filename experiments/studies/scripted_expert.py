@@ -29,6 +29,9 @@ from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import EXPERT_SETTINGS, GRASP_HEIGHT, rollout
 from pghrl_jax.provenance import environment_record
 
+# Where the JSON goes without --out: the repository's benchmarks/results/.
+DEFAULT_OUT_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
+
 
 def summarize(
     task: str,
@@ -126,10 +129,7 @@ def main(argv=None) -> dict:
         "expert": EXPERT_SETTINGS,
         "rows": rows,
     }
-    out = (
-        args.out
-        or Path(__file__).parent / "results" / f"scripted_expert_{machine['platform']}.json"
-    )
+    out = args.out or DEFAULT_OUT_DIR / f"scripted_expert_{machine['platform']}.json"
     print("wrote", write_json(out, result))
     return result
 
