@@ -64,13 +64,13 @@ IGNORED_IN_CONFIG_MATCH = (
 def run_record(config: SweepConfig) -> dict:
     import jax
 
-    from pghrl_jax.envs.mico import scene_fingerprint, scene_path
+    from pghrl_jax.envs.scene import DEFAULT_SCENE, scene_fingerprint
     from pghrl_jax.provenance import environment_record
     from pghrl_jax.rewards import RewardConfig
 
     return {
         "sweep": config.to_dict(),
-        "scene": {"path": scene_path().name, "sha256": scene_fingerprint()},
+        "scene": {"path": DEFAULT_SCENE.name, "sha256": scene_fingerprint()},
         "td3": config.td3().to_dict(),
         "env": {t: jsonable(config.env_config(t).__dict__) for t in config.tasks},
         "reward": jsonable(dataclasses.asdict(RewardConfig())),
@@ -184,8 +184,8 @@ def describe(config: SweepConfig) -> str:
     bc_alpha = td3.bc_alpha
     if config.start_from and bc_alpha is None and {"relocate", "align"} & set(config.tasks):
         lines.append(
-            "  note: plain TD3 undid the cloned relocation grasp in the 2026-12-18 CPU check"
-            " (95 % -> 7 %, one seed); --td3 bc_alpha=2.5 (TD3+BC) kept it"
+            "  note: plain TD3 undid a cloned relocation grasp (docs/research_log.md);"
+            " --td3 bc_alpha=2.5 (TD3+BC) kept it"
         )
     elif bc_alpha is not None:
         lines.append(

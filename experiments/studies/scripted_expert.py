@@ -5,7 +5,7 @@ limits through the env's own actions; it reads only what the policy observes) ru
 `MicoGraspEnv`, episode length, random episodes and success rules as training, so its success
 rate says how far the tasks are feasible here, and whether a learner's shortfall (e.g. the
 issue's 80 % relocation and alignment targets) is the learner's. A simple script, tuned once (the
-grasp height, 2026-12-17): a floor on what is possible, not a ceiling.
+grasp height, `scripted.GRASP_HEIGHT`): a floor on what is possible, not a ceiling.
 
     python -m experiments.studies.scripted_expert --tasks lift,relocate,align --episodes 32
     python -m experiments.studies.scripted_expert --tasks relocate --episodes 64 --batch 32 \
@@ -28,6 +28,9 @@ from experiments.common import print_table, write_json
 from pghrl_jax.envs.registry import TASKS, make_env
 from pghrl_jax.envs.scripted import EXPERT_SETTINGS, GRASP_HEIGHT, rollout
 from pghrl_jax.provenance import environment_record
+
+# Where the JSON goes without --out: the repository's benchmarks/results/.
+DEFAULT_OUT_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
 
 def summarize(
@@ -126,10 +129,7 @@ def main(argv=None) -> dict:
         "expert": EXPERT_SETTINGS,
         "rows": rows,
     }
-    out = (
-        args.out
-        or Path(__file__).parent / "results" / f"scripted_expert_{machine['platform']}.json"
-    )
+    out = args.out or DEFAULT_OUT_DIR / f"scripted_expert_{machine['platform']}.json"
     print("wrote", write_json(out, result))
     return result
 

@@ -1,15 +1,17 @@
 """Solver and contact settings over the MJCF's, applied at run time to the MuJoCo model that both
-engines (MJX and MuJoCo's C engine) are built from: what `benchmarks.engine_agreement` varies.
+engines (MJX and MuJoCo's C engine) are built from: what `experiments.studies.engine_agreement`
+varies.
 
-`PhysicsSettings()` (every field None) is the MJCF's physics unchanged. Contact fields change the
+`SolverSettings()` (every field None) is the MJCF's settings unchanged. Contact fields change the
 hand-object `<pair>`s only (every collision in the scene is an explicit pair, so geom-level values
-never reach a contact). `env_with_physics` builds a MICO env on the changed model.
+never reach a contact). `env_with_settings` builds a MICO env on the changed model.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+from pathlib import Path
 
 import jax
 import mujoco
@@ -17,13 +19,15 @@ import numpy as np
 from mujoco import mjx
 
 from pghrl_jax.envs.contacts import FINGER_GEOMS, ContactLayout, hand_piece
+from pghrl_jax.envs.episode_model import hand_object_pairs
+from pghrl_jax.envs.scene import DEFAULT_SCENE
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 
 
 @dataclasses.dataclass(frozen=True)
-class PhysicsSettings:
-    """Overrides of the scene's physics; None keeps the MJCF's value."""
+class SolverSettings:
+    """Overrides of the scene's solver and contact settings; None keeps the MJCF's value."""
 
     iterations: int | None = None  # solver iterations
     ls_iterations: int | None = None  # line-search iterations
@@ -44,44 +48,45 @@ class PhysicsSettings:
         _check_positive_int(self, "iterations")
         _check_positive_int(self, "ls_iterations")
         if self.cone is not None and self.cone not in CONES:
-            raise ValueError(f"PhysicsSettings.cone: {self.cone!r}; choose one of {tuple(CONES)}")
+            raise ValueError(f"SolverSettings.cone: {self.cone!r}; choose one of {tuple(CONES)}")
         if self.impratio is not None and not self.impratio >= 1.0:
-            raise ValueError(f"PhysicsSettings.impratio must be >= 1, got {self.impratio}")
+            raise ValueError(f"SolverSettings.impratio must be >= 1, got {self.impratio}")
         if self.hand_condim is not None and self.hand_condim not in (3, 4, 6):
             raise ValueError(
-                f"PhysicsSettings.hand_condim must be 3, 4 or 6, got {self.hand_condim}"
+                f"SolverSettings.hand_condim must be 3, 4 or 6, got {self.hand_condim}"
             )
         _check_tuple(self, "hand_friction", 5, lo=0.0)
         _check_tuple(self, "hand_solref", 2)
         _check_tuple(self, "hand_solimp", 5)
         if self.hand_margin is not None and not 0.0 <= self.hand_margin < 0.01:
             raise ValueError(
-                f"PhysicsSettings.hand_margin must be in [0, 0.01) m, got {self.hand_margin}"
+                f"SolverSettings.hand_margin must be in [0, 0.01) m, got {self.hand_margin}"
             )
         if self.finger_shape not in (None, "capsule", "box"):
             raise ValueError(
-                f"PhysicsSettings.finger_shape: {self.finger_shape!r}; choose 'capsule' or 'box'"
+                f"SolverSettings.finger_shape: {self.finger_shape!r}; choose 'capsule' or 'box'"
             )
         if self.finger_spheres is not None:
             if not isinstance(self.finger_spheres, int) or self.finger_spheres < 2:
                 raise ValueError(
-                    "PhysicsSettings.finger_spheres must be an int >= 2, "
+                    "SolverSettings.finger_spheres must be an int >= 2, "
                     f"got {self.finger_spheres!r}"
                 )
             if self.finger_shape is not None:
                 raise ValueError(
-                    "PhysicsSettings: finger_shape and finger_spheres exclude each other"
+                    "SolverSettings: finger_shape and finger_spheres exclude each other"
                 )
 
     def changes(self) -> dict:
         """The fields set (not None): what a results file records."""
         return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
-    def apply(self, m: mujoco.MjModel) -> mujoco.MjModel:
-        """A copy of ``m`` with these settings; ``m`` itself is left as it was."""
+    def apply(self, m: mujoco.MjModel, scene: Path = DEFAULT_SCENE) -> mujoco.MjModel:
+        """A copy of ``m`` with these settings; ``m`` itself is left as it was. A finger refit
+        rebuilds the model from ``scene``, the MJCF ``m`` was loaded from."""
         if self.finger_spheres or self.finger_shape is not None:  # "box" starts from capsules
             shape = "spheres" if self.finger_spheres else "capsule"
-            m = _fingers_refit(m, shape, self.finger_spheres or 1)
+            m = _fingers_refit(m, shape, self.finger_spheres or 1, scene)
         else:
             m = copy.deepcopy(m)
         opt = m.opt
@@ -96,8 +101,6 @@ class PhysicsSettings:
         if self.islands is not None:
             flag = int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
             opt.disableflags = (opt.disableflags & ~flag) | (0 if self.islands else flag)
-        from pghrl_jax.envs.mico import hand_object_pairs  # here: mico may take these settings
-
         pairs = hand_object_pairs(m)
         for name, value in (
             ("pair_dim", self.hand_condim),
@@ -152,18 +155,17 @@ def _segment(geoms: list) -> tuple[np.ndarray, np.ndarray, float]:
     return np.array(first.pos), np.array(last.pos), float(first.size[0])
 
 
-def _fingers_refit(m: mujoco.MjModel, shape: str, n: int) -> mujoco.MjModel:
+def _fingers_refit(m: mujoco.MjModel, shape: str, n: int, scene: Path) -> mujoco.MjModel:
     """The scene with each finger segment rebuilt over the same segment and radius: as one
     capsule (``shape="capsule"``, named ``<name>``) or as ``n`` spheres spaced evenly from its
     start (``<name>``) to its tip (``<name>_1`` .. ``<name>_<n-1>``). Why spheres: a sphere-box
     contact is one point that MJX and the C engine compute alike, where their capsule-box
     colliders differ. Every piece collides with the cube (copies of the segment's cube pair); the
     table and finger-finger pairs take the tip piece. ContactLayout reads every sphere as its
-    segment's hand geom. Rebuilt from the MJCF (a compiled model cannot gain geoms), with ``m``'s
-    timestep; the bodies' masses are the MJCF's explicit inertials, so nothing else changes."""
-    from pghrl_jax.envs.mico import scene_path  # here: mico may take these settings
-
-    spec = mujoco.MjSpec.from_file(str(scene_path()))
+    segment's hand geom. Rebuilt from the MJCF ``scene`` (a compiled model cannot gain geoms), with
+    ``m``'s timestep; the bodies' masses are the MJCF's explicit inertials, so nothing else
+    changes."""
+    spec = mujoco.MjSpec.from_file(str(scene))
     pieces, tips, old = {}, {}, {}
     for name in FINGER_GEOMS:
         geoms = _segment_geoms(spec, name)
@@ -233,36 +235,40 @@ def _fingers_refit(m: mujoco.MjModel, shape: str, n: int) -> mujoco.MjModel:
     return out
 
 
-def env_with_physics(env, settings: PhysicsSettings):
+def env_with_settings(env, settings: SolverSettings):
     """A copy of the MICO env ``env`` whose MuJoCo and MJX models carry ``settings``, with the
     contact layout and empty data rebuilt from them (condim and cone change the constraint rows).
-    Why a copy: the env takes no physics config yet; ``env`` itself (maybe cached and shared by
-    compiled programs) is left as it was."""
+    Why a copy: the env takes no solver settings of its own; ``env`` itself (maybe cached and
+    shared by compiled programs) is left as it was."""
     out = copy.copy(env)
-    out.mj_model = settings.apply(env.mj_model)
+    out.mj_model = settings.apply(env.mj_model, env.scene)
     device = jax.local_devices()[0]  # this process's, as MicoGraspEnv places its own
     out.mjx_model = mjx.put_model(out.mj_model, impl="jax", device=device)
     out.contacts = ContactLayout.from_model(out.mj_model, out.mjx_model)
     out._data0 = mjx.make_data(out.mjx_model, device=device)
-    out._obj_geom = mujoco.mj_name2id(
-        out.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "object"
-    )  # geoms added
+    # Geoms and pairs may have been added: the cube's geom id and its hand pairs, looked up again.
+    spec = env.episode_spec
+    out.episode_spec = dataclasses.replace(
+        spec,
+        cube_geom=mujoco.mj_name2id(out.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "object"),
+        hand_pairs=None if spec.hand_pairs is None else hand_object_pairs(out.mj_model),
+    )
     return out
 
 
-def _check_positive_int(s: PhysicsSettings, name: str) -> None:
+def _check_positive_int(s: SolverSettings, name: str) -> None:
     value = getattr(s, name)
     if value is not None and (not isinstance(value, int) or value < 1):
-        raise ValueError(f"PhysicsSettings.{name} must be an int >= 1, got {value!r}")
+        raise ValueError(f"SolverSettings.{name} must be an int >= 1, got {value!r}")
 
 
-def _check_tuple(s: PhysicsSettings, name: str, size: int, lo: float | None = None) -> None:
+def _check_tuple(s: SolverSettings, name: str, size: int, lo: float | None = None) -> None:
     value = getattr(s, name)
     if value is None:
         return
     if len(value) != size or (lo is not None and min(value) < lo):
         raise ValueError(
-            f"PhysicsSettings.{name} needs {size} values"
+            f"SolverSettings.{name} needs {size} values"
             + (f" >= {lo}" if lo is not None else "")
             + f", got {value!r}"
         )
