@@ -1,7 +1,8 @@
-"""MICO model and MJX envs: kinematics, a scripted grasp, MJX vs CPU MuJoCo, resets, NaNs, errors.
+"""MICO model and MJX envs: kinematics, a scripted grasp, MJX vs CPU MuJoCo, resets, errors.
 
-Compiled functions are shared through module-scoped fixtures: one jit of the single-env step and
-one of the batched auto-reset step (each costs ~15-30 s to compile on 2 CPU cores).
+Compiled functions are shared through module-scoped fixtures: one jit of the single-env step
+(~30 s to compile on 2 CPU cores). The batched auto-reset step and its NaN handling are tested
+in test_env_randomization, on the one batched step program it compiles.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from pghrl_jax.envs.base import State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
 from pghrl_jax.envs.contacts import ContactLayout
 from pghrl_jax.envs.kinematics import solve_hand_down
@@ -352,7 +352,7 @@ def test_env_hands_the_reward_potential_back(long_env):
     dist0 = float(jnp.linalg.norm(s0.data.xpos[env._obj_body] - s0.data.site_xpos[env._grasp_site]))
     assert float(s0.info["reward_potential"]) == pytest.approx(-10.0 * dist0, rel=1e-5)
     s1 = step(s0, jnp.zeros(9))
-    s2 = step(s1, jnp.full(9, 0.5))
+    s2 = step(s1, jnp.full(9, 0.5, jnp.float32))  # not weakly typed: no second compile
     assert float(s1.metrics["seen_prev_potential"]) == pytest.approx(
         float(s0.info["reward_potential"])
     )
@@ -493,9 +493,8 @@ def config_only_env(**config) -> MicoGraspEnv:
 @pytest.fixture(scope="module")
 def batched():
     env = MicoGraspEnv(EnvConfig(episode_length=3), simple_reward)
-    benv = BatchedAutoReset(env, 6)
-    # Reset only: the batched step's tests use test_env_randomization's compiled step.
-    return benv, jax.jit(benv.reset), None
+    # Nothing compiled: the batched step's tests use test_env_randomization's compiled step.
+    return BatchedAutoReset(env, 6), None, None
 
 
 def test_fixed_cube_side_sets_consistent_model(batched):
@@ -584,23 +583,12 @@ def test_bad_config_names_the_field(kwargs, field):
 
 
 def test_bad_action_shape_and_unknown_names(batched):
-    benv, reset, _ = batched
-    s = reset(jax.random.PRNGKey(0))
+    benv, _, _ = batched
+    # Both checks come first in step, before the state is read: no program is compiled here.
     with pytest.raises(ValueError, match="action has shape"):
-        benv.step(s, jnp.zeros((6, 7)))
-    single = jax.tree_util.tree_map(lambda x: x[0], s)
+        benv.step(None, jnp.zeros((6, 7)))
     with pytest.raises(ValueError, match="expects"):
-        benv.env.step(
-            State(
-                single.data,
-                single.obs,
-                single.reward,
-                single.done,
-                single.metrics,
-                {k: v for k, v in single.info.items() if k != "final_obs"},
-            ),
-            jnp.zeros(4),
-        )
+        benv.env.step(None, jnp.zeros(4))
     with pytest.raises(ValueError, match="unknown task"):
         make_env("juggle")
     with pytest.raises(ValueError, match="unknown EnvConfig field"):

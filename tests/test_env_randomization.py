@@ -237,7 +237,9 @@ def test_reset_resamples_every_episode(randomized):
     zeros = jnp.zeros((NUM_ENVS, 9))
     s = step(s0, zeros)
     # Two steps before the horizon: the second ends every episode by truncation.
-    s = step(s.replace(info={**s.info, "step": jnp.full((NUM_ENVS,), HORIZON - 2)}), zeros)
+    s = step(
+        s.replace(info={**s.info, "step": jnp.full((NUM_ENVS,), HORIZON - 2, jnp.int32)}), zeros
+    )
     s = step(s, zeros)
     assert np.all(np.asarray(s.done) == 1.0)
     assert np.all(np.asarray(s.info["truncated"]) == 1.0)

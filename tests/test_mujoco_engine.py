@@ -120,10 +120,11 @@ def test_episode_model_reaches_the_c_model(lift):
     """Each env's MjModel has its episode's fields exactly, and MuJoCo's own mj_setConst, run on
     the size, mass and inertia alone, derives the same invweight0 and subtree mass as model_for."""
     env, reset, _, engine = lift
-    states = reset(jax.random.split(jax.random.PRNGKey(3), 3))
+    # As many envs as KEYS: the reset and the field program compiled for them serve here too.
+    states = reset(jax.random.split(jax.random.PRNGKey(3), len(KEYS)))
     fields = jax.device_get(engine._episode_fields(states.info))
     halves = np.asarray(states.info["cube_half"])
-    assert len(set(halves.tolist())) == 3  # three cube sizes
+    assert len(set(halves.tolist())) == len(KEYS)  # a cube size each
     g = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "object")
     b = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_BODY, "object")
     for i, half in enumerate(halves):

@@ -43,6 +43,9 @@ ARGS = [
     "--td3",
     "batch_size=32",
     "--no-progress",
+    # The filmstrip's rollout program is compiled by play's video test and the main job; here it
+    # would only add a compile.
+    "--no-render",
 ]
 
 
