@@ -10,7 +10,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from experiments.common import CELL, jsonable
+from experiments.common import CELL
 from experiments.config import SweepConfig
 
 
@@ -194,7 +194,7 @@ def cloned_start(config: SweepConfig, task: str) -> str:
         )
     if seeds not in (1, config.seeds):
         raise ValueError(f"{policy} holds {seeds} seeds, this call trains {config.seeds}")
-    ours = jsonable(config.td3().to_dict())
+    ours = config.td3().to_dict()
     differ = [f for f in CLONE_FIELDS if cloned_td3.get(f) != ours[f]]
     if differ:
         raise ValueError(

@@ -13,8 +13,9 @@ import numpy as np
 
 from experiments import watchdog
 from experiments.cells import CellPlan
-from experiments.common import FINAL_EVAL_RNG, eval_entry, log, write_atomically
+from experiments.common import FINAL_EVAL_RNG, eval_entry, log
 from experiments.config import TRAINING_SIDE, SweepConfig, heldout_fields
+from pghrl_jax.files import write_atomically
 
 
 def eval_allowance(result, episodes: int, episode_length: int) -> float:

@@ -1,11 +1,11 @@
 """Names shared by the experiment scripts (sweep, imitate, play, the studies) and the
-benchmarks: the final evaluation's episodes, eval.json's per-episode layout, small file helpers,
-a timer of jitted calls and a table printer."""
+benchmarks: the final evaluation's episodes, eval.json's per-episode layout, a JSON writer, a
+timer of jitted calls and a table printer. JSON-ready values and atomic writes live one layer
+down, in :mod:`pghrl_jax.files` (the trainer writes with them too)."""
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -62,17 +62,6 @@ def eval_entry(res: dict, seed_index: int, mask: np.ndarray) -> dict[str, list]:
             v = np.where(invalid, np.nan, v)
             entry[dst] = [None if not np.isfinite(x) else x for x in float32_tolist(v)]
     return entry
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Readers (other processes training into the same folder) never see a half-written file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def jsonable(d):
-    return json.loads(json.dumps(d, default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
 
 
 def log(msg: str) -> None:

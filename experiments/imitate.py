@@ -38,6 +38,7 @@ import numpy as np
 from experiments import validate, watchdog
 from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, from_json_values, print_table
 from experiments.config import TRAINING_SIDE
+from pghrl_jax.files import atomic_file
 
 DEFAULT_OUT = Path("runs/imitate")
 #: Evaluated as the sweep's final evaluation evaluates them (one size: the same episodes); the
@@ -142,9 +143,8 @@ def _record(
             env, keys, min(batch, len(keys)), record=True, progress=progress, policy=policy
         )
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, meta=json.dumps(meta), **got)
-    tmp.replace(path)
+    with atomic_file(path) as f:
+        np.savez_compressed(f, meta=json.dumps(meta), **got)
     return got
 
 

@@ -19,9 +19,9 @@ from experiments.common import (
     float32_tolist,
     from_json_values,
     log,
-    write_atomically,
 )
 from experiments.config import TRAINING_SIDE, SweepConfig, size_label
+from pghrl_jax.files import write_atomically
 
 TRACE_KEYS_PREFIX = (
     "reward",

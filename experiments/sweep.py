@@ -38,11 +38,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 
 from experiments import validate, watchdog
 from experiments.cells import cells_in_training_order, lift_cell_problems, lift_start, plan_cell
-from experiments.common import CELL, jsonable, log, write_atomically
+from experiments.common import CELL, log
 from experiments.config import SweepConfig, resolve, size_label
 from experiments.results import write_results
 from experiments.training import train_task
 from pghrl_jax.envs.config import TASKS
+from pghrl_jax.files import jsonable, write_atomically
 from pghrl_jax.rewards import VARIANTS
 
 IGNORED_IN_CONFIG_MATCH = (

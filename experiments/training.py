@@ -15,9 +15,10 @@ import numpy as np
 from experiments import watchdog
 from experiments.cells import CellPlan, plan_cell, resume_step
 from experiments.checks import eval_allowance, final_evaluation, physics_checks
-from experiments.common import log, write_atomically
+from experiments.common import log
 from experiments.config import SweepConfig
 from experiments.results import write_cell
+from pghrl_jax.files import write_atomically
 
 
 def train_task(config: SweepConfig, task: str, out: Path) -> None:

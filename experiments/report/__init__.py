@@ -3,7 +3,8 @@
 Every number in the outcome sentence at the top of ``summary.md`` is computed from the cells passed
 in; nothing about who won is written down in advance. The paper's own numbers
 (:data:`PAPER_NUMBERS`, from the paper's Tables II-VI) stand beside ours for comparison only.
-No jax, no ``pghrl_jax`` imports: the sweep hands over plain Python / numpy data.
+No jax and no ``pghrl_jax`` types: the sweep hands over plain Python / numpy data. Importing the
+report loads no jax; writing the files imports :mod:`pghrl_jax.files` (strict JSON, atomic writes).
 
 Data model (what :func:`write_summary` / :func:`build_summary` take)
 ---------------------------------------------------------------------
@@ -68,7 +69,7 @@ Modules
 * :mod:`~experiments.report.grouping`: normalising and grouping the cells; cube-size order.
 * :mod:`~experiments.report.summary`: the summary data (``summary.json``), table by table.
 * :mod:`~experiments.report.headline`: the verdict sentences and the notes on unequal training.
-* :mod:`~experiments.report.formatting`: numbers and p-values as table cells; strict JSON.
+* :mod:`~experiments.report.formatting`: numbers and p-values as table cells.
 * :mod:`~experiments.report.markdown`: ``summary.md`` put together: the outcome, each task's
   tables, the figures, then the method notes and the configuration.
 * :mod:`~experiments.report.tables`: the paper's Tables II-VI per task, one function per table.

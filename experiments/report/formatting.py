@@ -1,8 +1,8 @@
-"""Values as the summary writes them: table cells of ``summary.md`` and strict JSON.
+"""Values as the summary writes them: table cells of ``summary.md``.
 
 Numbers to significant figures, p-values, large counts (``12.3k``, ``6M``), the ``mean ± std
-[std over episodes] (seeds/episodes)`` cells, markdown tables, and :func:`jsonable` for
-``summary.json`` (NaN and infinities as null).
+[std over episodes] (seeds/episodes)`` cells and markdown tables. ``summary.json``'s strict JSON
+(NaN and infinities as null) is ``pghrl_jax.files.jsonable(..., strict=True)``.
 """
 
 from __future__ import annotations
@@ -99,23 +99,3 @@ def table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return lines + [""]
-
-
-def jsonable(obj: Any) -> Any:
-    """Strict-JSON version of ``obj``: numpy to Python, NaN/inf to None, tuples to lists."""
-    if isinstance(obj, Mapping):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [jsonable(v) for v in obj.tolist()]
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        x = float(obj)
-        return x if math.isfinite(x) else None
-    if obj is None or isinstance(obj, (int, str)):
-        return obj
-    return str(obj)

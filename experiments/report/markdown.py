@@ -14,7 +14,7 @@ import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from experiments.report.formatting import jsonable, table
+from experiments.report.formatting import table
 from experiments.report.paper import SIGNIFICANCE_LEVEL, TASK_LABELS, variant_label
 from experiments.report.tables import (
     anova_table,
@@ -107,9 +107,11 @@ def _config_lines(config: Mapping[str, Any]) -> Lines:
             flat.append((prefix, node))
 
     walk("", config)
+    from pghrl_jax.files import jsonable  # here, not at the top: importing the report needs no jax
+
     rows = []
     for key, value in flat:
-        text = json.dumps(jsonable(value)) if not isinstance(value, str) else value
+        text = json.dumps(jsonable(value, strict=True)) if not isinstance(value, str) else value
         if len(text) > 100:
             text = text[:97] + "..."
         rows.append([f"`{key}`", text.replace("|", "\\|")])

@@ -7,7 +7,6 @@ import os
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from experiments.report.formatting import jsonable
 from experiments.report.markdown import render_markdown
 from experiments.report.summary import build_summary
 
@@ -26,13 +25,14 @@ def write_summary(
     PNG paths relative to ``results_dir`` to embed at the end of the markdown. The JSON is strict
     (NaN written as null).
     """
+    # Here, not at the top: importing the report needs no jax (pghrl_jax sets jax up).
+    from pghrl_jax.files import jsonable, write_atomically
+
     os.makedirs(results_dir, exist_ok=True)
     summary = build_summary(cells, paper_numbers, config)
     md_path = os.path.join(results_dir, "summary.md")
     json_path = os.path.join(results_dir, "summary.json")
-    with open(md_path, "w", encoding="utf-8") as f:
-        f.write(render_markdown(summary, figures))
-    with open(json_path, "w", encoding="utf-8") as f:
-        json.dump(jsonable(summary), f, indent=2, allow_nan=False)
-        f.write("\n")
+    write_atomically(md_path, render_markdown(summary, figures))
+    text = json.dumps(jsonable(summary, strict=True), indent=2, allow_nan=False)
+    write_atomically(json_path, text + "\n")
     return md_path, json_path

@@ -32,6 +32,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from pghrl_jax.distributed import barrier, is_main_process
+from pghrl_jax.files import write_atomically
 from pghrl_jax.td3.config import TD3Config
 from pghrl_jax.td3.errors import TrainingDiverged
 
@@ -52,18 +53,8 @@ def all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
 
 
-def _write_atomically(path: str, data: bytes) -> None:
-    """A reader (or a killed writer) never leaves a half-written file behind."""
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _write_json_atomically(path: str, value: Any) -> None:
-    _write_atomically(path, json.dumps(value, indent=2, sort_keys=True).encode())
+    write_atomically(path, json.dumps(value, indent=2, sort_keys=True))
 
 
 def write_config(directory: str, config: TD3Config) -> None:
@@ -223,7 +214,7 @@ def save_policy(path: str, actor_params, normalizer) -> None:
     """Actors and normalisers of all seeds (leading seed axis) as one msgpack file, atomically."""
     from flax import serialization
 
-    _write_atomically(
+    write_atomically(
         path,
         serialization.to_bytes(jax.device_get({"actor": actor_params, "normalizer": normalizer})),
     )
@@ -257,7 +248,7 @@ def select_policy_seeds(path: str, out_path: str, seeds) -> None:
     if not seeds or any(not 0 <= s < count for s in seeds):
         raise ValueError(f"{path} holds seeds 0..{count - 1}; asked for {seeds}")
     picked = jax.tree_util.tree_map(lambda x: np.asarray(x)[seeds], stored)
-    _write_atomically(out_path, serialization.msgpack_serialize(picked))
+    write_atomically(out_path, serialization.msgpack_serialize(picked))
 
 
 def policy_template(networks, observation_size: int, num_seeds: int = 1):

@@ -12,6 +12,7 @@ import math
 from typing import Any
 
 from pghrl_jax.fields import check_known_fields
+from pghrl_jax.files import jsonable
 
 MATMUL_PRECISIONS = ("default", "high", "highest")
 
@@ -110,7 +111,7 @@ class TD3Config:
         _validate(self)
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        return jsonable(self)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
@@ -144,10 +145,6 @@ def program_config(config: TD3Config) -> TD3Config:
     so that runs differing only in how the host loop is steered share executables."""
     defaults = TD3Config()
     return dataclasses.replace(config, **{f: getattr(defaults, f) for f in HOST_ONLY_FIELDS})
-
-
-def _jsonable(value: Any) -> Any:
-    return list(value) if isinstance(value, tuple) else value
 
 
 def _validate(c: TD3Config) -> None:

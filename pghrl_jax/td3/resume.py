@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from pghrl_jax.distributed import is_main_process
+from pghrl_jax.files import write_atomically
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.config import HOST_ONLY_FIELDS, TD3Config
 from pghrl_jax.td3.state import TrainingState
@@ -85,10 +86,7 @@ def drop_rows_after(metrics_path: str, env_steps: int) -> None:
         lines = [line for line in f if line.strip()]
     keep = [line for line in lines if json.loads(line).get("env_steps", 0) <= env_steps]
     if len(keep) != len(lines):
-        tmp = f"{metrics_path}.tmp"
-        with open(tmp, "w") as f:
-            f.writelines(keep)
-        os.replace(tmp, metrics_path)
+        write_atomically(metrics_path, "".join(keep))
 
 
 def _check_resumable(directory: str, config: TD3Config, run_info: dict) -> TD3Config:
