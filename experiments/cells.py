@@ -10,7 +10,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from experiments.common import CELL
+from experiments.common import CELL, POLICY_FILE
 from experiments.config import SweepConfig
 
 
@@ -120,8 +120,8 @@ def lift_start(out: Path, variant: str) -> tuple[str, str] | None:
     ckpt_dir = lift / "checkpoints"
     if has_checkpoint(str(ckpt_dir)):
         return str(ckpt_dir), "checkpoint"
-    if (lift / "policy.msgpack").exists():
-        return str(lift / "policy.msgpack"), "policy file"
+    if (lift / POLICY_FILE).exists():
+        return str(lift / POLICY_FILE), "policy file"
     return None
 
 
@@ -171,10 +171,10 @@ def cloned_start(config: SweepConfig, task: str) -> str:
     from pghrl_jax.envs.scene import scene_fingerprint
 
     folder = Path(config.start_from) / task / CELL
-    policy, record = folder / "policy.msgpack", folder / "bc.json"
+    policy, record = folder / POLICY_FILE, folder / "bc.json"
     if not policy.exists() or not record.exists():
         raise ValueError(
-            f"{folder} holds no policy.msgpack and bc.json (make them with "
+            f"{folder} holds no {POLICY_FILE} and bc.json (make them with "
             f"`python -m experiments.imitate --task {task} --out {config.start_from}`)"
         )
     try:

@@ -18,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments.common import CELL
+from experiments.common import CELL, POLICY_FILE
 from pghrl_jax.td3.checkpoint import select_policy_seeds
 
 
@@ -26,13 +26,13 @@ def select(source: Path, out: Path, tasks: list[str], seeds: list[int]) -> None:
     """Write ``out/<task>/cloned/`` for each task from ``source``'s; ValueError saying what is missing."""
     for task in tasks:
         src, dst = source / task / CELL, out / task / CELL
-        if not (src / "policy.msgpack").is_file() or not (src / "bc.json").is_file():
+        if not (src / POLICY_FILE).is_file() or not (src / "bc.json").is_file():
             raise ValueError(
-                f"{src} holds no policy.msgpack and bc.json (a folder of experiments.imitate?)"
+                f"{src} holds no {POLICY_FILE} and bc.json (a folder of experiments.imitate?)"
             )
         record = json.loads((src / "bc.json").read_text())
         dst.mkdir(parents=True, exist_ok=True)
-        select_policy_seeds(str(src / "policy.msgpack"), str(dst / "policy.msgpack"), seeds)
+        select_policy_seeds(str(src / POLICY_FILE), str(dst / POLICY_FILE), seeds)
         rows = {row.get("seed"): row for row in record.get("rows", [])}
         record["config"] = {**record["config"], "seeds": len(seeds)}
         record["rows"] = [rows[s] for s in seeds if s in rows]

@@ -1,7 +1,7 @@
 """Names shared by the experiment scripts (sweep, imitate, play, the studies) and the
-benchmarks: the final evaluation's episodes, eval.json's per-episode layout, a JSON writer, a
-timer of jitted calls and a table printer. JSON-ready values and atomic writes live one layer
-down, in :mod:`pghrl_jax.files` (the trainer writes with them too)."""
+benchmarks: a cell's policy file, the final evaluation's episodes, eval.json's per-episode
+layout, a JSON writer, a timer of jitted calls and a table printer. JSON-ready values and atomic
+writes live one layer down, in :mod:`pghrl_jax.files` (the trainer writes with them too)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+POLICY_FILE = "policy.msgpack"  # a cell's actors and normalisers, all seeds (td3.save_policy)
 CELL = "cloned"  # experiments.imitate lays OUT/<task>/cloned/ out as a sweep cell <folder>/<task>/<variant>/
 
 # Per-episode metrics kept for the report (env metric name -> report name).

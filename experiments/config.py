@@ -13,6 +13,7 @@ import os
 from typing import Any
 
 from experiments import validate
+from experiments.common import CELL, POLICY_FILE
 from experiments.watchdog import DEFAULT_STALL_SECONDS, check_stall_seconds
 from pghrl_jax.envs.config import TASKS, EnvConfig
 from pghrl_jax.rewards import VARIANTS, RewardConfig
@@ -376,7 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--start-from",
         metavar="FOLDER",
         type=validate.path_arg,
-        help="relocate/align start from FOLDER/<task>/cloned/policy.msgpack (python -m experiments.imitate) "
+        help=f"relocate/align start from FOLDER/<task>/{CELL}/{POLICY_FILE} (python -m experiments.imitate) "
         "instead of the lift cells",
     )
     p.add_argument("--episode-length", type=validate.parse_int)

@@ -36,7 +36,14 @@ from pathlib import Path
 import numpy as np
 
 from experiments import validate, watchdog
-from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, from_json_values, print_table
+from experiments.common import (
+    CELL,
+    FINAL_EVAL_RNG,
+    POLICY_FILE,
+    eval_entry,
+    from_json_values,
+    print_table,
+)
 from experiments.config import TRAINING_SIDE
 from pghrl_jax.files import atomic_file
 
@@ -386,7 +393,7 @@ def run(config: ImitateConfig, out: Path) -> dict:
         "eval.json",
     ):  # bc.json, written last, marks a finished run (the sweep reads it)
         (folder / stale).unlink(missing_ok=True)
-    save_policy(str(folder / "policy.msgpack"), params, normalizer)  # before the (long) evaluation
+    save_policy(str(folder / POLICY_FILE), params, normalizer)  # before the (long) evaluation
     t2 = time.perf_counter()
     with watchdog.phase(f"final evaluation ({config.eval_episodes} episodes per seed)"):
         evals = evaluate_policy(config, td3_config, params, normalizer)
@@ -437,7 +444,7 @@ def run(config: ImitateConfig, out: Path) -> dict:
 
 
 #: What a finished (or partly written) run leaves in OUT/TASK/cloned/: refused unless --force.
-CLONED_FILES = ("policy.msgpack", "eval.json", "bc.json")
+CLONED_FILES = (POLICY_FILE, "eval.json", "bc.json")
 
 
 def parse(argv) -> tuple[ImitateConfig, Path, float | None, bool]:

@@ -27,10 +27,9 @@ from typing import Any
 import numpy as np
 
 from experiments import validate, watchdog
-from experiments.common import FINAL_EVAL_RNG  # the sweep's final-evaluation key: the same episodes
+from experiments.common import FINAL_EVAL_RNG, POLICY_FILE  # FINAL_EVAL_RNG: the sweep's episodes
 from experiments.config import TRAINING_SIDE, size_label
 
-POLICY_FILE = "policy.msgpack"
 CONFIG_FILE = "config.json"
 TABLE_METRICS = (("success", "success %"), ("success_strict", "strict %"), ("dropped", "dropped %"))
 # Set by the evaluation, not taken from the saved env config.

@@ -15,6 +15,7 @@ import numpy as np
 from experiments import watchdog
 from experiments.cells import CellPlan
 from experiments.common import (
+    POLICY_FILE,
     eval_entry,
     float32_tolist,
     from_json_values,
@@ -77,7 +78,7 @@ def write_cell(
     actor, normalizer = host_values((members(result.policy_params), members(result.normalizer)))
     writer = is_main_process()
     if writer:
-        save_policy(str(cell / "policy.msgpack"), actor, normalizer)
+        save_policy(str(cell / POLICY_FILE), actor, normalizer)
         write_atomically(cell / "eval.json", json.dumps(evals))
         write_atomically(cell / "trace.json", json.dumps(traces))
     success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
@@ -288,7 +289,7 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             continue
         variant, seed = best["variant"], best["seed"]
         path = out / f"filmstrip_{task}.png"
-        policy_path = out / task / variant / "policy.msgpack"
+        policy_path = out / task / variant / POLICY_FILE
         if not policy_path.exists():  # results kept without it
             if path.exists():
                 figures.append(path.name)

@@ -38,7 +38,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscree
 
 from experiments import validate, watchdog
 from experiments.cells import cells_in_training_order, lift_cell_problems, lift_start, plan_cell
-from experiments.common import CELL, log
+from experiments.common import CELL, POLICY_FILE, log
 from experiments.config import SweepConfig, resolve, size_label
 from experiments.results import write_results
 from experiments.training import train_task
@@ -259,10 +259,10 @@ def input_problems(config: SweepConfig, out: Path) -> list[str]:
             dones[task, variant] = check(_done_record, cell / "done.json")
         if config.report_only and (cell / "done.json").exists():
             check(_finished_cell, cell)
-            if config.render and (cell / "policy.msgpack").exists():  # the filmstrip plays one
-                check(validate.policy_file, cell / "policy.msgpack")
+            if config.render and (cell / POLICY_FILE).exists():  # the filmstrip plays one
+                check(validate.policy_file, cell / POLICY_FILE)
     for variant in sorted(finetuned):  # the lift policy files relocate/align start from
-        done, policy = dones.get(("lift", variant)), out / "lift" / variant / "policy.msgpack"
+        done, policy = dones.get(("lift", variant)), out / "lift" / variant / POLICY_FILE
         trained_again = "lift" in config.tasks and (done is None or done.get("capped"))
         if (
             done is not None
@@ -279,8 +279,8 @@ def input_problems(config: SweepConfig, out: Path) -> list[str]:
                 validate.BC_JSON,
                 "a record of experiments.imitate",
             )
-        if (folder / "policy.msgpack").exists():
-            check(validate.policy_file, folder / "policy.msgpack")
+        if (folder / POLICY_FILE).exists():
+            check(validate.policy_file, folder / POLICY_FILE)
     return problems
 
 
@@ -451,9 +451,7 @@ def main(argv=None) -> int:
                 f"--no-report: summarise later with `python -m experiments.sweep --report-only --out {out}`"
             )
     finished = [
-        (t, v)
-        for t, v in cells_in_training_order(config)
-        if (out / t / v / "policy.msgpack").exists()
+        (t, v) for t, v in cells_in_training_order(config) if (out / t / v / POLICY_FILE).exists()
     ]
     if finished:
         task, variant = finished[0]

@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from experiments.common import print_table, write_json
+from experiments.common import POLICY_FILE, print_table, write_json
 from pghrl_jax.envs.episode_model import episode_model_fields
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, forces_decodable
 from pghrl_jax.envs.registry import TASKS, make_env
@@ -484,7 +484,7 @@ def main(argv=None) -> dict:
         "--policy",
         type=Path,
         default=None,
-        help="a results folder's <task>/<variant>/policy.msgpack",
+        help=f"a results folder's <task>/<variant>/{POLICY_FILE}",
     )
     p.add_argument("--policy-seed", type=int, default=0, help="seed index in the policy file")
     p.add_argument("--policy-episodes", type=int, default=32)

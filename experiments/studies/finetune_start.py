@@ -19,7 +19,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from experiments.common import print_table, write_json
+from experiments.common import POLICY_FILE, print_table, write_json
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.provenance import environment_record
 from pghrl_jax.td3.checkpoint import load_policy, policy_template
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     p.add_argument(
         "--lift-from",
         default="results/2026-12-lift-paper-h200",
-        help="results folder with lift/<variant>/policy.msgpack",
+        help=f"results folder with lift/<variant>/{POLICY_FILE}",
     )
     p.add_argument("--tasks", default="relocate,align")
     p.add_argument("--variants", default="pghrl,task_only")
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
         reset_env = make_env(task, variants[0], cube_side_choices=(CUBE_SIDE,))
         obs = jax.jit(jax.vmap(lambda k: reset_env.reset(k).obs))(keys)
         for variant in variants:
-            path = Path(args.lift_from) / "lift" / variant / "policy.msgpack"
+            path = Path(args.lift_from) / "lift" / variant / POLICY_FILE
             if not path.is_file():
                 raise SystemExit(
                     f"no lift policy file {path} (committed results' policy files may be in git history:"
