@@ -30,11 +30,12 @@ except ImportError:  # run as a script from a checkout that is not installed
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from benchmarks.common import environment_record, print_table, write_json
 
+from pghrl_jax.envs.config import EnvConfig
 from pghrl_jax.grasp_quality import ferrari_canny_epsilon, grasp_quality
 from pghrl_jax.rewards import make_reward_fn
 from pghrl_jax.types import ContactSummary, RewardInputs
 
-HALF = 0.0325
+HALF = EnvConfig().cube_side / 2  # [m] half the training cube's side
 
 
 def random_inputs(key, slots: int) -> RewardInputs:

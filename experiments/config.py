@@ -20,7 +20,8 @@ from pghrl_jax.rewards import VARIANTS, RewardConfig
 from pghrl_jax.td3.config import PRESETS as TD3_PRESETS
 from pghrl_jax.td3.config import TD3Config, td3_preset
 
-TRAINING_SIDE = 0.065
+# The training cube's side [m] (the scene's, EnvConfig.cube_side): size 0% of every evaluation.
+TRAINING_SIDE = EnvConfig().cube_side
 # EnvConfig fields the sweep sets itself, which --env cannot: what sets them instead.
 ENV_FIELDS_SET_HERE = {"task": "set by --tasks", "episode_length": "set by --episode-length"}
 

@@ -111,7 +111,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--sizes",
         type=_percentages,
         default=(-5.0, 0.0, 5.0),
-        help="cube sizes in percent of 0.065 m, comma-separated (default -5,0,5)",
+        help=f"cube sizes in percent of {TRAINING_SIDE} m, comma-separated (default -5,0,5)",
     )
     p.add_argument(
         "--rng",

@@ -601,9 +601,11 @@ def plot_success_by_size(
     out_path: str | os.PathLike,
     paper: Mapping[str, Mapping[str, float]] | None = None,
     title: str | None = None,
+    training_side: float | None = None,
 ) -> str:
     """Success rate per cube size and variant: bars = mean of per-seed rates, error bars ±1 std across
-    seeds, dots = individual seeds, black outlined ticks = the paper's Table II (``{size: {variant: %}}``)."""
+    seeds, dots = individual seeds, black outlined ticks = the paper's Table II (``{size: {variant: %}}``).
+    ``training_side`` [m], where given, is named in the axis label."""
     from experiments.report import size_sort_key  # local: keeps plotting importable on its own
 
     variants = _ordered(list(success_by_size))
@@ -665,7 +667,8 @@ def plot_success_by_size(
     ax.set_xticklabels(
         [f"{s}\n(training)" if size_sort_key(s)[:2] == (0, 0.0) else s for s in sizes]
     )
-    ax.set_xlabel("cube side relative to the training size (0.065 m)")
+    side = f" ({training_side} m)" if training_side is not None else ""
+    ax.set_xlabel(f"cube side relative to the training size{side}")
     ax.set_ylabel("success [%]")
     ax.set_ylim(0, 105)
     _style(ax)
@@ -688,6 +691,7 @@ def make_all_plots(
     paper_numbers: Mapping[str, Any] | None = None,
     control_period_s: float = 0.05,
     success_label: str = "evaluation success [%]",
+    training_side: float | None = None,
 ) -> list[str]:
     """All figures for a sweep's cells (see :mod:`experiments.report` for ``cells``) into ``out_dir``.
 
@@ -751,6 +755,7 @@ def make_all_plots(
                     os.path.join(out_dir, f"success_by_size_{task}.png"),
                     paper=(paper.get(task) or {}).get("success_by_size"),
                     title=f"Success per cube size — {task_name}",
+                    training_side=training_side,
                 )
             )
     if traces:

@@ -247,7 +247,12 @@ def write_results(config: SweepConfig, out: Path) -> None:
         )
         with watchdog.phase("plots"):
             figures = plots.make_all_plots(
-                str(out), cells, traces=traces, control_period_s=0.05, success_label=label
+                str(out),
+                cells,
+                traces=traces,
+                control_period_s=0.05,
+                success_label=label,
+                training_side=TRAINING_SIDE,
             )
         figures = [os.path.relpath(f, out) for f in figures]  # summary.md links relative to itself
     except ImportError as exc:

@@ -20,6 +20,7 @@ import jax
 import numpy as np
 
 from experiments.common import POLICY_FILE, print_table, write_json
+from experiments.config import TRAINING_SIDE
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.provenance import environment_record
 from pghrl_jax.td3.checkpoint import load_policy, policy_template
@@ -29,7 +30,6 @@ from pghrl_jax.td3.networks import make_networks
 from pghrl_jax.td3.normalizer import normalizer_refit_misfits
 
 METRICS = ("lifted", "held", "success", "dist_obj_hand")
-CUBE_SIDE = 0.065  # the training size
 
 
 def lift_policy(path: Path, env, config, seeds: int):
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     for task in args.tasks.split(","):
         # Reset observations depend on the task, not on the reward variant: drawn once per task.
         keys = jax.random.split(jax.random.PRNGKey(7), args.reset_batch)
-        reset_env = make_env(task, variants[0], cube_side_choices=(CUBE_SIDE,))
+        reset_env = make_env(task, variants[0], cube_side_choices=(TRAINING_SIDE,))
         obs = jax.jit(jax.vmap(lambda k: reset_env.reset(k).obs))(keys)
         for variant in variants:
             path = Path(args.lift_from) / "lift" / variant / POLICY_FILE
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
                     f"no lift policy file {path} (committed results' policy files may be in git history:"
                     " results/README.md says which commit holds each folder's)"
                 )
-            env = make_env(task, variant, cube_side_choices=(CUBE_SIDE,))
+            env = make_env(task, variant, cube_side_choices=(TRAINING_SIDE,))
             actor, stored = lift_policy(path, env, config, args.seeds)
             refit = jax.vmap(lambda n: normalizer_refit_misfits(n, obs, args.refit_rms))(stored)
             refitted = sorted(
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
                     "task": task,
                     "variant": variant,
                     "normaliser": name,
-                    "cube_side": CUBE_SIDE,
+                    "cube_side": TRAINING_SIDE,
                     "refitted_features": refitted if name == "refit" else [],
                 }
                 for m in METRICS:
