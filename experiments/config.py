@@ -24,6 +24,12 @@ from pghrl_jax.td3.config import TD3Config, td3_preset
 TRAINING_SIDE = EnvConfig().cube_side
 # EnvConfig fields the sweep sets itself, which --env cannot: what sets them instead.
 ENV_FIELDS_SET_HERE = {"task": "set by --tasks", "episode_length": "set by --episode-length"}
+# TD3Config fields that are SweepConfig fields too (one way to set each: the sweep's field, given,
+# replaces the TD3 preset's value; None keeps it), which --td3 cannot: what sets them instead.
+TD3_FIELDS_SET_HERE = {
+    "log_every_env_steps": "set by --log-every-env-steps",
+    "checkpoint_every_env_steps": "set by --checkpoint-every-env-steps",
+}
 
 
 def _flag(field: str) -> str:
@@ -54,12 +60,16 @@ class SweepConfig:
     # curves then show the training episodes' own success (with exploration noise), saved as
     # "train/success" and labelled so in the summary. Saves one compile per cell on the GPU.
     eval_every_env_steps: int = 0
-    log_every_env_steps: int = 512
+    # A metrics row per seed this often (TD3Config.log_every_env_steps, its epoch). Given (every
+    # sweep preset gives one), it replaces the TD3 preset's; None: the TD3 preset's applies.
+    log_every_env_steps: int | None = None
     eval_episodes: int = 16  # per seed, training distribution, during training
     final_eval_episodes: int = 16  # per seed and size (episodes numbered: sizes take turns)
     # Relative cube sizes for the final evaluation (Table II: -5 %, 0, +5 %; beyond: unseen).
     eval_sizes: tuple[float, ...] = (-0.05, 0.0, 0.05)
     lift_extra_eval_sizes: tuple[float, ...] = ()
+    # TD3Config.checkpoint_every_env_steps: given, it replaces the TD3 preset's; None: the TD3
+    # preset's applies (every TD3 preset: a checkpoint at the end of training only).
     checkpoint_every_env_steps: int | None = None
     render: bool = True
     progress: bool = True
@@ -124,9 +134,9 @@ class SweepConfig:
             raise ValueError(
                 f"--td3-preset: unknown {self.td3_preset!r}; choose from {sorted(TD3_PRESETS)}"
             )
-        for name in ("env_steps", "finetune_env_steps", "log_every_env_steps"):
+        for name in ("env_steps", "finetune_env_steps"):
             validate.count(getattr(self, name), _flag(name))
-        for name in ("align_env_steps", "checkpoint_every_env_steps"):  # None: the default
+        for name in ("align_env_steps", *TD3_FIELDS_SET_HERE):  # None: the default
             if getattr(self, name) is not None:
                 validate.count(getattr(self, name), _flag(name))
         validate.interval(self.eval_every_env_steps, "--eval-every-env-steps")
@@ -163,7 +173,7 @@ class SweepConfig:
         check_stall_seconds(self.stall_timeout)
         # Known fields of their types first (a wrong type fails deep in JAX otherwise), then the
         # configs' own range checks, now, before any work.
-        validate.config_fields(TD3Config, self.td3_overrides, "--td3")
+        validate.config_fields(TD3Config, self.td3_overrides, "--td3", TD3_FIELDS_SET_HERE)
         validate.config_fields(EnvConfig, self.env_overrides, "--env", ENV_FIELDS_SET_HERE)
         td3 = self.td3()
         gamma = td3.gamma
@@ -195,10 +205,12 @@ class SweepConfig:
         return tuple(round(TRAINING_SIDE * (1 + s), 6) for s in self.sizes_for(task))
 
     def td3(self) -> TD3Config:
+        """The TD3 preset with --td3's fields and the sweep's own TD3 fields (TD3_FIELDS_SET_HERE)
+        where given."""
         over = dict(self.td3_overrides)
-        if self.checkpoint_every_env_steps is not None:
-            over.setdefault("checkpoint_every_env_steps", self.checkpoint_every_env_steps)
-        over.setdefault("log_every_env_steps", self.log_every_env_steps)
+        for name in TD3_FIELDS_SET_HERE:
+            if getattr(self, name) is not None:
+                over[name] = getattr(self, name)
         return td3_preset(self.td3_preset, **over)
 
     def env_config(self, task: str, **overrides) -> EnvConfig:
@@ -389,13 +401,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--log-every-env-steps",
         type=validate.parse_int,
         help="a metrics row per seed this often (more often where the evaluation or checkpoint "
-        "interval is shorter)",
+        "interval is shorter; default: the preset's)",
     )
     p.add_argument("--eval-episodes", type=validate.parse_int)
     p.add_argument("--final-eval-episodes", type=validate.parse_int)
     p.add_argument("--eval-sizes", type=_parse_floats, help="relative sizes, e.g. -0.05,0,0.05")
     p.add_argument("--lift-extra-eval-sizes", type=_parse_floats)
-    p.add_argument("--checkpoint-every-env-steps", type=validate.parse_int)
+    p.add_argument(
+        "--checkpoint-every-env-steps",
+        type=validate.parse_int,
+        help="default: the preset's (smoke: only at the end of training)",
+    )
     p.add_argument(
         "--max-train-seconds", type=validate.parse_float, help="wall-clock cap per cell's training"
     )

@@ -77,6 +77,15 @@ SWEEP = [
     (["--td3", "nope=1"], "--td3 nope: unknown field of TD3Config"),
     (["--td3", "batch_size"], "--td3: expected FIELD=VALUE"),
     (["--td3", "batch_size=1.5"], "--td3 batch_size=1.5: expected an integer"),
+    (
+        ["--td3", "log_every_env_steps=64"],
+        "--td3 log_every_env_steps: set by --log-every-env-steps",
+    ),
+    (
+        ["--td3", "checkpoint_every_env_steps=64"],
+        "--td3 checkpoint_every_env_steps: set by --checkpoint-every-env-steps",
+    ),
+    (["--log-every-env-steps", "0"], "--log-every-env-steps must be an integer >= 1"),
     # jax.distributed settings, before JAX would wait on them
     (["--coordinator", "host"], "--coordinator must be HOST:PORT"),
     (
@@ -492,6 +501,27 @@ def test_good_arguments_pass_the_checks(ws, tmp_path):
         validate.parse_int("2e7") == 20_000_000
         and validate.parse_int("12345678901234567") == 12345678901234567
     )
+
+
+def test_the_sweep_sets_the_td3_intervals_where_it_gives_them(tmp_path):
+    """log_every / checkpoint_every: the sweep's value where given (every sweep preset gives a
+    log interval; the command line replaces it), else the TD3 preset's."""
+    from experiments.config import SweepConfig, resolve
+    from pghrl_jax.td3.config import td3_preset
+
+    parallel = td3_preset("parallel")
+    td3 = SweepConfig(td3_preset="parallel").td3()
+    assert (td3.log_every_env_steps, td3.checkpoint_every_env_steps) == (
+        parallel.log_every_env_steps,
+        parallel.checkpoint_every_env_steps,
+    )
+    out = ["--out", str(tmp_path / "sweep")]
+    td3 = resolve(["--preset", "gpu", *out]).td3()
+    assert (td3.log_every_env_steps, td3.checkpoint_every_env_steps) == (262_144, 1_000_000)
+    td3 = resolve(["--preset", "gpu", "--log-every-env-steps", "4096", *out]).td3()
+    assert td3.log_every_env_steps == 4096
+    td3 = resolve(["--preset", "smoke", "--checkpoint-every-env-steps", "512", *out]).td3()
+    assert (td3.log_every_env_steps, td3.checkpoint_every_env_steps) == (256, 512)
 
 
 def test_the_module_exits_2_in_one_line():

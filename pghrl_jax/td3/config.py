@@ -93,7 +93,8 @@ class TD3Config:
 
     # Bookkeeping.
     # One compiled epoch (shortened to the evaluation or checkpoint interval where shorter);
-    # metrics, evaluation and checkpoints at its end.
+    # metrics, evaluation and checkpoints at its end. In a sweep, SweepConfig's fields of the same
+    # names replace these two where given (experiments.config.TD3_FIELDS_SET_HERE).
     log_every_env_steps: int = 10_000
     checkpoint_every_env_steps: int | None = None  # None: only at the end of training
     keep_checkpoints: int = 2
