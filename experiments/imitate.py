@@ -36,8 +36,16 @@ from pathlib import Path
 import numpy as np
 
 from experiments import validate, watchdog
-from experiments.common import CELL, FINAL_EVAL_RNG, eval_entry, from_json_values, print_table
+from experiments.common import (
+    CELL,
+    FINAL_EVAL_RNG,
+    POLICY_FILE,
+    eval_entry,
+    from_json_values,
+    print_table,
+)
 from experiments.config import TRAINING_SIDE
+from pghrl_jax.files import atomic_file
 
 DEFAULT_OUT = Path("runs/imitate")
 #: Evaluated as the sweep's final evaluation evaluates them (one size: the same episodes); the
@@ -142,9 +150,8 @@ def _record(
             env, keys, min(batch, len(keys)), record=True, progress=progress, policy=policy
         )
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, meta=json.dumps(meta), **got)
-    tmp.replace(path)
+    with atomic_file(path) as f:
+        np.savez_compressed(f, meta=json.dumps(meta), **got)
     return got
 
 
@@ -386,7 +393,7 @@ def run(config: ImitateConfig, out: Path) -> dict:
         "eval.json",
     ):  # bc.json, written last, marks a finished run (the sweep reads it)
         (folder / stale).unlink(missing_ok=True)
-    save_policy(str(folder / "policy.msgpack"), params, normalizer)  # before the (long) evaluation
+    save_policy(str(folder / POLICY_FILE), params, normalizer)  # before the (long) evaluation
     t2 = time.perf_counter()
     with watchdog.phase(f"final evaluation ({config.eval_episodes} episodes per seed)"):
         evals = evaluate_policy(config, td3_config, params, normalizer)
@@ -437,7 +444,7 @@ def run(config: ImitateConfig, out: Path) -> dict:
 
 
 #: What a finished (or partly written) run leaves in OUT/TASK/cloned/: refused unless --force.
-CLONED_FILES = ("policy.msgpack", "eval.json", "bc.json")
+CLONED_FILES = (POLICY_FILE, "eval.json", "bc.json")
 
 
 def parse(argv) -> tuple[ImitateConfig, Path, float | None, bool]:

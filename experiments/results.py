@@ -15,13 +15,14 @@ import numpy as np
 from experiments import watchdog
 from experiments.cells import CellPlan
 from experiments.common import (
+    POLICY_FILE,
     eval_entry,
     float32_tolist,
     from_json_values,
     log,
-    write_atomically,
 )
 from experiments.config import TRAINING_SIDE, SweepConfig, size_label
+from pghrl_jax.files import write_atomically
 
 TRACE_KEYS_PREFIX = (
     "reward",
@@ -77,7 +78,7 @@ def write_cell(
     actor, normalizer = host_values((members(result.policy_params), members(result.normalizer)))
     writer = is_main_process()
     if writer:
-        save_policy(str(cell / "policy.msgpack"), actor, normalizer)
+        save_policy(str(cell / POLICY_FILE), actor, normalizer)
         write_atomically(cell / "eval.json", json.dumps(evals))
         write_atomically(cell / "trace.json", json.dumps(traces))
     success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
@@ -246,7 +247,12 @@ def write_results(config: SweepConfig, out: Path) -> None:
         )
         with watchdog.phase("plots"):
             figures = plots.make_all_plots(
-                str(out), cells, traces=traces, control_period_s=0.05, success_label=label
+                str(out),
+                cells,
+                traces=traces,
+                control_period_s=0.05,
+                success_label=label,
+                training_side=TRAINING_SIDE,
             )
         figures = [os.path.relpath(f, out) for f in figures]  # summary.md links relative to itself
     except ImportError as exc:
@@ -288,7 +294,7 @@ def render_best(config: SweepConfig, out: Path, cells: list[dict]) -> list[str]:
             continue
         variant, seed = best["variant"], best["seed"]
         path = out / f"filmstrip_{task}.png"
-        policy_path = out / task / variant / "policy.msgpack"
+        policy_path = out / task / variant / POLICY_FILE
         if not policy_path.exists():  # results kept without it
             if path.exists():
                 figures.append(path.name)

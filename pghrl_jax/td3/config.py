@@ -12,6 +12,7 @@ import math
 from typing import Any
 
 from pghrl_jax.fields import check_known_fields
+from pghrl_jax.files import jsonable
 
 MATMUL_PRECISIONS = ("default", "high", "highest")
 
@@ -92,7 +93,8 @@ class TD3Config:
 
     # Bookkeeping.
     # One compiled epoch (shortened to the evaluation or checkpoint interval where shorter);
-    # metrics, evaluation and checkpoints at its end.
+    # metrics, evaluation and checkpoints at its end. In a sweep, SweepConfig's fields of the same
+    # names replace these two where given (experiments.config.TD3_FIELDS_SET_HERE).
     log_every_env_steps: int = 10_000
     checkpoint_every_env_steps: int | None = None  # None: only at the end of training
     keep_checkpoints: int = 2
@@ -110,7 +112,7 @@ class TD3Config:
         _validate(self)
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        return jsonable(self)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
@@ -144,10 +146,6 @@ def program_config(config: TD3Config) -> TD3Config:
     so that runs differing only in how the host loop is steered share executables."""
     defaults = TD3Config()
     return dataclasses.replace(config, **{f: getattr(defaults, f) for f in HOST_ONLY_FIELDS})
-
-
-def _jsonable(value: Any) -> Any:
-    return list(value) if isinstance(value, tuple) else value
 
 
 def _validate(c: TD3Config) -> None:
