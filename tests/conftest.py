@@ -4,3 +4,23 @@ import os
 # per compile in parallel test workers.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+# The files that compile the most MJX programs first: test workers take files in this order,
+# so the long ones start at once and the short ones fill in at the end (longest first keeps
+# the two workers of a 2-core machine busy to the last minute).
+HEAVY_FIRST = (
+    "test_sweep.py",
+    "test_joint.py",
+    "test_play.py",
+    "test_env_randomization.py",
+    "test_imitation.py",
+    "test_env.py",
+    "test_td3.py",
+    "test_mujoco_engine.py",
+    "test_td3_multidevice.py",
+)
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
