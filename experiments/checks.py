@@ -1,8 +1,8 @@
 """The evaluations after a task's training, each on the same numbered episodes for every member
-(``FINAL_EVAL_RNG``): the final evaluation at the call's cube sizes (``final_evaluation``), lift's
-held-out physics (eval_heldout.json) and MuJoCo's C engine beside MJX with its paired exact
-McNemar test (eval_mujoco.json) (``physics_checks``, ``engine_check``), and the time the watchdog
-allows a compiled evaluation that beats nowhere inside (``eval_allowance``)."""
+(``FINAL_EVAL_RNG``): the final evaluation at the call's cube sizes (``final_evaluation``), the
+held-out physics (eval_heldout.json: the robustness curve) and MuJoCo's C engine beside MJX with
+its paired exact McNemar test (eval_mujoco.json) (``physics_checks``, ``engine_check``), and the
+time the watchdog allows a compiled evaluation that beats nowhere inside (``eval_allowance``)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import numpy as np
 from experiments import watchdog
 from experiments.cells import CellPlan
 from experiments.common import FINAL_EVAL_RNG, eval_entry, log
-from experiments.config import TRAINING_SIDE, SweepConfig, heldout_fields
+from experiments.config import TRAINING_SIDE, SweepConfig
 from pghrl_jax.files import write_atomically
 
 
@@ -57,112 +57,136 @@ def final_evaluation(config: SweepConfig, task: str, result) -> dict:
 def physics_checks(
     config: SweepConfig, task: str, plans: list[CellPlan], out: Path, result
 ) -> None:
-    """Lift's held-out physics (eval_heldout.json) and the C-engine check (eval_mujoco.json) of
-    every cell, at the training size, on the final evaluation's episodes."""
+    """The held-out physics (eval_heldout.json, the robustness curve) and the C-engine check
+    (eval_mujoco.json) of every cell, at the training size: one MJX program runs every member on
+    every condition of ``config.physics_conditions`` (numbered episodes take them in turn), and
+    the C engine runs the first of those episodes again, all members in one batch."""
+    from pghrl_jax.distributed import is_main_process
+
+    conditions = config.physics_conditions(task)
+    heldout = len(conditions) > 1
+    use_mujoco = "mujoco" in config.final_eval_physics and task in config.final_eval_physics_tasks
+    if not heldout and not use_mujoco:
+        return
+    per = max(config.final_eval_episodes, config.mujoco_eval_episodes if use_mujoco else 0)
+    labels = [label for label, _ in conditions]
+    with watchdog.phase(
+        f"[{task}] MJX at {len(labels)} physics conditions ({per} episodes each per seed)",
+        allowance=eval_allowance(result, per * len(labels), config.env_config(task).horizon),
+    ):
+        mjx = _physics_evaluation(config, task, result, "mjx", per * len(labels))
+    if heldout:
+        for plan, (a, b) in zip(plans, result.group_slices):
+            curve = {
+                label: {
+                    str(result.seeds[i]): eval_entry(mjx, i, _episodes_of(c, per, len(labels)))
+                    for i in range(a, b)
+                }
+                for c, label in enumerate(labels)
+            }
+            if is_main_process():
+                write_atomically(out / task / plan.variant / "eval_heldout.json", json.dumps(curve))
+    if not use_mujoco:
+        return
+    n = config.mujoco_eval_episodes
+    with watchdog.phase(
+        f"[{task}] MuJoCo C engine at {len(labels)} physics conditions ({n} episodes each per seed)"
+    ):
+        mujoco = _physics_evaluation(config, task, result, "mujoco", n * len(labels))
+    for plan, (a, b) in zip(plans, result.group_slices):
+        check = engine_check(labels, mjx, mujoco, n, [str(s) for s in result.seeds], a, b)
+        if is_main_process():
+            write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
+        log(
+            f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
+            f"{check['mjx_success']:.3f} on the same {n} episodes per seed "
+            f"(paired exact McNemar p = {check['p_value']:.3g})"
+            + "".join(
+                f"; {label} {c['mujoco_success']:.3f} / {c['mjx_success']:.3f}"
+                for label, c in check.get("heldout", {}).items()
+            )
+        )
+
+
+def _episodes_of(condition: int, per: int, count: int, within: int | None = None) -> np.ndarray:
+    """Mask of the numbered episodes (of ``per * count``) at ``condition``; ``within``: of the
+    first ``within * count`` only."""
+    index = np.arange(per * count)
+    mask = index % count == condition
+    return mask if within is None else mask & (index < within * count)
+
+
+def _physics_evaluation(config: SweepConfig, task: str, result, physics: str, episodes: int):
+    """Every member's evaluation at the physics conditions, in MJX (one compiled program) or in
+    MuJoCo's C engine (stepped from the host, the members' envs as one batch)."""
     import jax
 
     from pghrl_jax import td3
     from pghrl_jax.envs.registry import make_env
-
-    heldout = config.heldout_physics if task == "lift" else ()
-    use_mujoco = "mujoco" in config.final_eval_physics and task in config.final_eval_physics_tasks
-    if not heldout and not use_mujoco:
-        return
-    rng = jax.random.PRNGKey(FINAL_EVAL_RNG)
-    n = config.final_eval_episodes
-    per_cell = {p.variant: {} for p in plans}
-    for spec in heldout:
-        env = make_env(
-            task,
-            episode_length=config.episode_length,
-            fixed_cube_side=TRAINING_SIDE,
-            **heldout_fields(spec),
-        )
-        with watchdog.phase(
-            f"[{task}] held-out physics {spec} ({n} episodes per seed)",
-            allowance=eval_allowance(result, n, env.episode_length),
-        ):
-            res = jax.device_get(
-                td3.evaluate(
-                    env,
-                    result.policy_params,
-                    result.normalizer,
-                    num_episodes=n,
-                    rng=rng,
-                    config=config.td3(),
-                    env_params=result.env_params,
-                )
-            )
-        for plan, (a, b) in zip(plans, result.group_slices):
-            per_cell[plan.variant][spec] = {
-                str(result.seeds[i]): eval_entry(res, i, np.ones(n, bool)) for i in range(a, b)
-            }
-    from pghrl_jax.distributed import is_main_process
-
-    for plan in plans:
-        if heldout and is_main_process():
-            write_atomically(
-                out / task / plan.variant / "eval_heldout.json", json.dumps(per_cell[plan.variant])
-            )
-    if use_mujoco:
-        for plan, (a, b) in zip(plans, result.group_slices):
-            with watchdog.phase(f"[{task}/{plan.variant}] C-engine check"):
-                check = engine_check(config, task, plan.variant, result, a, b)
-            if is_main_process():
-                write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
-            log(
-                f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
-                f"{check['mjx_success']:.3f} on the same {check['episodes']} episodes per seed "
-                f"(paired exact McNemar p = {check['p_value']:.3g})"
-            )
-
-
-def engine_check(config: SweepConfig, task: str, variant: str, result, a: int, b: int) -> dict:
-    """Members [a, b) on the same episodes (training size) in MJX and in MuJoCo's C engine."""
-    import jax
-
-    from experiments.stats import mcnemar_exact
-    from pghrl_jax.envs.registry import make_env
-    from pghrl_jax.rewards import variant_params
     from pghrl_jax.td3.evaluate_engine import evaluate_with_physics
 
-    env = make_env(task, episode_length=config.episode_length, fixed_cube_side=TRAINING_SIDE)
-    n, rng = config.mujoco_eval_episodes, jax.random.PRNGKey(FINAL_EVAL_RNG)
-    members = lambda tree: jax.tree_util.tree_map(lambda x: x[a:b], tree)
-    actor, normalizer = members(result.policy_params), members(result.normalizer)
-    params = variant_params(variant)
-    out = {}
-    for physics in ("mjx", "mujoco"):
-        with watchdog.phase(f"{physics}: {n} episodes per seed at the training size"):
-            res = jax.device_get(
-                evaluate_with_physics(
-                    env,
-                    actor,
-                    normalizer,
-                    num_episodes=n,
-                    rng=rng,
-                    config=config.td3(),
-                    physics=physics,
-                    env_params=params,
-                    progress=config.progress,
-                )
-            )
-        out[physics] = {
-            str(result.seeds[a + j]): eval_entry(res, j, np.ones(n, bool)) for j in range(b - a)
+    env = make_env(task, episode_length=config.episode_length, **config.physics_env_fields(task))
+    rng = jax.random.PRNGKey(FINAL_EVAL_RNG)
+    common = dict(num_episodes=episodes, rng=rng, config=config.td3())
+    if physics == "mjx":
+        res = td3.evaluate(
+            env, result.policy_params, result.normalizer, env_params=result.env_params, **common
+        )
+    else:
+        res = evaluate_with_physics(
+            env,
+            result.policy_params,
+            result.normalizer,
+            physics=physics,
+            agent_env_params=result.env_params,
+            progress=config.progress,
+            on_step=watchdog.beat,
+            **common,
+        )
+    return jax.device_get(res)
+
+
+def engine_check(
+    labels: list[str], mjx: dict, mujoco: dict, n: int, seeds: list[str], a: int, b: int
+) -> dict:
+    """eval_mujoco.json of members [a, b): at the nominal condition (the top-level record) and at
+    each held-out one ("heldout"), the same ``n`` episodes per seed in MJX and the C engine. The
+    C engine ran the first ``n * len(labels)`` of MJX's numbered episodes."""
+    records = {}
+    for c, label in enumerate(labels):
+        per_mjx = mjx["episode_invalid/per_episode"].shape[1] // len(labels)
+        physics = {
+            "mjx": {
+                seeds[i]: eval_entry(mjx, i, _episodes_of(c, per_mjx, len(labels), within=n))
+                for i in range(a, b)
+            },
+            "mujoco": {
+                seeds[i]: eval_entry(mujoco, i, _episodes_of(c, n, len(labels)))
+                for i in range(a, b)
+            },
         }
+        records[label] = _paired(physics, n)
+    nominal = records.pop(labels[0])
+    return {**nominal, "heldout": records} if records else nominal
+
+
+def _paired(physics: dict, n: int) -> dict:
+    """Success in both engines on the same episodes, and the paired exact McNemar test."""
+    from experiments.stats import mcnemar_exact
+
     pairs = [
         (x, y)
-        for s in out["mjx"]
-        for x, y in zip(out["mjx"][s]["success"], out["mujoco"][s]["success"])
+        for s in physics["mjx"]
+        for x, y in zip(physics["mjx"][s]["success"], physics["mujoco"][s]["success"])
         if x is not None and y is not None
     ]
     mjx, mujoco = (np.array([p[i] for p in pairs], float) for i in (0, 1))
     return {
         "episodes": n,
-        "physics": out,
-        "mjx_success": float(mjx.mean()),
-        "mujoco_success": float(mujoco.mean()),
-        "difference": float(mujoco.mean() - mjx.mean()),
+        "physics": physics,
+        "mjx_success": float(mjx.mean()) if pairs else float("nan"),
+        "mujoco_success": float(mujoco.mean()) if pairs else float("nan"),
+        "difference": float(mujoco.mean() - mjx.mean()) if pairs else float("nan"),
         "p_value": mcnemar_exact(
             int(np.sum((mjx > 0.5) & (mujoco < 0.5))), int(np.sum((mjx < 0.5) & (mujoco > 0.5)))
         ),

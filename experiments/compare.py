@@ -42,7 +42,8 @@ from experiments.report import fmt_p
 
 def physics_conditions(path: Path) -> dict[str, list[np.ndarray]]:
     """Per-seed success under a cell's physics checks, keyed by condition: ``C engine`` and
-    ``MJX (C-engine episodes)`` from ``eval_mujoco.json``, ``MJX <spec>`` per held-out physics."""
+    ``MJX (C-engine episodes)`` from ``eval_mujoco.json`` (and ``C engine <spec>`` per held-out
+    physics it ran), ``MJX <spec>`` per condition of the robustness curve (eval_heldout.json)."""
     out: dict[str, list[np.ndarray]] = {}
     seeds = lambda per_seed: [_success(per_seed[s]) for s in per_seed]  # noqa: E731
     if (path / "eval_mujoco.json").exists():
@@ -50,9 +51,11 @@ def physics_conditions(path: Path) -> dict[str, list[np.ndarray]]:
             path / "eval_mujoco.json",
             validate.EVAL_MUJOCO_JSON,
             "a C-engine check (eval_mujoco.json)",
-        )["physics"]
-        out["C engine"] = seeds(check["mujoco"])
-        out["MJX (C-engine episodes)"] = seeds(check["mjx"])
+        )
+        out["C engine"] = seeds(check["physics"]["mujoco"])
+        out["MJX (C-engine episodes)"] = seeds(check["physics"]["mjx"])
+        for spec, record in check.get("heldout", {}).items():
+            out[f"C engine {spec}"] = seeds(record["physics"]["mujoco"])
     if (path / "eval_heldout.json").exists():
         heldout = validate.read_json(
             path / "eval_heldout.json",

@@ -89,9 +89,11 @@ class SweepConfig:
     # EnvConfig fields of the training envs (e.g. per-episode physics randomisation ranges); the
     # final evaluation runs the nominal env (the scene's own physics, no observation noise).
     env_overrides: tuple[tuple[str, Any], ...] = ()
-    # Lift's held-out physics in the final evaluation, at the training size: "friction=0.5" fixes
-    # the hand-cube friction scale, "mass=2" the cube mass scale.
+    # Held-out physics after training, at the training size: "friction=0.5" scales the hand-cube
+    # friction, "mass=2" the cube mass. With the scene's own physics ("nominal") they run as one
+    # program, the robustness curve, for the tasks of heldout_physics_tasks.
     heldout_physics: tuple[str, ...] = ()
+    heldout_physics_tasks: tuple[str, ...] = ("lift",)
     # Physics engines of the final evaluation: "mjx" (training's) and "mujoco" (MuJoCo's C engine,
     # the same episodes at the training size, paired against MJX), for the tasks in the second field.
     final_eval_physics: tuple[str, ...] = ("mjx",)
@@ -112,6 +114,7 @@ class SweepConfig:
             "td3_overrides",
             "env_overrides",
             "heldout_physics",
+            "heldout_physics_tasks",
             "final_eval_physics",
             "final_eval_physics_tasks",
         ):
@@ -191,8 +194,15 @@ class SweepConfig:
         # The evaluation env's sides, checked by the env's own rule now rather than after training.
         self.env_config("lift", cube_side_choices=self.eval_sides("lift"))
         self.env_config("lift", **dict(self.env_overrides))  # unknown or bad fields fail now
-        for spec in self.heldout_physics:
-            self.env_config("lift", fixed_cube_side=TRAINING_SIDE, **heldout_fields(spec))
+        bad = [t for t in self.heldout_physics_tasks if t not in TASKS]
+        if bad:
+            raise ValueError(
+                f"--heldout-physics-tasks: unknown task(s) {bad}; choose from {list(TASKS)}"
+            )
+        labels = [label for label, _ in self.physics_conditions("lift")]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"--heldout-physics names a condition twice: {labels[1:]}")
+        self.env_config("lift", **self.physics_env_fields("lift"))
         bad = [p for p in self.final_eval_physics if p not in ("mjx", "mujoco")]
         if bad or "mjx" not in self.final_eval_physics:
             raise ValueError(
@@ -203,6 +213,18 @@ class SweepConfig:
     def eval_sides(self, task: str) -> tuple[float, ...]:
         """Cube sides [m] of the final evaluation, in the order of ``sizes_for``."""
         return tuple(round(TRAINING_SIDE * (1 + s), 6) for s in self.sizes_for(task))
+
+    def physics_conditions(self, task: str) -> list[tuple[str, tuple[float, float]]]:
+        """The physics checks' conditions of ``task``: (label, (friction, mass) scales), the
+        scene's own physics ("nominal") first, then its held-out physics."""
+        specs = self.heldout_physics if task in self.heldout_physics_tasks else ()
+        return [(NOMINAL, (1.0, 1.0))] + [(spec, heldout_scales(spec)) for spec in specs]
+
+    def physics_env_fields(self, task: str) -> dict[str, Any]:
+        """EnvConfig fields of the physics checks' env: the training size, each numbered episode
+        at a condition of ``physics_conditions`` in turn."""
+        conditions = tuple(scales for _, scales in self.physics_conditions(task))
+        return {"fixed_cube_side": TRAINING_SIDE, "physics_conditions": conditions}
 
     def td3(self) -> TD3Config:
         """The TD3 preset with --td3's fields and the sweep's own TD3 fields (TD3_FIELDS_SET_HERE)
@@ -238,20 +260,22 @@ class SweepConfig:
         return {k: tuple(v) if isinstance(v, list) else v for k, v in self.env_overrides}
 
 
-HELDOUT_FIELDS = {"friction": "fixed_friction_scale", "mass": "fixed_mass_scale"}
+HELDOUT_SCALES = ("friction", "mass")  # (friction, mass): EnvConfig.physics_conditions' order
+NOMINAL = "nominal"  # the physics checks' label of the scene's own physics
 
 
-def heldout_fields(spec: str) -> dict[str, float]:
-    """ "friction=0.5" -> {"fixed_friction_scale": 0.5}; ValueError naming the choices."""
+def heldout_scales(spec: str) -> tuple[float, float]:
+    """ "friction=0.5" -> (0.5, 1.0), "mass=2" -> (1.0, 2.0); ValueError naming the choices."""
     name, _, value = spec.partition("=")
-    if name not in HELDOUT_FIELDS or not value:
+    if name not in HELDOUT_SCALES or not value:
         raise ValueError(
-            f"held-out physics {spec!r}: use NAME=SCALE with NAME in {sorted(HELDOUT_FIELDS)}"
+            f"held-out physics {spec!r}: use NAME=SCALE with NAME in {list(HELDOUT_SCALES)}"
         )
     try:
-        return {HELDOUT_FIELDS[name]: float(value)}
+        scale = float(value)
     except ValueError:
         raise ValueError(f"held-out physics {spec!r}: the scale must be a number") from None
+    return (scale, 1.0) if name == "friction" else (1.0, scale)
 
 
 def size_label(rel: float) -> str:
@@ -313,7 +337,17 @@ PRESETS: dict[str, dict[str, Any]] = {
             ("obs_noise_std", 0.01),
             ("physics_curriculum_successes", 5),
         ),
-        heldout_physics=("friction=0.5", "friction=1.5", "mass=2"),
+        # The robustness curve: friction 0.3x-2x and mass 0.5x-3x, one at a time.
+        heldout_physics=(
+            "friction=0.3",
+            "friction=0.5",
+            "friction=0.75",
+            "friction=1.5",
+            "friction=2",
+            "mass=0.5",
+            "mass=2",
+            "mass=3",
+        ),
         final_eval_physics=("mjx", "mujoco"),
         final_eval_physics_tasks=("lift",),
     ),
@@ -428,7 +462,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--heldout-physics",
         type=_parse_list,
-        help="lift's held-out physics, e.g. friction=0.5,mass=2",
+        help="held-out physics after training (training size), e.g. friction=0.5,mass=2",
+    )
+    p.add_argument(
+        "--heldout-physics-tasks",
+        type=_parse_list,
+        help="the tasks that run the held-out physics (default lift)",
     )
     p.add_argument(
         "--final-eval-physics",
@@ -537,6 +576,8 @@ def resolve(argv=None) -> SweepConfig:
         )
     if args.heldout_physics is not None:
         values["heldout_physics"] = args.heldout_physics
+    if args.heldout_physics_tasks is not None:
+        values["heldout_physics_tasks"] = args.heldout_physics_tasks
     if args.final_eval_physics is not None:
         values["final_eval_physics"] = args.final_eval_physics
         values["final_eval_physics_tasks"] = TASKS

@@ -174,12 +174,13 @@ def describe(config: SweepConfig) -> str:
         )
     if config.heldout_physics:
         lines.append(
-            f"  lift's held-out physics: {', '.join(config.heldout_physics)} (training size)"
+            f"  held-out physics (robustness curve, training size) for "
+            f"{', '.join(config.heldout_physics_tasks)}: {', '.join(config.heldout_physics)}"
         )
     if "mujoco" in config.final_eval_physics:
         lines.append(
-            f"  MuJoCo's C engine beside MJX: {config.mujoco_eval_episodes} episodes per seed for "
-            + ", ".join(config.final_eval_physics_tasks)
+            f"  MuJoCo's C engine beside MJX: {config.mujoco_eval_episodes} episodes per seed and"
+            f" physics condition for " + ", ".join(config.final_eval_physics_tasks)
         )
     td3 = config.td3()
     bc_alpha = td3.bc_alpha

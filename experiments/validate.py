@@ -294,7 +294,8 @@ DONE_JSON = {
     "seeds?": [int],
     "scene_sha256?": (str, None),
 }
-EVAL_MUJOCO_JSON = {"physics": {"mjx": PER_SEED, "mujoco": PER_SEED}}
+ENGINE_PAIRS = {"physics": {"mjx": PER_SEED, "mujoco": PER_SEED}}  # the same episodes in each
+EVAL_MUJOCO_JSON = {**ENGINE_PAIRS, "heldout?": Each(ENGINE_PAIRS, "held-out physics", empty=True)}
 EVAL_HELDOUT_JSON = Each(PER_SEED, "held-out physics", empty=True)
 SCENE = {"sha256?": (str, None)}
 SWEEP_CONFIG_JSON = {

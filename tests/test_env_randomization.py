@@ -113,6 +113,40 @@ def test_fixed_values_override_the_ranges():
         assert values.min() >= lo and values.max() <= hi and values.std() > 0.05 * (hi - lo)
 
 
+def test_physics_conditions_take_turns_by_episode_number():
+    """Numbered episodes take the (friction, mass) pairs in turn; unnumbered ones draw each pair
+    (the other scales still from their ranges)."""
+    table = ((1.0, 1.0), (0.5, 1.0), (1.0, 2.0))
+    env = _config_only_env(
+        physics_conditions=table, actuator_gain_scale_range=(0.8, 1.2), fixed_cube_side=0.065
+    )
+    keys = jax.random.split(jax.random.PRNGKey(0), 300)
+    numbered = jax.vmap(env.sample_physics, in_axes=(0, None, 0))(keys, None, jnp.arange(300))
+    pairs = np.stack([np.asarray(numbered["friction"]), np.asarray(numbered["mass"])], 1)
+    np.testing.assert_array_equal(pairs, np.asarray(table, np.float32)[np.arange(300) % 3])
+    assert np.asarray(numbered["gain"]).std() > 0.05
+    drawn = jax.vmap(env.sample_physics)(keys)
+    seen = {(float(f), float(m)) for f, m in zip(drawn["friction"], drawn["mass"])}
+    assert seen == set(table)
+    assert EnvConfig(physics_conditions=((1.0, 1.0),)).scales_physics
+
+
+@pytest.mark.parametrize(
+    "fields, match",
+    [
+        ({"physics_conditions": ()}, "non-empty"),
+        ({"physics_conditions": ((0.5,),)}, "pairs"),
+        ({"physics_conditions": ((0.0, 1.0),)}, "pairs"),
+        ({"physics_conditions": ((1.0, 1.0),), "fixed_friction_scale": 0.5}, "fixed_friction"),
+        ({"physics_conditions": ((1.0, 1.0),), "mass_scale_range": (0.8, 1.2)}, "mass_scale"),
+        ({"physics_conditions": ((1.0, 1.0),), "cube_side_choices": (0.06,)}, "cube_side_ch"),
+    ],
+)
+def test_bad_physics_conditions_raise(fields, match):
+    with pytest.raises(ValueError, match=match):
+        EnvConfig(**fields)
+
+
 def test_reset_to_refuses_scales_the_config_does_not_apply():
     with pytest.raises(ValueError, match="scales none"):
         _config_only_env()._episode_physics({"friction": 0.5})

@@ -9,6 +9,7 @@ Module-scoped fixtures share the compiled programs (the MJX step of the scripted
 from __future__ import annotations
 
 import copy
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -297,3 +298,27 @@ def test_evaluate_with_a_stepper_matches_evaluate():
         np.testing.assert_allclose(
             np.asarray(got[key]), np.asarray(want[key]), rtol=1e-5, atol=1e-6, err_msg=key
         )
+
+
+def test_an_episode_is_the_same_in_evaluations_of_any_size():
+    """Episode k of 3 is episode k of 5 (the C-engine check pairs its episodes with the first of a
+    larger MJX evaluation), and each agent may take its own params (point mass)."""
+    env = PointMassReach()
+    config = td3_preset("smoke")
+    networks = make_networks(config, env.observation_size, env.action_size)
+    actors = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(1), 2))
+    norm = jax.tree_util.tree_map(
+        lambda x: jnp.stack([x, x]), normalizer_init(env.observation_size)
+    )
+    rng = jax.random.PRNGKey(7)
+    want = evaluate(env, actors, norm, num_episodes=5, rng=rng, config=config)
+    run = functools.partial(
+        evaluate_with_physics, env, actors, norm, rng=rng, config=config, physics="mjx"
+    )
+    key = "episode_return/per_episode"
+    got = np.asarray(run(num_episodes=3, agent_env_params={})[key])
+    assert got.shape == (2, 3)
+    np.testing.assert_allclose(got, np.asarray(want[key])[:, :3], rtol=1e-5)
+    assert len(np.unique(got.round(3))) == got.size  # distinct episodes, not one repeated
+    with pytest.raises(ValueError, match="not both"):
+        run(num_episodes=3, env_params={}, agent_env_params={})

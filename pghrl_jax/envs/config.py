@@ -79,6 +79,10 @@ class EnvConfig:
     # Evaluation at one physics setting: override the friction / mass ranges.
     fixed_friction_scale: float | None = None
     fixed_mass_scale: float | None = None
+    # Evaluation at several physics settings with one compiled env: (friction, mass) scales that
+    # numbered episodes take in turn (episode k: k mod their number; equal counts each), drawn
+    # uniformly by unnumbered ones. Overrides the friction / mass ranges (the others still apply).
+    physics_conditions: tuple[tuple[float, float], ...] | None = None
     # Gaussian noise (std, observation units) on the observation the policy sees; not on metrics.
     obs_noise_std: float = 0.0
     # Curriculum over the randomisation above (0: off, every episode draws from the full ranges).
@@ -153,12 +157,12 @@ class EnvConfig:
             value = getattr(self, name)
             if value is None:
                 continue
-            number = isinstance(value, (int, float))
-            if not (number and MIN_PHYSICS_SCALE <= value <= MAX_PHYSICS_SCALE):
+            if not _is_scale(value):
                 raise ValueError(
                     f"EnvConfig.{name} must be None or in [{MIN_PHYSICS_SCALE}, "
                     f"{MAX_PHYSICS_SCALE}], got {value}"
                 )
+        self._check_physics_conditions()
         std = self.obs_noise_std
         if not (isinstance(std, (int, float)) and math.isfinite(std) and std >= 0):
             raise ValueError(f"EnvConfig.obs_noise_std must be finite and >= 0, got {std}")
@@ -171,12 +175,44 @@ class EnvConfig:
                 "*_scale_range or obs_noise_std"
             )
 
+    def _check_physics_conditions(self):
+        """Pairs of scales in the allowed span; alone in deciding friction, mass and the episode
+        number's meaning (cube_side_choices also reads it)."""
+        conditions = self.physics_conditions
+        if conditions is None:
+            return
+        ok = isinstance(conditions, tuple) and len(conditions) > 0
+        ok = ok and all(
+            isinstance(c, tuple) and len(c) == 2 and all(_is_scale(v) for v in c)
+            for c in conditions
+        )
+        if not ok:
+            raise ValueError(
+                "EnvConfig.physics_conditions must be a non-empty tuple of (friction, mass) scale "
+                f"pairs, each in [{MIN_PHYSICS_SCALE}, {MAX_PHYSICS_SCALE}], got {conditions}"
+            )
+        clash = [
+            n
+            for n in ("fixed_friction_scale", "fixed_mass_scale", "cube_side_choices")
+            if getattr(self, n) is not None
+        ] + [
+            n
+            for n in ("friction_scale_range", "mass_scale_range")
+            if tuple(getattr(self, n)) != (1.0, 1.0)
+        ]
+        if clash:
+            raise ValueError(
+                f"EnvConfig.physics_conditions sets friction and mass per numbered episode: "
+                f"leave {clash} at their defaults (fix the cube's size with fixed_cube_side)"
+            )
+
     @property
     def scales_physics(self) -> bool:
         """Whether an episode may run other than the scene's friction, cube density, servo kp or
         joint damping (else the env steps the scene's model fields untouched)."""
         ranged = any(tuple(getattr(self, n)) != (1.0, 1.0) for n in PHYSICS_SCALE_RANGES)
-        return ranged or self.fixed_friction_scale is not None or self.fixed_mass_scale is not None
+        fixed = (self.fixed_friction_scale, self.fixed_mass_scale, self.physics_conditions)
+        return ranged or any(v is not None for v in fixed)
 
     @property
     def randomises_physics(self) -> bool:
@@ -203,3 +239,8 @@ class EnvConfig:
     @property
     def strict_hold_steps(self) -> int:
         return int(math.ceil(self.strict_hold_time / self.ctrl_dt))
+
+
+def _is_scale(value) -> bool:
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return number and MIN_PHYSICS_SCALE <= value <= MAX_PHYSICS_SCALE

@@ -130,10 +130,17 @@ def episode_model_fields(mx: mjx.Model, spec: EpisodeModelSpec, info: dict) -> d
     return fields
 
 
-def sample_physics(config: EnvConfig, rng: jax.Array, level: jax.Array | None = None) -> dict:
+def sample_physics(
+    config: EnvConfig,
+    rng: jax.Array,
+    level: jax.Array | None = None,
+    episode: jax.Array | None = None,
+) -> dict:
     """An episode's physics scales (``NOMINAL_PHYSICS``' keys): the fixed value if set, else
     U(range); a range (v, v) draws nothing, so the default program draws nothing. ``level``
-    (the curriculum's, in [0, 1]) shrinks each range towards 1: U(1 + level (lo - 1), ...)."""
+    (the curriculum's, in [0, 1]) shrinks each range towards 1: U(1 + level (lo - 1), ...).
+    With ``physics_conditions``, friction and mass are the pair of numbered ``episode`` (mod
+    their number), or of a uniform draw for an unnumbered one."""
     c = config
 
     def draw(i: int, value_range: tuple[float, float], fixed: float | None = None):
@@ -144,12 +151,21 @@ def sample_physics(config: EnvConfig, rng: jax.Array, level: jax.Array | None = 
         u = jax.random.uniform(key, (), minval=lo, maxval=hi)
         return u if level is None else 1.0 + level * (u - 1.0)
 
-    return {
+    drawn = {
         "friction": draw(0, c.friction_scale_range, c.fixed_friction_scale),
         "mass": draw(1, c.mass_scale_range, c.fixed_mass_scale),
         "gain": draw(2, c.actuator_gain_scale_range),
         "damping": draw(3, c.joint_damping_scale_range),
     }
+    if c.physics_conditions is not None:
+        table = jnp.asarray(c.physics_conditions, jnp.float32)  # (n, 2): friction, mass
+        n = table.shape[0]
+        if episode is None:
+            index = jax.random.randint(jax.random.fold_in(rng, 4), (), 0, n)
+        else:
+            index = jnp.asarray(episode) % n
+        drawn.update(friction=table[index, 0], mass=table[index, 1])
+    return drawn
 
 
 def episode_physics(config: EnvConfig, physics: dict | None) -> dict:

@@ -157,9 +157,11 @@ class MicoGraspEnv(Env):
         lo, hi = c.cube_side_rel_range
         return c.cube_side * (1.0 + jax.random.uniform(rng, (), minval=lo, maxval=hi)) / 2
 
-    def sample_physics(self, rng: jax.Array, level: jax.Array | None = None) -> dict:
+    def sample_physics(
+        self, rng: jax.Array, level: jax.Array | None = None, episode: jax.Array | None = None
+    ) -> dict:
         """This episode's physics scales: `episode_model.sample_physics` of this config."""
-        return sample_physics(self.config, rng, level)
+        return sample_physics(self.config, rng, level, episode)
 
     def _episode_physics(self, physics: dict | None) -> dict:
         """The scales ``reset_to`` stores: `episode_model.episode_physics` of this config."""
@@ -193,7 +195,7 @@ class MicoGraspEnv(Env):
             level = jnp.zeros((), jnp.float32)  # a fresh env starts the curriculum
         physics = None  # nominal, unless the config scales physics
         if c.scales_physics:
-            physics = self.sample_physics(jax.random.fold_in(rng, _PHYSICS_STREAM), level)
+            physics = self.sample_physics(jax.random.fold_in(rng, _PHYSICS_STREAM), level, episode)
         rng, k_size, k_xy, k_yaw, k_arm, k_fing, k_tgt, k_tgt2 = jax.random.split(rng, 8)
         half = self.sample_cube_half(k_size, episode)
         center = jnp.asarray(c.cube_region_center)

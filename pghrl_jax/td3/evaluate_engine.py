@@ -10,6 +10,7 @@ side knows only that interface; what a physics name means is the env's business.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import jax
@@ -60,20 +61,34 @@ def evaluate_with_physics(
     config: TD3Config,
     physics: str | BatchedStepper = "mujoco",
     env_params: Any = None,
+    agent_env_params: Any = None,
     progress: bool = False,
+    on_step: Callable[[], None] | None = None,
 ) -> dict[str, jax.Array]:
     """`pghrl_jax.td3.evaluate.evaluate`'s episodes and result layout (``<metric>`` (S,),
     ``<metric>/per_episode`` (S, num_episodes), ``episode_return``, ``episode_length``,
     ``episode_invalid``; means over valid episodes), stepped by ``physics``. ``env_params``
-    (unbatched; None: the env's defaults) are every episode's runtime params."""
+    (unbatched; None: the env's defaults) are every episode's runtime params, or
+    ``agent_env_params`` each agent's (a leading agent axis, as `evaluate` takes them).
+    Episode k is the same episode in a set of any size (JAX's partitionable keys: a split's first
+    keys do not depend on its count), so these episodes pair with the first ``num_episodes`` of a
+    larger `evaluate`. ``on_step`` is called after every control step (a watchdog's beat)."""
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    if env_params is not None and agent_env_params is not None:
+        raise ValueError(
+            "give env_params (every agent's) or agent_env_params (each agent's), not both"
+        )
     _check_seed_axis(env, config, policy_params)
     stepper = resolve_stepper(env, physics)
     fns = _programs(env, program_config(config), int(num_episodes))
     num_agents = jax.tree_util.tree_leaves(policy_params)[0].shape[0]
-    params = env.default_params if env_params is None else env_params
-    state = fns.reset(rng, num_agents, params)
+    if agent_env_params is None:
+        params = env.default_params if env_params is None else env_params
+        agent_env_params = jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), params
+        )
+    state = fns.reset(rng, num_agents, agent_env_params)
     carry = fns.start(state)
     steps = range(env.episode_length)
     if progress:
@@ -87,6 +102,8 @@ def evaluate_with_physics(
     for _ in steps:
         action = fns.act(policy_params, normalizer_state, carry[0].obs)
         carry = fns.advance(carry, stepper.step(carry[0], action))
+        if on_step is not None:
+            on_step()
     return fns.results(carry, num_agents)
 
 
@@ -108,8 +125,9 @@ class _Programs:
         self.results = jax.jit(functools.partial(_results, num_episodes), static_argnums=1)
 
 
-def _reset(env: Env, num_episodes: int, rng, num_agents: int, params) -> State:
-    """Every agent's episodes from the same ``rng``, numbered as `evaluate_agents` numbers them."""
+def _reset(env: Env, num_episodes: int, rng, num_agents: int, agent_params) -> State:
+    """Every agent's episodes from the same ``rng``, numbered as `evaluate_agents` numbers them;
+    ``agent_params`` with a leading agent axis."""
     total = num_agents * num_episodes
     keys = jax.random.split(rng, num_episodes)
     keys = jnp.reshape(
@@ -117,7 +135,7 @@ def _reset(env: Env, num_episodes: int, rng, num_agents: int, params) -> State:
     )
     episodes = jnp.tile(jnp.arange(num_episodes), num_agents)
     batched = jax.tree_util.tree_map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (total,) + jnp.shape(x)), params
+        lambda x: jnp.repeat(jnp.asarray(x), num_episodes, axis=0), agent_params
     )
     state = jax.vmap(env.reset_episode)(keys, episodes, batched)
     if "invalid" not in state.info:
