@@ -57,6 +57,7 @@ def make_inputs(
     finger_action=(0.0, 0.0, 0.0),
     prev_potential=0.0,
     normal_forces=None,
+    hand_table=False,
 ) -> RewardInputs:
     """One env step's inputs; stale inactive slots hold NaN, as an env might leave them."""
     pos = np.full((SLOTS, 3), np.nan, np.float32)
@@ -83,7 +84,7 @@ def make_inputs(
             active=jnp.asarray(active),
             finger_finger=jnp.asarray(finger_finger),
             object_table=jnp.asarray(not lifted),
-            hand_table=jnp.asarray(False),
+            hand_table=jnp.asarray(hand_table),
         ),
         object_center=f32(CENTER),
         object_half_side=f32(HALF),
@@ -438,6 +439,23 @@ def test_squeeze_gate_pays_r_vew_only_for_a_squeeze(reward_fns):
         reward_fns, "pghrl_squeeze", dist=0.06, layout="three", normal_forces=(5.0, 5.0, 10.0)
     )
     assert sq["gate/nu"] == 0.0 and sq["gate/nu_squeeze"] == 0.0
+
+
+def test_off_table_pays_the_grasp_terms_only_with_the_hand_off_the_table(reward_fns):
+    """pghrl_off_table is pghrl_squeeze while the hand is clear of the table; with the hand on
+    it, r_graspable and r_vew pay nothing and the other terms are unchanged."""
+    squeeze = dict(dist=0.02, layout="three", normal_forces=(5.0, 5.0, 10.0))
+    for on_table in (False, True):
+        total_sq, sq = evaluate(reward_fns, "pghrl_squeeze", hand_table=on_table, **squeeze)
+        total, off = evaluate(reward_fns, "pghrl_off_table", hand_table=on_table, **squeeze)
+        assert sq["reward_w/r_graspable"] > 0 and sq["reward_w/r_vew"] > 0  # both gates open
+        grasp = sq["reward_w/r_graspable"] + sq["reward_w/r_vew"]
+        if on_table:
+            assert off["reward_w/r_graspable"] == 0.0 and off["reward_w/r_vew"] == 0.0
+            assert total == pytest.approx(total_sq - grasp, abs=1e-5)
+        else:
+            assert total == pytest.approx(total_sq, abs=1e-6)
+        assert off["reward_w/r_dist"] == sq["reward_w/r_dist"]
 
 
 def test_squeeze_min_is_checked():

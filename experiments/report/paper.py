@@ -15,7 +15,15 @@ SIGNIFICANCE_LEVEL = 0.05
 TRAINING_SIZE = "0%"
 REFERENCE_VARIANT = "pghrl"
 
-VARIANT_ORDER = ("pghrl", "linear", "task_only", "pghrl_soft", "pghrl_pbrs", "pghrl_squeeze")
+VARIANT_ORDER = (
+    "pghrl",
+    "linear",
+    "task_only",
+    "pghrl_soft",
+    "pghrl_pbrs",
+    "pghrl_squeeze",
+    "pghrl_off_table",
+)
 VARIANT_LABELS = {
     "pghrl": "PG-H-RL",
     "linear": "Linear Summed",
@@ -23,6 +31,7 @@ VARIANT_LABELS = {
     "pghrl_soft": "PG-H-RL soft",
     "pghrl_pbrs": "PG-H-RL shaped (PBRS)",
     "pghrl_squeeze": "PG-H-RL squeeze-gated",
+    "pghrl_off_table": "PG-H-RL squeeze-gated, off the table",
 }
 VARIANT_COLORS = {
     "pghrl": "#1f5fbf",
@@ -31,6 +40,7 @@ VARIANT_COLORS = {
     "pghrl_soft": "#8e44ad",
     "pghrl_pbrs": "#c0392b",
     "pghrl_squeeze": "#d35400",
+    "pghrl_off_table": "#6d4c41",
 }
 #: Colours of variants not in :data:`VARIANT_COLORS`, by their index in a plot.
 EXTRA_COLORS = ("#c0392b", "#7f8c8d", "#b8860b", "#17becf")

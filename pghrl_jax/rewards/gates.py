@@ -24,6 +24,9 @@ Ours, not in the paper: ``nu_squeeze = nu * [squeeze >= squeeze_min]``, where ``
 pushing the object). nu is named "contact forces to grasp", but Q_vew > 0 holds for a hand
 pressing the cube onto the table as well as for one holding it; the squeeze tells them apart.
 
+Ours too: ``mu_off_table`` and ``nu_squeeze_off_table``, the same while no hand geom touches the
+table (``ContactSummary.hand_table``): a cube held between fingers and table is not yet grasped.
+
 Also ``always`` (1), ``not_lambda`` (1 - lambda, the approach stage), ``graspable`` ([N(G) != 0]
 alone) and ``lifted``.
 
@@ -54,6 +57,8 @@ GATE_NAMES: tuple[str, ...] = (
     "lambda_soft",
     "mu_soft",
     "nu_squeeze",
+    "mu_off_table",
+    "nu_squeeze_off_table",
 )
 
 
@@ -69,6 +74,8 @@ def compute_gates(
     lam_soft = jnp.clip((config.d_grasp + config.soft_width - dist) / config.soft_width, 0.0, 1.0)
     c = inputs.contacts
     squeeze = squeeze_ratio(c.frame, c.force, c.active)
+    nu_squeeze = nu * (squeeze >= config.squeeze_min).astype(F32)
+    off_table = 1.0 - jnp.asarray(c.hand_table, F32)
     return {
         "always": jnp.ones((), F32),
         "lambda": lam,
@@ -79,7 +86,9 @@ def compute_gates(
         "lifted": jnp.asarray(inputs.lifted, F32),
         "lambda_soft": lam_soft,
         "mu_soft": lam_soft * graspable,
-        "nu_squeeze": nu * (squeeze >= config.squeeze_min).astype(F32),
+        "nu_squeeze": nu_squeeze,
+        "mu_off_table": mu * off_table,
+        "nu_squeeze_off_table": nu_squeeze * off_table,
     }
 
 

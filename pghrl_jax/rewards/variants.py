@@ -23,6 +23,12 @@ Shipped variants (paper section IV.B):
   d_grasp, linear to 0 at d_grasp + soft_width): r_graspable * (1 + lambda_soft) / 2 and
   r_vew * (1 + lambda_soft) / 2 * (1 + [N(G) != 0]) / 2, written as weighted sums of gates.
 
+- ``pghrl_off_table`` (ours, not in the paper): pghrl_squeeze whose grasp terms (r_graspable,
+  r_vew) pay only while no hand geom touches the table (``mu_off_table``,
+  ``nu_squeeze_off_table``). Why: under the squeeze gate, seeds still stalled at the scene's own
+  physics with the hand on the table and the cube graspable, r_graspable paying
+  (docs/research_log.md, 2026-12-24).
+
 - ``pghrl_pbrs`` (ours, not in the paper): pghrl's terms and gates, but the gated approach and
   grasp terms (r_dist|lambda, r_graspable|mu, r_vew|nu) form a potential Phi and are paid as
   ``gamma * Phi(s') - Phi(s)`` (potential-based shaping, Ng et al. 1999), which leaves the optimal
@@ -181,6 +187,14 @@ VARIANTS: dict[str, RewardVariant] = {
             "pghrl_squeeze",
             tuple((t, w, "nu_squeeze" if t == "r_vew" else g) for t, w, g in _PGHRL_TERMS),
             "pghrl with r_vew paid only while the contact forces squeeze the cube (nu_squeeze)",
+        ),
+        RewardVariant(
+            "pghrl_off_table",
+            tuple(
+                (t, w, {"r_graspable": "mu_off_table", "r_vew": "nu_squeeze_off_table"}.get(t, g))
+                for t, w, g in _PGHRL_TERMS
+            ),
+            "pghrl_squeeze with the grasp terms paid only while the hand is off the table",
         ),
         RewardVariant(
             "pghrl_pbrs",
