@@ -49,7 +49,7 @@ def robustness_rows(out: Path, tasks, variants) -> list[dict]:
     """One row per cell and physics condition of its eval_heldout.json (the robustness curve):
     MJX's success, strict success, drops and invalid episodes, and the C engine's on its episodes
     where eval_mujoco.json has the condition; p compares success with the nominal condition (the
-    same program's; eval.json's training size for folders without one)."""
+    same program's; for folders without one, eval.json's training size is the nominal row)."""
     rows = []
     for task in tasks:
         for variant in variants:
@@ -58,11 +58,10 @@ def robustness_rows(out: Path, tasks, variants) -> list[dict]:
                 continue
             curve = json.loads((cell / "eval_heldout.json").read_text())
             engine = _engine_conditions(cell)
-            if NOMINAL in curve:
-                nominal = curve[NOMINAL]
-            else:
+            if NOMINAL not in curve:  # a folder from before the curve: eval.json's training size
                 evals = json.loads((cell / "eval.json").read_text())
-                nominal = {s: e["0%"] for s, e in evals.items()}
+                curve = {NOMINAL: {s: e["0%"] for s, e in evals.items()}, **curve}
+            nominal = curve[NOMINAL]
             rate0, n0 = _rate(nominal)
             for label, per_seed in curve.items():
                 kind, scale = _condition(label)
