@@ -38,7 +38,7 @@ KEYS = jax.random.split(jax.random.PRNGKey(0), 32)[:2]
 def lift():
     env = make_env("lift", "task_only")
     reset, mjx_step = batched_reset_and_step(env)
-    return env, reset, mjx_step, MujocoEngine(env, num_threads=2)
+    return env, reset, mjx_step, MujocoEngine(env, workers=2)
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +117,27 @@ def test_scripted_lift_succeeds_in_both_engines(lift, side_by_side):
     assert engine.physics_steps > 0 and engine.contacts_dropped == 0
 
 
+def test_worker_processes_step_as_threads_do(lift):
+    """The host side on 2 worker processes gives the threads' states bit for bit, over the
+    scripted lift's first steps; a worker's error names it."""
+    env, reset, _, threads = lift
+    procs = MujocoEngine(env, workers=2, parallel="processes")
+    try:
+        states = reset(KEYS)
+        actions = jnp.zeros((len(KEYS), env.action_size)).at[:, 6:].set(1.0)  # close the fingers
+        a = b = states
+        for _ in range(3):
+            a, b = threads.step(a, actions), procs.step(b, actions)
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        assert procs.physics_steps == 3 * len(KEYS) * env.config.n_substeps
+        with pytest.raises(RuntimeError, match="C-engine worker 0"):
+            procs._pool.run({}, {"time": np.zeros(2)}, 1)  # no fields: the worker raises
+    finally:
+        procs.close()
+    assert not any(p.is_alive() for p in procs._pool._procs)
+
+
 def test_episode_model_reaches_the_c_model(lift):
     """Each env's MjModel has its episode's fields exactly, and MuJoCo's own mj_setConst, run on
     the size, mass and inertia alone, derives the same invweight0 and subtree mass as model_for."""
@@ -133,7 +154,7 @@ def test_episode_model_reaches_the_c_model(lift):
         for f in EPISODE_MODEL_FIELDS:
             np.testing.assert_array_equal(getattr(m, f), fields[f][i], err_msg=f)
         np.testing.assert_allclose(m.geom_size[g], half, rtol=1e-6)
-        fresh = copy.deepcopy(engine._base)  # only size, mass and inertia from MJX
+        fresh = copy.deepcopy(engine.base_model)  # only size, mass and inertia from MJX
         fresh.geom_size[g], fresh.body_mass[b] = (
             fields["geom_size"][i][g],
             fields["body_mass"][i][b],

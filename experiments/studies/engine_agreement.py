@@ -102,7 +102,7 @@ def engines(env, run: Run) -> dict:
     if "mjx" in run.engines:
         out["mjx"] = batched_reset_and_step(env)[1]
     if "mujoco" in run.engines:
-        engine = MujocoEngine(env, num_threads=run.threads, forces=forces_decodable(env))
+        engine = MujocoEngine(env, workers=run.threads, forces=forces_decodable(env))
         out["mujoco"] = engine.step
     return out
 

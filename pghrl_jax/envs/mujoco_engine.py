@@ -6,7 +6,8 @@ env's state goes to the host, is stepped `n_substeps` times by `mj_step` on its 
 `MjModel` (its `EPISODE_MODEL_FIELDS` from `episode_model_fields`, then `mj_setConst`), and
 comes back as MJX data: every public `mjx.Data` field C MuJoCo also has, and its contacts mapped
 into MJX's fixed slots (each C contact into a slot of its geom pair, its `mj_contactForce` encoded
-in the pyramid rows `ContactLayout` decodes). Envs run on a thread pool, one `MjData` per thread.
+in the pyramid rows `ContactLayout` decodes). `envs.mujoco_host` does the host side, on worker
+processes where the host has 4 cores or more (threads elsewhere), one `MjData` per worker.
 
 C MuJoCo reports contacts within `ACTIVE_DISTANCE` more (its pairs' gap raised by it: the band's
 contacts stay out of the constraints), since the env counts a slot within that distance as
@@ -20,9 +21,7 @@ import collections
 import copy
 import dataclasses
 import functools
-import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -32,25 +31,13 @@ from mujoco import mjx
 
 from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
 from pghrl_jax.envs.episode_model import EPISODE_MODEL_FIELDS, episode_model_fields
-
-# The state `mj_step` starts from (mjx.Data's leading fields); the rest is computed by it.
-INPUT_FIELDS = (
-    "time",
-    "qpos",
-    "qvel",
-    "act",
-    "history",
-    "qacc_warmstart",
-    "plugin_state",
-    "ctrl",
-    "qfrc_applied",
-    "xfrc_applied",
-    "eq_active",
-    "mocap_pos",
-    "mocap_quat",
-    "userdata",
+from pghrl_jax.envs.mujoco_host import (
+    INPUT_FIELDS,
+    HostPool,
+    HostSpec,
+    HostStepper,
+    default_pool,
 )
-FULL_WARNINGS = (mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL)
 
 
 def forces_decodable(env) -> bool:
@@ -79,7 +66,9 @@ class SlotMap:
 class MujocoEngine:
     """Steps batches of ``env`` states (a `MicoGraspEnv`) with MuJoCo's C engine on the host."""
 
-    def __init__(self, env, num_threads: int | None = None, forces: bool = True):
+    def __init__(
+        self, env, workers: int | None = None, forces: bool = True, parallel: str | None = None
+    ):
         for name in ("control", "finish", "episode_spec", "contacts", "mj_model", "mjx_model"):
             if not hasattr(env, name):
                 raise TypeError(
@@ -97,10 +86,7 @@ class MujocoEngine:
                 "has another cone or condim (pass forces=False to step without contact forces)"
             )
         self.env, self.forces = env, forces
-        self.num_threads = num_threads or os.cpu_count() or 1
         self.slots = SlotMap.from_env(env)
-        self._base = _reporting_model(m)
-        self._models: collections.OrderedDict = collections.OrderedDict()
         fields = lambda info: episode_model_fields(env.mjx_model, env.episode_spec, info)
         self._episode_fields = jax.jit(jax.vmap(fields))
         # One program before the substeps, one after: on a CPU a call costs more than its work.
@@ -113,38 +99,40 @@ class MujocoEngine:
             )
         )
         self._fill_jit = jax.jit(self._fill)
-        probe = mujoco.MjData(m)
+        base = _reporting_model(m)
+        probe = mujoco.MjData(base)
         self._out_fields = tuple(
             f.name
             for f in dataclasses.fields(mjx.Data)
             if f.name != "_impl"
             and np.size(getattr(probe, f.name, None)) == np.size(getattr(env._data0, f.name))
         )
-        self._pool = ThreadPoolExecutor(self.num_threads) if self.num_threads > 1 else None
-        self._datas = [mujoco.MjData(self._base) for _ in range(self.num_threads)]
+        spec = HostSpec(
+            base=base,
+            episode_fields=EPISODE_MODEL_FIELDS,
+            slot_geom=self.slots.geom,
+            slot_friction=self.slots.friction,
+            pair_slots=self.slots.pair_slots,
+            out_fields=self._out_fields,
+            forces=forces,
+            active_distance=ACTIVE_DISTANCE,
+        )
+        self.workers, self.parallel = default_pool(workers, parallel)
+        self._pool = HostPool(spec, self.workers, self.parallel)
+        self._local = HostStepper(spec)  # episode_model for callers that inspect the C models
+        self.base_model = base  # the scene as the C engine steps it (reporting contacts early)
         self.contacts_dropped = 0  # C contacts beyond their pair's MJX slots (the shallowest go)
         self.physics_steps = 0
         self.host_seconds = 0.0  # spent in the C engine's substeps and the copies around them
 
-    # ------------------------------------------------------------ models
     def episode_model(self, fields: dict, i: int) -> mujoco.MjModel:
-        """Env ``i``'s MjModel: the episode fields of ``fields`` (batched host arrays) written in,
-        derived constants (`mj_setConst`) recomputed, then the fields written again so both
-        engines use the same numbers (mj_setConst also recomputes two of them)."""
-        key = b"".join(np.ascontiguousarray(fields[f][i]).tobytes() for f in EPISODE_MODEL_FIELDS)
-        if key in self._models:
-            self._models.move_to_end(key)
-            return self._models[key]
-        m = copy.deepcopy(self._base)
-        for f in EPISODE_MODEL_FIELDS:
-            getattr(m, f)[:] = fields[f][i]
-        mujoco.mj_setConst(m, mujoco.MjData(m))
-        for f in EPISODE_MODEL_FIELDS:
-            getattr(m, f)[:] = fields[f][i]
-        self._models[key] = m
-        while len(self._models) > 4096:
-            self._models.popitem(last=False)
-        return m
+        """Env ``i``'s MjModel for the episode fields ``fields`` (batched host arrays), as the
+        workers build it (`mujoco_host.HostStepper.episode_model`)."""
+        return self._local.episode_model(fields, i)
+
+    def close(self) -> None:
+        """Stop the worker processes (threads: nothing to stop)."""
+        self._pool.close()
 
     # ------------------------------------------------------------ stepping
     def step(self, states, actions):
@@ -156,8 +144,7 @@ class MujocoEngine:
             )
         (data, action, bad_in), fields = self._control(states, actions)
         inputs, fields = jax.device_get(({f: getattr(data, f) for f in INPUT_FIELDS}, fields))
-        models = [self.episode_model(fields, i) for i in range(batch)]
-        out = self._run(models, inputs, batch)
+        out = self._run(fields, inputs, self.env.config.n_substeps)
         return self._finish(states, data, out, action, bad_in)
 
     def forward(self, states):
@@ -165,90 +152,17 @@ class MujocoEngine:
         engine sees in them (kinematics, contacts, forces), e.g. to compare with MJX's."""
         fields = jax.device_get(self._episode_fields(states.info))
         inputs = jax.device_get({f: getattr(states.data, f) for f in INPUT_FIELDS})
-        batch = states.obs.shape[0]
-        out = self._run(
-            [self.episode_model(fields, i) for i in range(batch)], inputs, batch, substeps=0
-        )
-        return self._fill_jit(states.data, out)
+        return self._fill_jit(states.data, self._run(fields, inputs, 0))
 
-    def _run(self, models, inputs, batch: int, substeps: int | None = None) -> dict:
-        nslot = len(self.slots.geom)
-        out = {
-            f: np.zeros((batch,) + np.shape(getattr(self._datas[0], f)), np.float64)
-            for f in self._out_fields
-        }
-        out.update(
-            dist=np.ones((batch, nslot)),
-            pos=np.zeros((batch, nslot, 3)),
-            frame=np.tile(np.eye(3), (batch, nslot, 1, 1)),
-            force=np.zeros((batch, nslot, 3)),
-            friction=np.tile(self.slots.friction, (batch, 1, 1)),
-        )
-        n = self.env.config.n_substeps if substeps is None else substeps
+    def _run(self, fields: dict, inputs: dict, substeps: int) -> dict:
         t0 = time.perf_counter()
-        chunks = np.array_split(np.arange(batch), min(self.num_threads, batch))
-        work = lambda k: self._run_chunk(models, inputs, out, chunks[k], self._datas[k], n)
-        counts = list(self._pool.map(work, range(len(chunks)))) if self._pool else [work(0)]
-        self.contacts_dropped += sum(counts)
-        self.physics_steps += batch * n
+        fields = {f: np.asarray(v) for f, v in fields.items()}
+        inputs = {f: np.asarray(v) for f, v in inputs.items()}
+        out, dropped = self._pool.run(fields, inputs, substeps)
+        self.contacts_dropped += dropped
+        self.physics_steps += len(inputs["time"]) * substeps
         self.host_seconds += time.perf_counter() - t0
         return out
-
-    def _run_chunk(self, models, inputs, out, envs, d, substeps: int) -> int:
-        dropped = 0
-        for i in envs:
-            m = models[i]
-            d.time = float(inputs["time"][i])
-            for f in INPUT_FIELDS[1:]:
-                getattr(d, f)[...] = inputs[f][i]
-            full = [d.warning[w].number for w in FULL_WARNINGS]
-            if substeps == 0:
-                mujoco.mj_forward(m, d)
-            for _ in range(substeps):
-                mujoco.mj_step(m, d)
-                if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-                    break  # non-finite: finish flags the env invalid; no physics on NaN
-            if [d.warning[w].number for w in FULL_WARNINGS] != full:
-                raise RuntimeError(
-                    "MuJoCo's contact or constraint buffer overflowed: "
-                    "raise <size memory> in the MJCF"
-                )
-            for f in self._out_fields:
-                out[f][i] = np.reshape(getattr(d, f), out[f].shape[1:])
-            dropped += self._map_contacts(m, d, out, i)
-        return dropped
-
-    def _map_contacts(self, m, d, out, i: int) -> int:
-        """Env ``i``'s C contacts into MJX's slots; returns how many found no free slot."""
-        by_pair = collections.defaultdict(list)
-        for k in range(d.ncon):
-            c = d.contact[k]
-            if c.dist < ACTIVE_DISTANCE:
-                g = (int(c.geom[0]), int(c.geom[1]))
-                by_pair[(min(g), max(g))].append((c.dist, k))
-        dropped, f6 = 0, np.zeros(6)
-        for pair, found in by_pair.items():
-            slots = self.slots.pair_slots.get(pair)
-            if slots is None:
-                names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in pair]
-                raise RuntimeError(f"C MuJoCo made a contact {names} that MJX has no slot for")
-            found.sort()
-            dropped += max(0, len(found) - len(slots))
-            for slot, (dist, k) in zip(slots, found):
-                c = d.contact[k]
-                frame, force = c.frame.reshape(3, 3).copy(), np.zeros(3)
-                if c.exclude == 0 and self.forces:
-                    mujoco.mj_contactForce(m, d, k, f6)
-                    force = f6[:3].copy()
-                # MJX lists the pair the other way round: its geom2 gets the force, its normal points
-                # to it (contacts.object_side has the algebra).
-                if int(c.geom[0]) != int(self.slots.geom[slot][0]):
-                    frame[:2] *= -1.0
-                    force[2] *= -1.0
-                out["dist"][i, slot], out["pos"][i, slot] = dist, c.pos
-                out["frame"][i, slot], out["force"][i, slot] = frame, force
-                out["friction"][i, slot] = c.friction  # the episode's (friction may be randomised)
-        return dropped
 
     def _fill(self, data, out: dict):
         """MJX data holding the C engine's state ``out`` (traced: runs inside ``_finish``)."""
