@@ -415,10 +415,19 @@ def test_point_mass_learns_to_reach():
     assert last["train/episode_return"] > first["train/episode_return"]
 
 
-def test_a_shorter_last_epoch_is_compiled_in_the_background_to_the_same_program(fast_program):
-    # 5 steps: not a length any other test uses, so the program's caches start without it.
-    program, length = fast_program, 5
+def drop_compiled_epoch(program: TD3Program, state, length: int) -> None:
+    """Forget ``program``'s compiled ``length``-step epoch for states shaped like ``state``, so
+    that a test exercises the compile paths with a program the other tests share: compiling it
+    again is a look-up in JAX's persistent cache (on by default), not a second XLA compile."""
+    program._compiled_epochs.pop(_epoch_key(state, length), None)
+
+
+def test_an_epoch_is_compiled_in_the_background_to_the_same_program(fast_program):
+    # Two seeds' 64-step epoch, the program the vmapped-seed and fine-tune runs use, dropped from
+    # the program's caches so that the thread compiles it whatever ran before.
+    program, length = fast_program, 64
     state = program.init([0, 1])
+    drop_compiled_epoch(program, state, length)
     twin = jax.tree_util.tree_map(jnp.copy, state)
     program.compile_epoch_in_background(state, length)
     (future,) = program._pending_epochs.values()
@@ -432,40 +441,45 @@ def test_a_shorter_last_epoch_is_compiled_in_the_background_to_the_same_program(
 
 
 def test_a_failed_background_compile_falls_back_to_compiling_in_the_caller(fast_program):
-    program, length = fast_program, 3
+    # One seed's 64-step epoch, fast_run's program, dropped so that the caller must compile it.
+    program, length = fast_program, 64
     state = program.init([0])
+    drop_compiled_epoch(program, state, length)
     failed = concurrent.futures.Future()
     failed.set_exception(RuntimeError("out of memory while autotuning"))
     program._pending_epochs[_epoch_key(state, length)] = failed
-    with pytest.warns(RuntimeWarning, match="background compile of the 3-step epoch failed"):
+    with pytest.warns(RuntimeWarning, match="background compile of the 64-step epoch failed"):
         epoch = program.compile_epoch(state, length)
     assert not program._pending_epochs
     after, _ = epoch(state)
     assert int(after.counters.train_steps) == length
 
 
-def test_train_compiles_its_shorter_last_epoch_ahead(monkeypatch):
-    # 4 envs x 16 steps per epoch; 72 steps = 4 epochs and one of 8 steps.
+def test_train_compiles_its_shorter_last_epoch_ahead(fast_program, monkeypatch):
+    # FAST's 4 envs x 64 steps per epoch (fast_run's program); 264 steps = 4 epochs and one of 8.
     started = []
     real = TD3Program.compile_epoch_in_background
-    monkeypatch.setattr(
-        TD3Program,
-        "compile_epoch_in_background",
-        lambda self, state, length: (started.append(length), real(self, state, length)),
-    )
-    cfg = dataclasses.replace(FAST, log_every_env_steps=64)
-    result = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0)
-    assert started == [8] and result.env_steps == 288
-    assert not get_program(ENV, cfg, FAST_ENVS, tuple(jax.local_devices()))._pending_epochs  # used
-    assert [r["env_steps"] for r in result.history if r["seed"] == 0] == [64, 128, 192, 256, 288]
-    train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=256, seed=0)  # whole epochs: nothing ahead
+
+    def ahead(self, state, length):
+        real(self, state, length)
+        started.append((length, _epoch_key(state, length) in self._pending_epochs))
+
+    monkeypatch.setattr(TD3Program, "compile_epoch_in_background", ahead)
+    drop_compiled_epoch(fast_program, fast_program.init([0]), 8)  # so that a thread compiles it
+    result = train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1056, seed=0)
+    assert started == [(8, True)] and result.env_steps == 1056  # a thread was compiling it
+    assert not get_program(ENV, FAST, FAST_ENVS, tuple(jax.local_devices()))._pending_epochs  # used
+    assert [r["env_steps"] for r in result.history if r["seed"] == 0] == [256, 512, 768, 1024, 1056]
+    train(ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1024, seed=0)  # whole epochs: none ahead
     # A run the wall-clock cap stops after its first epoch would never use it: nothing ahead.
-    capped = train(ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=1, max_wall_seconds=1e-6)
-    assert capped.env_steps == 64 and started == [8]
+    capped = train(
+        ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1056, seed=1, max_wall_seconds=1e-6
+    )
+    assert capped.env_steps == 256 and started == [(8, True)]
 
 
 def test_wall_cap_stops_before_an_epoch_that_would_pass_it(monkeypatch):
-    # The training loop's clock advances only while an epoch runs: 10 s per 16-step epoch.
+    # The training loop's clock advances only while an epoch runs: 10 s per 64-step epoch.
     train_module = sys.modules["pghrl_jax.td3.train"]
     clock = [0.0]
     monkeypatch.setattr(train_module, "_now", lambda: clock[0])
@@ -475,22 +489,22 @@ def test_wall_cap_stops_before_an_epoch_that_would_pass_it(monkeypatch):
         epoch = real(self, state, length)
 
         def timed(s):
-            clock[0] += 10.0 * length / 16
+            clock[0] += 10.0 * length / 64
             return epoch(s)
 
         return timed
 
     monkeypatch.setattr(TD3Program, "compile_epoch", compile_epoch)
-    cfg = dataclasses.replace(FAST, log_every_env_steps=64)  # 4 envs: 16 steps an epoch
     ends = {}
-    for cap in (25.0, 40.0, 45.0):
+    for cap in (25.0, 40.0, 41.25):
         clock[0] = 0.0
         ends[cap] = train(
-            ENV, cfg, num_envs=FAST_ENVS, total_env_steps=288, seed=0, max_wall_seconds=cap
+            ENV, FAST, num_envs=FAST_ENVS, total_env_steps=1056, seed=0, max_wall_seconds=cap
         ).env_steps
-    # 25 s: epochs end at 10 and 20 s, a third would end at 30. 40 s: four full epochs, and the
-    # shorter fifth (8 steps, 5 s at that pace) would end at 45. 45 s: everything.
-    assert ends == {25.0: 128, 40.0: 256, 45.0: 288}
+    # FAST's 4 envs: 64 steps (256 env steps) an epoch, the programs of the test above. 25 s:
+    # epochs end at 10 and 20 s, a third would end at 30. 40 s: four full epochs, and the
+    # shorter fifth (8 steps, 1.25 s at that pace) would end at 41.25. 41.25 s: everything.
+    assert ends == {25.0: 512, 40.0: 1024, 41.25: 1056}
 
 
 def test_evaluations_and_checkpoints_more_often_than_the_log_interval_still_happen(tmp_path):
@@ -504,7 +518,7 @@ def test_evaluations_and_checkpoints_more_often_than_the_log_interval_still_happ
         total_env_steps=1024,
         seed=0,
         eval_every_env_steps=512,
-        eval_episodes=4,
+        eval_episodes=8,  # fast_run's evaluation program
         checkpoint_dir=str(tmp_path / "ckpt"),
     )
     assert sorted({r["env_steps"] for r in result.history if "eval/success" in r}) == [512, 1024]
