@@ -89,8 +89,9 @@ def assert_trees_close(a, b, rtol: float) -> None:
 
 
 def seed_slice(tree, i):
-    """Seed ``i`` of a tree whose every leaf has a leading seed axis, keeping the axis."""
-    return jax.tree_util.tree_map(lambda x: x[i : i + 1], tree)
+    """Seed ``i`` of a tree whose every leaf has a leading seed axis, keeping the axis (as numpy
+    arrays: for comparisons, without compiling a slice per leaf shape and seed)."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[i : i + 1], tree)
 
 
 # ----- config ------------------------------------------------------------------------------
@@ -227,7 +228,7 @@ def fast_program():
 @pytest.fixture(scope="module")
 def one_agent(fast_program):
     state = fast_program.init([0])
-    return jax.tree_util.tree_map(lambda x: x[0], state.agent)
+    return jax.jit(lambda agent: jax.tree_util.tree_map(lambda x: x[0], agent))(state.agent)
 
 
 def random_batch(n: int, obs_size: int = 6, action_size: int = 2, seed: int = 1) -> Transition:
@@ -244,36 +245,31 @@ def random_batch(n: int, obs_size: int = 6, action_size: int = 2, seed: int = 1)
 def test_clipped_double_q_target(fast_program, one_agent):
     nets = fast_program.networks
     b = random_batch(32)
-    target = td3_target(
-        nets,
-        one_agent.target_actor_params,
-        one_agent.target_critic_params,
-        b.reward,
-        b.discount,
-        b.next_obs,
-        jax.random.PRNGKey(0),
-        gamma=0.9,
-        target_noise=0.0,
-        target_noise_clip=0.5,
+    # The target (one program for both noise settings, as in training) and its reference.
+    target_fn = jax.jit(
+        lambda noise, clip: td3_target(
+            nets,
+            one_agent.target_actor_params,
+            one_agent.target_critic_params,
+            b.reward,
+            b.discount,
+            b.next_obs,
+            jax.random.PRNGKey(0),
+            gamma=0.9,
+            target_noise=noise,
+            target_noise_clip=clip,
+        )
     )
-    next_action = nets.act(one_agent.target_actor_params, b.next_obs)
-    q = nets.q_values(one_agent.target_critic_params, b.next_obs, next_action)
+    target = target_fn(0.0, 0.5)
+    q_next = jax.jit(lambda actor, critic, obs: nets.q_values(critic, obs, nets.act(actor, obs)))
+    q = np.asarray(
+        q_next(one_agent.target_actor_params, one_agent.target_critic_params, b.next_obs)
+    )
     assert q.shape == (2, 32) and not np.allclose(q[0], q[1])  # critics initialised differently
-    expected = b.reward + 0.9 * b.discount * np.minimum(q[0], q[1])
+    expected = np.asarray(b.reward) + 0.9 * np.asarray(b.discount) * np.minimum(q[0], q[1])
     np.testing.assert_allclose(target, expected, rtol=1e-6, atol=1e-6)
     # Smoothing noise is clipped: with a huge std every perturbed action lands on +-clip or +-1.
-    noisy = td3_target(
-        nets,
-        one_agent.target_actor_params,
-        one_agent.target_critic_params,
-        b.reward,
-        b.discount,
-        b.next_obs,
-        jax.random.PRNGKey(0),
-        gamma=0.9,
-        target_noise=100.0,
-        target_noise_clip=0.05,
-    )
+    noisy = target_fn(100.0, 0.05)
     assert np.all(np.isfinite(noisy)) and not np.allclose(noisy, target)
 
 
@@ -293,27 +289,30 @@ class _ScaledQ:
 def test_td3_bc_actor_loss(fast_program, one_agent):
     nets, actor, critic = fast_program.networks, one_agent.actor_params, one_agent.critic_params
     b = random_batch(64)
-    pi = np.asarray(nets.act(actor, b.obs), np.float64)
-    q = np.asarray(nets.q_values(critic, b.obs, nets.act(actor, b.obs))[0], np.float64)
-    assert float(actor_loss(actor, critic, nets, b.obs)) == pytest.approx(-q.mean(), rel=1e-5)
+    # Each loss and gradient is one program (as in training), not one per operation.
+    pi = np.asarray(jax.jit(nets.act)(actor, b.obs), np.float64)
+    q_pi = jax.jit(lambda p, c: nets.q_values(c, b.obs, nets.act(p, b.obs))[0])
+    q = np.asarray(q_pi(actor, critic), np.float64)
+    plain = jax.jit(lambda p, c: actor_loss(p, c, nets, b.obs))
+    assert float(plain(actor, critic)) == pytest.approx(-q.mean(), rel=1e-5)
     # -alpha/mean|Q| mean Q + mean squared distance to the batch's actions (float64 reference).
     expected = -2.5 / np.abs(q).mean() * q.mean() + np.mean(
         (pi - np.asarray(b.action, np.float64)) ** 2
     )
     loss = lambda p, c: actor_loss(p, c, nets, b.obs, b.action, 2.5)  # noqa: E731
-    assert float(loss(actor, critic)) == pytest.approx(expected, rel=1e-5)
+    assert float(jax.jit(loss)(actor, critic)) == pytest.approx(expected, rel=1e-5)
     # The Q term does not depend on Q's scale: a critic 1000 times larger changes nothing.
     scaled = _ScaledQ(nets, 1000.0)
-    assert float(actor_loss(actor, critic, scaled, b.obs, b.action, 2.5)) == pytest.approx(
-        expected, rel=1e-5
-    )
+    scaled_loss = jax.jit(lambda p, c: actor_loss(p, c, scaled, b.obs, b.action, 2.5))
+    assert float(scaled_loss(actor, critic)) == pytest.approx(expected, rel=1e-5)
     # No gradient through lambda: the gradient is that of the loss with lambda held constant.
     lam = 2.5 / np.abs(q).mean()
     fixed = lambda p: (
         -lam * jnp.mean(nets.q_values(critic, b.obs, nets.act(p, b.obs))[0])  # noqa: E731
         + jnp.mean((nets.act(p, b.obs) - b.action) ** 2)
     )
-    assert max_abs_diff(jax.grad(loss)(actor, critic), jax.grad(fixed)(actor)) < 1e-6
+    grads = jax.jit(jax.grad(loss))(actor, critic), jax.jit(jax.grad(fixed))(actor)
+    assert max_abs_diff(*grads) < 1e-6
 
 
 def test_delayed_actor_and_exact_polyak(fast_program, one_agent):
@@ -787,7 +786,8 @@ def test_seeds_batched_flat_match_one_seed_at_a_time():
         FAST, normalize_observations=True
     )  # so each seed's normaliser counts
     networks = make_networks(normalizing, flaky.observation_size, flaky.action_size)
-    params = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(0), seeds))
+    init = jax.jit(jax.vmap(lambda k: networks.init(k)[0]))  # one program, not one per operation
+    params = init(jax.random.split(jax.random.PRNGKey(0), seeds))
     shift = lambda x: x + 0.3 * jnp.arange(seeds).reshape((seeds,) + (1,) * x.ndim).astype(x.dtype)  # noqa: E731
     norm = jax.tree_util.tree_map(shift, normalizer_init(flaky.observation_size))
     rngs = jax.random.split(jax.random.PRNGKey(7), seeds)
@@ -805,20 +805,19 @@ def test_seeds_batched_flat_match_one_seed_at_a_time():
     assert invalid.any() and not invalid.all()  # the valid-only means are really exercised
     assert len({tuple(row) for row in np.asarray(together["episode_return/per_episode"])}) == seeds
     for i in range(seeds):
-        take = lambda t: jax.tree_util.tree_map(lambda x: x[i : i + 1], t)  # noqa: E731
-        alone = run(take(params), take(norm), rngs[i : i + 1])
+        alone = run(seed_slice(params, i), seed_slice(norm, i), seed_slice(rngs, i))
         assert set(alone) == set(together)
         for key in together:
             np.testing.assert_allclose(
-                np.asarray(together[key][i]),
-                np.asarray(alone[key][0]),
+                np.asarray(together[key])[i],
+                np.asarray(alone[key])[0],
                 atol=1e-5,
                 err_msg=f"seed {i}, {key}",
             )
     program = get_program(flaky, FAST, FAST_ENVS, tuple(jax.local_devices()))
     per_seed = jax.jit(jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).step))
     step_flat = jax.jit(program._step_envs)
-    state = jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).reset)(
+    state = jax.jit(jax.vmap(BatchedAutoReset(flaky, FAST_ENVS).reset))(
         jax.random.split(jax.random.PRNGKey(3), seeds)
     )
     for t in range(20):
