@@ -124,3 +124,22 @@ def test_a_cycle_is_found_and_named():
     graph = {"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3}, "d": {"a": 4}}
     assert _find_cycle(graph) == ["a", "b", "c", "a"]
     assert _find_cycle({"a": {"b": 1}, "b": {}}) is None
+
+
+def test_only_the_brax_adapter_and_its_tests_import_brax():
+    """Brax is an optional extra (``.[brax]``; CI installs ``.[dev]``): the rest of the library,
+    the scripts and the other tests must run without it."""
+    allowed = {ROOT / "pghrl_jax" / "brax_env.py", ROOT / "tests" / "test_brax.py"}
+    found = []
+    for folder in PACKAGES + ("tests",):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    names = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom) and not node.level:
+                    names = [node.module or ""]
+                else:
+                    continue
+                if path not in allowed and any(n.split(".")[0] == "brax" for n in names):
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not found, found
