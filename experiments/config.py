@@ -306,15 +306,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         lift_extra_eval_sizes=(-0.15, 0.15),
         checkpoint_every_env_steps=100_000,
     ),
-    # One GPU: thousands of envs, the parallel TD3 preset, the three paper variants and the
-    # squeeze-gated hierarchy trained together per task. Budgets from the squeeze-gated cells'
-    # learning curves (docs/gpu.md, "The full study"). Plateau stopping ends early.
+    # One GPU: thousands of envs, the parallel TD3 preset, the three paper variants and ours
+    # (squeeze-gated, grasp terms paid off the table: pghrl_squeeze stalled on 2-3 of 5 seeds
+    # under this randomisation, docs/research_log.md 2026-12-24) trained together per task.
+    # Budgets from the squeeze-gated cells' learning curves (docs/gpu.md, "The full study").
+    # Plateau stopping ends early.
     "gpu": dict(
         out="runs/gpu",
         tasks=("lift", "relocate", "align"),
         seeds=5,
         td3_preset="parallel",
-        variants=("pghrl", "linear", "task_only", "pghrl_squeeze"),
+        variants=("pghrl", "linear", "task_only", "pghrl_off_table"),
         num_envs=2048,
         env_steps=6_000_000,
         finetune_env_steps=12_000_000,
