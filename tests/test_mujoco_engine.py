@@ -300,8 +300,8 @@ def test_unknown_physics_and_envs_without_a_c_engine_are_refused():
         MujocoEngine(PointMassReach())
 
 
-def test_evaluate_with_a_stepper_matches_evaluate():
-    """The host loop runs evaluate's episodes with its bookkeeping: equal results (point mass)."""
+def _point_mass_agents():
+    """The point mass, the smoke TD3 config, two random actors, their normalisers, a key."""
     env = PointMassReach()
     config = td3_preset("smoke")
     networks = make_networks(config, env.observation_size, env.action_size)
@@ -309,7 +309,12 @@ def test_evaluate_with_a_stepper_matches_evaluate():
     norm = jax.tree_util.tree_map(
         lambda x: jnp.stack([x, x]), normalizer_init(env.observation_size)
     )
-    rng = jax.random.PRNGKey(7)
+    return env, config, actors, norm, jax.random.PRNGKey(7)
+
+
+def test_evaluate_with_a_stepper_matches_evaluate():
+    """The host loop runs evaluate's episodes with its bookkeeping: equal results (point mass)."""
+    env, config, actors, norm, rng = _point_mass_agents()
     want = evaluate(env, actors, norm, num_episodes=5, rng=rng, config=config)
     got = evaluate_with_physics(
         env, actors, norm, num_episodes=5, rng=rng, config=config, physics="mjx"
@@ -324,14 +329,7 @@ def test_evaluate_with_a_stepper_matches_evaluate():
 def test_an_episode_is_the_same_in_evaluations_of_any_size():
     """Episode k of 3 is episode k of 5 (the C-engine check pairs its episodes with the first of a
     larger MJX evaluation), and each agent may take its own params (point mass)."""
-    env = PointMassReach()
-    config = td3_preset("smoke")
-    networks = make_networks(config, env.observation_size, env.action_size)
-    actors = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(1), 2))
-    norm = jax.tree_util.tree_map(
-        lambda x: jnp.stack([x, x]), normalizer_init(env.observation_size)
-    )
-    rng = jax.random.PRNGKey(7)
+    env, config, actors, norm, rng = _point_mass_agents()
     want = evaluate(env, actors, norm, num_episodes=5, rng=rng, config=config)
     run = functools.partial(
         evaluate_with_physics, env, actors, norm, rng=rng, config=config, physics="mjx"
