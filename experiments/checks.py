@@ -29,23 +29,82 @@ def eval_allowance(result, episodes: int, episode_length: int) -> float:
     return 3.0 * steps / float(rows[-1]["sps_all_seeds"])
 
 
+def _final_env(config: SweepConfig, task: str):
+    """The final evaluation's env: numbered episodes take the sizes in turn (equal counts),
+    training size first (episode 0 is the one traced for the reward-evolution plots)."""
+    from pghrl_jax.envs.registry import make_env
+
+    in_turn = tuple(sorted(config.eval_sides(task), key=lambda side: side != TRAINING_SIDE))
+    return make_env(task, episode_length=config.episode_length, cube_side_choices=in_turn)
+
+
+def _physics_env(config: SweepConfig, task: str):
+    """The physics checks' env: the training size, the conditions in turn."""
+    from pghrl_jax.envs.registry import make_env
+
+    return make_env(task, episode_length=config.episode_length, **config.physics_env_fields(task))
+
+
+def _physics_plan(config: SweepConfig, task: str) -> tuple[int, bool]:
+    """(MJX episodes per physics condition, whether the C engine runs); 0: no physics checks."""
+    heldout = len(config.physics_conditions(task)) > 1
+    use_mujoco = "mujoco" in config.final_eval_physics and task in config.final_eval_physics_tasks
+    if not heldout and not use_mujoco:
+        return 0, False
+    per = max(config.final_eval_episodes, config.mujoco_eval_episodes if use_mujoco else 0)
+    return per, use_mujoco
+
+
+def _overlaps_training() -> bool:
+    """Whether a compile on the host overlaps training (which then runs on an accelerator)."""
+    import jax
+
+    return jax.default_backend() != "cpu"
+
+
+def prepare_evaluations(config: SweepConfig, task: str, env_params) -> None:
+    """Compile the final evaluation's program and the physics checks' MJX program in background
+    threads while the task trains on an accelerator (``env_params``: every member's, as training
+    stacks them), so that neither waits for its compile afterwards. Not where training runs on
+    the CPU: there training needs the cores (the main job on 2 cores, one run each with another
+    job running beside: training 99 -> 195 s, final evaluation 64 -> 14 s)."""
+    import jax
+
+    from pghrl_jax import td3
+
+    if not _overlaps_training():
+        return
+    members = int(jax.tree_util.tree_leaves(env_params)[0].shape[0])
+    td3.prepare_evaluate(
+        _final_env(config, task),
+        config.td3(),
+        num_episodes=config.final_eval_episodes * len(config.eval_sides(task)),
+        num_agents=members,
+        return_trajectory=True,
+        env_params=env_params,
+    )
+    per, _ = _physics_plan(config, task)
+    if per:
+        td3.prepare_evaluate(
+            _physics_env(config, task),
+            config.td3(),
+            num_episodes=per * len(config.physics_conditions(task)),
+            num_agents=members,
+            env_params=env_params,
+        )
+
+
 def final_evaluation(config: SweepConfig, task: str, result) -> dict:
     """Every member's final evaluation in one program: the same numbered episodes for all."""
     import jax
 
     from pghrl_jax import td3
-    from pghrl_jax.envs.registry import make_env
 
-    sides = config.eval_sides(task)
-    # Numbered episodes take the sizes in turn (equal counts), training size first: episode 0 is the
-    # one traced for the reward-evolution plots.
-    in_turn = tuple(sorted(sides, key=lambda side: side != TRAINING_SIDE))
-    eval_env = make_env(task, episode_length=config.episode_length, cube_side_choices=in_turn)
     res = td3.evaluate(
-        eval_env,
+        _final_env(config, task),
         result.policy_params,
         result.normalizer,
-        num_episodes=config.final_eval_episodes * len(sides),
+        num_episodes=config.final_eval_episodes * len(config.eval_sides(task)),
         rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
         config=config.td3(),
         return_trajectory=True,
@@ -65,10 +124,9 @@ def physics_checks(
 
     conditions = config.physics_conditions(task)
     heldout = len(conditions) > 1
-    use_mujoco = "mujoco" in config.final_eval_physics and task in config.final_eval_physics_tasks
-    if not heldout and not use_mujoco:
+    per, use_mujoco = _physics_plan(config, task)
+    if not per:
         return
-    per = max(config.final_eval_episodes, config.mujoco_eval_episodes if use_mujoco else 0)
     labels = [label for label, _ in conditions]
     with watchdog.phase(
         f"[{task}] MJX at {len(labels)} physics conditions ({per} episodes each per seed)",
@@ -122,10 +180,9 @@ def _physics_evaluation(config: SweepConfig, task: str, result, physics: str, ep
     import jax
 
     from pghrl_jax import td3
-    from pghrl_jax.envs.registry import make_env
     from pghrl_jax.td3.evaluate_engine import evaluate_with_physics
 
-    env = make_env(task, episode_length=config.episode_length, **config.physics_env_fields(task))
+    env = _physics_env(config, task)
     rng = jax.random.PRNGKey(FINAL_EVAL_RNG)
     common = dict(num_episodes=episodes, rng=rng, config=config.td3())
     if physics == "mjx":

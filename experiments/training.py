@@ -14,7 +14,12 @@ import numpy as np
 
 from experiments import watchdog
 from experiments.cells import CellPlan, plan_cell, resume_step
-from experiments.checks import eval_allowance, final_evaluation, physics_checks
+from experiments.checks import (
+    eval_allowance,
+    final_evaluation,
+    physics_checks,
+    prepare_evaluations,
+)
 from experiments.common import log
 from experiments.config import SweepConfig
 from experiments.results import write_cell
@@ -103,6 +108,7 @@ def train_cells(
         )
     # One env for every variant: the variant is data (env_params), so one program trains them all.
     env = make_env(task, episode_length=config.episode_length, **config.train_env_overrides())
+    prepare_evaluations(config, task, td3.stack_group_params(env, groups))
     records_fn, loggers = _tensorboard(config, out, task, plans)
     t0 = time.time()
     try:

@@ -7,19 +7,22 @@ from __future__ import annotations
 
 import json
 import types
+from unittest import mock
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import compare, physics_report
+from experiments import checks, compare, physics_report
 from experiments.cells import CellPlan
 from experiments.checks import physics_checks
 from experiments.config import SweepConfig
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.rewards import variant_params
 from pghrl_jax.rewards.variants import stack_params
+from pghrl_jax.td3.config import program_config
+from pghrl_jax.td3.evaluate import _compiled_evaluate
 from pghrl_jax.td3.networks import make_networks
 from pghrl_jax.td3.normalizer import normalizer_init
 
@@ -59,6 +62,12 @@ def checked(tmp_path_factory):
     plans = [CellPlan("lift", v) for v in VARIANTS]
     for v in VARIANTS:  # the sweep made the cells' folders
         (out / "lift" / v).mkdir(parents=True)
+    # The physics program compiled ahead, as while training on a GPU; physics_checks runs it.
+    with mock.patch.object(checks, "_overlaps_training", lambda: True):
+        checks.prepare_evaluations(config, "lift", result.env_params)
+    env = make_env("lift", episode_length=4, **config.physics_env_fields("lift"))
+    program = _compiled_evaluate(env, program_config(config.td3()), 2 * len(LABELS), False)
+    assert len(program._ahead) == 1
     physics_checks(config, "lift", plans, out, result)
     return config, out
 

@@ -1115,3 +1115,32 @@ def test_kill_9_mid_training_resumes_from_last_complete_checkpoint(tmp_path):
     )
     assert result.env_steps == latest + 256 and result.history[0]["env_steps"] == latest + 256
     assert not [p.name for p in d.iterdir() if "tmp" in p.name]
+
+
+def test_an_evaluation_compiled_ahead_is_the_one_that_runs():
+    """prepare_evaluate compiles evaluate's program in a thread for given shapes; the evaluate
+    of those shapes then runs it (not the jitted function) and returns what the jitted one did."""
+    from pghrl_jax.td3 import prepare_evaluate
+    from pghrl_jax.td3.config import program_config
+    from pghrl_jax.td3.evaluate import _compiled_evaluate
+    from pghrl_jax.td3.networks import make_networks
+
+    config = td3_preset("smoke")
+    networks = make_networks(config, ENV.observation_size, ENV.action_size)
+    actors = jax.vmap(lambda k: networks.init(k)[0])(jax.random.split(jax.random.PRNGKey(4), 3))
+    norm = jax.tree_util.tree_map(
+        lambda x: jnp.stack([x] * 3), normalizer_init(ENV.observation_size)
+    )
+    rng = jax.random.PRNGKey(11)
+    want = evaluate(ENV, actors, norm, num_episodes=7, rng=rng, config=config)
+    prepare_evaluate(ENV, config, num_episodes=7, num_agents=3)
+    program = _compiled_evaluate(ENV, program_config(config), 7, False)
+    (pending,) = program._ahead.values()
+    pending.result()
+    jitted, program.jitted = program.jitted, None  # a call that skipped the ahead one fails
+    try:
+        got = evaluate(ENV, actors, norm, num_episodes=7, rng=rng, config=config)
+    finally:
+        program.jitted = jitted
+    for key in want:
+        np.testing.assert_array_equal(np.asarray(got[key]), np.asarray(want[key]), err_msg=key)

@@ -8,7 +8,9 @@ its episode ended.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +18,7 @@ import jax.numpy as jnp
 from pghrl_jax.envs.base import Env
 from pghrl_jax.td3.config import TD3Config, program_config
 from pghrl_jax.td3.networks import TD3Networks, make_networks
-from pghrl_jax.td3.normalizer import NormalizerState, normalize
+from pghrl_jax.td3.normalizer import NormalizerState, normalize, normalizer_init
 
 TRAJECTORY_PREFIX = "trajectory/"
 PER_EPISODE_SUFFIX = "/per_episode"
@@ -137,6 +139,46 @@ def evaluate_agents(
     return out
 
 
+class _Evaluation:
+    """`evaluate`'s jitted program, and the programs compiled ahead for given argument shapes
+    (``compile_in_background``): a call with those shapes runs the finished one."""
+
+    def __init__(self, jitted):
+        self.jitted = jitted
+        self._ahead: dict[tuple, concurrent.futures.Future] = {}
+
+    def __call__(self, *args):
+        pending = self._ahead.get(_signature(args))
+        if pending is None:
+            return self.jitted(*args)
+        try:
+            return pending.result()(*args)
+        except Exception as error:  # the evaluation goes on: compiled here, as without the thread
+            warnings.warn(
+                f"the evaluation compiled ahead could not run ({error!r}); compiling it now",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            self._ahead.pop(_signature(args), None)
+            return self.jitted(*args)
+
+    def compile_in_background(self, *abstract_args) -> None:
+        """Compile for these shapes (ShapeDtypeStructs or arrays) in a thread; XLA's compile
+        releases the GIL, so it overlaps whatever the caller runs meanwhile (training)."""
+        key = _signature(abstract_args)
+        if key in self._ahead:
+            return
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="eval")
+        lowered = self.jitted.lower(*abstract_args)  # traced here, in the caller's thread
+        self._ahead[key] = pool.submit(lowered.compile)
+        pool.shutdown(wait=False)
+
+
+def _signature(args) -> tuple:
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    return (treedef, tuple((tuple(x.shape), str(x.dtype)) for x in leaves))
+
+
 @functools.lru_cache(maxsize=16)
 def _compiled_evaluate(env: Env, config: TD3Config, num_episodes: int, with_trajectory: bool):
     networks = make_networks(config, env.observation_size, env.action_size)
@@ -154,7 +196,38 @@ def _compiled_evaluate(env: Env, config: TD3Config, num_episodes: int, with_traj
             broadcast_params(env, env_params, num_agents),
         )
 
-    return jax.jit(same_episodes)
+    return _Evaluation(jax.jit(same_episodes))
+
+
+def prepare_evaluate(
+    env: Env,
+    config: TD3Config,
+    *,
+    num_episodes: int,
+    num_agents: int,
+    return_trajectory: bool = False,
+    env_params=None,
+) -> None:
+    """Start compiling the program of a later ``evaluate(env, ..., num_episodes=...,
+    return_trajectory=..., env_params=...)`` of ``num_agents`` agents, in a background thread:
+    e.g. before training, so that the final evaluation finds it compiled. The agents' actor and
+    normaliser are given by shape only (this config's networks); ``env_params`` as ``evaluate``
+    takes them (a leading agent axis; None: the env's defaults). A later call of other shapes
+    compiles as usual."""
+    if num_episodes < 1 or num_agents < 1:
+        raise ValueError(
+            f"num_episodes and num_agents must be >= 1, got {num_episodes}, {num_agents}"
+        )
+    networks = make_networks(config, env.observation_size, env.action_size)
+    stack = lambda tree: jax.tree_util.tree_map(  # noqa: E731
+        lambda x: jax.ShapeDtypeStruct((num_agents, *x.shape), x.dtype), tree
+    )
+    actor = stack(jax.eval_shape(lambda k: networks.init(k)[0], jax.random.PRNGKey(0)))
+    normalizer = stack(jax.eval_shape(lambda: normalizer_init(env.observation_size)))
+    rng = jax.eval_shape(lambda: jax.random.PRNGKey(0))
+    params = broadcast_params(env, env_params, num_agents)
+    fn = _compiled_evaluate(env, program_config(config), int(num_episodes), bool(return_trajectory))
+    fn.compile_in_background(actor, normalizer, rng, params)
 
 
 def evaluate(

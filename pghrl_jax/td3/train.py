@@ -52,7 +52,8 @@ def _params_record(params) -> list:
     return [np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(params)]
 
 
-def _stack_group_params(env: Env, groups: Sequence[MemberGroup]):
+def stack_group_params(env: Env, groups: Sequence[MemberGroup]):
+    """Every member's env params (a leading member axis), the groups' members in order."""
     trees = []
     for g in groups:
         params = env.default_params if g.env_params is None else g.env_params
@@ -246,7 +247,7 @@ def train(
     bounds = np.cumsum([0] + [len(g.seeds) for g in groups])
     slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
     group_of = np.repeat(np.arange(len(groups)), [len(g.seeds) for g in groups])
-    env_params = _stack_group_params(env, groups)
+    env_params = stack_group_params(env, groups)
     program = get_program(env, config, num_envs, devices, member_shards)
     program.check_members(num_seeds)
     eval_env = env if eval_env is None else eval_env
