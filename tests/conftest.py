@@ -12,6 +12,7 @@ HEAVY_FIRST = (
     "test_sweep.py",
     "test_joint.py",
     "test_play.py",
+    "test_physics_checks.py",
     "test_env_randomization.py",
     "test_imitation.py",
     "test_env.py",
