@@ -74,11 +74,18 @@ from pghrl_jax.envs.base import Env
 END_PREFIX = "end_"
 
 
+# The mesh axis of Brax's pmaps (``_PMAP_AXIS_NAME`` in its PPO and SAC): replicated arrays on a
+# mesh of that name carry the sharding of Brax's pmap outputs, so the functions Brax feeds both
+# (its training epoch, its evaluator's unroll) are traced and compiled once for them, not twice.
+BRAX_PMAP_AXIS = "i"
+
+
 def _device_put_replicated(x, devices):
     """``jax.device_put_replicated`` (removed in jax 0.10) by JAX's documented replacement:
     ``x`` stacked along a new leading axis, one slice per device."""
     sharding = jax.sharding.NamedSharding(
-        jax.sharding.Mesh(np.array(devices), ("x",)), jax.sharding.PartitionSpec("x")
+        jax.sharding.Mesh(np.array(devices), (BRAX_PMAP_AXIS,)),
+        jax.sharding.PartitionSpec(BRAX_PMAP_AXIS),
     )
     return jax.tree_util.tree_map(
         lambda y: jax.device_put(jnp.stack([jnp.asarray(y)] * len(devices)), sharding), x
