@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import json
+import math
 import os
 from typing import Any
 
@@ -36,6 +38,101 @@ def _flag(field: str) -> str:
     return "--" + field.replace("_", "-")
 
 
+# Who trains a cell: this project's TD3 (experiments.training), or Brax's PPO or SAC on the same
+# env through pghrl_jax.brax_env (experiments.brax_learner). A cell's files are the same.
+LEARNERS = ("td3", "brax_ppo", "brax_sac")
+# BraxSettings fields the sweep sets itself, which --brax cannot: what sets them instead.
+BRAX_FIELDS_SET_HERE = {
+    "num_timesteps": "set by --env-steps (the lift budget per seed)",
+    "num_envs": "set by --num-envs",
+    "episode_length": "set by --episode-length",
+    "seed": "set by --first-seed and --seeds",
+    "num_eval_envs": "set by --eval-episodes",
+    "normalize_observations": "set by --td3 normalize_observations (the actor's inputs)",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class BraxSettings:
+    """Brax's PPO and SAC hyper-parameters of a ``--learner brax_ppo`` / ``brax_sac`` sweep, set
+    with ``--brax FIELD=VALUE``. Defaults: MuJoCo Playground's PPO config of its Panda pick-cube
+    task (``PandaPickCube``: learning rate, entropy cost, discount, unroll length, batch size,
+    minibatches, updates per batch, reward scaling) and, for SAC's own fields, Playground's DM
+    Control Suite SAC config. The networks are the TD3 config's (``actor_hidden_sizes``,
+    ``layer_norm``, ``critic_hidden_sizes`` unless given here), so that a trained policy is this
+    project's actor (experiments.brax_learner)."""
+
+    learning_rate: float = 1e-3
+    discounting: float = 0.97  # Playground's pick-cube PPO (its SAC: 0.99)
+    reward_scaling: float = 1.0
+    # Brax's epochs per training call minus one (its progress_fn, evaluations and, here, the
+    # wall-clock cap act between epochs). None: one epoch per --eval-every-env-steps, else per
+    # --log-every-env-steps (the TD3 preset's log interval where the sweep sets none).
+    num_evals: int | None = None
+    # PPO's value network and SAC's Q networks; None: the TD3 config's critic_hidden_sizes.
+    critic_hidden_sizes: tuple[int, ...] | None = None
+    # PPO: env steps per training step = batch_size x num_minibatches x unroll_length.
+    batch_size: int = 512  # PPO: unrolls per minibatch; SAC: transitions per gradient step
+    entropy_cost: float = 2e-2
+    unroll_length: int = 10
+    num_minibatches: int = 32
+    num_updates_per_batch: int = 8
+    clipping_epsilon: float = 0.3  # Brax's default
+    gae_lambda: float = 0.95  # Brax's default
+    max_grad_norm: float | None = None
+    # SAC.
+    grad_updates_per_step: int = 8
+    min_replay_size: int = 8192
+    max_replay_size: int = 4_194_304
+    tau: float = 0.005  # Brax's default
+
+    def __post_init__(self):
+        if isinstance(self.critic_hidden_sizes, list):
+            object.__setattr__(self, "critic_hidden_sizes", tuple(self.critic_hidden_sizes))
+        for name in (
+            "batch_size",
+            "unroll_length",
+            "num_minibatches",
+            "num_updates_per_batch",
+            "grad_updates_per_step",
+            "max_replay_size",
+        ):
+            validate.count(getattr(self, name), f"--brax {name}")
+        validate.integer(self.min_replay_size, "--brax min_replay_size", 0)
+        if self.num_evals is not None:
+            validate.count(self.num_evals, "--brax num_evals")
+        for name in ("learning_rate", "reward_scaling", "clipping_epsilon"):
+            validate.positive(getattr(self, name), f"--brax {name}")
+        validate.seconds(self.entropy_cost, "--brax entropy_cost")  # finite, >= 0
+        for name in ("discounting", "gae_lambda", "tau"):
+            value = validate.number(getattr(self, name), f"--brax {name}", above=0.0)
+            if value > 1.0:
+                raise validate.BadInput(f"--brax {name} must be in (0, 1], got {value}")
+        if self.max_grad_norm is not None:
+            validate.positive(self.max_grad_norm, "--brax max_grad_norm")
+        sizes = self.critic_hidden_sizes
+        if sizes is not None and not (
+            isinstance(sizes, tuple)
+            and sizes
+            and all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in sizes)
+        ):
+            raise validate.BadInput(
+                f"--brax critic_hidden_sizes must be a non-empty list of integers >= 1, got {sizes}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
+        }
+
+    def ppo_env_steps_per_training_step(self) -> int:
+        return self.batch_size * self.num_minibatches * self.unroll_length
+
+
+def brax_installed() -> bool:
+    return importlib.util.find_spec("brax") is not None
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
     """What to train and evaluate. Budgets are env steps per seed (all envs together)."""
@@ -48,6 +145,9 @@ class SweepConfig:
     first_seed: int = 0
     td3_preset: str = "smoke"
     td3_overrides: tuple[tuple[str, Any], ...] = ()
+    # Who trains the cells (LEARNERS): TD3, or Brax's PPO / SAC with BraxSettings (--brax).
+    learner: str = "td3"
+    brax_overrides: tuple[tuple[str, Any], ...] = ()
     num_envs: int = 16
     env_steps: int = 2048  # lift, per seed
     finetune_env_steps: int = 2048  # relocate / align, per seed, started from the lift policy
@@ -112,6 +212,7 @@ class SweepConfig:
             "eval_sizes",
             "lift_extra_eval_sizes",
             "td3_overrides",
+            "brax_overrides",
             "env_overrides",
             "heldout_physics",
             "heldout_physics_tasks",
@@ -179,12 +280,19 @@ class SweepConfig:
         validate.config_fields(TD3Config, self.td3_overrides, "--td3", TD3_FIELDS_SET_HERE)
         validate.config_fields(EnvConfig, self.env_overrides, "--env", ENV_FIELDS_SET_HERE)
         td3 = self.td3()
-        gamma = td3.gamma
+        self._check_learner()
+        brax = self.learner != "td3"
+        gamma = self.brax().discounting if brax else td3.gamma
         shaped = [v for v in self.variants if VARIANTS[v].potential_terms]
         if shaped and abs(gamma - RewardConfig().shaping_gamma) > 1e-12:
             raise ValueError(
                 f"{shaped} shape with gamma {RewardConfig().shaping_gamma} (RewardConfig.shaping_gamma);"
-                f" TD3's gamma {gamma} must equal it, or the shaping changes the optimal policy"
+                + (
+                    f" Brax's discounting {gamma} (--brax discounting)"
+                    if brax
+                    else f" TD3's gamma {gamma}"
+                )
+                + " must equal it, or the shaping changes the optimal policy"
             )
         if td3.finetune_freeze_normalizer and "lift" in self.tasks:
             raise ValueError(
@@ -209,6 +317,63 @@ class SweepConfig:
                 f"--final-eval-physics: a comma list of mjx (required) and mujoco, got "
                 f"{list(self.final_eval_physics)}"
             )
+
+    def _check_learner(self) -> None:
+        """--learner and --brax: a known learner, known BraxSettings fields of their types, and
+        what a Brax learner cannot do (yet) refused now, before any work."""
+        validate.choice(self.learner, "--learner", LEARNERS)
+        validate.config_fields(BraxSettings, self.brax_overrides, "--brax", BRAX_FIELDS_SET_HERE)
+        if self.learner == "td3":
+            if self.brax_overrides:
+                raise ValueError("--brax sets Brax's learners: add --learner brax_ppo or brax_sac")
+            return
+        brax = self.brax()
+        name = f"--learner {self.learner}"
+        others = [t for t in self.tasks if t != "lift"]
+        if others or self.start_from:
+            raise ValueError(
+                f"{name} trains lift only: relocate and align fine-tune a lift policy, which only "
+                "--learner td3 does for now ("
+                + (f"--tasks lift, not {','.join(self.tasks)}" if others else "no --start-from")
+                + ")"
+            )
+        if self.stop_on_plateau:
+            raise ValueError(
+                f"{name} trains each seed in a call of its own, so its seeds cannot stop together "
+                "on a plateau: pass --no-stop-on-plateau"
+            )
+        budget = self.budget("lift")
+        if self.learner == "brax_ppo":
+            step = brax.ppo_env_steps_per_training_step()
+            if budget < step:
+                raise ValueError(
+                    f"--env-steps {budget:,} is less than one Brax PPO training step (batch_size "
+                    f"{brax.batch_size} x num_minibatches {brax.num_minibatches} x unroll_length "
+                    f"{brax.unroll_length} = {step:,} env steps): raise --env-steps or lower those "
+                    "with --brax"
+                )
+            if (brax.batch_size * brax.num_minibatches) % self.num_envs:
+                raise ValueError(
+                    f"Brax PPO needs batch_size x num_minibatches ({brax.batch_size} x "
+                    f"{brax.num_minibatches}) to be a multiple of --num-envs {self.num_envs}"
+                )
+        else:
+            prefill = math.ceil(brax.min_replay_size / self.num_envs) * self.num_envs
+            if budget <= prefill:
+                raise ValueError(
+                    f"--env-steps {budget:,} leaves Brax SAC nothing to train after filling its "
+                    f"buffer to min_replay_size {brax.min_replay_size:,} ({prefill:,} env steps at "
+                    f"{self.num_envs} envs): raise --env-steps or lower --brax min_replay_size"
+                )
+            if self.max_train_seconds is not None:
+                raise ValueError(
+                    f"{name}: --max-train-seconds needs the params between Brax's epochs, which "
+                    "Brax's SAC does not hand out: leave it out (or use --learner brax_ppo)"
+                )
+
+    def brax(self) -> BraxSettings:
+        """Brax's settings: the defaults with --brax's fields."""
+        return BraxSettings(**dict(self.brax_overrides))
 
     def eval_sides(self, task: str) -> tuple[float, ...]:
         """Cube sides [m] of the final evaluation, in the order of ``sizes_for``."""
@@ -252,6 +417,7 @@ class SweepConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["td3_overrides"] = dict(self.td3_overrides)
+        d["brax_overrides"] = dict(self.brax_overrides)
         d["env_overrides"] = dict(self.env_overrides)
         return d
 
@@ -412,6 +578,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512; "
         "values are JSON (null or None for an unset optional field)",
     )
+    p.add_argument(
+        "--learner",
+        metavar="NAME",
+        help=f"who trains the cells: one of {list(LEARNERS)} (default td3); brax_ppo and brax_sac "
+        "are Brax's PPO and SAC (pip install -e .[brax]) with the TD3 config's actor, lift only, "
+        "no checkpoints (a capped cell trains again from the start)",
+    )
+    p.add_argument(
+        "--brax",
+        type=_override_parser("--brax"),
+        action="append",
+        metavar="FIELD=VALUE",
+        help="override a BraxSettings field (repeatable), e.g. --brax batch_size=256; values are "
+        "JSON (null or None for an unset optional field)",
+    )
     p.add_argument("--num-envs", type=validate.parse_int)
     p.add_argument("--env-steps", type=validate.parse_int, help="lift budget per seed (env steps)")
     p.add_argument(
@@ -544,6 +725,7 @@ def resolve(argv=None) -> SweepConfig:
         "seeds",
         "first_seed",
         "td3_preset",
+        "learner",
         "num_envs",
         "env_steps",
         "finetune_env_steps",
@@ -567,6 +749,10 @@ def resolve(argv=None) -> SweepConfig:
     if args.td3:
         values["td3_overrides"] = tuple(
             {**dict(values.get("td3_overrides", ())), **dict(args.td3)}.items()
+        )
+    if args.brax:
+        values["brax_overrides"] = tuple(
+            {**dict(values.get("brax_overrides", ())), **dict(args.brax)}.items()
         )
     if args.no_render:
         values["render"] = False
@@ -601,6 +787,11 @@ def resolve(argv=None) -> SweepConfig:
             )
         values["check_only"] = True
     config = SweepConfig(**values)
+    if config.learner != "td3" and not config.report_only and not brax_installed():
+        raise validate.BadInput(
+            f"--learner {config.learner} trains with Brax, which is not installed: "
+            'pip install -e ".[brax]"'
+        )
     validate.writable_folder(config.out, "--out")
     return config
 
@@ -610,6 +801,7 @@ def check_arguments(args: argparse.Namespace) -> None:
     given twice, the jax.distributed settings."""
     validate.no_repeats(args.td3 or (), "--td3")
     validate.no_repeats(args.env or (), "--env")
+    validate.no_repeats(args.brax or (), "--brax")
     validate.coordinator(args.coordinator)
     if args.num_processes is not None:
         validate.count(args.num_processes, "--num-processes", 65_536)

@@ -72,7 +72,9 @@ def run_record(config: SweepConfig) -> dict:
     return {
         "sweep": config.to_dict(),
         "scene": {"path": DEFAULT_SCENE.name, "sha256": scene_fingerprint()},
+        # The actor and normaliser of every cell (a Brax learner's policy is converted to it).
         "td3": config.td3().to_dict(),
+        **({"brax": config.brax().to_dict()} if config.learner != "td3" else {}),
         "env": {t: jsonable(config.env_config(t).__dict__) for t in config.tasks},
         "reward": jsonable(dataclasses.asdict(RewardConfig())),
         "machine": environment_record(),
@@ -161,7 +163,13 @@ def describe(config: SweepConfig) -> str:
             else ""
         )
         + "; "
-        f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}",
+        f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}"
+        + (
+            f" (the actor's); learner {config.learner}: Brax trains each seed in a call of its "
+            "own, with no checkpoints"
+            if config.learner != "td3"
+            else ""
+        ),
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
         + ", ".join(size_label(s) for s in config.sizes_for("lift"))
         + " (lift)",
@@ -206,6 +214,7 @@ def saved_config(out: Path, render: bool) -> SweepConfig:
     saved = json.loads((out / "config.json").read_text())["sweep"]
     saved["td3_overrides"] = tuple(saved.get("td3_overrides", {}).items())
     saved["env_overrides"] = tuple(saved.get("env_overrides", {}).items())
+    saved["brax_overrides"] = tuple(saved.get("brax_overrides", {}).items())
     known = {f.name for f in dataclasses.fields(SweepConfig)}
     values = {k: v for k, v in saved.items() if k in known}
     values.update(render=render, progress=False, report_only=True, report=True)

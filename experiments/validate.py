@@ -293,13 +293,21 @@ DONE_JSON = {
     "capped?": bool,
     "seeds?": [int],
     "scene_sha256?": (str, None),
+    "learner?": str,
 }
 ENGINE_PAIRS = {"physics": {"mjx": PER_SEED, "mujoco": PER_SEED}}  # the same episodes in each
 EVAL_MUJOCO_JSON = {**ENGINE_PAIRS, "heldout?": Each(ENGINE_PAIRS, "held-out physics", empty=True)}
 EVAL_HELDOUT_JSON = Each(PER_SEED, "held-out physics", empty=True)
 SCENE = {"sha256?": (str, None)}
 SWEEP_CONFIG_JSON = {
-    "sweep": {"tasks?": [str], "variants?": [str], "td3_overrides?": dict, "env_overrides?": dict},
+    "sweep": {
+        "tasks?": [str],
+        "variants?": [str],
+        "td3_overrides?": dict,
+        "env_overrides?": dict,
+        "learner?": str,
+        "brax_overrides?": dict,
+    },
     "scene?": SCENE,
     "env?": dict,
 }
