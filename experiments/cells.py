@@ -148,6 +148,11 @@ def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict
             f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
             "(done.json scene_sha256); retrain lift on this scene first"
         )
+    if done.get("learner", "td3") != "td3":
+        raise ValueError(
+            f"lift/{variant} in {out} was trained by {done['learner']}: fine-tuning starts from "
+            "TD3 lift cells only for now"
+        )
     start = lift_start(out, variant)
     if start is None:
         raise ValueError(

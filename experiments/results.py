@@ -101,6 +101,10 @@ def write_cell(
         "success_at_training_size": success0,
         "scene_sha256": scene,
         "code": code_since(code),
+        "learner": config.learner,
+        # A Brax learner's settings, networks, normaliser and per-seed env steps
+        # (experiments.brax_learner.BraxResult.cell_records).
+        **getattr(result, "cell_records", {}).get(variant, {}),
     }
     if task != "lift":
         start_path = cell / "started_from_lift.json"
@@ -115,7 +119,12 @@ def write_cell(
     # A capped cell says so here: its log line is often all a user reads of a GPU call.
     reached = (
         f"stopped by the time cap at {done['env_steps']:,} of {done['budget_env_steps']:,} env steps"
-        f" per seed (re-run to resume)"
+        " per seed"
+        + (
+            " (re-run to resume)"
+            if config.learner == "td3"
+            else " (Brax cells keep no checkpoints: a re-run trains it again from the start)"
+        )
         if done["capped"]
         else f"{done['env_steps']:,} env steps per seed"
         + (" (training success had plateaued)" if done["stopped_on_plateau"] else "")

@@ -107,22 +107,14 @@ def train_cells(
     t0 = time.time()
     try:
         with watchdog.phase(f"[{task}] training"):  # one beat per epoch (progress_fn)
-            result = td3.train(
-                env,
-                td3_config,
-                num_envs=config.num_envs,
-                total_env_steps=config.budget(task),
-                groups=groups,
-                eval_env=env,
-                eval_every_env_steps=config.eval_every_env_steps or None,
-                eval_episodes=config.eval_episodes,
-                resume=True,
-                progress=config.progress,
-                progress_fn=watchdog.beat,
-                records_fn=records_fn,
-                max_wall_seconds=config.max_train_seconds,
-                should_stop=plateau_rule(config.budget(task)) if config.stop_on_plateau else None,
-            )
+            if config.learner != "td3":  # Brax's PPO or SAC: the same result fields, files
+                from experiments.brax_learner import train_brax
+
+                result = train_brax(
+                    config, task, env, groups, plans, records_fn=records_fn, beat=watchdog.beat
+                )
+            else:
+                result = _train_td3(config, task, env, td3_config, groups, records_fn)
     finally:
         for logger in loggers:
             logger.close()
@@ -148,6 +140,27 @@ def train_cells(
             [p.variant for p in plans],
         )
     physics_checks(config, task, plans, out, result)
+
+
+def _train_td3(config: SweepConfig, task: str, env, td3_config, groups, records_fn):
+    from pghrl_jax import td3
+
+    return td3.train(
+        env,
+        td3_config,
+        num_envs=config.num_envs,
+        total_env_steps=config.budget(task),
+        groups=groups,
+        eval_env=env,
+        eval_every_env_steps=config.eval_every_env_steps or None,
+        eval_episodes=config.eval_episodes,
+        resume=True,
+        progress=config.progress,
+        progress_fn=watchdog.beat,
+        records_fn=records_fn,
+        max_wall_seconds=config.max_train_seconds,
+        should_stop=plateau_rule(config.budget(task)) if config.stop_on_plateau else None,
+    )
 
 
 def plateau_rule(budget: int):
