@@ -12,6 +12,7 @@ HEAVY_FIRST = (
     "test_sweep.py",
     "test_joint.py",
     "test_play.py",
+    "test_brax_learner.py",  # where Brax is installed
     "test_env_randomization.py",
     "test_imitation.py",
     "test_env.py",
