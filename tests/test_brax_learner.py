@@ -63,6 +63,51 @@ def test_a_brax_learner_without_brax_says_how_to_install_it(capsys, tmp_path):
     assert 'pip install -e ".[brax]"' in _one_error_line(capsys)
 
 
+def _config(**over):
+    from experiments.config import SweepConfig
+
+    brax = (("batch_size", 2), ("num_minibatches", 1), ("unroll_length", 3))
+    values = dict(learner="brax_ppo", num_envs=2, env_steps=12, brax_overrides=brax)
+    return SweepConfig(**{**values, **over})
+
+
+def test_a_brax_epoch_end_writes_a_row_and_stops_at_the_cap():
+    """Brax's progress_fn at an epoch end: one row in the keys the report reads (the evaluator's
+    episodes as train/, or eval/ with --eval-every-env-steps), and _CapReached once this call's
+    share of the cap is spent (never before the first epoch, nor after the last)."""
+    from experiments import brax_learner
+
+    config = _config(log_every_env_steps=6)
+    plan = brax_learner.brax_plan(config, "lift")
+    assert (plan["num_evals"], plan["epochs"], plan["env_steps"]) == (3, 2, 12)
+    metrics = {
+        "training/sps": 50.0,
+        "training/policy_loss": 0.5,
+        "eval/episode_reward": -1.0,
+        "eval/avg_episode_length": 3.0,
+        "eval/episode_end_success": 0.25,
+        "eval/episode_end_success_std": 0.4,
+        "eval/episode_success": 0.75,  # a sum over steps: not this project's metric
+    }
+    rows = []
+    member = {"seed": 3, "seed_index": 0, "group": 0}
+    run = brax_learner._Run(config, plan, member, rows.append, None, cap=0.0)
+    run.progress_fn(0, metrics)  # the evaluation before the first epoch
+    with pytest.raises(brax_learner._CapReached):
+        run.progress_fn(6, metrics)
+    run.progress_fn(12, metrics)  # the last epoch: nothing left to stop
+    assert [r["env_steps"] for r in rows] == [0, 6, 12]
+    row = rows[1]
+    assert row["seed"] == 3 and row["gradient_steps"] == 8 and row["sps_all_seeds"] == 50.0
+    assert row["train/success"] == 0.25 and row["train/episode_return"] == -1.0
+    assert row["policy_loss"] == 0.5 and "train/success_std" not in row
+    evaluating = brax_learner._Run(
+        _config(eval_every_env_steps=6), plan, member, rows.append, None, cap=None
+    )
+    evaluating.progress_fn(6, metrics)
+    assert rows[-1]["eval/success"] == 0.25 and "train/success" not in rows[-1]
+
+
 # ----------------------------------------------------------------- the conversion
 
 
