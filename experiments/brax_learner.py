@@ -421,12 +421,6 @@ def train_brax(config: SweepConfig, task: str, env, groups, plans, *, records_fn
         )
         + f"): {plan['env_steps']:,} env steps per seed for a budget of {config.budget(task):,}"
     )
-    for p in plans:
-        if p.previous is not None:
-            log(
-                f"[{task}/{p.variant}] Brax cells keep no checkpoints: it trains again from the "
-                "start"
-            )
     factory = network_factory(config.learner, td3, config.brax())
     runs = sum(len(g.seeds) for g in groups)
     history, actors, normalizers, member_params, slices, records = [], [], [], [], [], {}

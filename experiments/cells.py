@@ -38,6 +38,8 @@ class CellPlan:
             then = (
                 "resuming"
                 if self.resuming
+                else "Brax cells keep no checkpoints: it trains again from the start"
+                if config.learner != "td3"
                 else "its checkpoints are gone, so it trains again from the start"
             )
             lines.append(

@@ -22,7 +22,8 @@ This module is the command line: ``main``, the checks of the files a call reads
 joining a jax.distributed run. The rest lives beside it, each module importing only those above
 it: ``experiments.cells`` (what a call does with each cell, where relocate/align start),
 ``experiments.checks`` (the final evaluation, held-out physics, the C-engine check),
-``experiments.results`` (a cell's files, the summary), ``experiments.training`` (the training).
+``experiments.results`` (a cell's files, the summary), ``experiments.training`` (the training;
+``experiments.brax_learner`` for ``--learner brax_ppo`` / ``brax_sac``).
 """
 
 from __future__ import annotations
@@ -152,8 +153,12 @@ def describe(config: SweepConfig) -> str:
         f"pghrl_jax sweep, preset {config.preset!r}: "
         f"{'checking (--check-only)' if config.check_only else 'writing to'} {Path(config.out).resolve()}",
         f"  tasks {list(config.tasks)} x variants {list(config.variants)} x {config.seeds} seeds "
-        f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}; a task's variants and seeds train "
-        "in one program)",
+        f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}; "
+        + (
+            "a task's variants and seeds train in one program)"
+            if config.learner == "td3"
+            else f"{config.learner}: each seed of each variant in a Brax call of its own)"
+        ),
         f"  budget per seed: lift {config.env_steps:,} env steps; relocate {config.budget('relocate'):,}, "
         f"align {config.budget('align'):,}"
         f" (fine-tuned from {'the cloned policies in ' + config.start_from if config.start_from else 'lift'})"
@@ -164,12 +169,7 @@ def describe(config: SweepConfig) -> str:
         )
         + "; "
         f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}"
-        + (
-            f" (the actor's); learner {config.learner}: Brax trains each seed in a call of its "
-            "own, with no checkpoints"
-            if config.learner != "td3"
-            else ""
-        ),
+        + (" (the actor's; Brax keeps no checkpoints)" if config.learner != "td3" else ""),
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
         + ", ".join(size_label(s) for s in config.sizes_for("lift"))
         + " (lift)",
