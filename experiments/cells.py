@@ -38,6 +38,8 @@ class CellPlan:
             then = (
                 "resuming"
                 if self.resuming
+                else "Brax cells keep no checkpoints: it trains again from the start"
+                if config.learner != "td3"
                 else "its checkpoints are gone, so it trains again from the start"
             )
             lines.append(
@@ -147,6 +149,11 @@ def usable_lift_cell(config: SweepConfig, out: Path, variant: str) -> tuple[dict
         raise ValueError(
             f"lift/{variant} in {out} was trained on another MJCF scene than mjcf/ now holds "
             "(done.json scene_sha256); retrain lift on this scene first"
+        )
+    if done.get("learner", "td3") != "td3":
+        raise ValueError(
+            f"lift/{variant} in {out} was trained by {done['learner']}: fine-tuning starts from "
+            "TD3 lift cells only for now"
         )
     start = lift_start(out, variant)
     if start is None:

@@ -22,7 +22,8 @@ This module is the command line: ``main``, the checks of the files a call reads
 joining a jax.distributed run. The rest lives beside it, each module importing only those above
 it: ``experiments.cells`` (what a call does with each cell, where relocate/align start),
 ``experiments.checks`` (the final evaluation, held-out physics, the C-engine check),
-``experiments.results`` (a cell's files, the summary), ``experiments.training`` (the training).
+``experiments.results`` (a cell's files, the summary), ``experiments.training`` (the training;
+``experiments.brax_learner`` for ``--learner brax_ppo`` / ``brax_sac``).
 """
 
 from __future__ import annotations
@@ -72,7 +73,9 @@ def run_record(config: SweepConfig) -> dict:
     return {
         "sweep": config.to_dict(),
         "scene": {"path": DEFAULT_SCENE.name, "sha256": scene_fingerprint()},
+        # The actor and normaliser of every cell (a Brax learner's policy is converted to it).
         "td3": config.td3().to_dict(),
+        **({"brax": config.brax().to_dict()} if config.learner != "td3" else {}),
         "env": {t: jsonable(config.env_config(t).__dict__) for t in config.tasks},
         "reward": jsonable(dataclasses.asdict(RewardConfig())),
         "machine": environment_record(),
@@ -150,8 +153,12 @@ def describe(config: SweepConfig) -> str:
         f"pghrl_jax sweep, preset {config.preset!r}: "
         f"{'checking (--check-only)' if config.check_only else 'writing to'} {Path(config.out).resolve()}",
         f"  tasks {list(config.tasks)} x variants {list(config.variants)} x {config.seeds} seeds "
-        f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}; a task's variants and seeds train "
-        "in one program)",
+        f"(seeds {config.first_seed}..{config.first_seed + config.seeds - 1}; "
+        + (
+            "a task's variants and seeds train in one program)"
+            if config.learner == "td3"
+            else f"{config.learner}: each seed of each variant in a Brax call of its own)"
+        ),
         f"  budget per seed: lift {config.env_steps:,} env steps; relocate {config.budget('relocate'):,}, "
         f"align {config.budget('align'):,}"
         f" (fine-tuned from {'the cloned policies in ' + config.start_from if config.start_from else 'lift'})"
@@ -161,7 +168,8 @@ def describe(config: SweepConfig) -> str:
             else ""
         )
         + "; "
-        f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}",
+        f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}"
+        + (" (the actor's; Brax keeps no checkpoints)" if config.learner != "td3" else ""),
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
         + ", ".join(size_label(s) for s in config.sizes_for("lift"))
         + " (lift)",
@@ -206,6 +214,7 @@ def saved_config(out: Path, render: bool) -> SweepConfig:
     saved = json.loads((out / "config.json").read_text())["sweep"]
     saved["td3_overrides"] = tuple(saved.get("td3_overrides", {}).items())
     saved["env_overrides"] = tuple(saved.get("env_overrides", {}).items())
+    saved["brax_overrides"] = tuple(saved.get("brax_overrides", {}).items())
     known = {f.name for f in dataclasses.fields(SweepConfig)}
     values = {k: v for k, v in saved.items() if k in known}
     values.update(render=render, progress=False, report_only=True, report=True)

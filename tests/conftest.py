@@ -13,6 +13,7 @@ HEAVY_FIRST = (
     "test_joint.py",
     "test_play.py",
     "test_physics_checks.py",
+    "test_brax_learner.py",  # where Brax is installed
     "test_env_randomization.py",
     "test_imitation.py",
     "test_env.py",
