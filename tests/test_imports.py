@@ -126,20 +126,33 @@ def test_a_cycle_is_found_and_named():
     assert _find_cycle({"a": {"b": 1}, "b": {}}) is None
 
 
-def test_only_the_brax_adapter_and_its_tests_import_brax():
+def test_only_the_brax_modules_and_their_tests_import_brax():
     """Brax is an optional extra (``.[brax]``; CI installs ``.[dev]``): the rest of the library,
-    the scripts and the other tests must run without it."""
-    allowed = {ROOT / "pghrl_jax" / "brax_env.py", ROOT / "tests" / "test_brax.py"}
+    the scripts and the other tests must run without it. The sweep's Brax learner imports it
+    inside its functions only, so the sweep (which imports the learner lazily) and its checks run
+    without Brax."""
+    adapter = ROOT / "pghrl_jax" / "brax_env.py"
+    learner = ROOT / "experiments" / "brax_learner.py"
+    allowed = {
+        adapter,
+        learner,
+        ROOT / "tests" / "test_brax.py",
+        ROOT / "tests" / "test_brax_learner.py",
+    }
     found = []
     for folder in PACKAGES + ("tests",):
         for path in sorted((ROOT / folder).rglob("*.py")):
-            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            tree = ast.parse(path.read_text(), str(path))
+            top_level = {id(node) for node in tree.body}
+            for node in ast.walk(tree):
                 if isinstance(node, ast.Import):
                     names = [alias.name for alias in node.names]
                 elif isinstance(node, ast.ImportFrom) and not node.level:
                     names = [node.module or ""]
                 else:
                     continue
-                if path not in allowed and any(n.split(".")[0] == "brax" for n in names):
+                brax = any(n.split(".")[0] == "brax" or n == "pghrl_jax.brax_env" for n in names)
+                local_only = path == learner and id(node) not in top_level
+                if brax and path not in allowed - {learner} and not local_only:
                     found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not found, found
