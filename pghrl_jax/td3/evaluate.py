@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from pghrl_jax.envs.base import Env
+from pghrl_jax.td3 import ahead
 from pghrl_jax.td3.config import TD3Config, program_config
 from pghrl_jax.td3.networks import TD3Networks, make_networks
 from pghrl_jax.td3.normalizer import NormalizerState, normalize, normalizer_init
@@ -141,42 +142,37 @@ def evaluate_agents(
 
 class _Evaluation:
     """`evaluate`'s jitted program, and the programs compiled ahead for given argument shapes
-    (``compile_in_background``): a call with those shapes runs the finished one."""
+    (``compile_in_background``, `td3.ahead`): a call with those shapes runs the finished one."""
 
     def __init__(self, jitted):
         self.jitted = jitted
         self._ahead: dict[tuple, concurrent.futures.Future] = {}
 
     def __call__(self, *args):
-        pending = self._ahead.get(_signature(args))
-        if pending is None:
-            return self.jitted(*args)
-        try:
-            return pending.result()(*args)
-        except Exception as error:  # the evaluation goes on: compiled here, as without the thread
-            warnings.warn(
-                f"the evaluation compiled ahead could not run ({error!r}); compiling it now",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            self._ahead.pop(_signature(args), None)
-            return self.jitted(*args)
+        key = ahead.tree_signature(args)
+        pending = self._ahead.get(key)
+        compiled = None if pending is None else ahead.take(pending, "the evaluation")
+        if compiled is not None:
+            try:
+                return compiled(*args)
+            except (TypeError, ValueError) as error:  # arguments it was not compiled for
+                warnings.warn(
+                    f"the evaluation compiled ahead does not take these arguments ({error!r}); "
+                    "compiling it now",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+        self._ahead.pop(key, None)
+        return self.jitted(*args)
 
     def compile_in_background(self, *abstract_args) -> None:
-        """Compile for these shapes (ShapeDtypeStructs or arrays) in a thread; XLA's compile
-        releases the GIL, so it overlaps whatever the caller runs meanwhile (training)."""
-        key = _signature(abstract_args)
-        if key in self._ahead:
-            return
-        pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="eval")
-        lowered = self.jitted.lower(*abstract_args)  # traced here, in the caller's thread
-        self._ahead[key] = pool.submit(lowered.compile)
-        pool.shutdown(wait=False)
-
-
-def _signature(args) -> tuple:
-    leaves, treedef = jax.tree_util.tree_flatten(args)
-    return (treedef, tuple((tuple(x.shape), str(x.dtype)) for x in leaves))
+        """Compile for these shapes (ShapeDtypeStructs or arrays) in a thread."""
+        key = ahead.tree_signature(abstract_args)
+        if key not in self._ahead:
+            jitted = self.jitted
+            self._ahead[key] = ahead.compile_in_background(
+                lambda: jitted.lower(*abstract_args).compile(), "compile-eval"
+            )
 
 
 @functools.lru_cache(maxsize=16)

@@ -32,7 +32,6 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import math
-import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -45,6 +44,7 @@ from jax.sharding import PartitionSpec as P
 
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.wrappers import BatchedAutoReset
+from pghrl_jax.td3 import ahead
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.config import TD3Config, program_config
 from pghrl_jax.td3.evaluate import broadcast_params, evaluate_agents, make_policy
@@ -578,32 +578,20 @@ class TD3Program:
         key = _epoch_key(state, length)
         if key not in self._compiled_epochs:
             pending = self._pending_epochs.pop(key, None)
-            compiled = None
-            if pending is not None:
-                try:
-                    compiled = pending.result()
-                except Exception as error:  # the run goes on: compile here, as without the thread
-                    warnings.warn(
-                        f"background compile of the {length}-step epoch failed ({error!r}); "
-                        "compiling it now",
-                        RuntimeWarning,
-                        stacklevel=2,
-                    )
+            compiled = None if pending is None else ahead.take(pending, f"the {length}-step epoch")
             if compiled is None:
                 compiled = self.epoch_fn(length).lower(state).compile()
             self._compiled_epochs[key] = compiled
         return self._compiled_epochs[key]
 
     def compile_epoch_in_background(self, state: TrainingState, length: int) -> None:
-        """Start compiling the ``length``-step program in a thread (XLA's compile releases the GIL).
+        """Start compiling the ``length``-step program in a thread (`td3.ahead`).
 
         A budget that is not a whole number of epochs ends on a shorter epoch, a program of its
         own: about 40 s to compile on a GPU host, which the run would otherwise
         wait for at its end while the GPU idles. ``compile_epoch`` then takes the finished
         program, or compiles it itself if the thread failed. Only the state's shapes, dtypes,
-        weak types and shardings are used. The thread does not see the caller's thread-local JAX
-        contexts (``with jax.default_matmul_precision(...)``): this code sets precision per layer
-        and through the environment, never by context.
+        weak types and shardings are used.
         """
         key = _epoch_key(state, length)
         if key in self._compiled_epochs or key in self._pending_epochs:
@@ -618,11 +606,9 @@ class TD3Program:
             state,
         )
         jitted = self.epoch_fn(length)  # created here, in the caller's thread
-        pool = concurrent.futures.ThreadPoolExecutor(
-            max_workers=1, thread_name_prefix="compile-epoch"
+        self._pending_epochs[key] = ahead.compile_in_background(
+            lambda: jitted.lower(shapes).compile(), "compile-epoch"
         )
-        self._pending_epochs[key] = pool.submit(lambda: jitted.lower(shapes).compile())
-        pool.shutdown(wait=False)
 
     def update_fn(self):
         """Jitted ``update`` for one agent (no seed axis) with the batch sharded over the devices:
@@ -652,14 +638,9 @@ class TD3Program:
         return self._evals[key][1]
 
 
-def _tree_signature(tree) -> tuple:
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    return (treedef, tuple((x.shape, str(x.dtype)) for x in leaves))
-
-
 def _epoch_key(state, length: int) -> tuple:
     """The cache key of the ``length``-step epoch program for states shaped like ``state``."""
-    return (length, _tree_signature(state))
+    return (length, ahead.tree_signature(state))
 
 
 def _seed_keys(seeds: Sequence[int]) -> jax.Array:
