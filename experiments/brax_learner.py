@@ -78,6 +78,7 @@ import numpy as np
 from experiments.common import log
 from experiments.config import SweepConfig
 from pghrl_jax.td3.normalizer import VARIANCE_EPSILON, NormalizerState, normalize
+from pghrl_jax.td3.train import stack_group_params
 
 # Brax's losses, as its progress_fn names them after "training/" (PPO's, then SAC's).
 LOSSES = ("total_loss", "policy_loss", "v_loss", "entropy_loss")
@@ -390,13 +391,6 @@ class _Run:
         )
 
 
-def _member_params(env, params, count: int):
-    params = env.default_params if params is None else params
-    return jax.tree_util.tree_map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (count,) + jnp.shape(x)), params
-    )
-
-
 def train_brax(config: SweepConfig, task: str, env, groups, plans, *, records_fn=None, beat=None):
     """Every cell of ``groups`` (``td3.MemberGroup``: its seeds, variant params and metrics
     file) trained by Brax, one call per seed; a ``BraxResult``."""
@@ -423,7 +417,7 @@ def train_brax(config: SweepConfig, task: str, env, groups, plans, *, records_fn
     )
     factory = network_factory(config.learner, td3, config.brax())
     runs = sum(len(g.seeds) for g in groups)
-    history, actors, normalizers, member_params, slices, records = [], [], [], [], [], {}
+    history, actors, normalizers, slices, records = [], [], [], [], {}
     started, done_runs = time.time(), 0
     for gi, (group, cell_plan) in enumerate(zip(groups, plans)):
         adapter = BraxEnv(env, group.env_params)
@@ -466,7 +460,6 @@ def train_brax(config: SweepConfig, task: str, env, groups, plans, *, records_fn
                 actor, normalizer = convert_policy(params[1], params[0], env.action_size)
                 actors.append(actor)
                 normalizers.append(normalizer)
-        member_params.append(_member_params(env, group.env_params, len(group.seeds)))
         slices.append((first, len(actors)))
         records[cell_plan.variant] = {
             "brax": dict(kwargs),
@@ -494,7 +487,7 @@ def train_brax(config: SweepConfig, task: str, env, groups, plans, *, records_fn
     return BraxResult(
         policy_params=stack(actors),
         normalizer=stack(normalizers),
-        env_params=jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *member_params),
+        env_params=stack_group_params(env, groups),  # as TD3's training stacks them
         seeds=tuple(s for g in groups for s in g.seeds),
         group_slices=tuple(slices),
         history=history,

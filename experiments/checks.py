@@ -29,6 +29,11 @@ def eval_allowance(result, episodes: int, episode_length: int) -> float:
     return 3.0 * steps / float(rows[-1]["sps_all_seeds"])
 
 
+def final_episodes(config: SweepConfig, task: str) -> int:
+    """The final evaluation's episodes per member: ``final_eval_episodes`` at every size."""
+    return config.final_eval_episodes * len(config.eval_sides(task))
+
+
 def _final_env(config: SweepConfig, task: str):
     """The final evaluation's env: numbered episodes take the sizes in turn (equal counts),
     training size first (episode 0 is the one traced for the reward-evolution plots)."""
@@ -66,8 +71,7 @@ def prepare_evaluations(config: SweepConfig, task: str, env_params) -> None:
     """Compile the final evaluation's program and the physics checks' MJX program in background
     threads while the task trains on an accelerator (``env_params``: every member's, as training
     stacks them), so that neither waits for its compile afterwards. Not where training runs on
-    the CPU: there training needs the cores (the main job on 2 cores, one run each with another
-    job running beside: training 99 -> 195 s, final evaluation 64 -> 14 s)."""
+    the CPU: there training needs the cores (research log, 2026-12-24)."""
     import jax
 
     from pghrl_jax import td3
@@ -78,7 +82,7 @@ def prepare_evaluations(config: SweepConfig, task: str, env_params) -> None:
     td3.prepare_evaluate(
         _final_env(config, task),
         config.td3(),
-        num_episodes=config.final_eval_episodes * len(config.eval_sides(task)),
+        num_episodes=final_episodes(config, task),
         num_agents=members,
         return_trajectory=True,
         env_params=env_params,
@@ -104,7 +108,7 @@ def final_evaluation(config: SweepConfig, task: str, result) -> dict:
         _final_env(config, task),
         result.policy_params,
         result.normalizer,
-        num_episodes=config.final_eval_episodes * len(config.eval_sides(task)),
+        num_episodes=final_episodes(config, task),
         rng=jax.random.PRNGKey(FINAL_EVAL_RNG),
         config=config.td3(),
         return_trajectory=True,
@@ -210,8 +214,8 @@ def engine_check(
     each held-out one ("heldout"), the same ``n`` episodes per seed in MJX and the C engine. The
     C engine ran the first ``n * len(labels)`` of MJX's numbered episodes."""
     records = {}
+    per_mjx = mjx["episode_invalid/per_episode"].shape[1] // len(labels)
     for c, label in enumerate(labels):
-        per_mjx = mjx["episode_invalid/per_episode"].shape[1] // len(labels)
         physics = {
             "mjx": {
                 seeds[i]: eval_entry(mjx, i, _episodes_of(c, per_mjx, len(labels), within=n))

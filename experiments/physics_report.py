@@ -188,12 +188,12 @@ def append_to_summary(out: Path, tasks, variants) -> dict:
     returns what was written."""
     engine, robustness = engine_rows(out, tasks, variants), robustness_rows(out, tasks, variants)
     figures = []
-    for task in tasks:
+    try:
+        from experiments.plots.robustness import plot_robustness
+    except ImportError:  # no matplotlib: the table alone (results.write_results says so)
+        plot_robustness = None
+    for task in tasks if plot_robustness else ():
         mine = [r for r in robustness if r["task"] == task]
-        try:
-            from experiments.plots.robustness import plot_robustness
-        except ImportError:  # no matplotlib: the table alone (results.write_results says so)
-            break
         if mine and plot_robustness(mine, out / f"robustness_{task}.png", task):
             figures.append(f"robustness_{task}.png")
     if engine or robustness:

@@ -16,6 +16,7 @@ from experiments import watchdog
 from experiments.cells import CellPlan, plan_cell, resume_step
 from experiments.checks import (
     eval_allowance,
+    final_episodes,
     final_evaluation,
     physics_checks,
     prepare_evaluations,
@@ -125,7 +126,7 @@ def train_cells(
         for logger in loggers:
             logger.close()
     train_seconds = time.time() - t0
-    episodes = config.final_eval_episodes * len(config.eval_sides(task))
+    episodes = final_episodes(config, task)
     with watchdog.phase(
         f"[{task}] final evaluation ({episodes} episodes per seed, {len(result.seeds)} members)",
         allowance=eval_allowance(result, episodes, env.episode_length),
