@@ -20,8 +20,8 @@ from jax.sharding import PartitionSpec as P
 
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.normalizer import normalizer_update
-from pghrl_jax.td3.program import AXIS, TD3Program, _device_key
-from pghrl_jax.td3.replay import Transition, replay_insert, replay_sample
+from pghrl_jax.td3.program import AXIS, TD3Program, _device_key, transition_of
+from pghrl_jax.td3.replay import replay_insert, replay_sample
 
 # name: (part of, what); the order of the table.
 PHASES = {
@@ -134,15 +134,8 @@ def make_phases(program: TD3Program) -> dict[str, Phase]:
         return bookkeeping, _global_replay(replay), metrics
 
     def insert(replay, obs, action, nstate):
-        def one(replay, obs, action, nstate):  # the transition as _record builds it
-            terminated = nstate.done * (1.0 - nstate.info["truncated"])
-            transition = Transition(
-                obs=obs,
-                action=action,
-                reward=nstate.reward,
-                next_obs=nstate.info["final_obs"],
-                discount=1.0 - terminated,
-            )
+        def one(replay, obs, action, nstate):  # the insert of TD3Program._record
+            transition = transition_of(obs, action, nstate)
             return replay_insert(replay, transition, nstate.info["invalid"] < 0.5)
 
         return _global_replay(jax.vmap(one)(_local_replay(replay), obs, action, nstate))

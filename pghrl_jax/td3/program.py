@@ -353,16 +353,8 @@ class TD3Program:
         """One seed's transitions enter its local buffer; episode bookkeeping and metrics."""
         c = self.config
         obs = collect.env_state.obs
-        done, truncated, invalid = nstate.done, nstate.info["truncated"], nstate.info["invalid"]
-        terminated = done * (1.0 - truncated)
-        transition = Transition(
-            obs=obs,
-            action=action,
-            reward=nstate.reward,
-            next_obs=nstate.info["final_obs"],
-            discount=1.0 - terminated,
-        )
-        replay = replay_insert(replay, transition, invalid < 0.5)
+        done, invalid = nstate.done, nstate.info["invalid"]
+        replay = replay_insert(replay, transition_of(obs, action, nstate), invalid < 0.5)
 
         episode_return = collect.episode_return + nstate.reward
         episode_length = collect.episode_length + 1
@@ -636,6 +628,19 @@ class TD3Program:
             )
             self._evals[key] = (env, jax.jit(agents))
         return self._evals[key][1]
+
+
+def transition_of(obs: jax.Array, action: jax.Array, nstate: State) -> Transition:
+    """The replay transition of a step from ``obs`` by ``action`` to ``nstate``: it bootstraps
+    through a time-limit end (``truncated``), not through a terminal one."""
+    terminated = nstate.done * (1.0 - nstate.info["truncated"])
+    return Transition(
+        obs=obs,
+        action=action,
+        reward=nstate.reward,
+        next_obs=nstate.info["final_obs"],
+        discount=1.0 - terminated,
+    )
 
 
 def _epoch_key(state, length: int) -> tuple:
