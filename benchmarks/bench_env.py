@@ -9,7 +9,7 @@ beside CPU MuJoCo's `mujoco.rollout` on all cores of the same machine.
     python -m benchmarks.bench_env --batches 1024,4096,16384 --steps 20
     python -m benchmarks.bench_env --physics mjcf,spheres_3   # settings' cost, one run
 
-With several `--physics` settings (names of `experiments.studies.engine_agreement.SETTINGS`) every row
+With several `--physics` settings (names of `experiments.studies.physics_failures.SETTINGS`) every row
 also gets `ctrl_sps_vs_first`: its env throughput over the first setting's at the same batch.
 """
 
@@ -111,7 +111,7 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
 
-    from experiments.studies.engine_agreement import SETTINGS
+    from experiments.studies.physics_failures import SETTINGS
 
     names = args.physics.split(",")
     if any(n not in SETTINGS for n in names):
@@ -122,12 +122,11 @@ def main(argv=None):
     out = args.out or f"benchmarks/results/env_{record['platform']}.json"
     batches = [int(b) for b in args.batches.split(",")]
     for name in names:
-        env = env_with_settings(base, SETTINGS[name]) if SETTINGS[name].changes() else base
+        settings, overrides = SETTINGS[name]
+        env = make_env(args.task, args.variant, **overrides) if overrides else base
+        env = env_with_settings(env, settings) if settings.changes() else env
         rows += physics_rows(env, name, batches, args, rows, record, out)
-    print(
-        f"\n{args.task} env, {base.config.n_substeps} physics substeps per control step, "
-        f"device {record['device']}"
-    )
+    print(f"\n{args.task} env, device {record['device']}")
     print_table(rows, list(rows[-1]))
     print(f"wrote {out}")
 
@@ -152,6 +151,7 @@ def physics_rows(env, name, batches, args, done, record, out) -> list[dict]:
         t_bare = time_fn(f_bare, *programs[len(batches) + i][1], repeats=args.repeats)
         row = {
             "physics": name,
+            "substeps": sub,
             "batch": batch,
             "env_ctrl_sps": batch * args.steps / t_env,
             "env_phys_sps": batch * args.steps * sub / t_env,
@@ -174,7 +174,6 @@ def physics_rows(env, name, batches, args, done, record, out) -> list[dict]:
                 "env": record,
                 "task": args.task,
                 "variant": args.variant,
-                "substeps": sub,
                 "control_steps": args.steps,
                 "repeats": args.repeats,
                 "cpu_threads": args.cpu_threads,

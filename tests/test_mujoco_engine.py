@@ -172,6 +172,7 @@ def test_episode_model_reaches_the_c_model(lift):
 def test_physics_settings_change_a_copy_and_check_their_values():
     m = make_env("lift", "task_only").mj_model
     s = SolverSettings(
+        solver="CG",
         iterations=12,
         cone="elliptic",
         impratio=5.0,
@@ -185,6 +186,7 @@ def test_physics_settings_change_a_copy_and_check_their_values():
     others = [p for p in range(m.npair) if p not in pairs]
     assert len(pairs) == 1 + 6 * 4 and changed.opt.iterations == 12 and changed.opt.impratio == 5.0
     assert changed.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert changed.opt.solver == mujoco.mjtSolver.mjSOL_CG != m.opt.solver
     assert changed.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
     np.testing.assert_array_equal(changed.pair_dim[pairs], 4)
     np.testing.assert_array_equal(changed.pair_dim[others], m.pair_dim[others])
@@ -193,6 +195,7 @@ def test_physics_settings_change_a_copy_and_check_their_values():
     assert s.changes()["hand_condim"] == 4 and SolverSettings().changes() == {}
     for bad, field in (
         ({"cone": "round"}, "cone"),
+        ({"solver": "PGS"}, "solver"),
         ({"hand_condim": 5}, "hand_condim"),
         ({"iterations": 0}, "iterations"),
         ({"hand_solimp": (0.9, 0.95)}, "hand_solimp"),

@@ -285,6 +285,9 @@ class _ScaledQ:
     def q_values(self, params, obs, action):
         return self.scale * self.networks.q_values(params, obs, action)
 
+    def first_q(self, params, obs, action):
+        return self.scale * self.networks.first_q(params, obs, action)
+
 
 def test_td3_bc_actor_loss(fast_program, one_agent):
     nets, actor, critic = fast_program.networks, one_agent.actor_params, one_agent.critic_params
@@ -293,6 +296,9 @@ def test_td3_bc_actor_loss(fast_program, one_agent):
     pi = np.asarray(jax.jit(nets.act)(actor, b.obs), np.float64)
     q_pi = jax.jit(lambda p, c: nets.q_values(c, b.obs, nets.act(p, b.obs))[0])
     q = np.asarray(q_pi(actor, critic), np.float64)
+    # The actor's Q_1 (critic 0 applied alone) is the ensemble's first output.
+    q_first = jax.jit(lambda p, c: nets.first_q(c, b.obs, nets.act(p, b.obs)))(actor, critic)
+    np.testing.assert_allclose(q_first, q, rtol=1e-6, atol=1e-6)
     plain = jax.jit(lambda p, c: actor_loss(p, c, nets, b.obs))
     assert float(plain(actor, critic)) == pytest.approx(-q.mean(), rel=1e-5)
     # -alpha/mean|Q| mean Q + mean squared distance to the batch's actions (float64 reference).

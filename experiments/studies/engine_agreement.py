@@ -50,7 +50,12 @@ STIFF = (0.95, 0.99, 0.001, 0.5, 2.0)  # solimp 0.95-0.99 over 1 mm: the MJCF's 
 SETTINGS = {
     "mjcf": SolverSettings(),
     "islands_off": SolverSettings(islands=False),
+    "iterations_4": SolverSettings(iterations=4, ls_iterations=4),  # the scene before 2026-12-23
+    "iterations_6": SolverSettings(iterations=6, ls_iterations=6),
     "iterations_8": SolverSettings(iterations=8, ls_iterations=8),
+    "iterations_12": SolverSettings(iterations=12, ls_iterations=12),
+    "ls_4": SolverSettings(ls_iterations=4),  # the MJCF's 8 Newton iterations, 4 line-search ones
+    "cg_24": SolverSettings(solver="CG", iterations=24),  # CG: no Hessian, more iterations
     "iterations_16": SolverSettings(iterations=16, ls_iterations=16),
     "iterations_20": SolverSettings(iterations=20, ls_iterations=20),
     "elliptic": SolverSettings(cone="elliptic"),

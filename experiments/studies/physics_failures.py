@@ -27,20 +27,19 @@ import jax
 import numpy as np
 
 from experiments.common import print_table, time_fn, write_json
+from experiments.studies.engine_agreement import SETTINGS as AGREEMENT_SETTINGS
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.scripted import rollout
 from pghrl_jax.envs.solver_settings import SolverSettings, env_with_settings
 from pghrl_jax.provenance import environment_record
 
-# Candidate settings: (SolverSettings, EnvConfig overrides). "mjcf" is the scene as committed.
+# Candidate settings: (SolverSettings, EnvConfig overrides). "mjcf" is the scene as committed;
+# every solver / contact setting of the engine-agreement study, and timestep changes.
 SETTINGS = {
-    "mjcf": (SolverSettings(), {}),
-    "iterations_8": (SolverSettings(iterations=8, ls_iterations=8), {}),
-    "iterations_12": (SolverSettings(iterations=12, ls_iterations=12), {}),
-    "iterations_16": (SolverSettings(iterations=16, ls_iterations=16), {}),
+    **{name: (settings, {}) for name, settings in AGREEMENT_SETTINGS.items()},
     "dt_0.005": (SolverSettings(), {"sim_dt": 0.005}),
+    "dt_0.0125": (SolverSettings(), {"sim_dt": 0.0125}),  # 4 substeps per control step
     "solref_0.04": (SolverSettings(hand_solref=(0.04, 1.0)), {}),
-    "elliptic": (SolverSettings(cone="elliptic"), {}),
 }
 GROUPS = ("arm", "fingers", "cube_linear", "cube_angular")
 

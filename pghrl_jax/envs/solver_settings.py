@@ -23,12 +23,14 @@ from pghrl_jax.envs.episode_model import hand_object_pairs
 from pghrl_jax.envs.scene import DEFAULT_SCENE
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+SOLVERS = {"Newton": mujoco.mjtSolver.mjSOL_NEWTON, "CG": mujoco.mjtSolver.mjSOL_CG}
 
 
 @dataclasses.dataclass(frozen=True)
 class SolverSettings:
     """Overrides of the scene's solver and contact settings; None keeps the MJCF's value."""
 
+    solver: str | None = None  # "Newton" or "CG"
     iterations: int | None = None  # solver iterations
     ls_iterations: int | None = None  # line-search iterations
     cone: str | None = None  # "pyramidal" or "elliptic"
@@ -45,6 +47,10 @@ class SolverSettings:
     finger_spheres: int | None = None
 
     def __post_init__(self):
+        if self.solver is not None and self.solver not in SOLVERS:
+            raise ValueError(
+                f"SolverSettings.solver: {self.solver!r}; choose one of {tuple(SOLVERS)}"
+            )
         _check_positive_int(self, "iterations")
         _check_positive_int(self, "ls_iterations")
         if self.cone is not None and self.cone not in CONES:
@@ -90,6 +96,8 @@ class SolverSettings:
         else:
             m = copy.deepcopy(m)
         opt = m.opt
+        if self.solver is not None:
+            opt.solver = SOLVERS[self.solver]
         if self.iterations is not None:
             opt.iterations = self.iterations
         if self.ls_iterations is not None:

@@ -61,7 +61,7 @@ def actor_loss(
     lambda), so the pull towards the actions in the buffer does not depend on the scale of Q.
     """
     pi = networks.act(actor_params, obs)
-    q = networks.q_values(critic_params, obs, pi)[0]
+    q = networks.first_q(critic_params, obs, pi)
     if bc_alpha is None:
         return -jnp.mean(q)
     lam = bc_alpha / jax.lax.stop_gradient(jnp.mean(jnp.abs(q)) + 1e-8)

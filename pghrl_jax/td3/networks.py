@@ -80,6 +80,9 @@ class CriticEnsemble(nn.Module):
         return ensemble(self.hidden_sizes, self.layer_norm, self.precision)(obs, action)
 
 
+_ENSEMBLE_SCOPE = "VmapQNetwork_0"  # where nn.vmap puts the stacked QNetwork parameters
+
+
 @dataclasses.dataclass(frozen=True)
 class TD3Networks:
     actor: Actor
@@ -101,6 +104,14 @@ class TD3Networks:
 
     def q_values(self, critic_params, obs: jax.Array, action: jax.Array) -> jax.Array:
         return self.critic.apply(critic_params, obs, action)
+
+    def first_q(self, critic_params, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """Q_1 alone (the actor's objective), from critic 0's slice of the stacked parameters:
+        the actor update then runs one critic forward and backward instead of all of them."""
+        first = jax.tree.map(lambda x: x[0], critic_params["params"][_ENSEMBLE_SCOPE])
+        critic = self.critic
+        single = QNetwork(critic.hidden_sizes, critic.layer_norm, critic.precision)
+        return single.apply({"params": first}, obs, action)
 
 
 def make_networks(config: TD3Config, observation_size: int, action_size: int) -> TD3Networks:
