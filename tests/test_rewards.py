@@ -273,12 +273,15 @@ def test_reward_is_sum_of_contributions(reward_fns, variant):
 
 
 def test_linear_sums_every_term(reward_fns):
+    """Linear Summed is every term of pghrl, ungated (r_dist_rest belongs to pghrl_staged only)."""
+    terms = get_variant("pghrl").term_names
+    assert set(get_variant("linear").term_names) == set(terms)
     for kwargs in (
         {"dist": 0.06, "layout": "three", "finger_finger": True},
         {"dist": 0.02, "layout": "two", "lifted": True, "task_error": 0.02},
     ):
         total, m = evaluate(reward_fns, "linear", **kwargs)
-        expect = sum(CONFIG.scale(t) * m[f"reward/{t}"] for t in TERM_NAMES)
+        expect = sum(CONFIG.scale(t) * m[f"reward/{t}"] for t in terms)
         assert total == pytest.approx(expect, abs=1e-6)
 
 
@@ -461,3 +464,34 @@ def test_off_table_pays_the_grasp_terms_only_with_the_hand_off_the_table(reward_
 def test_squeeze_min_is_checked():
     with pytest.raises(ValueError, match="squeeze_min"):
         RewardConfig(squeeze_min=1.5)
+
+
+def test_staged_pays_the_approach_in_full_once_graspable(reward_fns):
+    """pghrl_staged is pghrl_off_table plus r_dist's missing credit (1 - r_dist) under mu: with the
+    cube graspable within d_grasp (on or off the table) the approach term pays 1, elsewhere the
+    two variants agree."""
+    squeeze = dict(layout="three", normal_forces=(5.0, 5.0, 10.0))
+    for dist, layout, on_table in (
+        (0.03, "three", False),  # graspable, off the table: the approach's credit is full
+        (0.03, "three", True),  # graspable with the hand on the table: full as well
+        (0.03, "one", False),  # one contact: not graspable, r_dist as in pghrl_off_table
+        (0.07, "three", False),  # beyond d_grasp: lambda and mu closed
+    ):
+        kw = {**squeeze, "layout": layout, "dist": dist, "hand_table": on_table}
+        total_off, off = evaluate(reward_fns, "pghrl_off_table", **kw)
+        total, staged = evaluate(reward_fns, "pghrl_staged", **kw)
+        assert staged["reward/r_dist_rest"] == pytest.approx(1.0 - staged["reward/r_dist"])
+        mu = staged["gate/mu"]
+        assert mu == float(dist < 0.05 and layout == "three")
+        approach = staged["reward_w/r_dist"] + staged["reward_w/r_dist_rest"]
+        assert approach == pytest.approx(1.0 if mu else off["reward_w/r_dist"], abs=1e-6)
+        assert total - total_off == pytest.approx(mu * (1.0 - off["reward/r_dist"]), abs=1e-5)
+        if dist < 0.05:
+            assert 0.0 < off["reward/r_dist"] < 1.0  # so the credit changes something
+
+
+def test_r_dist_rest_takes_r_dist_scale():
+    scales = dict(RewardConfig().term_scales)
+    assert scales["r_dist_rest"] == scales["r_dist"]
+    with pytest.raises(ValueError, match="r_dist_rest"):
+        RewardConfig(term_scales=tuple({**scales, "r_dist_rest": 2.0}.items()))

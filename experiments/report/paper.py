@@ -23,6 +23,7 @@ VARIANT_ORDER = (
     "pghrl_pbrs",
     "pghrl_squeeze",
     "pghrl_off_table",
+    "pghrl_staged",
 )
 VARIANT_LABELS = {
     "pghrl": "PG-H-RL",
@@ -32,6 +33,7 @@ VARIANT_LABELS = {
     "pghrl_pbrs": "PG-H-RL shaped (PBRS)",
     "pghrl_squeeze": "PG-H-RL squeeze-gated",
     "pghrl_off_table": "PG-H-RL squeeze-gated, off the table",
+    "pghrl_staged": "PG-H-RL staged (off the table, approach kept)",
 }
 VARIANT_COLORS = {
     "pghrl": "#1f5fbf",
@@ -41,6 +43,7 @@ VARIANT_COLORS = {
     "pghrl_pbrs": "#c0392b",
     "pghrl_squeeze": "#d35400",
     "pghrl_off_table": "#6d4c41",
+    "pghrl_staged": "#008b8b",
 }
 #: Colours of variants not in :data:`VARIANT_COLORS`, by their index in a plot.
 EXTRA_COLORS = ("#c0392b", "#7f8c8d", "#b8860b", "#17becf")

@@ -12,6 +12,7 @@ DEFAULT_TERM_SCALES: tuple[tuple[str, float], ...] = (
     ("p_finger_close", 0.5),
     ("p_finger_contact", 0.5),
     ("r_dist", 1.0),
+    ("r_dist_rest", 1.0),  # = r_dist's: r_dist + r_dist_rest is r_dist's full credit
     ("r_graspable", 1.0),
     ("r_vew", 1.0),
     ("r_task", 5.0),
@@ -47,6 +48,12 @@ class RewardConfig:
             raise ValueError(f"need 0 < d_grasp < d_far, got {self.d_grasp}, {self.d_far}")
         if self.q_vew_ref <= 0 or self.soft_width <= 0 or self.dist_floor <= 0:
             raise ValueError("q_vew_ref, soft_width and dist_floor must be positive")
+        scales = dict(self.term_scales)
+        if scales.get("r_dist_rest", scales.get("r_dist")) != scales.get("r_dist"):
+            raise ValueError(
+                "term_scales: r_dist_rest must have r_dist's scale (together they pay r_dist's "
+                f"full credit); got {scales.get('r_dist_rest')} and {scales.get('r_dist')}"
+            )
         if not 0.0 <= self.squeeze_min <= 1.0:
             raise ValueError(
                 f"squeeze_min is a share of the contact force, in [0, 1]; got {self.squeeze_min}"

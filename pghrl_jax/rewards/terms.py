@@ -19,6 +19,8 @@ Formulas (d = ``dist_obj_hand``, constants in ``RewardConfig``):
   ``1 - E(d_grasp) / E(d)``. It is 0 at d_grasp (continuous with the lambda gate), 0.39 at 4 cm,
   0.74 at 3 cm, 0.95 at 2 cm, -> 1 as d -> 0, never divides by zero. Min-max normalising E between
   d_grasp and 1 cm instead would give 0.006 at 2 cm: nearly no signal in the whole grasp zone.
+- ``r_dist_rest = 1 - r_dist`` in [0, 1] (ours): what r_dist lacks of its full credit. A variant
+  that pays it under mu pays the approach in full once the cube is graspable (``pghrl_staged``).
 - ``r_graspable = 0.1 * [N(G) != 0]`` (eq. 1).
 - ``r_vew = Q / (Q + q_vew_ref)`` in [0, 1) (eqs. 2-3), Q = ``q_vew`` with the torque rows
   divided by ``object_half_side``; saturating, so more contacts help but cannot dominate.
@@ -45,6 +47,7 @@ TERM_NAMES: tuple[str, ...] = (
     "p_finger_close",
     "p_finger_contact",
     "r_dist",
+    "r_dist_rest",
     "r_graspable",
     "r_vew",
     "r_task",
@@ -116,11 +119,13 @@ def compute_terms(
     inputs: RewardInputs, quality: GraspQuality, config: RewardConfig
 ) -> dict[str, jax.Array]:
     """Every raw (unweighted, ungated) term, keyed by ``TERM_NAMES``, float32 scalars."""
+    r_dist = distance_reward(inputs.dist_obj_hand, config)
     return {
         "p_target": target_penalty(inputs.dist_obj_hand, config),
         "p_finger_close": finger_close_penalty(inputs, config),
         "p_finger_contact": finger_contact_penalty(inputs),
-        "r_dist": distance_reward(inputs.dist_obj_hand, config),
+        "r_dist": r_dist,
+        "r_dist_rest": 1.0 - r_dist,
         "r_graspable": graspable_reward(quality, config),
         "r_vew": vew_reward(quality, config),
         "r_task": task_reward(inputs, config),

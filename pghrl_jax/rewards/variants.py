@@ -29,6 +29,14 @@ Shipped variants (paper section IV.B):
   physics with the hand on the table and the cube graspable, r_graspable paying
   (docs/research_log.md, 2026-12-24).
 
+- ``pghrl_staged`` (ours, not in the paper): pghrl_off_table whose approach term is paid in full
+  once the cube is graspable (r_dist|lambda plus r_dist_rest|mu: 1 under mu), so that each stage
+  reached keeps the credit of the stages below. Why: r_dist peaks (-> 1 a step) with the cube's
+  centre at H between the open fingers, and closing them moves the cube 1.5-4.5 cm off H
+  (r_dist 0.4-0.8 in the seeds that lift); under pghrl_off_table 2 of 5 seeds stayed hovering
+  there, fingers open, earning r_dist 0.998 a step and nothing else (docs/research_log.md,
+  2026-12-24).
+
 - ``pghrl_pbrs`` (ours, not in the paper): pghrl's terms and gates, but the gated approach and
   grasp terms (r_dist|lambda, r_graspable|mu, r_vew|nu) form a potential Phi and are paid as
   ``gamma * Phi(s') - Phi(s)`` (potential-based shaping, Ng et al. 1999), which leaves the optimal
@@ -143,6 +151,11 @@ _PGHRL_TERMS = (
     ("r_task", 1.0, None),
 )
 
+_OFF_TABLE_TERMS = tuple(
+    (t, w, {"r_graspable": "mu_off_table", "r_vew": "nu_squeeze_off_table"}.get(t, g))
+    for t, w, g in _PGHRL_TERMS
+)
+
 VARIANTS: dict[str, RewardVariant] = {
     v.name: v
     for v in (
@@ -190,11 +203,13 @@ VARIANTS: dict[str, RewardVariant] = {
         ),
         RewardVariant(
             "pghrl_off_table",
-            tuple(
-                (t, w, {"r_graspable": "mu_off_table", "r_vew": "nu_squeeze_off_table"}.get(t, g))
-                for t, w, g in _PGHRL_TERMS
-            ),
+            _OFF_TABLE_TERMS,
             "pghrl_squeeze with the grasp terms paid only while the hand is off the table",
+        ),
+        RewardVariant(
+            "pghrl_staged",
+            (*_OFF_TABLE_TERMS, ("r_dist_rest", 1.0, "mu")),
+            "pghrl_off_table with the approach paid in full once the cube is graspable",
         ),
         RewardVariant(
             "pghrl_pbrs",
