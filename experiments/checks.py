@@ -7,6 +7,7 @@ time the watchdog allows a compiled evaluation that beats nowhere inside (``eval
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +71,8 @@ def _overlaps_training() -> bool:
 def prepare_evaluations(config: SweepConfig, task: str, env_params) -> None:
     """Compile the final evaluation's program and the physics checks' MJX program in background
     threads while the task trains on an accelerator (``env_params``: every member's, as training
-    stacks them), so that neither waits for its compile afterwards. Not where training runs on
+    stacks them), and run the C-engine check's first step (its programs, its worker processes),
+    so that none waits for its compile afterwards. Not where training runs on
     the CPU: there training needs the cores (research log, 2026-12-24)."""
     import jax
 
@@ -87,14 +89,26 @@ def prepare_evaluations(config: SweepConfig, task: str, env_params) -> None:
         return_trajectory=True,
         env_params=env_params,
     )
-    per, _ = _physics_plan(config, task)
+    per, use_mujoco = _physics_plan(config, task)
+    count = len(config.physics_conditions(task))
     if per:
         td3.prepare_evaluate(
             _physics_env(config, task),
             config.td3(),
-            num_episodes=per * len(config.physics_conditions(task)),
+            num_episodes=per * count,
             num_agents=members,
             env_params=env_params,
+        )
+    if use_mujoco:
+        from pghrl_jax.td3.evaluate_engine import prepare_with_physics
+
+        prepare_with_physics(
+            _physics_env(config, task),
+            config.td3(),
+            num_episodes=config.mujoco_eval_episodes * count,
+            num_agents=members,
+            physics="mujoco",
+            agent_env_params=env_params,
         )
 
 
@@ -194,17 +208,39 @@ def _physics_evaluation(config: SweepConfig, task: str, result, physics: str, ep
             env, result.policy_params, result.normalizer, env_params=result.env_params, **common
         )
     else:
+        engine = env.batched_stepper(physics)
+        host0, clock = engine.host_seconds, _StepClock()
         res = evaluate_with_physics(
             env,
             result.policy_params,
             result.normalizer,
-            physics=physics,
+            physics=engine,
             agent_env_params=result.env_params,
             progress=config.progress,
-            on_step=watchdog.beat,
+            on_step=clock.beat,
             **common,
         )
+        log(
+            f"[{task}] C engine: first step {clock.first:.1f} s (with any compiles), then "
+            f"{clock.rest:.1f} s for {clock.steps - 1} steps; "
+            f"{engine.host_seconds - host0:.1f} s in all on {engine.workers} host {engine.parallel}"
+        )
     return jax.device_get(res)
+
+
+class _StepClock:
+    """The watchdog's beat after every control step, and where the steps' time went: the first
+    (compiling the engine's programs) and the rest."""
+
+    def __init__(self):
+        self.start, self.first, self.rest, self.steps = time.perf_counter(), 0.0, 0.0, 0
+
+    def beat(self) -> None:
+        watchdog.beat()
+        now, self.steps = time.perf_counter() - self.start, self.steps + 1
+        if self.steps == 1:
+            self.first = now
+        self.rest = now - self.first
 
 
 def engine_check(

@@ -21,6 +21,7 @@ from experiments.config import SweepConfig
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.rewards import variant_params
 from pghrl_jax.rewards.variants import stack_params
+from pghrl_jax.td3 import evaluate_engine
 from pghrl_jax.td3.config import program_config
 from pghrl_jax.td3.evaluate import _compiled_evaluate
 from pghrl_jax.td3.networks import make_networks
@@ -68,7 +69,14 @@ def checked(tmp_path_factory):
     env = make_env("lift", episode_length=4, **config.physics_env_fields("lift"))
     program = _compiled_evaluate(env, program_config(config.td3()), 2 * len(LABELS), False)
     assert len(program._ahead) == 1
+    # The C engine's first step ran ahead too (its programs compiled); the check finds them.
+    engine = env.batched_stepper("mujoco")
+    (warm_up,) = [f for (s, _, _), f in evaluate_engine._PREPARED.items() if s is engine]
+    warm_up.result()
+    assert engine._finish._cache_size() == engine._control._cache_size() == 1
     physics_checks(config, "lift", plans, out, result)
+    assert not any(s is engine for s, _, _ in evaluate_engine._PREPARED)  # taken
+    assert engine._finish._cache_size() == engine._control._cache_size() == 1  # no recompile
     return config, out
 
 

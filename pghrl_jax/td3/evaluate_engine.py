@@ -17,10 +17,11 @@ import jax
 import jax.numpy as jnp
 
 from pghrl_jax.envs.base import Env, State
+from pghrl_jax.td3 import ahead
 from pghrl_jax.td3.config import TD3Config, program_config
 from pghrl_jax.td3.evaluate import PER_EPISODE_SUFFIX, _check_seed_axis, make_policy
 from pghrl_jax.td3.networks import make_networks
-from pghrl_jax.td3.normalizer import NormalizerState
+from pghrl_jax.td3.normalizer import NormalizerState, normalizer_init
 
 
 class BatchedStepper(Protocol):
@@ -85,9 +86,10 @@ def evaluate_with_physics(
     num_agents = jax.tree_util.tree_leaves(policy_params)[0].shape[0]
     if agent_env_params is None:
         params = env.default_params if env_params is None else env_params
-        agent_env_params = jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), params
-        )
+        agent_env_params = _per_agent(params, num_agents)
+    pending = _PREPARED.pop((stepper, fns, num_agents), None)
+    if pending is not None:  # its warm-up must be done before this loop steps the stepper
+        ahead.take(pending, "the evaluation's warm-up")
     state = fns.reset(rng, num_agents, agent_env_params)
     carry = fns.start(state)
     steps = range(env.episode_length)
@@ -105,6 +107,55 @@ def evaluate_with_physics(
         if on_step is not None:
             on_step()
     return fns.results(carry, num_agents)
+
+
+# (stepper, programs, agents) -> the warm-up prepare_with_physics started; taken by the evaluation.
+_PREPARED: dict[tuple, Any] = {}
+
+
+def prepare_with_physics(
+    env: Env,
+    config: TD3Config,
+    *,
+    num_episodes: int,
+    num_agents: int,
+    physics: str | BatchedStepper = "mujoco",
+    agent_env_params: Any = None,
+) -> None:
+    """Start a later ``evaluate_with_physics(env, ..., num_episodes=..., physics=...,
+    agent_env_params=...)`` of ``num_agents`` agents in a background thread: its first control
+    step, with this config's freshly initialised actor, compiles every program the evaluation
+    runs (reset, the policy, the stepper's own, the bookkeeping, the results) and starts the
+    stepper's workers, e.g. while training runs on an accelerator. The evaluation waits for it
+    (one step of work) and finds its programs compiled; a failed warm-up only warns."""
+    if num_episodes < 1 or num_agents < 1:
+        raise ValueError(
+            f"num_episodes and num_agents must be >= 1, got {num_episodes}, {num_agents}"
+        )
+    stepper = resolve_stepper(env, physics)
+    fns = _programs(env, program_config(config), int(num_episodes))
+    networks = make_networks(config, env.observation_size, env.action_size)
+    if agent_env_params is None:
+        agent_env_params = _per_agent(env.default_params, num_agents)
+
+    def first_step():
+        actor = _per_agent(networks.init(jax.random.PRNGKey(0))[0], num_agents)
+        normalizer = _per_agent(normalizer_init(env.observation_size), num_agents)
+        carry = fns.start(fns.reset(jax.random.PRNGKey(0), num_agents, agent_env_params))
+        action = fns.act(actor, normalizer, carry[0].obs)
+        carry = fns.advance(carry, stepper.step(carry[0], action))
+        jax.block_until_ready(fns.results(carry, num_agents))
+
+    key = (stepper, fns, int(num_agents))
+    if key not in _PREPARED:
+        _PREPARED[key] = ahead.compile_in_background(first_step, "prepare-physics-eval")
+
+
+def _per_agent(tree, num_agents: int):
+    """``tree`` with a leading agent axis, the same values for every agent."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), tree
+    )
 
 
 @functools.lru_cache(maxsize=16)
