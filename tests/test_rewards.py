@@ -495,3 +495,27 @@ def test_r_dist_rest_takes_r_dist_scale():
     assert scales["r_dist_rest"] == scales["r_dist"]
     with pytest.raises(ValueError, match="r_dist_rest"):
         RewardConfig(term_scales=tuple({**scales, "r_dist_rest": 2.0}.items()))
+
+
+def test_reward_path_study_recomputes_each_variant_as_the_env_does(reward_fns):
+    """experiments.studies.reward_path rebuilds every variant's reward from one recording of the
+    raw terms and gates; on a path of three steps it equals each variant's own reward function,
+    shaping included (the step before the first has the first step's potential)."""
+    from experiments.studies.reward_path import variant_rewards
+
+    steps = [
+        dict(dist=0.3, layout="none"),
+        dict(dist=0.03, layout="three", normal_forces=(5.0, 5.0, 10.0), hand_table=True),
+        dict(dist=0.02, layout="three", normal_forces=(5.0, 5.0, 10.0), lifted=True),
+    ]
+    recorded = [evaluate(reward_fns, "linear", **kw)[1] for kw in steps]
+    path = {k: np.array([[m[k] for m in recorded]]) for k in recorded[0]}
+    for name in VARIANTS:
+        got = variant_rewards(path, name, CONFIG, hover_step=0)["reward"][0]
+        previous = None
+        for t, kw in enumerate(steps):
+            _, m = evaluate(reward_fns, name, **kw)
+            prev = m["potential"] if previous is None else previous
+            want, _ = evaluate(reward_fns, name, prev_potential=prev, **kw)
+            assert got[t] == pytest.approx(want, abs=1e-5), (name, t)
+            previous = m["potential"]
