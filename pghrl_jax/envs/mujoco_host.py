@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import copy
 import dataclasses
+import math
 import multiprocessing
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -62,6 +63,11 @@ class HostStepper:
         self.spec = spec
         self.data = mujoco.MjData(spec.base)
         self._models: collections.OrderedDict = collections.OrderedDict()
+        # Views of the MjData's fixed-size arrays, taken once: MuJoCo never moves them, and an
+        # attribute lookup per field and env was most of the Python time of a step.
+        d = self.data
+        self._inputs = tuple((f, getattr(d, f)) for f in INPUT_FIELDS[1:])
+        self._outputs = tuple((f, getattr(d, f)) for f in spec.out_fields)
 
     def episode_model(self, fields: dict, i: int) -> mujoco.MjModel:
         """Env ``i``'s MjModel: the episode fields of ``fields`` (batched arrays) written in,
@@ -98,59 +104,72 @@ class HostStepper:
             friction=np.tile(spec.slot_friction, (batch, 1, 1)),
         )
         dropped = 0
+        outputs = [(out[f], view) for f, view in self._outputs]
         for i in range(batch):
             m = self.episode_model(fields, i)
             d.time = float(inputs["time"][i])
-            for f in INPUT_FIELDS[1:]:
-                getattr(d, f)[...] = inputs[f][i]
+            for f, view in self._inputs:
+                view[...] = inputs[f][i]
             full = [d.warning[w].number for w in FULL_WARNINGS]
             if substeps == 0:
                 mujoco.mj_forward(m, d)
             for _ in range(substeps):
                 mujoco.mj_step(m, d)
-                if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+                if not math.isfinite(float(d.qpos.sum() + d.qvel.sum())):
                     break  # non-finite: finish flags the env invalid; no physics on NaN
             if [d.warning[w].number for w in FULL_WARNINGS] != full:
                 raise RuntimeError(
                     "MuJoCo's contact or constraint buffer overflowed: "
                     "raise <size memory> in the MJCF"
                 )
-            for f in spec.out_fields:
-                out[f][i] = np.reshape(getattr(d, f), out[f].shape[1:])
+            for target, view in outputs:
+                target[i] = view
             dropped += self._map_contacts(m, d, out, i)
         return out, dropped
 
     def _map_contacts(self, m, d, out, i: int) -> int:
-        """Env ``i``'s C contacts into MJX's slots; returns how many found no free slot."""
+        """Env ``i``'s C contacts into MJX's slots; returns how many found no free slot. Each
+        pair's contacts fill its slots shallowest first (the contact list read as arrays)."""
         spec = self.spec
-        by_pair = collections.defaultdict(list)
-        for k in range(d.ncon):
-            c = d.contact[k]
-            if c.dist < spec.active_distance:
-                g = (int(c.geom[0]), int(c.geom[1]))
-                by_pair[(min(g), max(g))].append((c.dist, k))
+        if d.ncon == 0:
+            return 0
+        con = d.contact
+        dist, geom = con.dist, con.geom.astype(int)
+        near = np.flatnonzero(dist < spec.active_distance)
+        if near.size == 0:
+            return 0
+        lo, hi = geom[near].min(1), geom[near].max(1)
+        order = near[np.lexsort((dist[near], hi, lo))]  # by pair, then by depth
+        frames, positions, frictions, excluded = con.frame, con.pos, con.friction, con.exclude
         dropped, f6 = 0, np.zeros(6)
-        for pair, found in by_pair.items():
+        start = 0
+        while start < order.size:
+            k0 = order[start]
+            pair = (int(geom[k0].min()), int(geom[k0].max()))
+            stop = start + 1
+            while stop < order.size and tuple(sorted(geom[order[stop]])) == pair:
+                stop += 1
             slots = spec.pair_slots.get(pair)
             if slots is None:
                 names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in pair]
                 raise RuntimeError(f"C MuJoCo made a contact {names} that MJX has no slot for")
-            found.sort()
-            dropped += max(0, len(found) - len(slots))
-            for slot, (dist, k) in zip(slots, found):
-                c = d.contact[k]
-                frame, force = c.frame.reshape(3, 3).copy(), np.zeros(3)
-                if c.exclude == 0 and spec.forces:
-                    mujoco.mj_contactForce(m, d, k, f6)
+            dropped += max(0, stop - start - len(slots))
+            for slot, k in zip(slots, order[start:stop]):
+                frame, force = frames[k].reshape(3, 3).copy(), np.zeros(3)
+                if excluded[k] == 0 and spec.forces:
+                    mujoco.mj_contactForce(m, d, int(k), f6)
                     force = f6[:3].copy()
                 # MJX lists the pair the other way round: its geom2 gets the force, its normal points
                 # to it (contacts.object_side has the algebra).
-                if int(c.geom[0]) != int(spec.slot_geom[slot][0]):
+                if geom[k, 0] != spec.slot_geom[slot][0]:
                     frame[:2] *= -1.0
                     force[2] *= -1.0
-                out["dist"][i, slot], out["pos"][i, slot] = dist, c.pos
+                out["dist"][i, slot], out["pos"][i, slot] = dist[k], positions[k]
                 out["frame"][i, slot], out["force"][i, slot] = frame, force
-                out["friction"][i, slot] = c.friction  # the episode's (friction may be randomised)
+                out["friction"][i, slot] = frictions[
+                    k
+                ]  # the episode's (friction may be randomised)
+            start = stop
         return dropped
 
 
@@ -173,11 +192,17 @@ class HostPool:
             self._conns, self._procs = [], []
             for _ in range(workers):
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_serve, args=(child, spec), daemon=True)
+                proc = ctx.Process(target=_serve, args=(child,), daemon=True)
                 proc.start()
                 child.close()
                 self._conns.append(parent)
                 self._procs.append(proc)
+            # The spec (its MjModel) goes after every start: a spawned child reads its start
+            # arguments only once it has imported the parent's main module (seconds: JAX and
+            # all), so arguments this large made each start wait for the one before; started
+            # first, the workers import at the same time (8 workers: 44 s before, H200 host).
+            for conn in self._conns:
+                conn.send(spec)
 
     def run(self, fields: dict, inputs: dict, substeps: int) -> tuple[dict, int]:
         """Every env of the batch stepped; the outputs in batch order and the dropped contacts."""
@@ -225,9 +250,12 @@ class HostPool:
                 proc.terminate()
 
 
-def _serve(conn, spec: HostSpec) -> None:
-    """A worker process: steps the chunks it is sent until it is sent None."""
-    stepper = HostStepper(spec)
+def _serve(conn) -> None:
+    """A worker process: takes its HostSpec, then steps the chunks it is sent until None."""
+    try:
+        stepper = HostStepper(conn.recv())
+    except EOFError:
+        return
     while True:
         try:
             job = conn.recv()
