@@ -329,6 +329,8 @@ class SweepConfig:
             return
         brax = self.brax()
         name = f"--learner {self.learner}"
+        if self.td3().network_dtype != "float32":
+            raise ValueError(f"{name} trains float32 networks: drop --td3 network_dtype")
         others = [t for t in self.tasks if t != "lift"]
         if others or self.start_from:
             raise ValueError(

@@ -1150,3 +1150,45 @@ def test_an_evaluation_compiled_ahead_is_the_one_that_runs():
         program.jitted = jitted
     for key in want:
         np.testing.assert_array_equal(np.asarray(got[key]), np.asarray(want[key]), err_msg=key)
+
+
+def test_bfloat16_networks_keep_float32_parameters_and_outputs():
+    """network_dtype="bfloat16": the same parameter tree in float32, float32 actions and Q values
+    within bf16 rounding of the float32 networks' on the same parameters, and a training update
+    that moves the critics and stays finite."""
+    from pghrl_jax.td3.networks import make_networks
+
+    config = dataclasses.replace(FAST, layer_norm=True)
+    wide = make_networks(config, ENV.observation_size, ENV.action_size)
+    half = make_networks(
+        dataclasses.replace(config, network_dtype="bfloat16"),
+        ENV.observation_size,
+        ENV.action_size,
+    )
+    actor, critic = wide.init(jax.random.PRNGKey(0))
+    assert jax.tree_util.tree_structure(half.init(jax.random.PRNGKey(0))) == (
+        jax.tree_util.tree_structure((actor, critic))
+    )
+    b = random_batch(256, ENV.observation_size, ENV.action_size)
+    for f in (
+        lambda n: n.act(actor, b.obs),
+        lambda n: n.q_values(critic, b.obs, b.action),
+        lambda n: n.first_q(critic, b.obs, b.action),
+    ):
+        want, got = jax.jit(lambda: f(wide))(), jax.jit(lambda: f(half))()
+        assert got.dtype == jnp.float32 and got.shape == want.shape
+        scale = float(jnp.max(jnp.abs(want)))
+        assert float(jnp.max(jnp.abs(got - want))) < 0.05 * scale + 1e-3
+        assert not np.array_equal(np.asarray(got), np.asarray(want))  # it did run in bf16
+    half_config = dataclasses.replace(FAST, network_dtype="bfloat16")
+    program = get_program(ENV, half_config, FAST_ENVS, tuple(jax.local_devices()))
+    agent = jax.jit(lambda a: jax.tree_util.tree_map(lambda x: x[0], a))(program.init([0]).agent)
+    after, metrics = program.update_fn()(
+        agent, random_batch(FAST.batch_size), jax.random.PRNGKey(3), True
+    )
+    assert np.isfinite(float(metrics["critic_loss"])) and np.isfinite(float(metrics["actor_loss"]))
+    assert not leaves_equal(after.critic_params, agent.critic_params)
+    assert not leaves_equal(after.actor_params, agent.actor_params)
+    assert all(x.dtype == jnp.float32 for x in jax.tree_util.tree_leaves(after.critic_params))
+    with pytest.raises(ValueError, match="network_dtype"):
+        td3_preset("smoke", network_dtype="float16")

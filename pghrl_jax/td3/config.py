@@ -15,6 +15,7 @@ from pghrl_jax.fields import check_known_fields
 from pghrl_jax.files import jsonable
 
 MATMUL_PRECISIONS = ("default", "high", "highest")
+NETWORK_DTYPES = ("float32", "bfloat16")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +87,9 @@ class TD3Config:
     # must be "highest" for MJX on GPUs). "default" lets GPUs use TF32 (FastTD3 trains in
     # bf16); on CPUs all three are exact float32.
     matmul_precision: str = "highest"
+    # The networks' compute dtype: "bfloat16" runs their layers in bf16 (parameters, LayerNorm
+    # statistics, outputs, losses and Adam stay float32), as FastTD3 trains; physics is untouched.
+    network_dtype: str = "float32"
 
     # Observation normalisation (running mean/std over every observation the envs emit).
     normalize_observations: bool = False
@@ -251,6 +255,8 @@ def _validate(c: TD3Config) -> None:
             fail(field, "must be a non-empty tuple of ints >= 1")
     if c.matmul_precision not in MATMUL_PRECISIONS:
         fail("matmul_precision", f"must be one of {MATMUL_PRECISIONS}")
+    if c.network_dtype not in NETWORK_DTYPES:
+        fail("network_dtype", f"must be one of {NETWORK_DTYPES}")
     if not (isinstance(c.success_metric, str) and c.success_metric):
         fail("success_metric", "must be a non-empty string")
 

@@ -17,20 +17,25 @@ from pghrl_jax.td3.config import TD3Config
 
 
 class MLP(nn.Module):
+    """Dense layers (LayerNorm optional) computed in ``dtype``; float32 parameters and output."""
+
     hidden_sizes: Sequence[int]
     output_size: int
     layer_norm: bool = False
     precision: str = "highest"
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         precision = jax.lax.Precision[self.precision.upper()]
+        dtype = jnp.dtype(self.dtype)
         for size in self.hidden_sizes:
-            x = nn.Dense(size, precision=precision)(x)
+            x = nn.Dense(size, precision=precision, dtype=dtype)(x)
             if self.layer_norm:
-                x = nn.LayerNorm()(x)
+                x = nn.LayerNorm(dtype=dtype)(x)  # its statistics in float32 (Flax's rule)
             x = nn.relu(x)
-        return nn.Dense(self.output_size, precision=precision)(x)
+        x = nn.Dense(self.output_size, precision=precision, dtype=dtype)(x)
+        return x.astype(jnp.float32)
 
 
 class Actor(nn.Module):
@@ -40,23 +45,24 @@ class Actor(nn.Module):
     hidden_sizes: Sequence[int]
     layer_norm: bool = False
     precision: str = "highest"
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(
-            MLP(self.hidden_sizes, self.action_size, self.layer_norm, self.precision)(obs)
-        )
+        mlp = MLP(self.hidden_sizes, self.action_size, self.layer_norm, self.precision, self.dtype)
+        return jnp.tanh(mlp(obs))
 
 
 class QNetwork(nn.Module):
     hidden_sizes: Sequence[int]
     layer_norm: bool = False
     precision: str = "highest"
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         x = jnp.concatenate([obs, action], axis=-1)
-        return MLP(self.hidden_sizes, 1, self.layer_norm, self.precision)(x)[..., 0]
+        return MLP(self.hidden_sizes, 1, self.layer_norm, self.precision, self.dtype)(x)[..., 0]
 
 
 class CriticEnsemble(nn.Module):
@@ -66,6 +72,7 @@ class CriticEnsemble(nn.Module):
     hidden_sizes: Sequence[int]
     layer_norm: bool = False
     precision: str = "highest"
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -77,7 +84,7 @@ class CriticEnsemble(nn.Module):
             out_axes=0,
             axis_size=self.num_critics,
         )
-        return ensemble(self.hidden_sizes, self.layer_norm, self.precision)(obs, action)
+        return ensemble(self.hidden_sizes, self.layer_norm, self.precision, self.dtype)(obs, action)
 
 
 _ENSEMBLE_SCOPE = "VmapQNetwork_0"  # where nn.vmap puts the stacked QNetwork parameters
@@ -110,7 +117,7 @@ class TD3Networks:
         the actor update then runs one critic forward and backward instead of all of them."""
         first = jax.tree.map(lambda x: x[0], critic_params["params"][_ENSEMBLE_SCOPE])
         critic = self.critic
-        single = QNetwork(critic.hidden_sizes, critic.layer_norm, critic.precision)
+        single = QNetwork(critic.hidden_sizes, critic.layer_norm, critic.precision, critic.dtype)
         return single.apply({"params": first}, obs, action)
 
 
@@ -121,12 +128,14 @@ def make_networks(config: TD3Config, observation_size: int, action_size: int) ->
             tuple(config.actor_hidden_sizes),
             config.layer_norm,
             config.matmul_precision,
+            config.network_dtype,
         ),
         critic=CriticEnsemble(
             config.num_critics,
             tuple(config.critic_hidden_sizes),
             config.layer_norm,
             config.matmul_precision,
+            config.network_dtype,
         ),
         observation_size=observation_size,
         action_size=action_size,
