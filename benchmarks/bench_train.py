@@ -86,6 +86,7 @@ def bench_one(
         "actor_hidden_sizes": list(config.actor_hidden_sizes),
         "critic_hidden_sizes": list(config.critic_hidden_sizes),
         "matmul_precision": config.matmul_precision,
+        "network_dtype": config.network_dtype,
         "steps_timed": steps,
         "repeats": repeats,
         "compile_s": compile_s,

@@ -276,7 +276,8 @@ def check_only(
         f"{program.num_envs} envs per member on {program.num_devices} device(s), batch {config.batch_size}, "
         f"{config.updates_per_step} updates per step, policy delay {config.policy_delay}, "
         f"buffer {config.buffer_size:,} per member, networks {config.actor_hidden_sizes} / "
-        f"{config.critic_hidden_sizes}, matmul precision {config.matmul_precision}; an epoch of the run "
+        f"{config.critic_hidden_sizes} in {config.network_dtype}, matmul precision "
+        f"{config.matmul_precision}; an epoch of the run "
         f"is {epoch_steps} steps; timing {args.steps}-step fused epochs, {args.repeats} repeats"
     )
     for m in args.member_counts:
