@@ -77,6 +77,9 @@ def checked(tmp_path_factory):
     physics_checks(config, "lift", plans, out, result)
     assert not any(s is engine for s, _, _ in evaluate_engine._PREPARED)  # taken
     assert engine._finish._cache_size() == engine._control._cache_size() == 1  # no recompile
+    fns = evaluate_engine._programs(env, program_config(config.td3()), len(LABELS))
+    for program in (fns.reset, fns.start, fns.act, fns.advance, fns.results):
+        assert program._cache_size() == 1
     return config, out
 
 
