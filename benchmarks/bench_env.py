@@ -25,6 +25,7 @@ import numpy as np
 from mujoco import mjx
 
 from benchmarks.common import (
+    comma_choices,
     compile_concurrently,
     environment_record,
     print_table,
@@ -113,9 +114,7 @@ def main(argv=None):
 
     from experiments.studies.physics_failures import SETTINGS
 
-    names = args.physics.split(",")
-    if any(n not in SETTINGS for n in names):
-        p.error(f"--physics: choose from {list(SETTINGS)}, got {args.physics!r}")
+    names = comma_choices(p, args.physics, SETTINGS, "--physics")
     base = make_env(args.task, args.variant)
     record = environment_record()
     rows = []

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import time
 
-from experiments.common import print_table, time_fn, write_json  # noqa: F401
+from experiments.common import comma_choices, print_table, time_fn, write_json  # noqa: F401
 from pghrl_jax.provenance import code_at_start, code_record, code_since, environment_record  # noqa: F401
 
 

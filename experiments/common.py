@@ -73,6 +73,16 @@ def log(msg: str) -> None:
         print(msg, flush=True)
 
 
+def comma_choices(parser, text: str, choices, option: str) -> list[str]:
+    """The names of a comma list ``text``, each one of ``choices``; else ``parser.error`` (exit 2)
+    naming ``option``, what is unknown and the choices."""
+    names = [n for n in text.split(",") if n]
+    unknown = [n for n in names if n not in choices]
+    if unknown or not names:
+        parser.error(f"{option}: unknown {unknown}; choose from {list(choices)}")
+    return names
+
+
 def write_json(path: str | Path, payload: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ import time
 import jax
 import numpy as np
 
-from experiments.common import print_table, time_fn, write_json
+from experiments.common import comma_choices, print_table, time_fn, write_json
 from experiments.studies.engine_agreement import SETTINGS as AGREEMENT_SETTINGS
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.scripted import rollout
@@ -167,10 +167,7 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out")
     args = p.parse_args(argv)
-    names = [s for s in args.settings.split(",") if s]
-    unknown = [s for s in names if s not in SETTINGS]
-    if unknown or not names:
-        p.error(f"--settings: unknown {unknown}; choose from {list(SETTINGS)}")
+    names = comma_choices(p, args.settings, SETTINGS, "--settings")
     if args.episodes < 1 or args.batch < 1:
         p.error("--episodes and --batch must be >= 1")
     rows = []

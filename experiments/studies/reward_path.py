@@ -28,7 +28,7 @@ import argparse
 import jax
 import numpy as np
 
-from experiments.common import print_table, write_json
+from experiments.common import comma_choices, print_table, write_json
 from pghrl_jax.envs import scripted
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.provenance import environment_record
@@ -110,10 +110,7 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out")
     args = p.parse_args(argv)
-    names = [v for v in args.variants.split(",") if v]
-    unknown = [v for v in names if v not in VARIANTS]
-    if unknown or not names:
-        p.error(f"--variants: unknown {unknown}; choose from {list(VARIANTS)}")
+    names = comma_choices(p, args.variants, VARIANTS, "--variants")
     if args.episodes < 1 or args.batch < 1:
         p.error("--episodes and --batch must be >= 1")
     path, success = record_path(args.episodes, args.batch, args.seed)
