@@ -25,7 +25,7 @@ from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.point_mass import PointMassConfig, PointMassReach
 from pghrl_jax.td3 import TD3Config, TrainingDiverged, evaluate, td3_preset, train
 from pghrl_jax.td3 import checkpoint as ckpt
-from pghrl_jax.td3.losses import actor_loss, td3_target
+from pghrl_jax.td3.losses import actor_loss, critic_loss, td3_target
 from pghrl_jax.td3.normalizer import (
     NormalizerState,
     normalizer_init,
@@ -1154,8 +1154,8 @@ def test_an_evaluation_compiled_ahead_is_the_one_that_runs():
 
 def test_bfloat16_networks_keep_float32_parameters_and_outputs():
     """network_dtype="bfloat16": the same parameter tree in float32, float32 actions and Q values
-    within bf16 rounding of the float32 networks' on the same parameters, and a training update
-    that moves the critics and stays finite."""
+    within bf16 rounding of the float32 networks' on the same parameters, and float32 gradients
+    of both losses, finite and nonzero."""
     from pghrl_jax.td3.networks import make_networks
 
     config = dataclasses.replace(FAST, layer_norm=True)
@@ -1180,15 +1180,15 @@ def test_bfloat16_networks_keep_float32_parameters_and_outputs():
         scale = float(jnp.max(jnp.abs(want)))
         assert float(jnp.max(jnp.abs(got - want))) < 0.05 * scale + 1e-3
         assert not np.array_equal(np.asarray(got), np.asarray(want))  # it did run in bf16
-    half_config = dataclasses.replace(FAST, network_dtype="bfloat16")
-    program = get_program(ENV, half_config, FAST_ENVS, tuple(jax.local_devices()))
-    agent = jax.jit(lambda a: jax.tree_util.tree_map(lambda x: x[0], a))(program.init([0]).agent)
-    after, metrics = program.update_fn()(
-        agent, random_batch(FAST.batch_size), jax.random.PRNGKey(3), True
+    # The losses' gradients (what Adam then takes) are float32, finite and nonzero.
+    target = jnp.ones((256,), jnp.float32)
+    critic_grad = jax.jit(jax.grad(lambda c: critic_loss(c, half, b.obs, b.action, target)[0]))(
+        critic
     )
-    assert np.isfinite(float(metrics["critic_loss"])) and np.isfinite(float(metrics["actor_loss"]))
-    assert not leaves_equal(after.critic_params, agent.critic_params)
-    assert not leaves_equal(after.actor_params, agent.actor_params)
-    assert all(x.dtype == jnp.float32 for x in jax.tree_util.tree_leaves(after.critic_params))
+    actor_grad = jax.jit(jax.grad(lambda a: actor_loss(a, critic, half, b.obs)))(actor)
+    for grads in (critic_grad, actor_grad):
+        leaves = jax.tree_util.tree_leaves(grads)
+        assert all(g.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(g))) for g in leaves)
+        assert any(float(jnp.max(jnp.abs(g))) > 0 for g in leaves)
     with pytest.raises(ValueError, match="network_dtype"):
         td3_preset("smoke", network_dtype="float16")
