@@ -69,17 +69,18 @@ def checked(tmp_path_factory):
     env = make_env("lift", episode_length=4, **config.physics_env_fields("lift"))
     program = _compiled_evaluate(env, program_config(config.td3()), 2 * len(LABELS), False)
     assert len(program._ahead) == 1
-    # The C engine's first step ran ahead too (its programs compiled); the check finds them.
+    # The C engine's first step ran ahead too (its programs compiled); the check finds them and
+    # compiles none again (jit caches are shared with other tests' programs: compare counts).
     engine = env.batched_stepper("mujoco")
     (warm_up,) = [f for (s, _, _), f in evaluate_engine._PREPARED.items() if s is engine]
     warm_up.result()
+    fns = evaluate_engine._programs(env, program_config(config.td3()), len(LABELS))
+    programs = (engine._control, engine._finish, fns.reset, fns.start, fns.act, fns.advance)
+    compiled = [p._cache_size() for p in (*programs, fns.results)]
     assert engine._finish._cache_size() == engine._control._cache_size() == 1
     physics_checks(config, "lift", plans, out, result)
     assert not any(s is engine for s, _, _ in evaluate_engine._PREPARED)  # taken
-    assert engine._finish._cache_size() == engine._control._cache_size() == 1  # no recompile
-    fns = evaluate_engine._programs(env, program_config(config.td3()), len(LABELS))
-    for program in (fns.reset, fns.start, fns.act, fns.advance, fns.results):
-        assert program._cache_size() == 1
+    assert [p._cache_size() for p in (*programs, fns.results)] == compiled  # no recompile
     return config, out
 
 
