@@ -139,16 +139,13 @@ class HostStepper:
         if near.size == 0:
             return 0
         lo, hi = geom[near].min(1), geom[near].max(1)
-        order = near[np.lexsort((dist[near], hi, lo))]  # by pair, then by depth
+        by_pair = np.lexsort((dist[near], hi, lo))  # by pair, then by depth
+        order, lo, hi = near[by_pair], lo[by_pair], hi[by_pair]
+        starts = np.flatnonzero(np.r_[True, (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])])
         frames, positions, frictions, excluded = con.frame, con.pos, con.friction, con.exclude
         dropped, f6 = 0, np.zeros(6)
-        start = 0
-        while start < order.size:
-            k0 = order[start]
-            pair = (int(geom[k0].min()), int(geom[k0].max()))
-            stop = start + 1
-            while stop < order.size and tuple(sorted(geom[order[stop]])) == pair:
-                stop += 1
+        for start, stop in zip(starts, [*starts[1:], order.size]):
+            pair = (int(lo[start]), int(hi[start]))
             slots = spec.pair_slots.get(pair)
             if slots is None:
                 names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in pair]
@@ -166,10 +163,8 @@ class HostStepper:
                     force[2] *= -1.0
                 out["dist"][i, slot], out["pos"][i, slot] = dist[k], positions[k]
                 out["frame"][i, slot], out["force"][i, slot] = frame, force
-                out["friction"][i, slot] = frictions[
-                    k
-                ]  # the episode's (friction may be randomised)
-            start = stop
+                # The episode's friction (it may be randomised).
+                out["friction"][i, slot] = frictions[k]
         return dropped
 
 
