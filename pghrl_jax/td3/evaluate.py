@@ -36,13 +36,18 @@ def make_policy(networks: TD3Networks, config: TD3Config):
     return policy
 
 
+def per_agent(tree, num_agents: int):
+    """``tree`` with a leading agent axis, the same values for every agent."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), tree
+    )
+
+
 def broadcast_params(env: Env, env_params, num_agents: int):
     """``env_params`` with a leading agent axis: the env's defaults for every agent when None."""
     if env_params is not None:
         return jax.tree_util.tree_map(jnp.asarray, env_params)
-    return jax.tree_util.tree_map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), env.default_params
-    )
+    return per_agent(env.default_params, num_agents)
 
 
 def evaluate_agents(

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.td3 import ahead
 from pghrl_jax.td3.config import TD3Config, program_config
-from pghrl_jax.td3.evaluate import PER_EPISODE_SUFFIX, _check_seed_axis, make_policy
+from pghrl_jax.td3.evaluate import PER_EPISODE_SUFFIX, _check_seed_axis, make_policy, per_agent
 from pghrl_jax.td3.networks import make_networks
 from pghrl_jax.td3.normalizer import NormalizerState, normalizer_init
 
@@ -86,7 +86,7 @@ def evaluate_with_physics(
     num_agents = jax.tree_util.tree_leaves(policy_params)[0].shape[0]
     if agent_env_params is None:
         params = env.default_params if env_params is None else env_params
-        agent_env_params = _per_agent(params, num_agents)
+        agent_env_params = per_agent(params, num_agents)
     pending = _PREPARED.pop((stepper, fns, num_agents), None)
     if pending is not None:  # its warm-up must be done before this loop steps the stepper
         ahead.take(pending, "the evaluation's warm-up")
@@ -136,11 +136,11 @@ def prepare_with_physics(
     fns = _programs(env, program_config(config), int(num_episodes))
     networks = make_networks(config, env.observation_size, env.action_size)
     if agent_env_params is None:
-        agent_env_params = _per_agent(env.default_params, num_agents)
+        agent_env_params = per_agent(env.default_params, num_agents)
 
     def first_step():
-        actor = _per_agent(networks.init(jax.random.PRNGKey(0))[0], num_agents)
-        normalizer = _per_agent(normalizer_init(env.observation_size), num_agents)
+        actor = per_agent(networks.init(jax.random.PRNGKey(0))[0], num_agents)
+        normalizer = per_agent(normalizer_init(env.observation_size), num_agents)
         carry = fns.start(fns.reset(jax.random.PRNGKey(0), num_agents, agent_env_params))
         action = fns.act(actor, normalizer, carry[0].obs)
         carry = fns.advance(carry, stepper.step(carry[0], action))
@@ -149,13 +149,6 @@ def prepare_with_physics(
     key = (stepper, fns, int(num_agents))
     if key not in _PREPARED:
         _PREPARED[key] = ahead.compile_in_background(first_step, "prepare-physics-eval")
-
-
-def _per_agent(tree, num_agents: int):
-    """``tree`` with a leading agent axis, the same values for every agent."""
-    return jax.tree_util.tree_map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (num_agents,) + jnp.shape(x)), tree
-    )
 
 
 @functools.lru_cache(maxsize=16)
