@@ -87,7 +87,7 @@ def test_rows_round_trip_per_seed_and_mean(tmp_path):
 
 def test_a_second_logger_purges_the_epochs_it_rewrites(tmp_path):
     """A resumed run starts a new logger at its first new epoch: TensorBoard hides the earlier
-    run's events from that step on (the SessionLog START marker at that step)."""
+    run's events from that step on (the START marker tensorboardX writes at that step)."""
     with tensorboard.TensorBoardLogger(tmp_path) as logger:
         logger.write(ROWS)
     with tensorboard.TensorBoardLogger(tmp_path) as logger:
