@@ -25,4 +25,20 @@ if [ -n "${BRAX:-}" ]; then
     python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${PLAT[@]}" -d .whl "$pkg"
   done
 fi
+# mujoco-mjx's wheel is mostly its own tests' data (6.5 of 7.3 MB): repacked without it.
+python3 - <<'PY'
+import glob, zipfile
+for path in glob.glob(".whl/mujoco_mjx-*.whl"):
+    src = zipfile.ZipFile(path)
+    names = [n for n in src.namelist() if "/mjx/test_data/" not in n]
+    if len(names) == len(src.namelist()):
+        continue
+    items = [(src.getinfo(n), src.read(n)) for n in names]
+    src.close()
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as out:
+        for info, data in items:
+            if info.filename.endswith(".dist-info/RECORD"):
+                data = b"".join(l for l in data.splitlines(True) if b"/mjx/test_data/" not in l)
+            out.writestr(info, data)
+PY
 ls -la .whl
