@@ -40,6 +40,9 @@ SETTINGS = {
     "dt_0.005": (SolverSettings(), {"sim_dt": 0.005}),
     "dt_0.0125": (SolverSettings(), {"sim_dt": 0.0125}),  # 4 substeps per control step
     "solref_0.04": (SolverSettings(hand_solref=(0.04, 1.0)), {}),
+    # The speed levers together: what the physics costs at the cheapest candidate of each kind.
+    "ls_4_dt_0.0125": (SolverSettings(ls_iterations=4), {"sim_dt": 0.0125}),
+    "fast": (SolverSettings(iterations=6, ls_iterations=4, finger_spheres=2), {"sim_dt": 0.0125}),
 }
 GROUPS = ("arm", "fingers", "cube_linear", "cube_angular")
 
