@@ -57,6 +57,9 @@ SETTINGS = {
     "ls_4": SolverSettings(ls_iterations=4),  # the MJCF's 8 Newton iterations, 4 line-search ones
     "cg_24": SolverSettings(solver="CG", iterations=24),  # CG: no Hessian, more iterations
     "iterations_16": SolverSettings(iterations=16, ls_iterations=16),
+    # 16 Newton iterations, the MJCF's 8 line-search ones: the cap that the pinch-out at friction
+    # 0.3x hits at 8 (a fingertip deep in the cube; converged in 9, docs/research_log.md).
+    "newton_16": SolverSettings(iterations=16),
     "iterations_20": SolverSettings(iterations=20, ls_iterations=20),
     "elliptic": SolverSettings(cone="elliptic"),
     "elliptic_impratio_10": SolverSettings(cone="elliptic", impratio=10.0),
