@@ -21,7 +21,12 @@
   - Position servos track a joint target that the env moves by at most the joint's speed limit
     per control step (joint-velocity control); forcerange is the joint's effort limit.
     Large armature stands in for the reflected inertia of the harmonic drives and keeps the
-    light fingers (10 g) stable at a 10 ms physics step.
+    light fingers (10 g) stable at a 10 ms physics step. The fingers' 0.02 (was 0.002): when a
+    pinch at low friction lost the cube, the freed finger snapped 10-19 mm into it within one
+    10 ms step, the solver hit its iteration cap unconverged and threw the cube (invalid
+    episodes); at 0.02 the C engine's invalid episodes of a trained lift policy at friction 0.3x
+    fell from 19 to 2 of 6,000 and its success rose, at nominal friction unchanged
+    (docs/research_log.md, 2026-12-24).
 -->
 <mujoco model="mico_m1n6s300">
   <compiler angle="radian" eulerseq="XYZ" autolimits="true"/>
@@ -34,7 +39,7 @@
         <joint damping="0.5" armature="0.05"/>
       </default>
       <default class="mico_finger">
-        <joint range="0 1.51" damping="0.05" armature="0.002"/>
+        <joint range="0 1.51" damping="0.05" armature="0.02"/>
         <geom type="sphere" group="3" rgba="0.15 0.15 0.15 1" friction="1.2 0.01 0.0001"/>
       </default>
       <default class="mico_visual">
