@@ -180,6 +180,7 @@ def test_physics_settings_change_a_copy_and_check_their_values():
         hand_condim=4,
         hand_solref=(0.01, 1.0),
         hand_margin=0.001,
+        finger_armature=0.005,
     )
     changed = s.apply(m)
     pairs = hand_object_pairs(m).tolist()
@@ -191,7 +192,12 @@ def test_physics_settings_change_a_copy_and_check_their_values():
     np.testing.assert_array_equal(changed.pair_dim[pairs], 4)
     np.testing.assert_array_equal(changed.pair_dim[others], m.pair_dim[others])
     np.testing.assert_allclose(changed.pair_solref[pairs], [[0.01, 1.0]] * len(pairs))
+    fingers = [m.jnt_dofadr[m.joint(f"finger_joint_{k}").id] for k in (1, 2, 3)]
+    np.testing.assert_array_equal(changed.dof_armature[fingers], 0.005)
+    rest = np.setdiff1d(np.arange(m.nv), fingers)
+    np.testing.assert_array_equal(changed.dof_armature[rest], m.dof_armature[rest])
     assert m.opt.iterations != 12 and np.all(m.pair_margin == 0)  # the original is untouched
+    np.testing.assert_array_equal(m.dof_armature[fingers], 0.02)
     assert s.changes()["hand_condim"] == 4 and SolverSettings().changes() == {}
     for bad, field in (
         ({"cone": "round"}, "cone"),
@@ -199,6 +205,7 @@ def test_physics_settings_change_a_copy_and_check_their_values():
         ({"hand_condim": 5}, "hand_condim"),
         ({"iterations": 0}, "iterations"),
         ({"hand_solimp": (0.9, 0.95)}, "hand_solimp"),
+        ({"finger_armature": 0.0}, "finger_armature"),
     ):
         with pytest.raises(ValueError, match=field):
             SolverSettings(**bad)

@@ -60,6 +60,8 @@ SETTINGS = {
     # 16 Newton iterations, the MJCF's 8 line-search ones: the cap that the pinch-out at friction
     # 0.3x hits at 8 (a fingertip deep in the cube; converged in 9, docs/research_log.md).
     "newton_16": SolverSettings(iterations=16),
+    # The finger armature before 2026-12-24 (the MJCF's is 0.02: mico_m1n6s300.xml says why).
+    "finger_armature_0.002": SolverSettings(finger_armature=0.002),
     "iterations_20": SolverSettings(iterations=20, ls_iterations=20),
     "elliptic": SolverSettings(cone="elliptic"),
     "elliptic_impratio_10": SolverSettings(cone="elliptic", impratio=10.0),
@@ -122,9 +124,16 @@ def _gap(row: dict, key: str, name: str) -> None:
 
 
 @functools.cache
-def setting_env(task: str, settings: SolverSettings, episode_length: int | None = None):
-    """The task's env with ``settings`` (one per task, setting and length: compiled once)."""
-    env = make_env(task, "task_only", episode_length=episode_length)
+def setting_env(
+    task: str,
+    settings: SolverSettings,
+    episode_length: int | None = None,
+    friction: float | None = None,
+):
+    """The task's env with ``settings`` (one per task, setting, length and hand-cube friction
+    scale: compiled once)."""
+    fixed = {} if friction is None else {"fixed_friction_scale": friction}
+    env = make_env(task, "task_only", episode_length=episode_length, **fixed)
     return env if not settings.changes() else env_with_settings(env, settings)
 
 
@@ -365,8 +374,10 @@ def policy_row(
     episodes: int,
     seed: int,
     run: Run,
+    friction: float | None = None,
 ) -> dict:
-    """A trained lift policy (one seed of a results folder's policy.msgpack) in both engines."""
+    """A trained lift policy (one seed of a results folder's policy.msgpack) in both engines,
+    at the hand-cube friction scale ``friction`` (None: the scene's)."""
     from pghrl_jax.td3.checkpoint import load_policy, policy_template
     from pghrl_jax.td3.config import TD3Config
     from pghrl_jax.td3.evaluate_engine import evaluate_with_physics
@@ -375,11 +386,12 @@ def policy_row(
     folder = path.parent.parent.parent
     config = TD3Config.from_dict(json.loads((folder / "config.json").read_text())["td3"])
     task = path.parent.parent.name
-    env = setting_env(task, settings)
+    env = setting_env(task, settings, friction=friction)
     networks = make_networks(config, env.observation_size, env.action_size)
     actor, norm = load_policy(str(path), *policy_template(networks, env.observation_size))
     pick = lambda t: jax.tree_util.tree_map(lambda x: x[seed_index : seed_index + 1], t)
     row = {"setting": name, "policy": str(path), "policy_seed": seed_index, "episodes": episodes}
+    row["friction_scale"] = 1.0 if friction is None else friction
     for engine, step in engines(env, run).items():
         t0 = time.perf_counter()
         got = evaluate_with_physics(
@@ -404,7 +416,9 @@ def policy_row(
         )
     _gap(row, "success_pct", "gap_pts")
     print(
-        f"  {name} policy: MJX {row.get('mjx_success_pct')} %, C {row.get('mujoco_success_pct')} %",
+        f"  {name} policy: success MJX {row.get('mjx_success_pct')} %, C "
+        f"{row.get('mujoco_success_pct')} %; invalid MJX {row.get('mjx_invalid_pct')} %, C "
+        f"{row.get('mujoco_invalid_pct')} %",
         flush=True,
     )
     return row
@@ -496,6 +510,9 @@ def main(argv=None) -> dict:
     )
     p.add_argument("--policy-seed", type=int, default=0, help="seed index in the policy file")
     p.add_argument("--policy-episodes", type=int, default=32)
+    p.add_argument(
+        "--policy-friction", type=float, default=None, help="hand-cube friction scale (default 1)"
+    )
     p.add_argument("--speed-steps", type=int, default=10, help="0: no speed measurement")
     p.add_argument("--threads", type=int, default=1, help="C engine threads")
     p.add_argument(
@@ -517,8 +534,10 @@ def main(argv=None) -> dict:
         p.error(f"--tasks: choose from {list(TASKS)}, got {args.tasks!r}")
     if not names or any(n not in SETTINGS for n in names):
         p.error(f"--settings: choose from {list(SETTINGS)}, got {args.settings!r}")
-    if args.episodes < 1 or args.hold_episodes < 0 or args.policy_episodes < 1 or args.threads < 1:
-        p.error("--episodes, --policy-episodes and --threads must be >= 1, --hold-episodes >= 0")
+    if args.episodes < 0 or args.hold_episodes < 0 or args.policy_episodes < 1 or args.threads < 1:
+        p.error("--policy-episodes and --threads must be >= 1, --episodes and --hold-episodes >= 0")
+    if args.policy_friction is not None and not args.policy_friction > 0:
+        p.error(f"--policy-friction must be > 0, got {args.policy_friction}")
     if any(n not in names for n in args.x64.split(",") if n):
         p.error(f"--x64: name settings of --settings, got {args.x64!r}")
     if args.policy is not None and not args.policy.is_file():
@@ -548,7 +567,7 @@ def main(argv=None) -> dict:
         _run_setting(name, args, tasks, run, result)
         write_json(out, result)  # each setting's rows as they come: a long run keeps them
         _free_programs()
-    if args.speed_steps:
+    if args.speed_steps and args.episodes:  # its batch: --episodes
         # The C engine on 1 thread and on --threads: what the pool buys on this machine.
         result["speed"] = [
             speed_row(args.episodes, args.speed_steps, Run(t, run.engines))
@@ -579,7 +598,8 @@ COLUMNS = {
 def _run_setting(name: str, args, tasks, run: Run, result: dict) -> None:
     """One setting's rows (expert, hold, open-loop hold, policy) into ``result``."""
     settings = SETTINGS[name]
-    result["expert"] += expert_rows(name, settings, tasks, args.episodes, args.seed, run)
+    if args.episodes:
+        result["expert"] += expert_rows(name, settings, tasks, args.episodes, args.seed, run)
     if args.hold_episodes:
         row, start = hold_row(name, settings, args.hold_episodes, args.seed, run)
         result["hold"].append(row)
@@ -589,7 +609,14 @@ def _run_setting(name: str, args, tasks, run: Run, result: dict) -> None:
     if args.policy is not None:
         result["policy"].append(
             policy_row(
-                name, settings, args.policy, args.policy_seed, args.policy_episodes, args.seed, run
+                name,
+                settings,
+                args.policy,
+                args.policy_seed,
+                args.policy_episodes,
+                args.seed,
+                run,
+                args.policy_friction,
             )
         )
 

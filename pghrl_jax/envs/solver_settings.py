@@ -45,6 +45,7 @@ class SolverSettings:
     finger_shape: str | None = None
     # n >= 2: each finger segment as n spheres of its radius spaced evenly along it
     finger_spheres: int | None = None
+    finger_armature: float | None = None  # kg m^2, the finger joints' (the MJCF's 0.02)
 
     def __post_init__(self):
         if self.solver is not None and self.solver not in SOLVERS:
@@ -60,6 +61,10 @@ class SolverSettings:
         if self.hand_condim is not None and self.hand_condim not in (3, 4, 6):
             raise ValueError(
                 f"SolverSettings.hand_condim must be 3, 4 or 6, got {self.hand_condim}"
+            )
+        if self.finger_armature is not None and not self.finger_armature > 0:
+            raise ValueError(
+                f"SolverSettings.finger_armature must be > 0, got {self.finger_armature}"
             )
         _check_tuple(self, "hand_friction", 5, lo=0.0)
         _check_tuple(self, "hand_solref", 2)
@@ -121,7 +126,18 @@ class SolverSettings:
                 getattr(m, name)[pairs] = value
         if self.finger_shape == "box":
             _fingers_as_boxes(m)
+        if self.finger_armature is not None:
+            m.dof_armature[_finger_dofs(m)] = self.finger_armature
         return m
+
+
+def _finger_dofs(m: mujoco.MjModel) -> np.ndarray:
+    """The dof of each finger's hinge (joints ``finger_joint_<k>``)."""
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or "" for j in range(m.njnt)]
+    joints = [j for j, n in enumerate(names) if n.startswith("finger_joint_")]
+    if not joints:
+        raise ValueError("the scene has no finger_joint_<k> joints")
+    return m.jnt_dofadr[joints]
 
 
 def _fingers_as_boxes(m: mujoco.MjModel) -> None:
