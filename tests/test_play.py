@@ -3,6 +3,7 @@ one-line refusals (another scene, no GL backend)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -152,3 +153,29 @@ def test_a_policy_of_an_archived_scene_plays_on_that_scene(tmp_path):
     arm.write_text(arm.read_text().replace('pos="0 0 -0.178"', 'pos="0 0 -0.148"'))
     with pytest.raises(play.PlayError, match="edited"):
         play.check_scene(source, edited)
+
+
+def test_sensitivity_conditions_are_valid_env_configs_and_bad_arguments_exit():
+    """Every condition of the sensitivity study is a valid EnvConfig over the scene's physics
+    (a misspelt field would only fail mid-run), one quantity changed each; bad input exits 2."""
+    from experiments.studies import sensitivity
+    from pghrl_jax.envs.config import EnvConfig
+
+    rows = sensitivity.conditions(list(sensitivity.QUANTITIES))
+    assert rows[0][0] == "nominal" and len(rows) == 1 + sum(
+        len(s) for _, s in sensitivity.QUANTITIES.values()
+    )
+    nominal = EnvConfig(**sensitivity.NOMINAL)
+    assert not nominal.scales_physics and nominal.obs_noise_std == 0
+    for quantity, scale, fields in rows[1:]:
+        config = EnvConfig(**{**sensitivity.NOMINAL, **fields})
+        changed = {
+            f.name
+            for f in dataclasses.fields(EnvConfig)
+            if getattr(config, f.name) != getattr(nominal, f.name)
+        }
+        assert changed == set(fields), (quantity, scale)
+    for argv in (["x", "--quantities", "gravity"], ["x", "--episodes", "0"], ["x", "--seeds", "a"]):
+        with pytest.raises(SystemExit) as exc:
+            sensitivity.main(argv)
+        assert exc.value.code == 2

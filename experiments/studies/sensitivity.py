@@ -1,0 +1,151 @@
+"""How a trained policy's success depends on each quantity the training randomises, one at a
+time: the sensitivity from which training ranges are chosen (which quantities a learned grasp
+tolerates, and how far).
+
+Every condition changes one `EnvConfig` field from the scene's physics (hand-cube friction,
+cube mass, servo kp, joint damping, observation noise) and plays the cell's seeds on the same
+numbered episodes (`experiments.play`'s: the final evaluation's key, the training cube size) in
+MuJoCo's C engine (fast on a CPU) or MJX. The policy plays on the scene it was trained on
+(`mjcf/archive/` for an earlier one), as `experiments.play` does.
+
+    python -m experiments.studies.sensitivity results/2026-12-24-lift-offtable-6m-h200/lift/pghrl_off_table \
+        --seeds 1,3,4 --episodes 128
+    python -m experiments.studies.sensitivity <cell> --quantities friction,kp --physics mjx
+
+Prints the table and writes JSON (machine, versions, numbers) to
+`benchmarks/results/sensitivity_<platform>.json` (or `--out`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments import play
+from experiments.common import FINAL_EVAL_RNG, comma_choices, print_table, write_json
+from experiments.config import TRAINING_SIDE
+from pghrl_jax.provenance import environment_record
+
+# quantity -> (the EnvConfig fields of one scale s, the scales played by default)
+QUANTITIES = {
+    "friction": (lambda s: {"fixed_friction_scale": s}, (0.5, 0.6, 0.8, 1.2, 1.4, 2.0)),
+    "mass": (lambda s: {"fixed_mass_scale": s}, (0.5, 0.8, 1.2, 2.0)),
+    "kp": (lambda s: {"actuator_gain_scale_range": (s, s)}, (0.6, 0.8, 1.2, 1.4)),
+    "damping": (lambda s: {"joint_damping_scale_range": (s, s)}, (0.5, 0.8, 1.2, 2.0)),
+    "obs_noise": (lambda s: {"obs_noise_std": s}, (0.01, 0.02, 0.05)),
+}
+# The scene's own physics: every randomisation off (a cell's saved env may hold ranges).
+NOMINAL = {
+    "friction_scale_range": (1.0, 1.0),
+    "mass_scale_range": (1.0, 1.0),
+    "actuator_gain_scale_range": (1.0, 1.0),
+    "joint_damping_scale_range": (1.0, 1.0),
+    "obs_noise_std": 0.0,
+    "physics_curriculum_successes": 0,
+    "fixed_friction_scale": None,
+    "fixed_mass_scale": None,
+    "physics_conditions": None,
+}
+
+
+def conditions(names) -> list[tuple[str, float | None, dict]]:
+    """(quantity, scale, EnvConfig fields) of every condition, nominal first."""
+    rows = [("nominal", None, {})]
+    for name in names:
+        fields, scales = QUANTITIES[name]
+        rows += [(name, s, fields(s)) for s in scales]
+    return rows
+
+
+def play_condition(source, seeds, scene, fields: dict, episodes: int, physics: str) -> dict:
+    """The seeds' outcomes at one condition: per-seed success, drops and invalid episodes."""
+    source = dataclasses.replace(source, env_fields={**source.env_fields, **NOMINAL, **fields})
+    args = argparse.Namespace(seed_index=seeds[0], all_seeds=True)
+    setup = play.build(source, args, (TRAINING_SIDE,), scene)
+    played = play.PHYSICS[physics](setup, episodes, FINAL_EVAL_RNG, [])
+    valid = ~played.invalid
+    rate = lambda k: [  # noqa: E731
+        float(np.mean(played.outcomes[k][i][valid[i]])) if valid[i].any() else float("nan")
+        for i in seeds
+    ]
+    success = rate("success")
+    return {
+        "success_per_seed": success,
+        "success": float(np.nanmean(success)),
+        "dropped": float(np.nanmean(rate("dropped"))),
+        "invalid_episodes": int(played.invalid[np.asarray(seeds)].sum()),
+        "episodes_per_seed": episodes,
+    }
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("cell", type=Path, help="a cell folder <results>/<task>/<variant>")
+    p.add_argument("--seeds", default="0", help="comma list of seed indices in the policy file")
+    p.add_argument("--quantities", default=",".join(QUANTITIES), help=f"of {list(QUANTITIES)}")
+    p.add_argument("--episodes", type=int, default=64, help="episodes per seed and condition")
+    p.add_argument("--physics", choices=sorted(play.PHYSICS), default="mujoco")
+    p.add_argument("--out", type=Path)
+    args = p.parse_args(argv)
+    names = comma_choices(p, args.quantities, QUANTITIES, "--quantities")
+    if args.episodes < 1:
+        p.error("--episodes must be >= 1")
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--seeds: expected comma-separated seed indices, got {args.seeds!r}")
+    if not seeds or min(seeds) < 0:
+        p.error(f"--seeds: expected indices >= 0, got {args.seeds!r}")
+    ns = argparse.Namespace(source=args.cell, task=None, variant=None, td3_preset=None)
+    try:
+        source = play.resolve_source(ns)
+        scene = play.check_scene(source)
+    except play.PlayError as exc:
+        p.error(str(exc))
+    rows = []
+    for quantity, scale, fields in conditions(names):
+        t0 = time.perf_counter()
+        row = {"quantity": quantity, "scale": scale, **fields}
+        row.update(play_condition(source, seeds, scene, fields, args.episodes, args.physics))
+        row["seconds"] = time.perf_counter() - t0
+        rows.append(row)
+        print(f"{quantity} {scale}: success {100 * row['success']:.1f} %", flush=True)
+    base = rows[0]["success"]
+    for r in rows:
+        r["vs_nominal_pts"] = 100 * (r["success"] - base)
+    print_table(
+        [
+            {
+                "quantity": r["quantity"],
+                "scale": "-" if r["scale"] is None else r["scale"],
+                "success_%": round(100 * r["success"], 1),
+                "vs_nominal": round(r["vs_nominal_pts"], 1),
+                "per_seed_%": "/".join(f"{100 * x:.0f}" for x in r["success_per_seed"]),
+                "dropped_%": round(100 * r["dropped"], 1),
+                "invalid": r["invalid_episodes"],
+            }
+            for r in rows
+        ]
+    )
+    machine = environment_record()
+    result = {
+        "benchmark": "sensitivity",
+        "machine": machine,
+        "cell": str(args.cell),
+        "seeds": seeds,
+        "physics": args.physics,
+        "scene": source.scene_sha256,
+        "episodes_per_seed": args.episodes,
+        "rows": rows,
+    }
+    out = args.out or Path("benchmarks/results") / f"sensitivity_{machine['platform']}.json"
+    print("wrote", write_json(out, result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
