@@ -179,3 +179,33 @@ def test_sensitivity_conditions_are_valid_env_configs_and_bad_arguments_exit():
         with pytest.raises(SystemExit) as exc:
             sensitivity.main(argv)
         assert exc.value.code == 2
+
+
+def test_sensitivity_writes_each_condition_and_its_table(tmp_path, monkeypatch, capsys):
+    """The study's bookkeeping on the committed lift cell, its episodes faked: every condition
+    in the JSON with its gap to nominal, the table printed."""
+    from experiments.studies import sensitivity
+
+    fake = iter([0.9, 0.5, 0.95])
+    monkeypatch.setattr(
+        sensitivity,
+        "play_condition",
+        lambda *a: {
+            "success_per_seed": [s := next(fake)],
+            "success": s,
+            "dropped": 0.0,
+            "invalid_episodes": 0,
+            "episodes_per_seed": 4,
+        },
+    )
+    cell = Path(__file__).resolve().parents[1] / "results/2026-12-24-lift-offtable-6m-h200"
+    out = tmp_path / "s.json"
+    argv = [str(cell / "lift/pghrl_off_table"), "--quantities", "obs_noise", "--out", str(out)]
+    monkeypatch.setitem(
+        sensitivity.QUANTITIES, "obs_noise", (lambda s: {"obs_noise_std": s}, (0.01, 0.05))
+    )
+    result = sensitivity.main(argv)
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["scale"] for r in rows] == [None, 0.01, 0.05] == [r["scale"] for r in result["rows"]]
+    np.testing.assert_allclose([r["vs_nominal_pts"] for r in rows], [0.0, -40.0, 5.0])
+    assert "vs_nominal" in capsys.readouterr().out

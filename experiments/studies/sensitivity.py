@@ -106,32 +106,8 @@ def main(argv=None) -> dict:
         scene = play.check_scene(source)
     except play.PlayError as exc:
         p.error(str(exc))
-    rows = []
-    for quantity, scale, fields in conditions(names):
-        t0 = time.perf_counter()
-        row = {"quantity": quantity, "scale": scale, **fields}
-        row.update(play_condition(source, seeds, scene, fields, args.episodes, args.physics))
-        row["seconds"] = time.perf_counter() - t0
-        rows.append(row)
-        print(f"{quantity} {scale}: success {100 * row['success']:.1f} %", flush=True)
-    base = rows[0]["success"]
-    for r in rows:
-        r["vs_nominal_pts"] = 100 * (r["success"] - base)
-    print_table(
-        [
-            {
-                "quantity": r["quantity"],
-                "scale": "-" if r["scale"] is None else r["scale"],
-                "success_%": round(100 * r["success"], 1),
-                "vs_nominal": round(r["vs_nominal_pts"], 1),
-                "per_seed_%": "/".join(f"{100 * x:.0f}" for x in r["success_per_seed"]),
-                "dropped_%": round(100 * r["dropped"], 1),
-                "invalid": r["invalid_episodes"],
-            }
-            for r in rows
-        ]
-    )
     machine = environment_record()
+    out = args.out or Path("benchmarks/results") / f"sensitivity_{machine['platform']}.json"
     result = {
         "benchmark": "sensitivity",
         "machine": machine,
@@ -140,10 +116,33 @@ def main(argv=None) -> dict:
         "physics": args.physics,
         "scene": source.scene_sha256,
         "episodes_per_seed": args.episodes,
-        "rows": rows,
+        "rows": [],
     }
-    out = args.out or Path("benchmarks/results") / f"sensitivity_{machine['platform']}.json"
-    print("wrote", write_json(out, result))
+    rows = result["rows"]
+    for quantity, scale, fields in conditions(names):
+        t0 = time.perf_counter()
+        row = {"quantity": quantity, "scale": scale, **fields}
+        row.update(play_condition(source, seeds, scene, fields, args.episodes, args.physics))
+        row["seconds"] = time.perf_counter() - t0
+        row["vs_nominal_pts"] = 100 * (row["success"] - rows[0]["success"] if rows else 0.0)
+        rows.append(row)
+        write_json(out, result)  # each condition as it ends: a cut-short run keeps what it measured
+        print(f"{quantity} {scale}: success {100 * row['success']:.1f} %", flush=True)
+    columns = ["quantity", "scale", "success_%", "vs_nominal", "per_seed_%", "dropped_%", "invalid"]
+    table = [
+        {
+            "quantity": r["quantity"],
+            "scale": r["scale"],
+            "success_%": round(100 * r["success"], 1),
+            "vs_nominal": round(r["vs_nominal_pts"], 1),
+            "per_seed_%": "/".join(f"{100 * x:.0f}" for x in r["success_per_seed"]),
+            "dropped_%": round(100 * r["dropped"], 1),
+            "invalid": r["invalid_episodes"],
+        }
+        for r in rows
+    ]
+    print_table(table, columns)
+    print("wrote", out)
     return result
 
 
