@@ -20,6 +20,7 @@ from mujoco import mjx
 
 from pghrl_jax.envs.contacts import FINGER_GEOMS, ContactLayout, hand_piece
 from pghrl_jax.envs.episode_model import hand_object_pairs
+from pghrl_jax.envs.mico import FINGER_JOINTS
 from pghrl_jax.envs.scene import DEFAULT_SCENE
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
@@ -132,12 +133,8 @@ class SolverSettings:
 
 
 def _finger_dofs(m: mujoco.MjModel) -> np.ndarray:
-    """The dof of each finger's hinge (joints ``finger_joint_<k>``)."""
-    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or "" for j in range(m.njnt)]
-    joints = [j for j, n in enumerate(names) if n.startswith("finger_joint_")]
-    if not joints:
-        raise ValueError("the scene has no finger_joint_<k> joints")
-    return m.jnt_dofadr[joints]
+    """The dof of each finger's hinge (the env's ``FINGER_JOINTS``)."""
+    return m.jnt_dofadr[[m.joint(name).id for name in FINGER_JOINTS]]
 
 
 def _fingers_as_boxes(m: mujoco.MjModel) -> None:
