@@ -23,11 +23,13 @@ import dataclasses
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from experiments import play
 from experiments.common import FINAL_EVAL_RNG, comma_choices, print_table, write_json
 from experiments.config import TRAINING_SIDE
+from pghrl_jax.envs.config import PHYSICS_SCALE_RANGES, EnvConfig
 from pghrl_jax.provenance import environment_record
 
 # quantity -> (the EnvConfig fields of one scale s, the scales played by default)
@@ -38,17 +40,18 @@ QUANTITIES = {
     "damping": (lambda s: {"joint_damping_scale_range": (s, s)}, (0.5, 0.8, 1.2, 2.0)),
     "obs_noise": (lambda s: {"obs_noise_std": s}, (0.01, 0.02, 0.05)),
 }
-# The scene's own physics: every randomisation off (a cell's saved env may hold ranges).
+# The scene's own physics: EnvConfig's defaults of every physics and noise field (a cell's
+# saved env may hold randomisation ranges, a curriculum, noise).
 NOMINAL = {
-    "friction_scale_range": (1.0, 1.0),
-    "mass_scale_range": (1.0, 1.0),
-    "actuator_gain_scale_range": (1.0, 1.0),
-    "joint_damping_scale_range": (1.0, 1.0),
-    "obs_noise_std": 0.0,
-    "physics_curriculum_successes": 0,
-    "fixed_friction_scale": None,
-    "fixed_mass_scale": None,
-    "physics_conditions": None,
+    name: getattr(EnvConfig(), name)
+    for name in (
+        *PHYSICS_SCALE_RANGES,
+        "obs_noise_std",
+        "physics_curriculum_successes",
+        "fixed_friction_scale",
+        "fixed_mass_scale",
+        "physics_conditions",
+    )
 }
 
 
@@ -62,22 +65,35 @@ def conditions(names) -> list[tuple[str, float | None, dict]]:
 
 
 def play_condition(source, seeds, scene, fields: dict, episodes: int, physics: str) -> dict:
-    """The seeds' outcomes at one condition: per-seed success, drops and invalid episodes."""
+    """The seeds' outcomes at one condition (only those seeds played): per-seed success, drops
+    and invalid episodes. PlayError for a seed index the policy file does not hold."""
     source = dataclasses.replace(source, env_fields={**source.env_fields, **NOMINAL, **fields})
     args = argparse.Namespace(seed_index=seeds[0], all_seeds=True)
     setup = play.build(source, args, (TRAINING_SIDE,), scene)
+    if max(seeds) >= len(setup.seed_labels):  # JAX indexing would clamp, not fail
+        raise play.PlayError(
+            f"--seeds {seeds}: {source.policy_path} holds seeds 0..{len(setup.seed_labels) - 1}"
+        )
+    pick = lambda t: jax.tree_util.tree_map(lambda x: x[np.asarray(seeds)], t)  # noqa: E731
+    setup = dataclasses.replace(
+        setup,
+        actor=pick(setup.actor),
+        normalizer=pick(setup.normalizer),
+        seed_labels=tuple(setup.seed_labels[i] for i in seeds),
+        film_index=0,
+    )
     played = play.PHYSICS[physics](setup, episodes, FINAL_EVAL_RNG, [])
     valid = ~played.invalid
     rate = lambda k: [  # noqa: E731
         float(np.mean(played.outcomes[k][i][valid[i]])) if valid[i].any() else float("nan")
-        for i in seeds
+        for i in range(len(seeds))
     ]
     success = rate("success")
     return {
         "success_per_seed": success,
         "success": float(np.nanmean(success)),
         "dropped": float(np.nanmean(rate("dropped"))),
-        "invalid_episodes": int(played.invalid[np.asarray(seeds)].sum()),
+        "invalid_episodes": int(played.invalid.sum()),
         "episodes_per_seed": episodes,
     }
 
@@ -122,7 +138,10 @@ def main(argv=None) -> dict:
     for quantity, scale, fields in conditions(names):
         t0 = time.perf_counter()
         row = {"quantity": quantity, "scale": scale, **fields}
-        row.update(play_condition(source, seeds, scene, fields, args.episodes, args.physics))
+        try:
+            row.update(play_condition(source, seeds, scene, fields, args.episodes, args.physics))
+        except play.PlayError as exc:
+            p.error(str(exc))
         row["seconds"] = time.perf_counter() - t0
         row["vs_nominal_pts"] = 100 * (row["success"] - rows[0]["success"] if rows else 0.0)
         rows.append(row)
