@@ -115,10 +115,10 @@ def make_phases(program: TD3Program) -> dict[str, Phase]:
     # Each returns what its phase makes, not the pass-through rest of its inputs: a program of its
     # own would copy those (the fused step's loop carry does not).
     def act(agent, collect, random_phase):
-        agent, action, scale_key = jax.vmap(program._act, in_axes=(0, 0, None))(
+        agent, action, scale_key, noise = jax.vmap(program._act, in_axes=(0, 0, None))(
             agent, collect, random_phase
         )
-        return (agent.normalizer, agent.rng), action, scale_key
+        return (agent.normalizer, agent.rng, noise), action, scale_key
 
     def normalizer(norm, obs):
         return jax.vmap(lambda n, o: normalizer_update(n, o, axis_name=AXIS))(norm, obs)
@@ -128,7 +128,7 @@ def make_phases(program: TD3Program) -> dict[str, Phase]:
 
     def record(collect, replay, action, nstate, scale_key):
         collect, replay, metrics = jax.vmap(program._record)(
-            collect, _local_replay(replay), action, nstate, scale_key
+            collect, _local_replay(replay), action, nstate, scale_key, collect.noise
         )
         bookkeeping = (collect.noise_scale, collect.episode_return, collect.episode_length)
         return bookkeeping, _global_replay(replay), metrics

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax.sharding import PartitionSpec as P
 
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.point_mass import PointMassConfig, PointMassReach
@@ -128,6 +129,8 @@ def test_presets_match_paper_table():
         ({"finetune_refit_rms": 0.0}, "finetune_refit_rms"),
         ({"finetune_normalizer_count": -1}, "finetune_normalizer_count"),
         ({"finetune_freeze_normalizer": 1}, "finetune_freeze_normalizer"),
+        ({"exploration_noise_correlation": 1.0}, "exploration_noise_correlation"),
+        ({"exploration_noise_correlation": -0.1}, "exploration_noise_correlation"),
     ],
 )
 def test_config_errors_name_the_field(overrides, field):
@@ -1192,3 +1195,65 @@ def test_bfloat16_networks_keep_float32_parameters_and_outputs():
         assert any(float(jnp.max(jnp.abs(g))) > 0 for g in leaves)
     with pytest.raises(ValueError, match="network_dtype"):
         td3_preset("smoke", network_dtype="float16")
+
+
+def test_correlated_exploration_noise_is_a_unit_ar1_process_in_the_training_step():
+    """exploration_noise_correlation rho: the actions the training program takes deviate from
+    the policy's by noise_scale * n with n an AR(1) process of unit variance and lag-one
+    correlation rho (numpy float64 estimates over many envs); rho = 0 keeps no noise state and
+    draws white noise, on the random stream of before."""
+    rho = 0.9
+    config = dataclasses.replace(FAST, exploration_noise_correlation=rho, learning_starts=0)
+    program = get_program(ENV, config, 4096, tuple(jax.local_devices()))
+    state = program.init([0])
+    assert state.collect.noise.shape == (1, 4096, ENV.action_size)
+    assert (
+        get_program(ENV, FAST, FAST_ENVS, tuple(jax.local_devices())).init([0]).collect.noise
+        is None
+    )
+
+    def three_steps(state):
+        """The act phase's unit noise at three consecutive steps (same env states)."""
+        agent, collect, out = state.agent, state.collect, []
+        one = lambda a, c: program._act(a, c, False)
+        for _ in range(3):
+            agent, action, _, noise = jax.vmap(one)(agent, collect)
+            policy = jax.vmap(lambda a, o: program.policy(a.actor_params, a.normalizer, o))(
+                agent, collect.env_state.obs
+            )
+            out.append((action - policy) / collect.noise_scale[..., None])
+            collect = collect.replace(noise=noise)
+        return out
+
+    # One device: the program's per-device code runs under shard_map (its keys fold the device in).
+    unit_noise = jax.jit(
+        jax.shard_map(
+            three_steps, mesh=program.mesh, in_specs=(P(),), out_specs=P(), check_vma=False
+        )
+    )
+
+    # Policy actions of an untrained actor sit well inside [-1, 1]; clipping is rare at scales
+    # <= 0.1 (FAST), so (action - policy) / scale is the unit noise itself.
+    n0, n1, n2 = (np.asarray(x, np.float64).reshape(-1) for x in unit_noise(state))
+    assert abs(np.std(n1) - 1.0) < 0.03 and abs(np.std(n2) - 1.0) < 0.03
+    assert abs(np.corrcoef(n0, n1)[0, 1] - rho) < 0.02
+    assert abs(np.corrcoef(n0, n2)[0, 1] - rho**2) < 0.03
+    # The first step continues the stationary draw stored at init.
+    first = np.asarray(state.collect.noise, np.float64).reshape(-1)
+    assert abs(np.corrcoef(first, n0)[0, 1] - rho) < 0.02
+
+
+def test_correlated_noise_trains_and_resumes_bit_for_bit(tmp_path):
+    """The noise state is part of the training state: a run checkpointed at 512 env steps and
+    resumed to 1024 ends in the state of one that ran straight through."""
+    config = dataclasses.replace(FAST, exploration_noise_correlation=0.9)
+    kw = dict(num_envs=FAST_ENVS, seed=0)
+    straight = train(ENV, config, total_env_steps=1024, **kw)
+    d = str(tmp_path / "ckpt")
+    train(ENV, config, total_env_steps=512, checkpoint_dir=d, **kw)
+    resumed = train(ENV, config, total_env_steps=1024, checkpoint_dir=d, resume=True, **kw)
+    assert straight.state.collect.noise.shape == (1, FAST_ENVS, ENV.action_size)
+    assert leaves_equal(resumed.state, straight.state)
+    # The noise changed the run: white noise (FAST) from the same seed ends elsewhere.
+    white = train(ENV, FAST, total_env_steps=1024, **kw)
+    assert not leaves_equal(white.state.agent.actor_params, straight.state.agent.actor_params)

@@ -38,6 +38,9 @@ class TD3Config:
     policy_delay: int = 2  # actor and targets update on every policy_delay-th critic update
     exploration_noise_min: float = 0.1  # Gaussian action-noise std; per env, re-drawn uniformly
     exploration_noise_max: float = 0.1  # in [min, max] at every episode start (FastTD3)
+    # AR(1) coefficient of each env's exploration noise from one env step to the next: 0 is
+    # TD3's white noise; rho keeps a deviation for about 1 / (1 - rho) steps (td3/exploration.py).
+    exploration_noise_correlation: float = 0.0
     target_noise: float = 0.2  # target policy smoothing std
     target_noise_clip: float = 0.5
     updates_per_step: int = 1  # gradient updates after every training step
@@ -169,6 +172,7 @@ def _validate(c: TD3Config) -> None:
         "critic_learning_rate",
         "exploration_noise_min",
         "exploration_noise_max",
+        "exploration_noise_correlation",
         "target_noise",
         "target_noise_clip",
         "reward_scale",
@@ -235,6 +239,8 @@ def _validate(c: TD3Config) -> None:
         fail(
             "exploration_noise_max", f"must be >= exploration_noise_min ({c.exploration_noise_min})"
         )
+    if not 0.0 <= c.exploration_noise_correlation < 1.0:
+        fail("exploration_noise_correlation", "must be in [0, 1) (0: white noise)")
     if c.batch_size > c.buffer_size:
         fail("batch_size", f"must be <= buffer_size ({c.buffer_size})")
     if c.bc_alpha is not None and not (is_real(c.bc_alpha) and c.bc_alpha > 0):

@@ -48,6 +48,7 @@ from pghrl_jax.td3 import ahead
 from pghrl_jax.td3 import checkpoint as ckpt
 from pghrl_jax.td3.config import TD3Config, program_config
 from pghrl_jax.td3.evaluate import broadcast_params, evaluate_agents, make_policy
+from pghrl_jax.td3.exploration import initial_noise, next_noise
 from pghrl_jax.td3.losses import actor_loss, critic_loss, td3_target
 from pghrl_jax.td3.networks import TD3Networks, make_networks
 from pghrl_jax.td3.normalizer import normalize, normalizer_init, normalizer_update
@@ -164,6 +165,12 @@ class TD3Program:
             ),
             episode_return=jnp.zeros((self.num_envs,), jnp.float32),
             episode_length=jnp.zeros((self.num_envs,), jnp.int32),
+            # Its own key from scale_key: white-noise runs keep their random streams.
+            noise=initial_noise(
+                jax.random.fold_in(scale_key, 1),
+                (self.num_envs, self.env.action_size),
+                c.exploration_noise_correlation,
+            ),
         )
         return self._init_agent(agent_key), collect, self._empty_replay()
 
@@ -326,11 +333,15 @@ class TD3Program:
         if c.normalize_observations and not c.finetune_freeze_normalizer:
             normalizer = normalizer_update(normalizer, obs, axis_name=AXIS)
         policy_action = self.policy(agent.actor_params, normalizer, obs)
-        noise = jax.random.normal(noise_key, policy_action.shape) * collect.noise_scale[:, None]
+        unit = next_noise(
+            collect.noise, noise_key, policy_action.shape, c.exploration_noise_correlation
+        )
+        noise = unit * collect.noise_scale[:, None]
         explore_action = jnp.clip(policy_action + noise, -1.0, 1.0)
         random_action = jax.random.uniform(random_key, policy_action.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(random_phase, random_action, explore_action)
-        return agent.replace(normalizer=normalizer, rng=rng), action, scale_key
+        kept = None if collect.noise is None else unit  # the process's state for the next step
+        return agent.replace(normalizer=normalizer, rng=rng), action, scale_key, kept
 
     def _step_envs(self, env_state: State, action: jax.Array) -> State:
         """Every seed's local envs step as one flat batch: vmapping the batched env step over
@@ -349,7 +360,9 @@ class TD3Program:
         )
         return jax.tree_util.tree_map(per_seed, nstate)
 
-    def _record(self, collect: CollectState, replay: ReplayState, action, nstate: State, scale_key):
+    def _record(
+        self, collect: CollectState, replay: ReplayState, action, nstate: State, scale_key, noise
+    ):
         """One seed's transitions enter its local buffer; episode bookkeeping and metrics."""
         c = self.config
         obs = collect.env_state.obs
@@ -384,6 +397,7 @@ class TD3Program:
             noise_scale=jnp.where(ended, fresh_scale, collect.noise_scale),
             episode_return=jnp.where(ended, 0.0, episode_return),
             episode_length=jnp.where(ended, 0, episode_length),
+            noise=noise,  # a stationary process: it runs on across episodes
         )
         return collect, replay, metrics
 
@@ -489,12 +503,12 @@ class TD3Program:
         counters = state.counters
         random_phase = counters.train_steps < counters.random_action_train_steps
         # All local envs of every seed act once; transitions enter each seed's local buffer.
-        agent, action, scale_key = jax.vmap(self._act, in_axes=(0, 0, None))(
+        agent, action, scale_key, noise = jax.vmap(self._act, in_axes=(0, 0, None))(
             state.agent, state.collect, random_phase
         )
         nstate = self._step_envs(state.collect.env_state, action)
         collect, replay, collect_metrics = jax.vmap(self._record)(
-            state.collect, state.replay, action, nstate, scale_key
+            state.collect, state.replay, action, nstate, scale_key, noise
         )
         buffer_train_steps = counters.buffer_train_steps + 1
         learning = buffer_train_steps >= self.warmup_train_steps

@@ -42,6 +42,9 @@ class CollectState:
     noise_scale: jax.Array  # (num_envs,) exploration std of each env's current episode
     episode_return: jax.Array  # (num_envs,) return so far in each env's current episode
     episode_length: jax.Array  # (num_envs,) int32
+    # (num_envs, action_size) unit-variance noise of the last step where it is correlated
+    # (TD3Config.exploration_noise_correlation > 0); None for white noise (no state kept).
+    noise: jax.Array | None = None
 
 
 @struct.dataclass
