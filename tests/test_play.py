@@ -209,3 +209,41 @@ def test_sensitivity_writes_each_condition_and_its_table(tmp_path, monkeypatch, 
     assert [r["scale"] for r in rows] == [None, 0.01, 0.05] == [r["scale"] for r in result["rows"]]
     np.testing.assert_allclose([r["vs_nominal_pts"] for r in rows], [0.0, -40.0, 5.0])
     assert "vs_nominal" in capsys.readouterr().out
+
+
+def test_exploration_counts_episodes_that_ever_grasp_and_refuses_bad_input(tmp_path, monkeypatch):
+    """The exploration study's bookkeeping on the committed lift cell, its rollouts faked: an
+    episode counts as graspable / lifted when any of its steps is; each noise gets the runtime
+    correlation and std asked for; bad input exits 2 before anything runs."""
+    from experiments.studies import exploration
+
+    seen = []
+
+    def fake_rollout_fn(setup, episodes):
+        def run(actor, normalizer, key, correlation, std):
+            seen.append((float(correlation), float(std)))
+            steps = np.zeros((5, episodes))
+            grasped = steps.copy()
+            grasped[3, : int(std * 10)] = 1.0  # std 0.2: 2 of 8 episodes, at one step
+            lifted = steps.copy()
+            lifted[4, :1] = float(correlation > 0)
+            return {"graspable": grasped, "lifted": lifted, "success": steps, "invalid": steps}
+
+        return run
+
+    monkeypatch.setattr(exploration, "rollout_fn", fake_rollout_fn)
+    cell = Path(__file__).resolve().parents[1] / "results/2026-12-24-lift-offtable-6m-h200"
+    out = tmp_path / "e.json"
+    argv = [str(cell / "lift/pghrl_off_table"), "--seeds", "1", "--episodes", "8"]
+    result = exploration.main(
+        [*argv, "--correlations", "0,0.9", "--stds", "0.2", "--out", str(out)]
+    )
+    assert seen == [(0.0, pytest.approx(0.2)), (pytest.approx(0.9), pytest.approx(0.2))]
+    rows = json.loads(out.read_text())["rows"]
+    assert rows == result["rows"] and [r["seed"] for r in rows] == ["seed 1", "seed 1"]
+    assert [r["graspable_ever"] for r in rows] == [0.25, 0.25]
+    assert [r["lifted_ever"] for r in rows] == [0.0, 0.125]
+    for bad in (["--correlations", "1"], ["--stds", "x"], ["--seeds", "9"], ["--episodes", "0"]):
+        with pytest.raises(SystemExit) as exc:
+            exploration.main([*argv, *bad])
+        assert exc.value.code == 2
