@@ -227,7 +227,10 @@ def test_exploration_counts_episodes_that_ever_grasp_and_refuses_bad_input(tmp_p
             grasped[3, : int(std * 10)] = 1.0  # std 0.2: 2 of 8 episodes, at one step
             lifted = steps.copy()
             lifted[4, :1] = float(correlation > 0)
-            return {"graspable": grasped, "lifted": lifted, "success": steps, "invalid": steps}
+            height = steps.copy()
+            height[2] = np.linspace(0.0, 0.007, episodes)  # the cube's bottom, m
+            metrics = {"graspable": grasped, "lifted": lifted, "success": steps}
+            return {**metrics, "invalid": steps, "object_height": height}
 
         return run
 
@@ -243,6 +246,7 @@ def test_exploration_counts_episodes_that_ever_grasp_and_refuses_bad_input(tmp_p
     assert rows == result["rows"] and [r["seed"] for r in rows] == ["seed 1", "seed 1"]
     assert [r["graspable_ever"] for r in rows] == [0.25, 0.25]
     assert [r["lifted_ever"] for r in rows] == [0.0, 0.125]
+    assert rows[0]["cube_bottom_max_mm_median"] == pytest.approx(3.5)
     for bad in (["--correlations", "1"], ["--stds", "x"], ["--seeds", "9"], ["--episodes", "0"]):
         with pytest.raises(SystemExit) as exc:
             exploration.main([*argv, *bad])

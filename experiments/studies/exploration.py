@@ -52,7 +52,7 @@ def rollout_fn(setup: play.Setup, episodes: int):
             act = jax.vmap(lambda o: policy(actor, normalizer, o))(state.obs)
             state = jax.vmap(env.step)(state, jnp.clip(act + std * noise, -1.0, 1.0))
             m = state.metrics
-            out = {k: alive * m[k] for k in ("graspable", "lifted", "success")}
+            out = {k: alive * m[k] for k in ("graspable", "lifted", "success", "object_height")}
             out["invalid"] = alive * state.info["invalid"]
             return (state, noise, alive * (1.0 - state.done)), out
 
@@ -69,6 +69,7 @@ def noise_row(run, setup: play.Setup, index: int, correlation: float, std: float
     out = jax.device_get(
         run(pick(setup.actor), pick(setup.normalizer), key, jnp.float32(correlation), std)
     )
+    highest = np.asarray(out.pop("object_height")).max(axis=0)  # the cube's bottom, per episode
     ever = {k: np.asarray(v).max(axis=0) > 0.5 for k, v in out.items()}
     return {
         "seed": setup.seed_labels[index],
@@ -77,6 +78,9 @@ def noise_row(run, setup: play.Setup, index: int, correlation: float, std: float
         "graspable_ever": float(ever["graspable"].mean()),
         "lifted_ever": float(ever["lifted"].mean()),
         "success_ever": float(ever["success"].mean()),
+        # Over the episodes: how high the cube's bottom got at most (lifted: above 10 mm).
+        "cube_bottom_max_mm_median": float(1000 * np.median(highest)),
+        "cube_bottom_max_mm_p90": float(1000 * np.percentile(highest, 90)),
         "invalid": int(ever["invalid"].sum()),
     }
 
@@ -161,6 +165,8 @@ def main(argv=None) -> dict:
                 "graspable_ever_%": round(100 * r["graspable_ever"], 1),
                 "lifted_ever_%": round(100 * r["lifted_ever"], 1),
                 "success_ever_%": round(100 * r["success_ever"], 1),
+                "bottom_max_mm_p50/p90": f"{r['cube_bottom_max_mm_median']:.1f}/"
+                f"{r['cube_bottom_max_mm_p90']:.1f}",
                 "invalid": r["invalid"],
             }
             for r in result["rows"]
@@ -172,6 +178,7 @@ def main(argv=None) -> dict:
             "graspable_ever_%",
             "lifted_ever_%",
             "success_ever_%",
+            "bottom_max_mm_p50/p90",
             "invalid",
         ],
     )
