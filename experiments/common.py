@@ -83,6 +83,18 @@ def comma_choices(parser, text: str, choices, option: str) -> list[str]:
     return names
 
 
+def seed_indices(parser, text: str, option: str = "--seeds") -> list[int]:
+    """The indices of a comma list ``text`` (seed indices in a policy file, >= 0); else
+    ``parser.error`` (exit 2) naming ``option``."""
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        parser.error(f"{option}: expected comma-separated seed indices, got {text!r}")
+    if not seeds or min(seeds) < 0:
+        parser.error(f"{option}: expected indices >= 0, got {text!r}")
+    return seeds
+
+
 def write_json(path: str | Path, payload: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import play
-from experiments.common import print_table, write_json
+from experiments.common import print_table, seed_indices, write_json
 from experiments.config import TRAINING_SIDE
 from experiments.studies.sensitivity import NOMINAL
 from pghrl_jax.provenance import environment_record
@@ -109,12 +109,7 @@ def main(argv=None) -> dict:
         p.error("--episodes must be >= 1")
     correlations = _floats(p, args.correlations, "--correlations", 0.0, 1.0)
     stds = _floats(p, args.stds, "--stds", 0.0, 10.0)
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        p.error(f"--seeds: expected comma-separated seed indices, got {args.seeds!r}")
-    if not seeds or min(seeds) < 0:
-        p.error(f"--seeds: expected indices >= 0, got {args.seeds!r}")
+    seeds = seed_indices(p, args.seeds)
     ns = argparse.Namespace(source=args.cell, task=None, variant=None, td3_preset=None)
     try:
         source = play.resolve_source(ns)

@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from experiments import play
-from experiments.common import FINAL_EVAL_RNG, comma_choices, print_table, write_json
+from experiments.common import FINAL_EVAL_RNG, comma_choices, print_table, seed_indices, write_json
 from experiments.config import TRAINING_SIDE
 from pghrl_jax.envs.config import PHYSICS_SCALE_RANGES, EnvConfig
 from pghrl_jax.provenance import environment_record
@@ -110,12 +110,7 @@ def main(argv=None) -> dict:
     names = comma_choices(p, args.quantities, QUANTITIES, "--quantities")
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        p.error(f"--seeds: expected comma-separated seed indices, got {args.seeds!r}")
-    if not seeds or min(seeds) < 0:
-        p.error(f"--seeds: expected indices >= 0, got {args.seeds!r}")
+    seeds = seed_indices(p, args.seeds)
     ns = argparse.Namespace(source=args.cell, task=None, variant=None, td3_preset=None)
     try:
         source = play.resolve_source(ns)
