@@ -6,7 +6,6 @@ time the watchdog allows a compiled evaluation that beats nowhere inside (``eval
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -16,7 +15,7 @@ from experiments import watchdog
 from experiments.cells import CellPlan
 from experiments.common import FINAL_EVAL_RNG, eval_entry, log
 from experiments.config import TRAINING_SIDE, SweepConfig
-from pghrl_jax.files import write_atomically
+from pghrl_jax.files import compact_json, write_atomically
 
 
 def eval_allowance(result, episodes: int, episode_length: int) -> float:
@@ -161,7 +160,9 @@ def physics_checks(
                 for c, label in enumerate(labels)
             }
             if is_main_process():
-                write_atomically(out / task / plan.variant / "eval_heldout.json", json.dumps(curve))
+                write_atomically(
+                    out / task / plan.variant / "eval_heldout.json", compact_json(curve)
+                )
     if not use_mujoco:
         return
     n = config.mujoco_eval_episodes
@@ -172,7 +173,7 @@ def physics_checks(
     for plan, (a, b) in zip(plans, result.group_slices):
         check = engine_check(labels, mjx, mujoco, n, [str(s) for s in result.seeds], a, b)
         if is_main_process():
-            write_atomically(out / task / plan.variant / "eval_mujoco.json", json.dumps(check))
+            write_atomically(out / task / plan.variant / "eval_mujoco.json", compact_json(check))
         log(
             f"[{task}/{plan.variant}] MuJoCo C engine: {check['mujoco_success']:.3f} against MJX "
             f"{check['mjx_success']:.3f} on the same {n} episodes per seed "

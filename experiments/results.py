@@ -22,7 +22,7 @@ from experiments.common import (
     log,
 )
 from experiments.config import TRAINING_SIDE, SweepConfig, size_label
-from pghrl_jax.files import write_atomically
+from pghrl_jax.files import compact_json, write_atomically
 
 TRACE_KEYS_PREFIX = (
     "reward",
@@ -79,8 +79,8 @@ def write_cell(
     writer = is_main_process()
     if writer:
         save_policy(str(cell / POLICY_FILE), actor, normalizer)
-        write_atomically(cell / "eval.json", json.dumps(evals))
-        write_atomically(cell / "trace.json", json.dumps(traces))
+        write_atomically(cell / "eval.json", compact_json(evals))
+        write_atomically(cell / "trace.json", compact_json(traces))
     success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
     earlier = plan.previous or {}
     reached_budget = result.env_steps >= config.budget(task)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import math
 import os
 import threading
@@ -96,3 +97,9 @@ def _fsync_folder(folder: str) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def compact_json(value: Any) -> str:
+    """JSON without spaces, for the per-episode files that code reads and people do not (a
+    cell's eval and trace files: about 12 % smaller than json.dumps's default)."""
+    return json.dumps(value, separators=(",", ":"))
