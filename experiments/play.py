@@ -344,6 +344,34 @@ def check_scene(source: Source, mjcf_dir: Path | None = None) -> Path | None:
     return archived
 
 
+def cell_source(cell: Path) -> tuple[Source, Path | None]:
+    """A cell folder's (or policy file's) source as it was trained, and the scene it plays on:
+    for studies that play a committed cell (PlayError on anything it cannot play)."""
+    args = argparse.Namespace(source=cell, task=None, variant=None, td3_preset=None)
+    source = resolve_source(args)
+    return source, check_scene(source)
+
+
+def select_seeds(setup: Setup, seeds: Sequence[int], policy_path: Path) -> Setup:
+    """``setup`` (built with every seed) narrowed to the seed indices ``seeds`` of the policy
+    file ``policy_path``, in that order (PlayError for an index the file lacks: JAX indexing
+    would clamp it, not fail)."""
+    import jax
+
+    if max(seeds) >= len(setup.seed_labels):
+        raise PlayError(
+            f"--seeds {list(seeds)}: {policy_path} holds seeds 0..{len(setup.seed_labels) - 1}"
+        )
+    pick = lambda t: jax.tree_util.tree_map(lambda x: x[np.asarray(seeds)], t)  # noqa: E731
+    return dataclasses.replace(
+        setup,
+        actor=pick(setup.actor),
+        normalizer=pick(setup.normalizer),
+        seed_labels=tuple(setup.seed_labels[i] for i in seeds),
+        film_index=0,
+    )
+
+
 def sides_in_turn(sizes: Sequence[float]) -> tuple[float, ...]:
     """Cube sides [m] of sizes in percent, the training size first (the sweep's order)."""
     sides = [round(TRAINING_SIDE * (1 + s / 100), 6) for s in sizes]

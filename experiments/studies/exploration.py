@@ -110,21 +110,16 @@ def main(argv=None) -> dict:
     correlations = _floats(p, args.correlations, "--correlations", 0.0, 1.0)
     stds = _floats(p, args.stds, "--stds", 0.0, 10.0)
     seeds = seed_indices(p, args.seeds)
-    ns = argparse.Namespace(source=args.cell, task=None, variant=None, td3_preset=None)
     try:
-        source = play.resolve_source(ns)
-        scene = play.check_scene(source)
+        source, scene = play.cell_source(args.cell)
         # The scene's own physics: no randomisation, no observation noise.
         source = dataclasses.replace(source, env_fields={**source.env_fields, **NOMINAL})
         setup = play.build(
             source, argparse.Namespace(seed_index=0, all_seeds=True), (TRAINING_SIDE,), scene
         )
+        setup = play.select_seeds(setup, seeds, source.policy_path)
     except play.PlayError as exc:
         p.error(str(exc))
-    if max(seeds) >= len(setup.seed_labels):
-        p.error(
-            f"--seeds {seeds}: {source.policy_path} holds seeds 0..{len(setup.seed_labels) - 1}"
-        )
     machine = environment_record()
     out = args.out or Path("benchmarks/results") / f"exploration_{machine['platform']}.json"
     result = {
@@ -138,7 +133,7 @@ def main(argv=None) -> dict:
     }
     run = rollout_fn(setup, args.episodes)
     key = jax.random.PRNGKey(args.seed)  # every noise sees the same episodes
-    for index in seeds:
+    for index in range(len(seeds)):  # the selected seeds, in the order asked
         for correlation in correlations:
             for std in stds:
                 t0 = time.perf_counter()

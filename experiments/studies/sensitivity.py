@@ -23,7 +23,6 @@ import dataclasses
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from experiments import play
@@ -70,18 +69,7 @@ def play_condition(source, seeds, scene, fields: dict, episodes: int, physics: s
     source = dataclasses.replace(source, env_fields={**source.env_fields, **NOMINAL, **fields})
     args = argparse.Namespace(seed_index=seeds[0], all_seeds=True)
     setup = play.build(source, args, (TRAINING_SIDE,), scene)
-    if max(seeds) >= len(setup.seed_labels):  # JAX indexing would clamp, not fail
-        raise play.PlayError(
-            f"--seeds {seeds}: {source.policy_path} holds seeds 0..{len(setup.seed_labels) - 1}"
-        )
-    pick = lambda t: jax.tree_util.tree_map(lambda x: x[np.asarray(seeds)], t)  # noqa: E731
-    setup = dataclasses.replace(
-        setup,
-        actor=pick(setup.actor),
-        normalizer=pick(setup.normalizer),
-        seed_labels=tuple(setup.seed_labels[i] for i in seeds),
-        film_index=0,
-    )
+    setup = play.select_seeds(setup, seeds, source.policy_path)
     played = play.PHYSICS[physics](setup, episodes, FINAL_EVAL_RNG, [])
     valid = ~played.invalid
     rate = lambda k: [  # noqa: E731
@@ -111,10 +99,8 @@ def main(argv=None) -> dict:
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
     seeds = seed_indices(p, args.seeds)
-    ns = argparse.Namespace(source=args.cell, task=None, variant=None, td3_preset=None)
     try:
-        source = play.resolve_source(ns)
-        scene = play.check_scene(source)
+        source, scene = play.cell_source(args.cell)
     except play.PlayError as exc:
         p.error(str(exc))
     machine = environment_record()
