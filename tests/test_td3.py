@@ -1200,8 +1200,7 @@ def test_bfloat16_networks_keep_float32_parameters_and_outputs():
 def test_correlated_exploration_noise_is_a_unit_ar1_process_in_the_training_step():
     """exploration_noise_correlation rho: the actions the training program takes deviate from
     the policy's by noise_scale * n with n an AR(1) process of unit variance and lag-one
-    correlation rho (numpy float64 estimates over many envs); rho = 0 keeps no noise state and
-    draws white noise, on the random stream of before."""
+    correlation rho (numpy float64 estimates over many envs); rho = 0 keeps no noise state."""
     rho = 0.9
     config = dataclasses.replace(FAST, exploration_noise_correlation=rho, learning_starts=0)
     program = get_program(ENV, config, 4096, tuple(jax.local_devices()))
