@@ -11,6 +11,11 @@ beside CPU MuJoCo's `mujoco.rollout` on all cores of the same machine.
 
 With several `--physics` settings (names of `experiments.studies.physics_failures.SETTINGS`) every row
 also gets `ctrl_sps_vs_first`: its env throughput over the first setting's at the same batch.
+
+`--parts` adds, per batch, the ms of one control step's parts on the states the timed rollout
+reached: the auto-reset step, the env step without it (= physics + finish), the substeps alone
+(`MicoGraspEnv.substeps`), `finish` alone (contacts, grasp quality, reward, observation) and the
+fresh episodes the auto-reset computes for every env (`next_episode`).
 """
 
 from __future__ import annotations
@@ -69,6 +74,36 @@ def bare_rollout(env, batch: int, physics_steps: int):
     return jax.jit(rollout), (states.data,)
 
 
+def part_programs(env, state):
+    """The parts of one control step at ``state`` (a ``BatchedAutoReset`` state): name -> (jitted
+    fn, its args), each part fed what the one before it made."""
+    batch = state.obs.shape[0]
+    info = dict(state.info)
+    info.pop("final_obs", None)
+    plain = state.replace(info=info)
+    action = jax.random.uniform(jax.random.PRNGKey(2), (batch, env.action_size), minval=-1, maxval=1)
+    data, clean, bad = jax.jit(jax.vmap(env.control))(plain, action)
+    physics = jax.vmap(lambda s, d: env.substeps(env.model_for(s.info), d))
+    reached = jax.jit(physics)(plain, data)
+    keys = jax.random.split(jax.random.PRNGKey(3), batch)
+    return {
+        "autoreset_step": (jax.jit(BatchedAutoReset(env, batch).step), (state, action)),
+        "env_step": (jax.jit(jax.vmap(env.step)), (plain, action)),
+        "physics": (jax.jit(physics), (plain, data)),
+        "finish": (jax.jit(jax.vmap(env.finish)), (plain, reached, clean, bad)),
+        "next_episode": (jax.jit(jax.vmap(env.next_episode)), (keys, info["params"], plain)),
+    }
+
+
+def parts_ms(env, state, repeats: int) -> dict:
+    """``part_programs``' median ms each, keyed ``ms_<part>``, and physics' share of the step."""
+    row = {}
+    for name, (f, a) in part_programs(env, state).items():
+        row[f"ms_{name}"] = 1e3 * time_fn(f, *a, repeats=repeats)
+    row["physics_share"] = row["ms_physics"] / row["ms_autoreset_step"]
+    return row
+
+
 def bench_cpu_mujoco(env, batch: int, physics_steps: int, nthread: int) -> float:
     from mujoco import rollout
 
@@ -109,6 +144,7 @@ def main(argv=None):
     p.add_argument("--cpu-threads", type=int, default=os.cpu_count())
     p.add_argument("--no-cpu-mujoco", action="store_true")
     p.add_argument("--physics", default="mjcf", help="comma-separated SolverSettings names")
+    p.add_argument("--parts", action="store_true", help="also time a control step's parts")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
 
@@ -160,6 +196,8 @@ def physics_rows(env, name, batches, args, done, record, out) -> list[dict]:
         row["env_compile_s"], row["bare_compile_s"] = s_env, s_bare
         first = next((r for r in done if r["batch"] == batch), row)
         row["ctrl_sps_vs_first"] = row["env_ctrl_sps"] / first["env_ctrl_sps"]
+        if args.parts:  # on the states the rollout reached: the arm in motion, not at rest
+            row.update(parts_ms(env, f_env(*programs[i][1]), args.repeats))
         if not args.no_cpu_mujoco:
             t_cpu = bench_cpu_mujoco(env, batch, args.steps * sub, args.cpu_threads)
             row["cpu_mujoco_phys_sps"] = batch * args.steps * sub / t_cpu
