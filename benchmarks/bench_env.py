@@ -13,9 +13,10 @@ With several `--physics` settings (names of `experiments.studies.physics_failure
 also gets `ctrl_sps_vs_first`: its env throughput over the first setting's at the same batch.
 
 `--parts` adds, per batch, the ms of one control step's parts on the states the timed rollout
-reached: the auto-reset step, the env step without it (= physics + finish), the substeps alone
-(`MicoGraspEnv.substeps`), `finish` alone (contacts, grasp quality, reward, observation) and the
-fresh episodes the auto-reset computes for every env (`next_episode`).
+reached: the auto-reset step, the env step without it (= control + physics + finish), the servo
+targets (`control`), the substeps alone (`MicoGraspEnv.substeps`), `finish` alone (contacts, grasp
+quality, reward, observation) and the fresh episodes the auto-reset computes for every env
+(`next_episode`).
 """
 
 from __future__ import annotations
@@ -74,32 +75,39 @@ def bare_rollout(env, batch: int, physics_steps: int):
     return jax.jit(rollout), (states.data,)
 
 
-def part_programs(env, state):
-    """The parts of one control step at ``state`` (a ``BatchedAutoReset`` state): name -> (jitted
-    fn, its args), each part fed what the one before it made."""
+def parts_ms(env, state, repeats: int) -> dict:
+    """Median ms of each part of one control step at ``state`` (a ``BatchedAutoReset`` state),
+    keyed ``ms_<part>``, each part fed what the one before it made; and physics' share of the
+    auto-reset step. The parts compile concurrently, on shapes, before any is timed."""
     batch = state.obs.shape[0]
     info = dict(state.info)
     info.pop("final_obs", None)
     plain = state.replace(info=info)
-    action = jax.random.uniform(jax.random.PRNGKey(2), (batch, env.action_size), minval=-1, maxval=1)
-    data, clean, bad = jax.jit(jax.vmap(env.control))(plain, action)
-    physics = jax.vmap(lambda s, d: env.substeps(env.model_for(s.info), d))
-    reached = jax.jit(physics)(plain, data)
+    action = jax.random.uniform(
+        jax.random.PRNGKey(2), (batch, env.action_size), minval=-1, maxval=1
+    )
     keys = jax.random.split(jax.random.PRNGKey(3), batch)
-    return {
+    control = jax.jit(jax.vmap(env.control))
+    physics = jax.jit(jax.vmap(lambda s, d: env.substeps(env.model_for(s.info), d)))
+    data_s, clean_s, bad_s = jax.eval_shape(control, plain, action)
+    reached_s = jax.eval_shape(physics, plain, data_s)
+    programs = {
         "autoreset_step": (jax.jit(BatchedAutoReset(env, batch).step), (state, action)),
         "env_step": (jax.jit(jax.vmap(env.step)), (plain, action)),
-        "physics": (jax.jit(physics), (plain, data)),
-        "finish": (jax.jit(jax.vmap(env.finish)), (plain, reached, clean, bad)),
+        "control": (control, (plain, action)),
+        "physics": (physics, (plain, data_s)),
+        "finish": (jax.jit(jax.vmap(env.finish)), (plain, reached_s, clean_s, bad_s)),
         "next_episode": (jax.jit(jax.vmap(env.next_episode)), (keys, info["params"], plain)),
     }
-
-
-def parts_ms(env, state, repeats: int) -> dict:
-    """``part_programs``' median ms each, keyed ``ms_<part>``, and physics' share of the step."""
-    row = {}
-    for name, (f, a) in part_programs(env, state).items():
-        row[f"ms_{name}"] = 1e3 * time_fn(f, *a, repeats=repeats)
+    compiled = compile_concurrently(
+        [lambda f=f, a=a: f.lower(*a).compile() for f, a in programs.values()]
+    )
+    run = {name: fn for name, (fn, _) in zip(programs, compiled)}
+    data, clean, bad = run["control"](plain, action)
+    reached = run["physics"](plain, data)
+    args = {name: a for name, (_, a) in programs.items()}
+    args["physics"], args["finish"] = (plain, data), (plain, reached, clean, bad)
+    row = {f"ms_{name}": 1e3 * time_fn(run[name], *args[name], repeats=repeats) for name in run}
     row["physics_share"] = row["ms_physics"] / row["ms_autoreset_step"]
     return row
 
