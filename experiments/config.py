@@ -475,8 +475,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         checkpoint_every_env_steps=100_000,
     ),
     # One GPU: thousands of envs, the parallel TD3 preset, the three paper variants and ours
-    # (squeeze-gated, grasp terms paid off the table: pghrl_squeeze stalled on 2-3 of 5 seeds
-    # under this randomisation, docs/research_log.md 2026-12-24) trained together per task.
+    # (the hierarchy as potential-based shaping: under this randomisation and exploration it
+    # learns lift on 5 of 5 seeds, docs/research_log.md 2026-12-24) trained together per task.
     # Budgets from the squeeze-gated cells' learning curves (docs/gpu.md, "The full study").
     # Plateau stopping ends early.
     "gpu": dict(
@@ -484,7 +484,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         tasks=("lift", "relocate", "align"),
         seeds=5,
         td3_preset="parallel",
-        variants=("pghrl", "linear", "task_only", "pghrl_off_table"),
+        # Exploration wide and slow enough to lift a grasped cube by chance: at the parallel
+        # preset's noise (std <= 0.4, white) a seed hovering over a graspable cube never raised it
+        # a millimetre and stayed there; with these, 5 of 5 seeds learn lift under the
+        # randomisation below (docs/research_log.md, 2026-12-24, "exploration").
+        td3_overrides=(("exploration_noise_max", 0.8), ("exploration_noise_correlation", 0.9)),
+        variants=("pghrl", "linear", "task_only", "pghrl_pbrs"),
         num_envs=2048,
         env_steps=6_000_000,
         finetune_env_steps=12_000_000,

@@ -169,6 +169,11 @@ def describe(config: SweepConfig) -> str:
         )
         + "; "
         f"{config.num_envs} envs; TD3 preset {config.td3_preset!r}"
+        + (
+            " with " + ", ".join(f"{k}={v}" for k, v in config.td3_overrides)
+            if config.td3_overrides
+            else ""
+        )
         + (" (the actor's; Brax keeps no checkpoints)" if config.learner != "td3" else ""),
         f"  final evaluation: {config.final_eval_episodes} episodes per seed and size at sizes "
         + ", ".join(size_label(s) for s in config.sizes_for("lift"))

@@ -524,6 +524,23 @@ def test_the_sweep_sets_the_td3_intervals_where_it_gives_them(tmp_path):
     assert (td3.log_every_env_steps, td3.checkpoint_every_env_steps) == (256, 512)
 
 
+def test_a_presets_td3_fields_merge_with_the_command_lines(tmp_path):
+    """The gpu preset's own TD3 fields reach the TD3 config; --td3 replaces only the fields it
+    names, and the printed plan says which fields differ from the TD3 preset."""
+    from experiments.config import resolve
+
+    out = ["--out", str(tmp_path / "sweep")]
+    preset = dict(resolve(["--preset", "gpu", *out]).td3_overrides)
+    assert preset, "the gpu preset sets TD3 fields of its own"
+    config = resolve(["--preset", "gpu", "--td3", "exploration_noise_max=0.5", *out])
+    td3 = config.td3()
+    assert td3.exploration_noise_max == 0.5
+    kept = {k: v for k, v in preset.items() if k != "exploration_noise_max"}
+    assert kept and all(getattr(td3, k) == v for k, v in kept.items())
+    plan = sweep.describe(config)
+    assert "exploration_noise_max=0.5" in plan
+
+
 def test_the_module_exits_2_in_one_line():
     """`python -m experiments.imitate` (its exit code is the process's, not main's return value)."""
     done = subprocess.run(
