@@ -1,9 +1,10 @@
 """Env throughput: the MICO `lift` env (reward included) vs a bare `mjx.step` scan vs CPU MuJoCo.
 
 For each batch size: control steps/s and physics steps/s of `BatchedAutoReset(lift env)` with
-random actions, beside `jit(scan(vmap(mjx.step)))` of the same model at the same batch (their
-ratio is the wrapper's overhead: observations, contacts, grasp quality, reward, auto-reset), and
-beside CPU MuJoCo's `mujoco.rollout` on all cores of the same machine.
+random actions, beside `jit(scan(vmap(mjx.step)))` of the same model at the same batch from the
+start states with the arm at rest (their ratio, `overhead_x`, is mostly what moving the arm costs
+the solver: `--parts` times the env's own work apart, 2 % of a step on an H100), and beside CPU
+MuJoCo's `mujoco.rollout` on all cores of the same machine.
 
     python -m benchmarks.bench_env                      # CPU defaults
     python -m benchmarks.bench_env --batches 1024,4096,16384 --steps 20
