@@ -320,16 +320,20 @@ class _CapReached(Exception):
     """Raised from Brax's progress_fn at an epoch end: this call's share of the cap is spent."""
 
 
+LOG_SECONDS = 30.0  # at most one progress line per this many seconds of a Brax call
+
+
 class _Run:
     """One Brax call's callbacks: its metrics rows, the watchdog's beat, the params Brax hands
     out at each epoch end (PPO's ``policy_params_fn``) and its share of the wall-clock cap."""
 
-    def __init__(self, config: SweepConfig, plan: dict, member: dict, write, beat, cap):
+    def __init__(self, config: SweepConfig, plan: dict, member: dict, write, beat, cap, label=""):
         self.learner, self.settings = config.learner, config.brax()
         self.evaluating = bool(config.eval_every_env_steps)
         self.num_envs = config.num_envs
         self.plan, self.member, self.write, self.beat, self.cap = plan, member, write, beat, cap
-        self.start = self.last_epoch_end = time.time()
+        self.label = label  # "[task/variant] learner seed s": where the progress lines say
+        self.start = self.last_epoch_end = self.last_log = time.time()
         self.params, self.step = None, 0
 
     def policy_params_fn(self, step, make_policy, params) -> None:
@@ -340,15 +344,31 @@ class _Run:
         if self.beat is not None:
             self.beat()
         step = int(step)
-        self._row(step, self._epoch_row(metrics))
+        row = self._epoch_row(metrics)
+        self._row(step, row)
         now = time.time()
         epoch, self.last_epoch_end = now - self.last_epoch_end, now
+        if self.label and (
+            step == 0 or step >= self.plan["env_steps"] or now - self.last_log >= LOG_SECONDS
+        ):
+            self._log_progress(step, row, now)
         if (
             self.cap is not None
             and 0 < step < self.plan["env_steps"]
             and now - self.start + epoch > self.cap
         ):
             raise _CapReached()
+
+    def _log_progress(self, step: int, row: dict, now: float) -> None:
+        """A line per LOG_SECONDS (and at the first and last epoch): Brax's compiled epochs
+        give no other sign of life, and its first training epoch compiles for minutes."""
+        self.last_log = now
+        success = row.get("eval/success", row.get("train/success"))
+        log(
+            f"{self.label}: {step:,} of {self.plan['env_steps']:,} env steps at {now - self.start:.0f} s"
+            + (f", success {success:.2f}" if success is not None else "")
+            + ("; the first training epoch compiles now" if step == 0 else "")
+        )
 
     def _gradient_steps(self, step: int) -> int:
         if self.learner == "brax_ppo":
@@ -438,7 +458,8 @@ def train_brax(config: SweepConfig, task: str, env, groups, plans, *, records_fn
                     left = config.max_train_seconds - (time.time() - started)
                     cap = max(0.0, left) / (runs - done_runs)
                 member = {"seed": seed, "seed_index": index, "group": gi}
-                run = _Run(config, plan, member, write, beat, cap)
+                label = f"[{task}/{cell_plan.variant}] {config.learner} seed {seed}"
+                run = _Run(config, plan, member, write, beat, cap, label)
                 extra = {"policy_params_fn": run.policy_params_fn} if train is ppo.train else {}
                 t0 = time.time()
                 try:

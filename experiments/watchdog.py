@@ -11,6 +11,9 @@ stay finished, the rest resume.
 
 Two layers, because a stall may hold the GIL: a Python thread that prints the phase, and, 60 s
 later, ``faulthandler.dump_traceback_later``, which runs in C without the GIL and exits too.
+
+A command ended from outside (SIGTERM: ``timeout``, a batch system) writes every thread's stack
+before it dies, also in the middle of a long compile, so that a cut-off log says where it was.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import contextlib
 import faulthandler
 import math
 import os
+import signal
 import sys
 import threading
 import time
@@ -55,6 +59,8 @@ class Watchdog:
             self._thread = threading.Thread(target=self._watch, name="pghrl-watchdog", daemon=True)
             self._thread.start()
             self._arm_backstop()
+        # In C, without the GIL, then the default action (the process ends as before).
+        faulthandler.register(signal.SIGTERM, file=self._fault_file(), all_threads=True, chain=True)
 
     @property
     def current(self) -> str:
@@ -89,6 +95,7 @@ class Watchdog:
         self._done.set()
         if self.stall_seconds is not None:
             faulthandler.cancel_dump_traceback_later()
+        faulthandler.unregister(signal.SIGTERM)
 
     def __enter__(self):
         global _ACTIVE

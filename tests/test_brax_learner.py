@@ -108,6 +108,25 @@ def test_a_brax_epoch_end_writes_a_row_and_stops_at_the_cap():
     assert rows[-1]["eval/success"] == 0.25 and "train/success" not in rows[-1]
 
 
+def test_a_brax_call_says_where_it_is(capsys, monkeypatch):
+    """Progress lines: before the first epoch (which compiles), then at most one per
+    LOG_SECONDS, and at the last epoch."""
+    from experiments import brax_learner
+
+    config = _config(log_every_env_steps=6)
+    plan = brax_learner.brax_plan(config, "lift")
+    metrics = {"eval/avg_episode_length": 3.0, "eval/episode_end_success": 0.5}
+    run = brax_learner._Run(config, plan, {"seed": 0}, lambda r: None, None, None, "[lift/x] ppo")
+    run.progress_fn(0, metrics)
+    run.progress_fn(6, metrics)  # within LOG_SECONDS of the line before: quiet
+    monkeypatch.setattr(brax_learner, "LOG_SECONDS", 0.0)
+    run.progress_fn(12, metrics)
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2, lines
+    assert lines[0].startswith("[lift/x] ppo: 0 of 12 env steps") and "compiles now" in lines[0]
+    assert lines[1].startswith("[lift/x] ppo: 12 of 12 env steps") and "success 0.50" in lines[1]
+
+
 # ----------------------------------------------------------------- the conversion
 
 

@@ -39,6 +39,30 @@ def test_a_stalled_phase_exits_with_its_name_and_every_stack():
     assert last.startswith("error: demo stalled in phase 'final evaluation'")
 
 
+def test_a_command_ended_from_outside_writes_every_stack():
+    """SIGTERM (``timeout``) while a phase sleeps: every thread's stack, then the default end."""
+    code = (
+        "import time\nfrom experiments import watchdog\n"
+        "with watchdog.Watchdog('demo', None):\n"
+        "    with watchdog.phase('training'):\n"
+        "        print('ready', flush=True)\n"
+        "        time.sleep(60)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout.readline().strip() == "training: started"
+    assert proc.stdout.readline().strip() == "ready"
+    proc.terminate()
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == -15, err
+    assert 'File "<string>", line 6 in <module>' in err  # the sleep, where SIGTERM found it
+
+
 def test_beats_keep_a_long_phase_alive_and_phases_say_how_long_they_took():
     got, _ = _run("""
         with watchdog.Watchdog("demo", 1.0):

@@ -9,7 +9,8 @@
 #   e.g. bash benchmarks/gpu/run_study.sh 380 580 --tasks lift --env-steps 4000000
 # TRAIN_SECONDS caps each task's training (--max-train-seconds); HARD_TIMEOUT the whole process
 # (keep room for the compile, the final evaluations and the C-engine check, and keep it under the
-# host's own limit for the call: then the results are packed even when the sweep is cut off).
+# host's own limit for the call: then the results are packed even when the sweep is cut off, and
+# the log ends with every thread's stack at the cut, from the sweep's SIGTERM handler).
 # Do not pipe this script's output through `tail`: a cut-off call then returns nothing. CHECK_ONLY=1 on a CPU
 # machine runs the same sweep with --check-only (nothing trained or written).
 set -u -o pipefail
