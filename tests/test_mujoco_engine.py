@@ -351,3 +351,28 @@ def test_an_episode_is_the_same_in_evaluations_of_any_size():
     assert len(np.unique(got.round(3))) == got.size  # distinct episodes, not one repeated
     with pytest.raises(ValueError, match="not both"):
         run(num_episodes=3, env_params={}, agent_env_params={})
+
+
+def test_engine_agreement_appends_a_policy_seed_beside_the_others():
+    """``--append`` with another policy seed at the same setting keeps the earlier seed's row
+    and replaces only the row it makes again."""
+    from experiments.studies.engine_agreement import _appended
+
+    def policy_row(seed, success):
+        return {
+            "setting": "mjcf",
+            "policy": "p.msgpack",
+            "policy_seed": seed,
+            "friction_scale": 1.0,
+            "mjx_success_pct": success,
+        }
+
+    def run(rows):
+        base = {"benchmark": "engine_agreement", "seed": 0, "machine": {}, "settings": {"mjcf": {}}}
+        return {**base, "expert": [], "hold": [], "open_loop": [], "policy": rows}
+
+    previous = run([policy_row(0, 96.0), policy_row(1, 99.5)])
+    merged = _appended(previous, run([]), ("p.msgpack", 1, 1.0))
+    assert merged["policy"] == [policy_row(0, 96.0)]  # seed 1 runs again: its row goes
+    merged = _appended(previous, run([]), ("p.msgpack", 2, 1.0))
+    assert [r["policy_seed"] for r in merged["policy"]] == [0, 1]

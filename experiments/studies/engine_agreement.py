@@ -65,6 +65,9 @@ SETTINGS = {
     "iterations_20": SolverSettings(iterations=20, ls_iterations=20),
     "elliptic": SolverSettings(cone="elliptic"),
     "elliptic_impratio_10": SolverSettings(cone="elliptic", impratio=10.0),
+    # Elliptic cones keep trained grasps at friction 2-3x, where the MJCF's pyramidal ones drop
+    # half (docs/research_log.md, 2026-12-24); with 16 iterations for their low-friction failures.
+    "elliptic_newton_16": SolverSettings(cone="elliptic", iterations=16),
     "condim_4": SolverSettings(hand_condim=4),
     "condim_6": SolverSettings(hand_condim=6),
     "solimp_stiff": SolverSettings(hand_solimp=STIFF),
@@ -561,7 +564,11 @@ def main(argv=None) -> dict:
         "policy": [],
     }
     if args.append and out.exists():
-        result = _appended(json.loads(out.read_text()), result)
+        policy = None
+        if args.policy is not None:  # a policy row is one policy seed at one friction
+            friction = 1.0 if args.policy_friction is None else args.policy_friction
+            policy = (str(args.policy), args.policy_seed, friction)
+        result = _appended(json.loads(out.read_text()), result, policy)
     for name in names:
         print(f"setting {name}: {SETTINGS[name].changes() or 'the MJCF as it is'}", flush=True)
         _run_setting(name, args, tasks, run, result)
@@ -630,16 +637,25 @@ def _free_programs() -> None:
     jax.clear_caches()
 
 
-def _appended(previous: dict, result: dict) -> dict:
-    """``previous`` (a results file) with this run's settings added; rows of a setting run again
-    are replaced. Each run's machine record is kept."""
+def _appended(previous: dict, result: dict, policy: tuple | None = None) -> dict:
+    """``previous`` (a results file) with this run's settings added; rows this run makes again
+    are replaced: a setting's expert, hold and open-loop rows, and its policy row of the same
+    ``policy`` (file, seed index, friction scale; another seed's row stays). Each run's machine
+    record is kept."""
     if previous.get("seed") != result["seed"] or previous.get("benchmark") != result["benchmark"]:
         raise ValueError("--append: the file holds another benchmark or seed; write a new one")
     names = set(result["settings"])
     merged = dict(previous)
     merged["settings"] = {**previous["settings"], **result["settings"]}
-    for section in ("expert", "hold", "open_loop", "policy"):
+    for section in ("expert", "hold", "open_loop"):
         merged[section] = [r for r in previous.get(section, []) if r["setting"] not in names]
+
+    def same_policy(r) -> bool:
+        return (
+            r["setting"] in names and (r["policy"], r["policy_seed"], r["friction_scale"]) == policy
+        )
+
+    merged["policy"] = [r for r in previous.get("policy", []) if not same_policy(r)]
     merged["appended_runs"] = previous.get("appended_runs", []) + [
         {"machine": result["machine"], "settings": sorted(names)}
     ]
