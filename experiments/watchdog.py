@@ -59,8 +59,6 @@ class Watchdog:
             self._thread = threading.Thread(target=self._watch, name="pghrl-watchdog", daemon=True)
             self._thread.start()
             self._arm_backstop()
-        # In C, without the GIL, then the default action (the process ends as before).
-        faulthandler.register(signal.SIGTERM, file=self._fault_file(), all_threads=True, chain=True)
 
     @property
     def current(self) -> str:
@@ -95,18 +93,27 @@ class Watchdog:
         self._done.set()
         if self.stall_seconds is not None:
             faulthandler.cancel_dump_traceback_later()
-        faulthandler.unregister(signal.SIGTERM)
 
     def __enter__(self):
         global _ACTIVE
         self._outer, _ACTIVE = _ACTIVE, self
+        self._dump_on_sigterm()
         return self
 
     def __exit__(self, *exc):
         global _ACTIVE
         _ACTIVE = self._outer
         self.close()
+        if self._outer is None:
+            faulthandler.unregister(signal.SIGTERM)
+        else:
+            self._outer._dump_on_sigterm()
         return False
+
+    def _dump_on_sigterm(self) -> None:
+        """While this command runs: in C, without the GIL, then the default action (the process
+        ends as before)."""
+        faulthandler.register(signal.SIGTERM, file=self._fault_file(), all_threads=True, chain=True)
 
     def _fault_file(self):
         """faulthandler writes to a file descriptor: the stream's, or the process's stderr where
