@@ -45,8 +45,8 @@ def test_a_command_ended_from_outside_writes_every_stack():
         "import time\nfrom experiments import watchdog\n"
         "with watchdog.Watchdog('demo', None):\n"
         "    with watchdog.phase('training'):\n"
-        "        print('ready', flush=True)\n"
-        "        time.sleep(60)\n"
+        # One line: SIGTERM may come before the sleep starts, and the stack names the same line.
+        "        print('ready', flush=True); time.sleep(60)\n"
     )
     proc = subprocess.Popen(
         [sys.executable, "-c", code],
@@ -60,7 +60,7 @@ def test_a_command_ended_from_outside_writes_every_stack():
     proc.terminate()
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == -15, err
-    assert 'File "<string>", line 6 in <module>' in err  # the sleep, where SIGTERM found it
+    assert 'File "<string>", line 5 in <module>' in err  # the phase's line, where SIGTERM found it
 
 
 def test_beats_keep_a_long_phase_alive_and_phases_say_how_long_they_took():
