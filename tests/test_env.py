@@ -482,6 +482,68 @@ def test_mjx_contacts_agree_with_cpu_mujoco(long_env, scripted_grasp):
             assert gap < 5e-3, (geom_id, q, a, b, gap)
 
 
+# --------------------------------------------------------------------------- contact cap
+def _net_force_on_cube(env, data):
+    summary, _ = env.contacts.summarize(data)
+    active = np.asarray(summary.active)
+    return np.einsum(
+        "kji,kj->i", np.asarray(summary.frame)[active], np.asarray(summary.force)[active]
+    ), float(np.sum(np.asarray(summary.force)[active, 0]))
+
+
+@pytest.mark.parametrize("k", [4, 12])
+def test_contact_cap_keeps_the_deepest_contacts_in_their_slots(long_env, scripted_grasp, k):
+    """envs.contact_cap: MJX's collision under a cap of k, scattered back into the full layout,
+    holds the k contacts the full collision finds deepest, each in one of its pair's slots, and
+    every other slot separated; the constraint-row addresses stay the full layout's."""
+    from pghrl_jax.envs.contact_cap import SEPARATED, ContactCap
+
+    env = long_env[0]
+    s = scripted_grasp["closed"]  # the fingers squeezing the cube on the table: many contacts
+    mx = env.model_for(s.info)
+    cap = ContactCap.build(env.mjx_model, env._data0, env.contacts, k)
+    full = jax.jit(lambda d: mjx.collision(mx, d))(s.data)._impl.contact
+    capped = jax.jit(lambda d: cap.to_full(mjx.collision(cap.model(mx), cap.to_capped(d))))
+    got = capped(s.data)._impl.contact
+    dist, kept = np.asarray(full.dist), np.asarray(got.dist)
+    order = np.sort(dist)
+    assert order[k - 1] < order[k] < SEPARATED  # no tie at the cap: the k deepest are unique
+    deepest = dist <= order[k - 1]
+    assert np.sum(kept < SEPARATED) == k
+    for first, n in zip(cap.pair_first, cap.pair_slots):
+        slots = slice(first, first + n)
+        expect = np.sort(np.where(deepest[slots], dist[slots], SEPARATED))
+        np.testing.assert_allclose(np.sort(kept[slots]), expect, atol=1e-6)
+    single = np.flatnonzero(np.isin(np.arange(len(dist)), cap.pair_first[cap.pair_slots == 1]))
+    both = single[deepest[single]]  # one-slot pairs: the same contact point
+    np.testing.assert_allclose(np.asarray(got.pos)[both], np.asarray(full.pos)[both], atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(got.geom), env.contacts.geom)
+    np.testing.assert_array_equal(np.asarray(got.efc_address), np.asarray(full.efc_address))
+
+
+def test_contact_cap_steps_the_held_cube_as_the_full_solver(long_env, scripted_grasp):
+    """A control step under a cap the grasp stays within (20 of 38 slots) is the full solver's
+    step up to float32 rounding, and its scattered forces still carry the cube's weight."""
+    env, _, step = long_env
+    capped = MicoGraspEnv(dataclasses.replace(env.config, max_contacts=20), simple_reward)
+    for name in ("closed", "held"):
+        s = scripted_grasp[name]
+        touching = int(np.sum(np.asarray(s.data._impl.contact.dist) < 1e-3))
+        assert 3 <= touching <= 20, touching
+        a = jnp.asarray(np.r_[np.zeros(6), np.ones(3)], jnp.float32)
+        want, got = step(s, a), jax.jit(capped.step)(s, a)
+        np.testing.assert_allclose(got.data.qpos, want.data.qpos, atol=2e-3, err_msg=name)
+        for key in ("graspable", "n_contacts", "object_table", "held"):
+            assert float(got.metrics[key]) == float(want.metrics[key]), (name, key)
+        assert float(got.reward) == pytest.approx(float(want.reward), rel=0.05, abs=1e-3)
+    weight = 9.81 * float(env.mj_model.body_mass[env._obj_body])
+    net, squeeze = _net_force_on_cube(capped, got.data)
+    assert abs(net[2] - weight) < 0.15 * weight, (net, weight)
+    assert squeeze == pytest.approx(_net_force_on_cube(env, want.data)[1], rel=0.2)
+    with pytest.raises(ValueError, match="max_contacts"):
+        MicoGraspEnv(dataclasses.replace(env.config, max_contacts=38), simple_reward)
+
+
 def config_only_env(**config) -> MicoGraspEnv:
     """A MICO env without its model: enough for the samplers, which read only the config."""
     env = MicoGraspEnv.__new__(MicoGraspEnv)
@@ -575,6 +637,8 @@ def test_targets_follow_the_spec(task):
         ({"sim_dt": 0.003}, "ctrl_dt"),
         ({"fixed_cube_side": 0.5}, "fixed_cube_side"),
         ({"cube_side_rel_range": (0.1, -0.1)}, "cube_side_rel_range"),
+        ({"max_contacts": 0}, "max_contacts"),
+        ({"max_contacts": 2.5}, "max_contacts"),
     ],
 )
 def test_bad_config_names_the_field(kwargs, field):

@@ -88,6 +88,10 @@ SETTINGS = {
     "spheres_default_solimp": SolverSettings(hand_solimp=DEFAULT_SOLIMP),
     "box_fingers": SolverSettings(finger_shape="box"),
     "spheres_2": SolverSettings(finger_spheres=2),
+    # MJX's solver on the deepest K contacts (envs.contact_cap): trained lift grasps touch <= 16.
+    "contacts_24": SolverSettings(max_contacts=24),
+    "contacts_20": SolverSettings(max_contacts=20),
+    "contacts_16": SolverSettings(max_contacts=16),
     "spheres_3": SolverSettings(finger_spheres=3),
     "spheres_4": SolverSettings(finger_spheres=4),
     "spheres_3_solimp_stiff": SolverSettings(finger_spheres=3, hand_solimp=STIFF),

@@ -65,6 +65,9 @@ class EnvConfig:
     finger_max_lead: float = 0.45
     # rank(G) tolerance relative to sigma_max (grasp_quality.md: N(G) and Q_vew's rank test).
     grasp_rank_rtol: float = DEFAULT_RANK_RTOL
+    # MJX's solver sees at most this many contacts a substep, the deepest (None: every one of
+    # the scene's slots). The physics is the scene's while no more touch at once (envs.contact_cap).
+    max_contacts: int | None = None
     # Robustness: a state with non-finite numbers or |qvel| above this is reset.
     max_abs_qvel: float = 200.0
     # Physics randomisation: each episode draws one scale per range, U(lo, hi); (1, 1) = off.
@@ -137,6 +140,9 @@ class EnvConfig:
             )
         if self.arm_start_noise < 0:
             raise ValueError(f"EnvConfig.arm_start_noise must be >= 0, got {self.arm_start_noise}")
+        cap = self.max_contacts
+        if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+            raise ValueError(f"EnvConfig.max_contacts must be None or an int >= 1, got {cap!r}")
         self._check_physics_randomisation()
 
     def _check_physics_randomisation(self):

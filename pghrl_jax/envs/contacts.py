@@ -61,6 +61,7 @@ class ContactLayout:
     hand_table: np.ndarray
     efc_rows: np.ndarray  # (nslot, 4) pyramid rows of each slot (condim 3)
     all_condim3: bool
+    geom: np.ndarray  # (nslot, 2) each slot's geom pair, in MJX's order
 
     @classmethod
     def from_model(cls, m: mujoco.MjModel, mx: mjx.Model) -> ContactLayout:
@@ -114,6 +115,7 @@ class ContactLayout:
             hand_table=np.array(ht, dtype=int),
             efc_rows=rows,
             all_condim3=bool(np.all(dim == 3)),
+            geom=np.asarray(geom, np.int32),
         )
 
     def forces(self, d: mjx.Data) -> jax.Array:

@@ -26,6 +26,7 @@ from mujoco import mjx
 from pghrl_jax import grasp_quality as gq
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
+from pghrl_jax.envs.contact_cap import ContactCap
 from pghrl_jax.envs.episode_model import (
     EpisodeModelSpec,
     episode_model_fields,
@@ -108,6 +109,7 @@ class MicoGraspEnv(Env):
         # What an episode's model changes, and the nominal cube it re-scales (constant density).
         self.episode_spec = EpisodeModelSpec.from_model(m, config, self._act_vadr)
         self._data0 = mjx.make_data(self.mjx_model, device=jax.local_devices()[0])
+        self._cap = self.contact_cap()
         self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
         self._obs_size = int(self._observe_size())
 
@@ -127,6 +129,13 @@ class MicoGraspEnv(Env):
     @property
     def default_params(self) -> Any:
         return self._default_params
+
+    def contact_cap(self) -> ContactCap | None:
+        """The solver's contact cap of ``config.max_contacts`` on this env's model (None: off)."""
+        k = self.config.max_contacts
+        return (
+            None if k is None else ContactCap.build(self.mjx_model, self._data0, self.contacts, k)
+        )
 
     @property
     def _obj_geom(self) -> int:
@@ -334,6 +343,8 @@ class MicoGraspEnv(Env):
 
     def substeps(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
         """One control step's MJX substeps (`envs.mujoco_engine` runs MuJoCo's C engine's)."""
+        if self._cap is not None:
+            return self._cap.substeps(model, data, self.config.n_substeps)
         return jax.lax.fori_loop(0, self.config.n_substeps, lambda _, d: mjx.step(model, d), data)
 
     def finish(self, state: State, data: mjx.Data, action: jax.Array, bad_in: jax.Array) -> State:

@@ -47,6 +47,8 @@ class SolverSettings:
     # n >= 2: each finger segment as n spheres of its radius spaced evenly along it
     finger_spheres: int | None = None
     finger_armature: float | None = None  # kg m^2, the finger joints' (the MJCF's 0.02)
+    # MJX only: its solver sees the deepest this many contacts (`EnvConfig.max_contacts`)
+    max_contacts: int | None = None
 
     def __post_init__(self):
         if self.solver is not None and self.solver not in SOLVERS:
@@ -63,6 +65,7 @@ class SolverSettings:
             raise ValueError(
                 f"SolverSettings.hand_condim must be 3, 4 or 6, got {self.hand_condim}"
             )
+        _check_positive_int(self, "max_contacts")
         if self.finger_armature is not None and not self.finger_armature > 0:
             raise ValueError(
                 f"SolverSettings.finger_armature must be > 0, got {self.finger_armature}"
@@ -258,7 +261,8 @@ def _fingers_refit(m: mujoco.MjModel, shape: str, n: int, scene: Path) -> mujoco
 
 def env_with_settings(env, settings: SolverSettings):
     """A copy of the MICO env ``env`` whose MuJoCo and MJX models carry ``settings``, with the
-    contact layout and empty data rebuilt from them (condim and cone change the constraint rows).
+    contact layout and empty data rebuilt from them (condim and cone change the constraint rows)
+    and its MJX contacts capped at ``settings.max_contacts`` where set.
     Why a copy: the env takes no solver settings of its own; ``env`` itself (maybe cached and
     shared by compiled programs) is left as it was."""
     out = copy.copy(env)
@@ -267,6 +271,9 @@ def env_with_settings(env, settings: SolverSettings):
     out.mjx_model = mjx.put_model(out.mj_model, impl="jax", device=device)
     out.contacts = ContactLayout.from_model(out.mj_model, out.mjx_model)
     out._data0 = mjx.make_data(out.mjx_model, device=device)
+    if settings.max_contacts is not None:
+        out.config = dataclasses.replace(env.config, max_contacts=settings.max_contacts)
+    out._cap = out.contact_cap()
     # Geoms and pairs may have been added: the cube's geom id and its hand pairs, looked up again.
     spec = env.episode_spec
     out.episode_spec = dataclasses.replace(
