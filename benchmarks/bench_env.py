@@ -62,9 +62,13 @@ def env_rollout(env, batch: int, steps: int):
 
 
 def bare_rollout(env, batch: int, physics_steps: int):
-    """`physics_steps` of a bare vmapped `mjx.step` scan from the env's start states."""
+    """`physics_steps` of a bare vmapped `mjx.step` scan from the env's start states (in the
+    capped layout where the env caps its contacts: `EnvConfig.max_contacts`)."""
     mx = env.mjx_model
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    cap = getattr(env, "_cap", None)
+    if cap is not None:
+        mx, states = cap.model(mx), states.replace(data=jax.vmap(cap.to_capped)(states.data))
 
     def rollout(d):
         def body(d, _):

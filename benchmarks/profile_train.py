@@ -107,6 +107,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="override a TD3Config field (repeatable; JSON values)",
     )
     p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override an EnvConfig field on top of the preset's (repeatable; JSON values), "
+        "e.g. max_contacts=20",
+    )
+    p.add_argument(
         "--sweep-preset",
         default=None,
         help="take env, num_envs, TD3 config and variants from this experiments.config preset (gpu)",
@@ -156,16 +164,24 @@ def parse_args(argv=None) -> argparse.Namespace:
     if min(args.member_counts) < 1 or args.steps < 1 or args.repeats < 1 or args.trace_epochs < 1:
         p.error("--members, --steps, --repeats and --trace-epochs must be >= 1")
     args.td3_overrides = dict(TINY["td3"]) if tiny else {}
-    for text in args.td3:
+    args.td3_overrides.update(_field_values(p, args.td3, "--td3"))
+    args.env_overrides = _field_values(p, args.env, "--env")
+    return args
+
+
+def _field_values(p, texts: list[str], flag: str) -> dict:
+    """FIELD=VALUE texts as a dict (JSON values where they parse, lists as tuples)."""
+    out = {}
+    for text in texts:
         if "=" not in text:
-            p.error(f"--td3 expects FIELD=VALUE, got {text!r}")
+            p.error(f"{flag} expects FIELD=VALUE, got {text!r}")
         key, value = text.split("=", 1)
         try:
             value = json.loads(value)
         except json.JSONDecodeError:
             pass
-        args.td3_overrides[key.strip()] = tuple(value) if isinstance(value, list) else value
-    return args
+        out[key.strip()] = tuple(value) if isinstance(value, list) else value
+    return out
 
 
 def build(args):
@@ -201,10 +217,13 @@ def build(args):
     # Every step updates (no random warm-up): the phases of a step in the bulk of a run.
     config = dataclasses.replace(config, learning_starts=0, **args.td3_overrides)  # validated there
     if args.task == "point_mass":
+        if args.env_overrides:
+            raise SystemExit("--env overrides EnvConfig fields of the MICO tasks, not point_mass")
         env = make_env("point_mass")
         env_overrides, variants = {}, ()
     else:
         extra = {} if episode_length is None else {"episode_length": episode_length}
+        env_overrides = {**env_overrides, **args.env_overrides}
         env = make_env(args.task, **extra, **env_overrides)
     settings = {
         "task": args.task,

@@ -36,6 +36,7 @@ import numpy as np
 from mujoco import mjx
 
 from experiments.common import POLICY_FILE, print_table, write_json
+from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
 from pghrl_jax.envs.episode_model import episode_model_fields
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, forces_decodable
 from pghrl_jax.envs.registry import TASKS, make_env
@@ -401,6 +402,7 @@ def policy_row(
     row["friction_scale"] = 1.0 if friction is None else friction
     for engine, step in engines(env, run).items():
         t0 = time.perf_counter()
+        stepper = _Stepper(step)
         got = evaluate_with_physics(
             env,
             pick(actor),
@@ -408,8 +410,9 @@ def policy_row(
             num_episodes=episodes,
             rng=jax.random.PRNGKey(seed),
             config=config,
-            physics=_Stepper(step),
+            physics=stepper,
         )
+        row[f"{engine}_touching_histogram"] = stepper.touching.tolist()
         row.update(
             {
                 f"{engine}_success_pct": 100 * float(got["success"][0]),
@@ -425,15 +428,29 @@ def policy_row(
     print(
         f"  {name} policy: success MJX {row.get('mjx_success_pct')} %, C "
         f"{row.get('mujoco_success_pct')} %; invalid MJX {row.get('mjx_invalid_pct')} %, C "
-        f"{row.get('mujoco_invalid_pct')} %",
+        f"{row.get('mujoco_invalid_pct')} %; touching contacts at most "
+        + ", ".join(f"{e} {len(row[f'{e}_touching_histogram']) - 1}" for e in engines(env, run)),
         flush=True,
     )
     return row
 
 
 class _Stepper:
+    """An engine's batched step that also counts, every control step of every env, the contact
+    slots touching at its end (within ACTIVE_DISTANCE): how many a contact cap must keep."""
+
     def __init__(self, step):
-        self.step = step
+        self._step = step
+        self.touching = np.zeros(0, int)  # histogram: env steps with 0, 1, ... touching slots
+
+    def step(self, states, actions):
+        out = self._step(states, actions)
+        n = np.sum(np.asarray(out.data._impl.contact.dist) < ACTIVE_DISTANCE, axis=1)
+        counts = np.bincount(n)
+        size = max(len(counts), len(self.touching))
+        self.touching = np.pad(self.touching, (0, size - len(self.touching)))
+        self.touching[: len(counts)] += counts
+        return out
 
 
 def speed_row(batch: int, steps: int, run: Run) -> dict:
