@@ -376,3 +376,22 @@ def test_engine_agreement_appends_a_policy_seed_beside_the_others():
     assert merged["policy"] == [policy_row(0, 96.0)]  # seed 1 runs again: its row goes
     merged = _appended(previous, run([]), ("p.msgpack", 2, 1.0))
     assert [r["policy_seed"] for r in merged["policy"]] == [0, 1]
+
+
+def test_engine_agreement_counts_the_touching_contacts_of_every_step():
+    """A policy row's stepper histograms, per env and step, the slots within ACTIVE_DISTANCE."""
+    from types import SimpleNamespace
+
+    from experiments.studies.engine_agreement import _Stepper
+    from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
+
+    def states(dist):
+        contact = SimpleNamespace(dist=np.asarray(dist))
+        return SimpleNamespace(data=SimpleNamespace(_impl=SimpleNamespace(contact=contact)))
+
+    steps = iter([[[0.0, 1.0, -0.002], [1.0, 1.0, 1.0]], [[ACTIVE_DISTANCE, 0.0, 0.0005]] * 2])
+    stepper = _Stepper(lambda s, a: states(next(steps)))
+    for _ in range(2):
+        stepper.step(None, None)
+    # step 1: 2 and 0 touching; step 2: 2 and 2 (ACTIVE_DISTANCE itself is apart)
+    assert stepper.touching.tolist() == [1, 0, 3]

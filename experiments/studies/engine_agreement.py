@@ -89,7 +89,7 @@ SETTINGS = {
     "spheres_default_solimp": SolverSettings(hand_solimp=DEFAULT_SOLIMP),
     "box_fingers": SolverSettings(finger_shape="box"),
     "spheres_2": SolverSettings(finger_spheres=2),
-    # MJX's solver on the deepest K contacts (envs.contact_cap): trained lift grasps touch <= 16.
+    # MJX's solver on the deepest K contacts (envs.contact_cap): lift grasps touch up to 17-18.
     "contacts_24": SolverSettings(max_contacts=24),
     "contacts_20": SolverSettings(max_contacts=20),
     "contacts_16": SolverSettings(max_contacts=16),

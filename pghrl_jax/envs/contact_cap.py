@@ -5,8 +5,8 @@ MJX computes every declared <pair>'s contacts at every substep (the scene's 38 s
 ``max_contact_points`` custom numeric keeps the K contacts of smallest distance after collision
 (`mujoco.mjx._src.collision_driver.collision`), so the solver works on K x 4 contact rows
 instead of 38 x 4. While at most K contacts touch, every touching contact is kept and the
-physics is the scene's (trained lift grasps touch at most 16 at a time: docs/research_log.md,
-2026-12-25); past K, the shallowest touching contacts are left out. MuJoCo's C engine has no
+physics is the scene's up to float32 rounding (a trained lift grasp touches at most 17 slots at
+a time in MJX, 18 in the C engine: docs/research_log.md, 2026-12-25); past K, the shallowest touching contacts are left out. MuJoCo's C engine has no
 such cap: it always solves every contact.
 
 The env's data stays in the full slot layout, which `ContactLayout`, resets and the C engine's
