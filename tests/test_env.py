@@ -529,17 +529,27 @@ def test_contact_cap_steps_the_held_cube_as_the_full_solver(long_env, scripted_g
     for name in ("closed", "held"):
         s = scripted_grasp[name]
         touching = int(np.sum(np.asarray(s.data._impl.contact.dist) < 1e-3))
-        assert 3 <= touching <= 20, touching
+        assert 3 <= touching < 20, touching
         a = jnp.asarray(np.r_[np.zeros(6), np.ones(3)], jnp.float32)
-        want, got = step(s, a), jax.jit(capped.step)(s, a)
+        want = step(s, a)
+        # The capped env's state carries its count of full-cap steps (here none so far).
+        s = s.replace(info={**s.info, "cap_full_steps": jnp.zeros((), jnp.int32)})
+        got = jax.jit(capped.step)(s, a)
         np.testing.assert_allclose(got.data.qpos, want.data.qpos, atol=2e-3, err_msg=name)
         for key in ("graspable", "n_contacts", "object_table", "held"):
             assert float(got.metrics[key]) == float(want.metrics[key]), (name, key)
         assert float(got.reward) == pytest.approx(float(want.reward), rel=0.05, abs=1e-3)
+        assert float(got.metrics["contact_cap_full"]) == 0.0  # fewer than 20 touch
     weight = 9.81 * float(env.mj_model.body_mass[env._obj_body])
     net, squeeze = _net_force_on_cube(capped, got.data)
     assert abs(net[2] - weight) < 0.15 * weight, (net, weight)
     assert squeeze == pytest.approx(_net_force_on_cube(env, want.data)[1], rel=0.2)
+    # Under a cap of 4 the squeeze fills the cap: this step counts as full, 1 of the 25 so far.
+    small = MicoGraspEnv(dataclasses.replace(env.config, max_contacts=4), simple_reward)
+    closed = scripted_grasp["closed"]
+    info = {**closed.info, "cap_full_steps": jnp.zeros((), jnp.int32)}
+    assert float(small._count_cap_full(closed.data, info)) == pytest.approx(1 / 25)
+    assert int(info["cap_full_steps"]) == 1
     with pytest.raises(ValueError, match="max_contacts"):
         MicoGraspEnv(dataclasses.replace(env.config, max_contacts=38), simple_reward)
 

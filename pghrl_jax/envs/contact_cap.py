@@ -52,7 +52,7 @@ def _numeric_names(mx) -> list[str]:
     return [mx.names[a:].split(b"\x00", 1)[0].decode() for a in mx.name_numericadr]
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: compared and hashed by identity
 class ContactCap:
     """The cap's layouts: the capped data's empty pytree, and where its contacts and constraint
     rows land in the full layout."""
@@ -93,7 +93,8 @@ class ContactCap:
         # MJX orders constraint rows equality, friction, limits, contacts: the contacts' last.
         lead = int(np.asarray(full0._impl.contact.efc_address).min())
         for d, n in ((full0, nslot), (capped0, k)):
-            if np.asarray(d._impl.contact.efc_address).min() != lead or (
+            rows = lead + ROWS * np.arange(n)
+            if not np.array_equal(np.asarray(d._impl.contact.efc_address), rows) or (
                 d._impl.efc_force.shape[0] != lead + ROWS * n
             ):
                 raise ValueError("the contacts' constraint rows are not the last, 4 a contact")

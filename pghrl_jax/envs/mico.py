@@ -27,6 +27,7 @@ from pghrl_jax import grasp_quality as gq
 from pghrl_jax.envs.base import Env, State
 from pghrl_jax.envs.config import READY_ARM_POSE, EnvConfig
 from pghrl_jax.envs.contact_cap import ContactCap
+from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
 from pghrl_jax.envs.episode_model import (
     EpisodeModelSpec,
     episode_model_fields,
@@ -280,6 +281,8 @@ class MicoGraspEnv(Env):
         if self.config.curriculum:  # a key only then: other programs keep their pytrees
             level = 1.0 if curriculum_level is None else curriculum_level
             info["curriculum_level"] = jnp.asarray(level, jnp.float32)
+        if self._cap is not None:  # likewise: steps at which the contact cap was full
+            info["cap_full_steps"] = jnp.zeros((), jnp.int32)
         obs, reward_inputs, metrics = self._evaluate(data, info, jnp.zeros(9), touching=False)
         _, reward_metrics = self.reward_fn(reward_inputs, info["params"])
         info["reward_potential"] = _potential(
@@ -288,6 +291,8 @@ class MicoGraspEnv(Env):
         metrics = self._finish_metrics(
             metrics, info, reward_metrics, jnp.zeros(()), jnp.array(False)
         )
+        if self._cap is not None:
+            metrics["contact_cap_full"] = jnp.zeros((), jnp.float32)
         # Same pytree as step's metrics (lax.scan needs it), zeroed: no transition happened yet.
         metrics = {k: jnp.zeros_like(v) for k, v in metrics.items()}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
@@ -370,6 +375,8 @@ class MicoGraspEnv(Env):
         done = (terminated | truncated).astype(jnp.float32)
 
         metrics = self._finish_metrics(metrics, info, reward_metrics, reward, out_of_bounds)
+        if self._cap is not None:
+            metrics["contact_cap_full"] = self._count_cap_full(data, info)
         # Non-finite physics: finite placeholders everywhere, flagged for the trainer.
         clean = lambda x: jnp.where(invalid, jnp.zeros_like(x), x)
         obs = clean(obs)
@@ -382,6 +389,14 @@ class MicoGraspEnv(Env):
         info["truncated"] = truncated.astype(jnp.float32)
         info["invalid"] = invalid.astype(jnp.float32)
         return State(data, obs, reward, done, metrics, info)
+
+    def _count_cap_full(self, data: mjx.Data, info: dict) -> jax.Array:
+        """The fraction of the episode's steps so far that ended with every contact the cap keeps
+        touching, so that a touching one may have been left out (in the C engine, which has no
+        cap: the steps at which such a cap would have been full). Counted in ``info``."""
+        touching = jnp.sum(data._impl.contact.dist < ACTIVE_DISTANCE)
+        info["cap_full_steps"] = info["cap_full_steps"] + (touching >= self._cap.k)
+        return info["cap_full_steps"] / jnp.maximum(info["step"], 1).astype(jnp.float32)
 
     def batched_stepper(self, physics: str):
         """Something whose ``step(states, actions)`` advances a batch as ``jax.vmap(self.step)``
