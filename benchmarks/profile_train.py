@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import time
@@ -84,6 +83,8 @@ TINY = dict(
 
 
 def parse_args(argv=None) -> argparse.Namespace:
+    from experiments.config import override_parser
+
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.bench_train --profile",
         description=__doc__,
@@ -101,6 +102,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--td3-preset", default=None, help="TD3 preset (default parallel)")
     p.add_argument(
         "--td3",
+        type=override_parser("--td3"),
         action="append",
         default=[],
         metavar="FIELD=VALUE",
@@ -108,6 +110,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     p.add_argument(
         "--env",
+        type=override_parser("--env"),
         action="append",
         default=[],
         metavar="FIELD=VALUE",
@@ -164,24 +167,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     if min(args.member_counts) < 1 or args.steps < 1 or args.repeats < 1 or args.trace_epochs < 1:
         p.error("--members, --steps, --repeats and --trace-epochs must be >= 1")
     args.td3_overrides = dict(TINY["td3"]) if tiny else {}
-    args.td3_overrides.update(_field_values(p, args.td3, "--td3"))
-    args.env_overrides = _field_values(p, args.env, "--env")
+    args.td3_overrides.update(args.td3)  # (field, value) pairs, parsed as the sweep parses them
+    args.env_overrides = dict(args.env)
     return args
-
-
-def _field_values(p, texts: list[str], flag: str) -> dict:
-    """FIELD=VALUE texts as a dict (JSON values where they parse, lists as tuples)."""
-    out = {}
-    for text in texts:
-        if "=" not in text:
-            p.error(f"{flag} expects FIELD=VALUE, got {text!r}")
-        key, value = text.split("=", 1)
-        try:
-            value = json.loads(value)
-        except json.JSONDecodeError:
-            pass
-        out[key.strip()] = tuple(value) if isinstance(value, list) else value
-    return out
 
 
 def build(args):

@@ -542,7 +542,7 @@ def _parse_floats(text: str) -> tuple[float, ...]:
         ) from None
 
 
-def _override_parser(option: str):
+def override_parser(option: str):
     """argparse type of --td3 / --env: FIELD=VALUE, the value as JSON (else the text itself)."""
 
     def parse(text: str) -> tuple[str, Any]:
@@ -579,7 +579,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--td3-preset", help=f"one of {sorted(TD3_PRESETS)}")
     p.add_argument(
         "--td3",
-        type=_override_parser("--td3"),
+        type=override_parser("--td3"),
         action="append",
         metavar="FIELD=VALUE",
         help="override a TD3Config field (repeatable), e.g. --td3 batch_size=512; "
@@ -594,7 +594,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--brax",
-        type=_override_parser("--brax"),
+        type=override_parser("--brax"),
         action="append",
         metavar="FIELD=VALUE",
         help="override a BraxSettings field (repeatable), e.g. --brax batch_size=256; values are "
@@ -643,7 +643,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     p.add_argument(
         "--env",
-        type=_override_parser("--env"),
+        type=override_parser("--env"),
         action="append",
         metavar="FIELD=VALUE",
         help="an EnvConfig field of the training envs (repeatable), e.g. --env "

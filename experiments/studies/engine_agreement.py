@@ -374,6 +374,11 @@ def _depth(env, data):
     return jnp.maximum(-jnp.min(data._impl.contact.dist[env.contacts.hand_object]), 0.0)
 
 
+def friction_scale(friction: float | None) -> float:
+    """The hand-cube friction scale a policy row records (None, the scene's own: 1)."""
+    return 1.0 if friction is None else friction
+
+
 def policy_row(
     name: str,
     settings: SolverSettings,
@@ -399,7 +404,7 @@ def policy_row(
     actor, norm = load_policy(str(path), *policy_template(networks, env.observation_size))
     pick = lambda t: jax.tree_util.tree_map(lambda x: x[seed_index : seed_index + 1], t)
     row = {"setting": name, "policy": str(path), "policy_seed": seed_index, "episodes": episodes}
-    row["friction_scale"] = 1.0 if friction is None else friction
+    row["friction_scale"] = friction_scale(friction)
     for engine, step in engines(env, run).items():
         t0 = time.perf_counter()
         stepper = _Stepper(step)
@@ -587,8 +592,7 @@ def main(argv=None) -> dict:
     if args.append and out.exists():
         policy = None
         if args.policy is not None:  # a policy row is one policy seed at one friction
-            friction = 1.0 if args.policy_friction is None else args.policy_friction
-            policy = (str(args.policy), args.policy_seed, friction)
+            policy = (str(args.policy), args.policy_seed, friction_scale(args.policy_friction))
         result = _appended(json.loads(out.read_text()), result, policy)
     for name in names:
         print(f"setting {name}: {SETTINGS[name].changes() or 'the MJCF as it is'}", flush=True)

@@ -64,7 +64,7 @@ class ContactCap:
     pair_of: np.ndarray  # (ngeom, ngeom): the full layout's pair index of a geom pair, else -1
     pair_first: np.ndarray  # (npairs,): a pair's first slot in the full layout
     pair_slots: np.ndarray  # (npairs,): how many slots it has there
-    full_rows: np.ndarray  # (nslot, ROWS): each full slot's constraint rows
+    nslot: int  # slots of the full layout
     lead_rows: int  # constraint rows before the contacts' (joint limits): the same in both
 
     @classmethod
@@ -118,7 +118,7 @@ class ContactCap:
             pair_of=pair_of,
             pair_first=np.array(firsts, np.int32),
             pair_slots=np.array(counts, np.int32),
-            full_rows=np.asarray(layout.efc_rows),
+            nslot=nslot,
             lead_rows=lead,
         )
 
@@ -136,9 +136,7 @@ class ContactCap:
     def to_capped(self, data: mjx.Data) -> mjx.Data:
         """``data`` in the capped layout: its state and kinematics; contacts and constraint rows
         empty (every step computes them afresh)."""
-        leaves = jax.tree_util.tree_leaves(data)
-        empty, treedef = jax.tree_util.tree_flatten(self.capped0)
-        return treedef.unflatten([a if s else e for a, e, s in zip(leaves, empty, self.shared)])
+        return self._graft(data, self.capped0)
 
     def slots(self, geom: jax.Array) -> jax.Array:
         """(k,) the full-layout slot of each capped contact (its pair's slots in order, the
@@ -147,18 +145,16 @@ class ContactCap:
         same = (pair[:, None] == pair[None, :]) & jnp.tril(jnp.ones((self.k, self.k), bool), -1)
         rank = same.sum(1)
         ok = (pair >= 0) & (rank < jnp.asarray(self.pair_slots)[pair])
-        nslot = len(self.full_rows)
-        return jnp.where(ok, jnp.asarray(self.pair_first)[pair] + rank, nslot)
+        return jnp.where(ok, jnp.asarray(self.pair_first)[pair] + rank, self.nslot)
 
     def to_full(self, capped: mjx.Data) -> mjx.Data:
         """``capped`` (after its substeps) in the full layout: each contact in its slot, its four
         constraint rows in that slot's rows, the rows before the contacts' in place."""
         contact = capped._impl.contact
         slot = self.slots(contact.geom)
-        nfull = self.full_rows.shape[0] * ROWS + self.lead_rows
-        rows = jnp.asarray(self.full_rows)[jnp.minimum(slot, len(self.full_rows) - 1)]
-        rows = jnp.where((slot < len(self.full_rows))[:, None], rows, nfull).reshape(-1)
-        row_of = jnp.concatenate([jnp.arange(self.lead_rows), rows])
+        # Slot s has rows lead + 4 s ... (checked at build); a dropped contact's land past the end.
+        rows = (self.lead_rows + ROWS * slot)[:, None] + jnp.arange(ROWS)
+        row_of = jnp.concatenate([jnp.arange(self.lead_rows), rows.reshape(-1)])
         full_contact = self.full0._impl.contact
         scatter = lambda base, x, at: base.at[at].set(x.astype(base.dtype), mode="drop")
         # Per-contact values; dim (3 everywhere) and efc_address (the full rows) stay the full's.
@@ -171,10 +167,11 @@ class ContactCap:
             for f in ("efc_type", "efc_J", "efc_pos", "efc_margin", "efc_frictionloss")
             + ("efc_D", "efc_aref", "efc_force")
         }
-        return self._shared_from(capped).tree_replace({**per_slot, **efc})
+        return self._graft(capped, self.full0).tree_replace({**per_slot, **efc})
 
-    def _shared_from(self, capped: mjx.Data) -> mjx.Data:
-        """The full layout's empty data with ``capped``'s state and kinematics."""
-        leaves = jax.tree_util.tree_leaves(capped)
-        full, treedef = jax.tree_util.tree_flatten(self.full0)
-        return treedef.unflatten([a if s else f for a, f, s in zip(leaves, full, self.shared)])
+    def _graft(self, data: mjx.Data, empty: mjx.Data) -> mjx.Data:
+        """``empty`` (either layout's) holding ``data``'s (the other's) state and kinematics: the
+        leaves of the same shape in both."""
+        leaves = jax.tree_util.tree_leaves(data)
+        base, treedef = jax.tree_util.tree_flatten(empty)
+        return treedef.unflatten([a if s else b for a, b, s in zip(leaves, base, self.shared)])
