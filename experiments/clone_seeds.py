@@ -3,7 +3,7 @@
 The sweep's ``--start-from`` starts seed k of a call from the k-th cloned seed, or every seed from
 a folder's only seed; a short check of one seed (the CPU's, say) starts from a folder this writes:
 
-    python -m experiments.clone_seeds results/imitate_dagger_lowgrasp_cpu runs/clone_seed0 --tasks relocate --seeds 0
+    python -m experiments.clone_seeds runs/imitate_dagger runs/clone_seed0 --tasks relocate --seeds 0
     python -m experiments.sweep --start-from runs/clone_seed0 --tasks relocate --seeds 1 ...
 
 Each task's ``policy.msgpack`` keeps the chosen seeds in the order given, and its ``bc.json`` the
