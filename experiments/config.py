@@ -511,6 +511,10 @@ PRESETS: dict[str, dict[str, Any]] = {
             ("joint_damping_scale_range", (0.8, 1.2)),
             ("obs_noise_std", 0.01),
             ("physics_curriculum_successes", 5),
+            # MJX's solver on the 20 deepest contacts: a grasp touches at most 17-18, so the cap
+            # was full in 0.02 % of training steps, and the env step runs 1.87x as fast on an
+            # H200 (docs/gpu.md, "The contact cap"). Evaluations run the scene uncapped.
+            ("max_contacts", 20),
         ),
         # The robustness curve: friction 0.3x-2x and mass 0.5x-3x, one at a time.
         heldout_physics=(
@@ -523,8 +527,9 @@ PRESETS: dict[str, dict[str, Any]] = {
             "mass=2",
             "mass=3",
         ),
+        # Every task's final evaluation also in MuJoCo's C engine (relocation and alignment at
+        # the scene's physics only: the robustness curve is lift's).
         final_eval_physics=("mjx", "mujoco"),
-        final_eval_physics_tasks=("lift",),
     ),
 }
 
