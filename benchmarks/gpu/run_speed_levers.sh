@@ -5,7 +5,8 @@
 # gpu sweep's shapes). Each part has its own time limit, so a slow one leaves the others' JSON.
 #   bash benchmarks/gpu/run_speed_levers.sh SETTINGS BATCH MEMBERS [FIELD=VALUE ...]
 #   e.g. bash benchmarks/gpu/run_speed_levers.sh mjcf,fast,spheres_2 40960 20
-# FIELD=VALUE: EnvConfig overrides of the bfloat16 profile only (e.g. max_contacts=20), so its
+# FIELD=VALUE: EnvConfig overrides of the bfloat16 profile only (e.g. max_contacts=null: the full
+# solver, where the gpu preset caps the contacts at 20), so its
 # ratio to the float32 one is what the levers buy together.
 set -u -o pipefail
 source benchmarks/gpu/setup.sh || exit 1
