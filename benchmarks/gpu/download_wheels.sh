@@ -19,9 +19,10 @@ for pkg in mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0 glfw trimesh tqdm
   python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${PLAT[@]}" -d .whl "$pkg"
 done
 # BRAX=1: also Brax and what its trainers import (flask and the viewer's packages are not needed
-# to train: checked by importing brax.training.agents.ppo/sac with them blocked).
+# to train: checked by importing brax.training.agents.ppo/sac with them blocked; PyYAML is in the
+# GPU image). 0.6 MB together, beside the 12.2 MB above.
 if [ -n "${BRAX:-}" ]; then
-  for pkg in brax==0.14.2 jaxopt==0.8.5 ml_collections==1.1.0 pyyaml; do
+  for pkg in brax==0.14.2 jaxopt==0.8.5 ml_collections==1.1.0; do
     python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp "${PLAT[@]}" -d .whl "$pkg"
   done
 fi
