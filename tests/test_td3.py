@@ -989,9 +989,11 @@ def test_policy_seeds_are_selected_in_the_order_asked(tmp_path):
         ckpt.select_policy_seeds(str(tmp_path / "all.msgpack"), str(tmp_path / "bad.msgpack"), [3])
 
 
-def test_checkpoint_without_an_appended_field_restores_it_as_zero(tmp_path):
+def test_checkpoint_without_an_appended_field_restores_it_as_zero(tmp_path, caplog):
     # A checkpoint written before a field was appended to an item (Counters gained
-    # actor_frozen_train_steps) still resumes, the new leaf as zero (never frozen).
+    # actor_frozen_train_steps) still resumes, the new leaf as zero (never frozen), also in a
+    # store opened afresh on the folder, as a resumed run opens it (and without Orbax warnings).
+    import logging
     import types
 
     store = ckpt.CheckpointStore(str(tmp_path), keep=2)
@@ -1002,10 +1004,15 @@ def test_checkpoint_without_an_appended_field_restores_it_as_zero(tmp_path):
         replay=None,
     )
     store.save(8, old, save_replay=False, meta={"env_steps": 8})
+    store.close()
     scalar = jax.ShapeDtypeStruct((), jnp.int32)
-    restored = store.restore(8, {"counters": {"a": scalar, "b": scalar, "c": scalar}, "meta": None})
+    with caplog.at_level(logging.WARNING):
+        store = ckpt.CheckpointStore(str(tmp_path), keep=2)
+        abstract = {"counters": {"a": scalar, "b": scalar, "c": scalar}, "meta": None}
+        restored = store.restore(8, abstract)
     assert [int(restored["counters"][k]) for k in "abc"] == [3, 4, 0]
     assert restored["meta"]["env_steps"] == 8
+    assert not [r for r in caplog.records if "could not be restored" in r.getMessage()]
     store.close()
 
 

@@ -155,7 +155,13 @@ class CheckpointStore:
             enable_async_checkpointing=False,
             cleanup_tmp_directories=False,
         )
-        self._manager = ocp.CheckpointManager(self.directory, options=options)
+        # Handlers named up front: a store opened on an existing folder (a resume) reads each
+        # item's metadata (what `restore` checks saved leaves against) instead of None + a warning.
+        handlers = {name: ocp.StandardCheckpointHandler() for name in (*STATE_ITEMS, REPLAY_ITEM)}
+        handlers[META_ITEM] = ocp.JsonCheckpointHandler()
+        self._manager = ocp.CheckpointManager(
+            self.directory, options=options, item_handlers=handlers
+        )
 
     def latest_step(self) -> int | None:
         return self._manager.latest_step()
