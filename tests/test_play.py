@@ -198,9 +198,9 @@ def test_sensitivity_writes_each_condition_and_its_table(tmp_path, monkeypatch, 
             "episodes_per_seed": 4,
         },
     )
-    cell = Path(__file__).resolve().parents[1] / "results/2026-12-24-lift-offtable-6m-h200"
+    cell = Path(__file__).resolve().parents[1] / "results/2026-12-25-study-lift-h200"
     out = tmp_path / "s.json"
-    argv = [str(cell / "lift/pghrl_off_table"), "--quantities", "obs_noise", "--out", str(out)]
+    argv = [str(cell / "lift/pghrl_pbrs"), "--quantities", "obs_noise", "--out", str(out)]
     monkeypatch.setitem(
         sensitivity.QUANTITIES, "obs_noise", (lambda s: {"obs_noise_std": s}, (0.01, 0.05))
     )
@@ -235,9 +235,9 @@ def test_exploration_counts_episodes_that_ever_grasp_and_refuses_bad_input(tmp_p
         return run
 
     monkeypatch.setattr(exploration, "rollout_fn", fake_rollout_fn)
-    cell = Path(__file__).resolve().parents[1] / "results/2026-12-24-lift-offtable-6m-h200"
+    cell = Path(__file__).resolve().parents[1] / "results/2026-12-25-study-lift-h200"
     out = tmp_path / "e.json"
-    argv = [str(cell / "lift/pghrl_off_table"), "--seeds", "1", "--episodes", "8"]
+    argv = [str(cell / "lift/pghrl_pbrs"), "--seeds", "1", "--episodes", "8"]
     result = exploration.main(
         [*argv, "--correlations", "0,0.9", "--stds", "0.2", "--out", str(out)]
     )
