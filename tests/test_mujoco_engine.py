@@ -9,6 +9,7 @@ Module-scoped fixtures share the compiled programs (the MJX step of the scripted
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 
 import jax
@@ -20,6 +21,7 @@ import pytest
 from pghrl_jax.envs.contacts import ACTIVE_DISTANCE
 from pghrl_jax.envs.episode_model import EPISODE_MODEL_FIELDS, hand_object_pairs
 from pghrl_jax.envs.mujoco_engine import MujocoEngine, make_stepper
+from pghrl_jax.envs.mujoco_host import HostStepper
 from pghrl_jax.envs.point_mass import PointMassReach
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.envs.scripted import batched_reset_and_step, rollout
@@ -115,6 +117,76 @@ def test_scripted_lift_succeeds_in_both_engines(lift, side_by_side):
         np.testing.assert_array_equal(got["success"], 1.0)
         np.testing.assert_array_equal(got["dropped"], 0.0)
     assert engine.physics_steps > 0 and engine.contacts_dropped == 0
+
+
+def _loop_map_contacts(spec, m, d, out, i: int) -> tuple[int, int]:
+    """The reference: contact by contact, each pair's slots taken shallowest first; returns the
+    contacts dropped and those MJX lists the other way round."""
+    near = [k for k in range(d.ncon) if d.contact.dist[k] < spec.active_distance]
+    pair_of = lambda k: tuple(sorted(int(g) for g in d.contact.geom[k]))
+    near.sort(key=lambda k: (pair_of(k), d.contact.dist[k]))
+    dropped, flips, used = 0, 0, {}
+    for k in near:
+        pair = pair_of(k)
+        rank = used[pair] = used.get(pair, -1) + 1
+        if rank >= len(spec.pair_slots[pair]):
+            dropped += 1
+            continue
+        slot = spec.pair_slots[pair][rank]
+        frame, f6 = d.contact.frame[k].reshape(3, 3).copy(), np.zeros(6)
+        if d.contact.exclude[k] == 0:
+            mujoco.mj_contactForce(m, d, k, f6)
+        force = f6[:3].copy()
+        if d.contact.geom[k][0] != spec.slot_geom[slot][0]:
+            frame[:2], force[2], flips = -frame[:2], -force[2], flips + 1
+        out["dist"][i, slot], out["pos"][i, slot] = d.contact.dist[k], d.contact.pos[k]
+        out["frame"][i, slot], out["force"][i, slot] = frame, force
+        out["friction"][i, slot] = d.contact.friction[k]
+    return dropped, flips
+
+
+def test_contact_mapping_matches_a_per_contact_loop(lift):
+    """Every env step of the scripted lift in the C engine: the host's slot mapping (array
+    operations) writes what a contact-by-contact loop writes, bit for bit, grasps included."""
+    env, _, _, engine = lift
+    touching, flipped = [], []
+    steppers = engine._pool._steppers
+
+    def checked(stepper):
+        fast = stepper._map_contacts
+        # The scene lists every pair as MJX does; with each slot's geoms swapped, every contact
+        # takes the other-way-round branch.
+        swapped = HostStepper(
+            dataclasses.replace(stepper.spec, slot_geom=stepper.spec.slot_geom[:, ::-1])
+        )
+
+        def both(m, d, out, i):
+            for target in (swapped, stepper):
+                ref = {k: v.copy() for k, v in out.items()}
+                want, flips = _loop_map_contacts(target.spec, m, d, ref, i)
+                got = (
+                    fast(m, d, out, i)
+                    if target is stepper
+                    else HostStepper._map_contacts(target, m, d, out, i)
+                )
+                assert got == want
+                for key in ref:
+                    np.testing.assert_array_equal(out[key][i], ref[key][i], err_msg=key)
+                flipped.append(flips)
+            touching.append(int(np.sum(out["dist"][i] < ACTIVE_DISTANCE)))
+            return want
+
+        return both
+
+    for stepper in steppers:
+        stepper._map_contacts = checked(stepper)
+    try:
+        rollout(env, KEYS, len(KEYS), step_fn=engine.step)
+    finally:
+        for stepper in steppers:
+            del stepper._map_contacts
+    assert max(touching) >= 10  # the grasp's contacts, not just the cube on the table
+    assert sum(flipped) > 0  # and pairs that MJX lists the other way round
 
 
 def test_worker_processes_step_as_threads_do(lift):
