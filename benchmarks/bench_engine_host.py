@@ -5,8 +5,9 @@ on worker processes, the same states and actions for each, measured in one run.
     python -m benchmarks.bench_engine_host --batches 256,2048 --workers 16 --steps 5
 
 Each row: control steps of the whole batch per second (the env's jitted control and finish
-included, as `MujocoEngine.step` runs them), the host's share, and the ratio to the threads row of
-the same batch. The processes' first step (their model caches filling) is left out of the timing,
+included, as `MujocoEngine.step` runs them), the host's share, the bytes a worker hands back per
+env, and the ratio to the batch's first row (threads, the first of ``--out-fields``): "env" hands
+back the state and the fields the env reads in MJX's dtype, "all" every field in float64. The processes' first step (their model caches filling) is left out of the timing,
 as the threads' is.
 """
 
@@ -18,17 +19,18 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from benchmarks.common import environment_record, print_table, write_json
 from pghrl_jax.envs.mujoco_engine import MujocoEngine
 from pghrl_jax.envs.registry import make_env
 
 
-def measure(env, batch: int, workers: int, kind: str, steps: int) -> dict:
+def measure(env, batch: int, workers: int, kind: str, steps: int, out_fields: str) -> dict:
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
     actions = jnp.zeros((batch, env.action_size)).at[:, 6:].set(1.0)  # fingers closing
     t0 = time.perf_counter()
-    engine = MujocoEngine(env, workers=workers, parallel=kind)
+    engine = MujocoEngine(env, workers=workers, parallel=kind, out_fields=out_fields)
     start = time.perf_counter() - t0
     try:
         states = engine.step(states, actions)  # compiles control/finish, fills the model caches
@@ -45,6 +47,8 @@ def measure(env, batch: int, workers: int, kind: str, steps: int) -> dict:
         "batch": batch,
         "parallel": kind,
         "workers": workers,
+        "out_fields": out_fields,
+        "bytes_per_env": out_bytes_per_env(engine),
         "control_steps": steps,
         "env_steps_per_s": batch * steps / seconds,
         "us_per_env_step": 1e6 * seconds / (batch * steps),
@@ -53,34 +57,52 @@ def measure(env, batch: int, workers: int, kind: str, steps: int) -> dict:
     }
 
 
+def out_bytes_per_env(engine) -> int:
+    """The pickled size of one env's outputs, as a worker process sends them back."""
+    spec, d = engine._local.spec, engine._local.data
+    dt, nslot = np.dtype(spec.out_dtype), len(spec.slot_geom)
+    out = {f: np.zeros(np.shape(getattr(d, f)), dt) for f in spec.out_fields}
+    for name, shape in (("dist", ()), ("pos", (3,)), ("frame", (3, 3)), ("force", (3,))):
+        out[name] = np.zeros((nslot, *shape), dt)
+    out["friction"] = np.zeros((nslot, 5), dt)
+    return sum(a.nbytes for a in out.values())
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--batches", default="64", help="comma list of batch sizes")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     p.add_argument("--steps", type=int, default=5, help="timed control steps per row")
+    p.add_argument("--out-fields", default="env,all", help="comma list of env, all")
     p.add_argument("--out", default="benchmarks/results/engine_host_cpu.json")
     args = p.parse_args(argv)
     batches = [int(b) for b in args.batches.split(",") if b.strip()]
     if not batches or min(batches) < 1 or args.workers < 1 or args.steps < 1:
         p.error("--batches, --workers and --steps must be positive")
+    out_fields = [f for f in args.out_fields.split(",") if f.strip()]
+    if not out_fields or any(f not in ("env", "all") for f in out_fields):
+        p.error(f"--out-fields: a comma list of env, all; got {args.out_fields!r}")
     env = make_env("lift", "pghrl")
     rows = []
     for batch in batches:
-        for kind in ("threads", "processes"):
-            rows.append(measure(env, batch, args.workers, kind, args.steps))
-        base = rows[-2]["env_steps_per_s"]
-        for row in rows[-2:]:
-            row["vs_threads"] = row["env_steps_per_s"] / base
+        first = len(rows)
+        for fields in out_fields:
+            for kind in ("threads", "processes"):
+                rows.append(measure(env, batch, args.workers, kind, args.steps, fields))
+        for row in rows[first:]:
+            row["vs_first"] = row["env_steps_per_s"] / rows[first]["env_steps_per_s"]
     print_table(
         rows,
         [
             "batch",
             "parallel",
             "workers",
+            "out_fields",
+            "bytes_per_env",
             "env_steps_per_s",
             "us_per_env_step",
             "host_share",
-            "vs_threads",
+            "vs_first",
             "pool_start_s",
         ],
     )

@@ -189,6 +189,35 @@ def test_contact_mapping_matches_a_per_contact_loop(lift):
     assert sum(flipped) > 0  # and pairs that MJX lists the other way round
 
 
+def test_the_fields_the_env_reads_step_as_every_field_does(lift):
+    """The C engine handing back only the state and the fields the env reads, in MJX's float
+    dtype, gives every step of the scripted lift the same observation, reward, metrics and state
+    as handing back every field in float64, bit for bit."""
+    env, _, _, engine = lift
+    full = MujocoEngine(env, workers=2, out_fields="all")
+    assert set(engine._out_fields) < set(full._out_fields)
+    steps = []
+
+    def both(states, actions):
+        a, b = engine.step(states, actions), full.step(states, actions)
+        for name in ("obs", "reward", "done", "metrics", "info"):
+            for x, y in zip(
+                jax.tree_util.tree_leaves(getattr(a, name)),
+                jax.tree_util.tree_leaves(getattr(b, name)),
+            ):
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+        for f in (*engine._out_fields, "ctrl"):
+            np.testing.assert_array_equal(getattr(a.data, f), getattr(b.data, f), err_msg=f)
+        steps.append(float(jnp.max(a.metrics["n_contacts"])))
+        return a
+
+    got = rollout(env, KEYS, len(KEYS), step_fn=both)
+    np.testing.assert_array_equal(got["success"], 1.0)  # through grasp and lift
+    assert max(steps) >= 4
+    with pytest.raises(ValueError, match="out_fields"):
+        MujocoEngine(env, out_fields="some")
+
+
 def test_worker_processes_step_as_threads_do(lift):
     """The host side on 2 worker processes gives the threads' states bit for bit, over the
     scripted lift's first steps; a worker's error names it."""

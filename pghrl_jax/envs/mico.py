@@ -68,6 +68,10 @@ class MicoGraspEnv(Env):
     """One MICO arm, one cube, one task. Actions in [-1, 1]^9: 6 arm joint velocities and 3
     finger velocities, as fractions of each joint's speed limit (>0 closes a finger)."""
 
+    # The mjx.Data fields beyond the physics state and the contacts that `finish` (observation,
+    # reward, termination) and the scripted expert read: all that MuJoCo's C engine hands back.
+    DERIVED_FIELDS_READ = ("xpos", "xmat", "site_xpos")
+
     def __init__(
         self,
         config: EnvConfig,

@@ -4,7 +4,9 @@
 `control` and `finish` run before and after, and only the substeps differ. Between them, each
 env's state goes to the host, is stepped `n_substeps` times by `mj_step` on its episode's
 `MjModel` (its `EPISODE_MODEL_FIELDS` from `episode_model_fields`, then `mj_setConst`), and
-comes back as MJX data: every public `mjx.Data` field C MuJoCo also has, and its contacts mapped
+comes back as MJX data: the state `mj_step` advances (`STEPPED_FIELDS`), the fields the env reads
+(`DERIVED_FIELDS_READ`) in MJX's float dtype, or with ``out_fields="all"`` every public
+`mjx.Data` field C MuJoCo also has in float64, and its contacts mapped
 into MJX's fixed slots (each C contact into a slot of its geom pair, its `mj_contactForce` encoded
 in the pyramid rows `ContactLayout` decodes). `envs.mujoco_host` does the host side, on worker
 processes where the host has 4 cores or more (threads elsewhere), one `MjData` per worker.
@@ -63,13 +65,27 @@ class SlotMap:
         return cls(geom, np.asarray(c.friction), dict(pairs))
 
 
+# The state `mj_step` advances and the next step starts from (the other inputs it leaves as given).
+STEPPED_FIELDS = ("time", "qpos", "qvel", "act", "qacc_warmstart")
+
+
 class MujocoEngine:
-    """Steps batches of ``env`` states (a `MicoGraspEnv`) with MuJoCo's C engine on the host."""
+    """Steps batches of ``env`` states (a `MicoGraspEnv`) with MuJoCo's C engine on the host.
+    ``out_fields``: "env" (the state and the fields the env reads, in MJX's dtype: a fifth of the
+    bytes from the workers) or "all" (every field both engines have, in float64)."""
 
     def __init__(
-        self, env, workers: int | None = None, forces: bool = True, parallel: str | None = None
+        self,
+        env,
+        workers: int | None = None,
+        forces: bool = True,
+        parallel: str | None = None,
+        out_fields: str = "env",
     ):
-        for name in ("control", "finish", "episode_spec", "contacts", "mj_model", "mjx_model"):
+        if out_fields not in ("env", "all"):
+            raise ValueError(f"out_fields must be 'env' or 'all', got {out_fields!r}")
+        names = ("control", "finish", "episode_spec", "contacts", "mj_model", "mjx_model")
+        for name in (*names, "DERIVED_FIELDS_READ"):
             if not hasattr(env, name):
                 raise TypeError(
                     f"MujocoEngine needs a MicoGraspEnv-like env; "
@@ -101,10 +117,12 @@ class MujocoEngine:
         self._fill_jit = jax.jit(self._fill)
         base = _reporting_model(m)
         probe = mujoco.MjData(base)
+        wanted = (*STEPPED_FIELDS, *env.DERIVED_FIELDS_READ) if out_fields == "env" else None
         self._out_fields = tuple(
             f.name
             for f in dataclasses.fields(mjx.Data)
             if f.name != "_impl"
+            and (wanted is None or f.name in wanted)
             and np.size(getattr(probe, f.name, None)) == np.size(getattr(env._data0, f.name))
         )
         spec = HostSpec(
@@ -116,6 +134,9 @@ class MujocoEngine:
             out_fields=self._out_fields,
             forces=forces,
             active_distance=ACTIVE_DISTANCE,
+            # MJX's own float dtype, which the values are cast to on the device anyway ("all":
+            # the C engine's float64, as it computed them).
+            out_dtype=np.dtype(env._data0.qpos.dtype).name if out_fields == "env" else "float64",
         )
         self.workers, self.parallel = default_pool(workers, parallel)
         self._pool = HostPool(spec, self.workers, self.parallel)

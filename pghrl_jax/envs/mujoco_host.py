@@ -54,6 +54,7 @@ class HostSpec:
     out_fields: tuple[str, ...]  # the mjx.Data fields C MuJoCo also has
     forces: bool  # decode contact forces (mj_contactForce)
     active_distance: float
+    out_dtype: str = "float64"  # of the outputs: MJX's float dtype, which they are cast to anyway
 
 
 class HostStepper:
@@ -95,13 +96,14 @@ class HostStepper:
         spec, d = self.spec, self.data
         batch = len(inputs["time"])
         nslot = len(spec.slot_geom)
-        out = {f: np.zeros((batch,) + np.shape(getattr(d, f)), np.float64) for f in spec.out_fields}
+        dt = np.dtype(spec.out_dtype)
+        out = {f: np.zeros((batch,) + np.shape(getattr(d, f)), dt) for f in spec.out_fields}
         out.update(
-            dist=np.ones((batch, nslot)),
-            pos=np.zeros((batch, nslot, 3)),
-            frame=np.tile(np.eye(3), (batch, nslot, 1, 1)),
-            force=np.zeros((batch, nslot, 3)),
-            friction=np.tile(spec.slot_friction, (batch, 1, 1)),
+            dist=np.ones((batch, nslot), dt),
+            pos=np.zeros((batch, nslot, 3), dt),
+            frame=np.tile(np.eye(3, dtype=dt), (batch, nslot, 1, 1)),
+            force=np.zeros((batch, nslot, 3), dt),
+            friction=np.tile(spec.slot_friction.astype(dt), (batch, 1, 1)),
         )
         dropped = 0
         outputs = [(out[f], view) for f, view in self._outputs]
