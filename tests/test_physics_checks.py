@@ -18,6 +18,7 @@ from experiments import checks, compare, physics_report
 from experiments.cells import CellPlan
 from experiments.checks import physics_checks
 from experiments.config import SweepConfig
+from pghrl_jax import td3
 from pghrl_jax.envs.registry import make_env
 from pghrl_jax.rewards import variant_params
 from pghrl_jax.rewards.variants import stack_params
@@ -64,8 +65,23 @@ def checked(tmp_path_factory):
     for v in VARIANTS:  # the sweep made the cells' folders
         (out / "lift" / v).mkdir(parents=True)
     # The physics program compiled ahead, as while training on a GPU; physics_checks runs it.
-    with mock.patch.object(checks, "_overlaps_training", lambda: True):
+    # The final evaluation's program (return_trajectory) is asked for but not compiled: nothing
+    # here runs it, and it compiled beside the physics program (setup 155 -> 90 s on 2 cores;
+    # test_td3 covers compiling an evaluation ahead).
+    asked = []
+    prepare = td3.prepare_evaluate
+
+    def physics_only(*args, **kwargs):
+        asked.append(kwargs.get("return_trajectory", False))
+        if not kwargs.get("return_trajectory", False):
+            prepare(*args, **kwargs)
+
+    with (
+        mock.patch.object(checks, "_overlaps_training", lambda: True),
+        mock.patch.object(td3, "prepare_evaluate", physics_only),
+    ):
         checks.prepare_evaluations(config, "lift", result.env_params)
+    assert asked == [True, False]  # the final evaluation's, then the physics conditions'
     env = make_env("lift", episode_length=4, **config.physics_env_fields("lift"))
     program = _compiled_evaluate(env, program_config(config.td3()), 2 * len(LABELS), False)
     assert len(program._ahead) == 1
