@@ -5,9 +5,10 @@ import os
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# The files that compile the most MJX programs first: test workers take files in this order,
-# so the long ones start at once and the short ones fill in at the end (longest first keeps
-# the two workers of a 2-core machine busy to the last minute).
+# The files that compile the most MJX programs first. This orders a serial run (-n 0) only:
+# under xdist, loadfile scheduling reorders files by their test count (--loadscope-reorder, its
+# default); with --no-loadscope-reorder it keeps this order, which measured no faster on 2 cores
+# (841 against 652-754 s cold, one run each).
 HEAVY_FIRST = (
     "test_sweep.py",
     "test_joint.py",
