@@ -7,8 +7,8 @@ on worker processes, the same states and actions for each, measured in one run.
 Each row: control steps of the whole batch per second (the env's jitted control and finish
 included, as `MujocoEngine.step` runs them), the host's share, the bytes a worker hands back per
 env, and the ratio to the batch's first row (threads, the first of ``--out-fields``): "env" hands
-back the state and the fields the env reads in MJX's dtype, "all" every field in float64. The processes' first step (their model caches filling) is left out of the timing,
-as the threads' is.
+back the state and the fields the env reads in MJX's dtype, "all" every field in float64. The
+processes' first step (their model caches filling) is left out of the timing, as the threads' is.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from benchmarks.common import environment_record, print_table, write_json
 from pghrl_jax.envs.mujoco_engine import MujocoEngine
@@ -58,14 +57,8 @@ def measure(env, batch: int, workers: int, kind: str, steps: int, out_fields: st
 
 
 def out_bytes_per_env(engine) -> int:
-    """The pickled size of one env's outputs, as a worker process sends them back."""
-    spec, d = engine._local.spec, engine._local.data
-    dt, nslot = np.dtype(spec.out_dtype), len(spec.slot_geom)
-    out = {f: np.zeros(np.shape(getattr(d, f)), dt) for f in spec.out_fields}
-    for name, shape in (("dist", ()), ("pos", (3,)), ("frame", (3, 3)), ("force", (3,))):
-        out[name] = np.zeros((nslot, *shape), dt)
-    out["friction"] = np.zeros((nslot, 5), dt)
-    return sum(a.nbytes for a in out.values())
+    """The bytes of one env's outputs, as a worker process sends them back."""
+    return sum(a.nbytes for a in engine._local.empty_outputs(1).values())
 
 
 def main(argv=None) -> int:

@@ -153,7 +153,6 @@ def test_contact_mapping_matches_a_per_contact_loop(lift):
     steppers = engine._pool._steppers
 
     def checked(stepper):
-        fast = stepper._map_contacts
         # The scene lists every pair as MJX does; with each slot's geoms swapped, every contact
         # takes the other-way-round branch.
         swapped = HostStepper(
@@ -164,12 +163,8 @@ def test_contact_mapping_matches_a_per_contact_loop(lift):
             for target in (swapped, stepper):
                 ref = {k: v.copy() for k, v in out.items()}
                 want, flips = _loop_map_contacts(target.spec, m, d, ref, i)
-                got = (
-                    fast(m, d, out, i)
-                    if target is stepper
-                    else HostStepper._map_contacts(target, m, d, out, i)
-                )
-                assert got == want
+                # The class's method: the instance's own is this wrapper.
+                assert HostStepper._map_contacts(target, m, d, out, i) == want
                 for key in ref:
                     np.testing.assert_array_equal(out[key][i], ref[key][i], err_msg=key)
                 flipped.append(flips)

@@ -19,6 +19,7 @@ from experiments.report.paper import PAPER_NUMBERS, ordered, variant_label
 
 SHORT_LABELS = {"pghrl_pbrs": "PBRS (ours)"}  # the README's column names
 PAPER_VARIANTS = ("pghrl", "linear", "task_only")
+PAPER_HEADER = "paper: PG-H-RL / Linear / Task Only"  # Table II, PAPER_VARIANTS in turn
 ROBUSTNESS = ("friction=0.5", "friction=2", "mass=3")
 
 
@@ -74,8 +75,7 @@ def lift_table(folder: Path) -> list[str]:
         ],
     ]
     labels = [SHORT_LABELS.get(v, variant_label(v)) for v in variants]
-    paper_header = "paper: " + " / ".join(variant_label(v) for v in PAPER_VARIANTS)
-    return table(["lift", *labels, paper_header.replace("Linear Summed", "Linear")], rows)
+    return table(["lift", *labels, PAPER_HEADER], rows)
 
 
 def main(argv=None) -> int:

@@ -84,8 +84,15 @@ class MujocoEngine:
     ):
         if out_fields not in ("env", "all"):
             raise ValueError(f"out_fields must be 'env' or 'all', got {out_fields!r}")
-        names = ("control", "finish", "episode_spec", "contacts", "mj_model", "mjx_model")
-        for name in (*names, "DERIVED_FIELDS_READ"):
+        for name in (
+            "control",
+            "finish",
+            "episode_spec",
+            "contacts",
+            "mj_model",
+            "mjx_model",
+            "DERIVED_FIELDS_READ",
+        ):
             if not hasattr(env, name):
                 raise TypeError(
                     f"MujocoEngine needs a MicoGraspEnv-like env; "

@@ -90,13 +90,11 @@ class HostStepper:
             self._models.popitem(last=False)
         return m
 
-    def run(self, fields: dict, inputs: dict, substeps: int) -> tuple[dict, int]:
-        """``substeps`` mj_steps (0: mj_forward) of every env in ``inputs`` (batched arrays);
-        returns the outputs (batched) and how many C contacts found no free MJX slot."""
+    def empty_outputs(self, batch: int) -> dict:
+        """The outputs of ``batch`` envs before stepping: the out fields, and each contact slot
+        separated (its frame the identity, the scene's friction)."""
         spec, d = self.spec, self.data
-        batch = len(inputs["time"])
-        nslot = len(spec.slot_geom)
-        dt = np.dtype(spec.out_dtype)
+        nslot, dt = len(spec.slot_geom), np.dtype(spec.out_dtype)
         out = {f: np.zeros((batch,) + np.shape(getattr(d, f)), dt) for f in spec.out_fields}
         out.update(
             dist=np.ones((batch, nslot), dt),
@@ -105,6 +103,14 @@ class HostStepper:
             force=np.zeros((batch, nslot, 3), dt),
             friction=np.tile(spec.slot_friction.astype(dt), (batch, 1, 1)),
         )
+        return out
+
+    def run(self, fields: dict, inputs: dict, substeps: int) -> tuple[dict, int]:
+        """``substeps`` mj_steps (0: mj_forward) of every env in ``inputs`` (batched arrays);
+        returns the outputs (batched) and how many C contacts found no free MJX slot."""
+        d = self.data
+        batch = len(inputs["time"])
+        out = self.empty_outputs(batch)
         dropped = 0
         outputs = [(out[f], view) for f, view in self._outputs]
         for i in range(batch):
