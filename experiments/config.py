@@ -176,6 +176,11 @@ class SweepConfig:
     # Wall-clock cap per task's training call (all its variants train together); None: no cap.
     # A capped cell records the env steps it reached; re-running resumes it.
     max_train_seconds: float | None = None
+    # A task that the cap above cuts keeps its checkpoints and skips its final evaluation, the
+    # physics checks and the summary: the call that finishes it (budget or plateau) evaluates
+    # once. The sweep stops after such a task (re-run to resume). Why: at 20 members the
+    # post-training phase is 90-120 s of a GPU call, spent again on every intermediate call.
+    defer_capped_evaluation: bool = False
     # Only (re)write summary.md/json and the plots from the cells already in --out; train nothing.
     report_only: bool = False
     # Train nothing and write nothing: make every check a training call makes (the saved config and
@@ -274,6 +279,11 @@ class SweepConfig:
                 "--max-train-seconds",
                 " (0: stop after the first epoch; leave it out for no cap)",
             )
+        if self.defer_capped_evaluation and self.max_train_seconds is None:
+            raise ValueError(
+                "--defer-capped-evaluation defers the evaluation of a task cut by "
+                "--max-train-seconds: give --max-train-seconds too"
+            )
         check_stall_seconds(self.stall_timeout)
         # Known fields of their types first (a wrong type fails deep in JAX otherwise), then the
         # configs' own range checks, now, before any work.
@@ -338,6 +348,11 @@ class SweepConfig:
                 "--learner td3 does for now ("
                 + (f"--tasks lift, not {','.join(self.tasks)}" if others else "no --start-from")
                 + ")"
+            )
+        if self.defer_capped_evaluation:
+            raise ValueError(
+                f"{name} keeps no checkpoints, so a capped cell cannot resume to be evaluated "
+                "later: leave out --defer-capped-evaluation"
             )
         if self.stop_on_plateau:
             raise ValueError(
@@ -644,6 +659,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-train-seconds", type=validate.parse_float, help="wall-clock cap per cell's training"
     )
+    p.add_argument(
+        "--defer-capped-evaluation",
+        action="store_true",
+        help="a task cut by --max-train-seconds keeps its checkpoints and is evaluated by the call "
+        "that finishes it; the sweep stops there (re-run to resume)",
+    )
     p.add_argument("--no-render", action="store_true", help="skip the rollout filmstrip")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     p.add_argument(
@@ -791,6 +812,8 @@ def resolve(argv=None) -> SweepConfig:
         values["report_only"] = True
     if args.no_report:
         values["report"] = False
+    if args.defer_capped_evaluation:
+        values["defer_capped_evaluation"] = True
     if args.check_only:
         if args.report_only:
             raise ValueError(

@@ -51,6 +51,7 @@ IGNORED_IN_CONFIG_MATCH = (
     "progress",
     "render",
     "max_train_seconds",
+    "defer_capped_evaluation",
     "variants",
     "tasks",
     "out",
@@ -454,11 +455,16 @@ def main(argv=None) -> int:
     )
     with watchdog.Watchdog("experiments.sweep", config.stall_timeout, log=log):
         try:
-            for task in [t for t in ("lift", "relocate", "align") if t in config.tasks]:
+            finished = all(
                 train_task(config, task, out)
+                for task in [t for t in ("lift", "relocate", "align") if t in config.tasks]
+            )  # all() stops at a task whose evaluation was deferred
         except KeyboardInterrupt:
             log(f"\ninterrupted: {out} is resumable; run the same command again to continue")
             return 130
+        if not finished:
+            log(f"{out} is resumable: run the same command again to continue (no summary yet)")
+            return 0
         if config.report:
             write_results(with_found_cells(config, out), out)
         else:

@@ -27,9 +27,11 @@ from experiments.results import write_cell
 from pghrl_jax.files import write_atomically
 
 
-def train_task(config: SweepConfig, task: str, out: Path) -> None:
+def train_task(config: SweepConfig, task: str, out: Path) -> bool:
     """Every unfinished cell of ``task``: cells at the same resume point (and, fine-tuning, from
-    the same kind of start) train as one program, each cell its own group of members."""
+    the same kind of start) train as one program, each cell its own group of members. False when
+    a batch was cut by the time cap and its evaluation deferred (``defer_capped_evaluation``):
+    nothing after it runs in this call."""
     from pghrl_jax.provenance import code_at_start
 
     code = code_at_start()  # the code this process loaded, before the cells train
@@ -47,7 +49,9 @@ def train_task(config: SweepConfig, task: str, out: Path) -> None:
                 f"[{task}] training {', '.join(p.variant for p in batch)} together"
                 + (f" from env step {step:,}" if step else "")
             )
-        train_cells(config, task, batch, out, code)
+        if not train_cells(config, task, batch, out, code):
+            return False
+    return True
 
 
 def _tensorboard(config: SweepConfig, out: Path, task: str, plans: list[CellPlan]):
@@ -67,7 +71,10 @@ def _tensorboard(config: SweepConfig, out: Path, task: str, plans: list[CellPlan
 
 def train_cells(
     config: SweepConfig, task: str, plans: list[CellPlan], out: Path, code: dict
-) -> None:
+) -> bool:
+    """Train ``plans`` as one program, then evaluate and write their cells; False (nothing
+    evaluated or written but the checkpoints and metrics) when the time cap cut the training and
+    ``config.defer_capped_evaluation`` is on."""
     from pghrl_jax import td3
     from pghrl_jax.envs.registry import make_env
     from pghrl_jax.envs.scene import scene_fingerprint
@@ -126,6 +133,14 @@ def train_cells(
         for logger in loggers:
             logger.close()
     train_seconds = time.time() - t0
+    if config.defer_capped_evaluation and capped(config, task, result):
+        log(
+            f"[{task}] {', '.join(p.variant for p in plans)}: stopped by the time cap at "
+            f"{result.env_steps:,} of {config.budget(task):,} env steps per seed after "
+            f"{train_seconds:.0f} s; checkpoint kept, evaluation deferred to the call that "
+            "finishes the budget (re-run the same command to resume)"
+        )
+        return False
     episodes = final_episodes(config, task)
     with watchdog.phase(
         f"[{task}] final evaluation ({episodes} episodes per seed, {len(result.seeds)} members)",
@@ -147,6 +162,12 @@ def train_cells(
             [p.variant for p in plans],
         )
     physics_checks(config, task, plans, out, result)
+    return True
+
+
+def capped(config: SweepConfig, task: str, result) -> bool:
+    """Training ended by the time cap: neither the budget reached nor a plateau stop."""
+    return result.env_steps < config.budget(task) and not result.stopped_early
 
 
 def _train_td3(config: SweepConfig, task: str, env, td3_config, groups, records_fn):

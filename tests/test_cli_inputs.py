@@ -57,6 +57,7 @@ SWEEP = [
     (["--max-train-seconds", "nan"], "--max-train-seconds: expected a finite number"),
     (["--max-train-seconds", "inf"], "--max-train-seconds: expected a finite number"),
     (["--max-train-seconds", "-1"], "--max-train-seconds must be a finite number >= 0"),
+    (["--defer-capped-evaluation"], "--defer-capped-evaluation defers the evaluation of a task"),
     (["--stall-timeout", "nan"], "--stall-timeout"),
     (["--eval-sizes", "a,b"], "--eval-sizes: expected comma-separated numbers"),
     (["--eval-sizes", "nan,0"], "--eval-sizes: eval sizes are relative to 0.065 m"),

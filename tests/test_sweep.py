@@ -170,6 +170,25 @@ def test_sweep_throughput_reads_the_folder(smoke_run, tmp_path):
         assert r["env_steps_per_s_all_seeds"] > 0
 
 
+def test_deferred_evaluation_keeps_the_checkpoint_and_evaluates_once(smoke_run, tmp_path, capsys):
+    # Same envs and TD3 config as smoke_run: its compiled lift programs are reused.
+    out = tmp_path / "deferred"
+    a = ARGS + ["--out", str(out), "--no-report"]
+    cut = a + ["--max-train-seconds", "0", "--defer-capped-evaluation"]
+    assert sweep.main(cut) == 0
+    text = capsys.readouterr().out
+    cell = out / "lift" / "pghrl"
+    assert "evaluation deferred" in text and "no summary yet" in text
+    assert (cell / "checkpoints").is_dir() and (cell / "metrics.jsonl").exists()
+    for name in ("done.json", "eval.json", "policy.msgpack"):
+        assert not (cell / name).exists(), name
+    # The next call resumes from the checkpoint, reaches the budget and evaluates once.
+    assert sweep.main(a) == 0
+    done = json.loads((cell / "done.json").read_text())
+    assert not done["capped"] and done["env_steps"] >= 512 and done["training_calls"] == 2
+    assert (cell / "eval.json").exists()
+
+
 @pytest.mark.slow  # about 7 minutes on 2 cores (relocate's programs); train's resume tests cover the core
 @pytest.mark.timeout(1800)  # past the suite's per-test limit
 def test_capped_cells_record_their_calls_and_fine_tune_start(smoke_run, tmp_path, capsys):
