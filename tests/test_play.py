@@ -198,7 +198,7 @@ def test_sensitivity_writes_each_condition_and_its_table(tmp_path, monkeypatch, 
             "episodes_per_seed": 4,
         },
     )
-    cell = Path(__file__).resolve().parents[1] / "results/2026-12-25-study-lift-h200"
+    cell = Path(__file__).resolve().parents[1] / "results/2026-12-25-study-gpu"
     out = tmp_path / "s.json"
     argv = [str(cell / "lift/pghrl_pbrs"), "--quantities", "obs_noise", "--out", str(out)]
     monkeypatch.setitem(
@@ -235,7 +235,7 @@ def test_exploration_counts_episodes_that_ever_grasp_and_refuses_bad_input(tmp_p
         return run
 
     monkeypatch.setattr(exploration, "rollout_fn", fake_rollout_fn)
-    cell = Path(__file__).resolve().parents[1] / "results/2026-12-25-study-lift-h200"
+    cell = Path(__file__).resolve().parents[1] / "results/2026-12-25-study-gpu"
     out = tmp_path / "e.json"
     argv = [str(cell / "lift/pghrl_pbrs"), "--seeds", "1", "--episodes", "8"]
     result = exploration.main(

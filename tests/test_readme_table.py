@@ -3,6 +3,7 @@ folder the README names, and a folder without a summary is refused in one line."
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -17,7 +18,11 @@ def test_the_readme_table_is_made_from_the_folder_it_names(capsys):
     folder = re.search(r"`(results/[^`/]+)/`", results).group(1)
     assert readme_table.main([str(ROOT / folder)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 7 and lines[0].startswith("| lift |")
+    tasks = json.loads((ROOT / folder / "summary.json").read_text())["tasks"]
+    # one table per task the folder holds: a header, a rule and 5 rows each
+    headers = [lines[i] for i in range(len(lines) - 1) if lines[i + 1].startswith("|---")]
+    assert [h.split(" |")[0] for h in headers] == [f"| {t}" for t in tasks]
+    assert len([l for l in lines if l.startswith("| ")]) == 6 * len(tasks)
     for line in lines:
         assert line in results.splitlines(), line
 

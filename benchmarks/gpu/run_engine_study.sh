@@ -8,7 +8,7 @@
 set -u -o pipefail
 SETTINGS=${1:?comma-separated settings of experiments.studies.engine_agreement.SETTINGS}
 THREADS=${THREADS:-4}
-POLICY=${POLICY:-results/2026-12-25-study-lift-h200/lift/pghrl/policy.msgpack}
+POLICY=${POLICY:-results/2026-12-25-study-gpu/lift/pghrl/policy.msgpack}
 source benchmarks/gpu/setup.sh || exit 1
 OUTDIR=${OUT:-/tmp/out}
 mkdir -p "$OUTDIR"

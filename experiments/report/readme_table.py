@@ -1,10 +1,12 @@
-"""The README's lift table from a results folder, every number read from its ``summary.json``
+"""The README's results tables from a results folder, every number read from its ``summary.json``
 and ``physics_summary.json``:
 
-    python -m experiments.report.readme_table results/2026-12-25-study-lift-h200
+    python -m experiments.report.readme_table results/2026-12-25-study-gpu
 
-prints the markdown table that the README's Results section shows (success per cube size, the C
-engine beside MJX, held-out physics, env steps to 50 % training success, the paper's Table II).
+prints the markdown tables that the README's Results section shows: lift (success per cube size,
+the C engine beside MJX, held-out physics, env steps to 50 % training success, the paper's Table
+II), then each fine-tuned task the folder holds (success, per-seed range, task error, the C
+engine, the env steps trained, the paper's best runs of Table VI).
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ import sys
 from pathlib import Path
 
 from experiments.report.formatting import DASH, fmt_big, table
-from experiments.report.paper import PAPER_NUMBERS, ordered, variant_label
+from experiments.report.paper import PAPER_NUMBERS, TASK_ERROR_LABELS, ordered, variant_label
 
 SHORT_LABELS = {"pghrl_pbrs": "PBRS (ours)"}  # the README's column names
 PAPER_VARIANTS = ("pghrl", "linear", "task_only")
 PAPER_HEADER = "paper: PG-H-RL / Linear / Task Only"  # Table II, PAPER_VARIANTS in turn
+PAPER_BEST_HEADER = "paper, best run: PG-H-RL / Linear / Task Only"  # Table VI
 ROBUSTNESS = ("friction=0.5", "friction=2", "mass=3")
 
 
@@ -78,12 +81,71 @@ def lift_table(folder: Path) -> list[str]:
     return table(["lift", *labels, PAPER_HEADER], rows)
 
 
+def finetune_table(folder: Path, task: str) -> list[str]:
+    """``task``'s (relocate, align) table lines (then a blank line); ValueError without it."""
+    summary = json.loads((folder / "summary.json").read_text())
+    cells = summary.get("tasks", {}).get(task)
+    if cells is None:
+        raise ValueError(f"{folder}/summary.json has no {task} task")
+    physics = json.loads((folder / "physics_summary.json").read_text())
+    variants = ordered(cells["variants"])
+    success = cells["success"]["0%"]
+    engine = {r["variant"]: r for r in physics["engine"] if r["task"] == task}
+    runs = cells["training_runs"]
+    name, unit = TASK_ERROR_LABELS[task]
+    scale, unit = (100.0, "cm") if unit == "m" else (1.0, unit)
+    error = cells["metrics"]["task_error"]
+    best = PAPER_NUMBERS[task]["best_run"]
+    paper_best = " / ".join(
+        str(best[v]["success"]) if best.get(v) else DASH for v in PAPER_VARIANTS
+    )
+
+    def trained(v: str) -> str:
+        r = runs[v]
+        cut = " (time cap)" if r.get("capped") else ""
+        return f"{fmt_big(r['env_steps'])} of {fmt_big(r['budget_env_steps'])}{cut}"
+
+    rows = [
+        ["success at the training size", *[_pct(success[v]["mean"]) for v in variants], paper_best],
+        [
+            "seeds, lowest-highest",
+            *[
+                f"{_pct(min(success[v]['seed_means']))}-{_pct(max(success[v]['seed_means']))}"
+                for v in variants
+            ],
+            DASH,
+        ],
+        [f"{name}, {unit}", *[f"{scale * error[v]['mean']:.1f}" for v in variants], DASH],
+        [
+            f"MuJoCo's C engine (MJX), same {engine[variants[0]]['episodes']} episodes",
+            *[
+                f"{_pct(100 * engine[v]['mujoco'])} ({_pct(100 * engine[v]['mjx'])})"
+                for v in variants
+            ],
+            DASH,
+        ],
+        ["env steps per seed", *[trained(v) for v in variants], DASH],
+    ]
+    labels = [SHORT_LABELS.get(v, variant_label(v)) for v in variants]
+    return table([task, *labels, PAPER_BEST_HEADER], rows)
+
+
+def readme_tables(folder: Path) -> list[str]:
+    """Lift's table, then those of the fine-tuned tasks the folder's summary holds."""
+    lines = lift_table(folder)
+    tasks = json.loads((folder / "summary.json").read_text()).get("tasks", {})
+    for task in ("relocate", "align"):
+        if task in tasks:
+            lines += finetune_table(folder, task)
+    return lines
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("folder", type=Path, help="a results folder with summary.json")
     args = p.parse_args(argv)
     try:
-        lines = lift_table(args.folder)
+        lines = readme_tables(args.folder)
     except (OSError, ValueError, KeyError) as exc:
         print(f"error: {args.folder}: {exc}", file=sys.stderr)
         return 2

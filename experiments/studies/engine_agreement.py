@@ -9,7 +9,7 @@ both; and each engine's speed on this machine.
 
     python -m experiments.studies.engine_agreement --tasks lift,relocate,align --episodes 64 --settings mjcf
     python -m experiments.studies.engine_agreement --tasks lift --settings mjcf,condim_4 --hold-episodes 16 \
-        --policy results/2026-12-25-study-lift-h200/lift/pghrl/policy.msgpack \
+        --policy results/2026-12-25-study-gpu/lift/pghrl/policy.msgpack \
         --policy-episodes 32 --open-loop --x64 mjcf
 
 Prints tables and writes JSON (machine, versions, settings, numbers) to

@@ -7,7 +7,7 @@ A seed that hovers with its fingers open (docs/research_log.md) learns to grasp 
 noisy episodes ever grasp: this measures how often they do under each noise, at the scene's own
 physics, on MJX (the engine training runs on).
 
-    python -m experiments.studies.exploration results/2026-12-25-study-lift-h200/lift/pghrl_pbrs \
+    python -m experiments.studies.exploration results/2026-12-25-study-gpu/lift/pghrl_pbrs \
         --seeds 0,1 --episodes 64 --correlations 0,0.9,0.95 --stds 0.2,0.4
 
 Prints the table and writes JSON (machine, versions, numbers) to

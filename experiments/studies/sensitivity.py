@@ -8,7 +8,7 @@ numbered episodes (`experiments.play`'s: the final evaluation's key, the trainin
 MuJoCo's C engine (fast on a CPU) or MJX. The policy plays on the scene it was trained on
 (`mjcf/archive/` for an earlier one), as `experiments.play` does.
 
-    python -m experiments.studies.sensitivity results/2026-12-25-study-lift-h200/lift/pghrl_pbrs \
+    python -m experiments.studies.sensitivity results/2026-12-25-study-gpu/lift/pghrl_pbrs \
         --seeds 1,3,4 --episodes 128
     python -m experiments.studies.sensitivity <cell> --quantities friction,kp --physics mjx
 
