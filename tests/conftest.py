@@ -11,7 +11,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # (841 against 652-754 s cold, one run each).
 HEAVY_FIRST = (
     "test_sweep.py",
-    "test_joint.py",
     "test_play.py",
     "test_physics_checks.py",
     "test_brax_learner.py",  # where Brax is installed
@@ -27,3 +26,27 @@ HEAVY_FIRST = (
 def pytest_collection_modifyitems(items):
     rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+# PGHRL_TEST_COMPILE_LOG=DIR: each worker appends "test<TAB>seconds<TAB>program" for every XLA
+# compile (cache hits excluded) to DIR/<worker>.tsv, to find which tests the suite's time goes to.
+_COMPILE_LOG = os.environ.get("PGHRL_TEST_COMPILE_LOG")
+if _COMPILE_LOG:
+    import jax
+
+    _current = {"test": "collect"}
+
+    def _log_compile(event: str, seconds: float, **kwargs) -> None:
+        if event == "/jax/core/compile/backend_compile_duration":
+            name = kwargs.get("fun_name", "?")
+            worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+            with open(os.path.join(_COMPILE_LOG, f"{worker}.tsv"), "a") as f:
+                f.write(f"{_current['test']}\t{seconds:.2f}\t{name}\n")
+
+    jax.monitoring.register_event_duration_secs_listener(_log_compile)
+
+    def pytest_runtest_setup(item):
+        _current["test"] = item.nodeid
+
+    def pytest_runtest_call(item):
+        _current["test"] = item.nodeid

@@ -43,6 +43,7 @@ def copied_cell(tmp_path: Path, edit_config=None) -> Path:
     return dest
 
 
+@pytest.mark.slow  # 136 s of a cold 2-core suite: two programs of the archived scene compile
 def test_plays_the_committed_lift_cell_with_a_gif(tmp_path, capsys):
     """Seed 0 of the committed cell plays as its eval.json says it does at the training size (16
     episodes here, 200 there: within one episode for success, two for strict success), and the
@@ -68,6 +69,36 @@ def test_plays_the_committed_lift_cell_with_a_gif(tmp_path, capsys):
     assert re.search(r"^filmed episode 0: (success|no success)", out, re.M), out
     with Image.open(video) as gif:
         assert gif.size == (64, 48) and gif.n_frames > 1
+
+
+def test_the_film_is_captioned_frames_of_its_episodes(tmp_path):
+    """play's video of the episodes it was handed (no program compiles): every step's frame, then
+    half a second on the outcome, at the env's control rate."""
+    import types
+
+    from PIL import Image
+
+    from experiments.render import Trajectory, open_renderer
+    from pghrl_jax.envs.registry import make_env
+
+    env = make_env("lift", episode_length=4)
+    qpos = np.tile(env.mj_model.qpos0, (4, 1))
+    qpos[1:, 2] += np.linspace(0.0, 0.1, 3)  # a joint turns: every step's frame differs
+    films = [
+        Trajectory(0.0325, qpos, np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), np.r_[0, 0, 1], 3)
+    ]
+    setup = types.SimpleNamespace(env=env, seed_labels=["seed 0"], film_index=0)
+    args = types.SimpleNamespace(video_episodes=[0], video=str(tmp_path / "f.gif"), camera="front")
+    renderer = open_renderer(env.mj_model, 64, 48, shadows=False)
+    play.write_film(setup, types.SimpleNamespace(films=films), args, renderer)
+    fps, hold = 1.0 / env.config.ctrl_dt, round(1.0 / env.config.ctrl_dt / 2)
+    with Image.open(tmp_path / "f.gif") as gif:
+        assert gif.size == (64, 48) and gif.n_frames >= 3  # Pillow merges repeated frames
+        shown = 0.0
+        for i in range(gif.n_frames):
+            gif.seek(i)
+            shown += gif.info["duration"]
+    assert abs(shown - 1000.0 * (4 + hold) / fps) <= gif.n_frames  # ms, rounded per frame
 
 
 def test_refuses_a_policy_trained_on_another_scene(tmp_path, capsys):

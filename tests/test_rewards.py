@@ -19,6 +19,8 @@ from pghrl_jax.rewards import (
     compute_reward,
     get_variant,
     make_reward_fn,
+    stack_params,
+    variant_params,
 )
 from pghrl_jax.types import ContactSummary, RewardInputs
 
@@ -519,3 +521,18 @@ def test_reward_path_study_recomputes_each_variant_as_the_env_does(reward_fns):
             want, _ = evaluate(reward_fns, name, prev_potential=prev, **kw)
             assert got[t] == pytest.approx(want, abs=1e-5), (name, t)
             previous = m["potential"]
+
+
+def test_every_variant_is_data():
+    # The stacked params evaluate each variant as its own params do (vmapped over variants).
+    names = sorted(VARIANTS)
+    stacked = stack_params([variant_params(n) for n in names])
+    inputs = make_inputs(dist=0.02, layout="three")
+    batched = jax.jit(jax.vmap(lambda p: compute_reward(p, inputs)))(stacked)
+    for i, n in enumerate(names):
+        single = compute_reward(n, inputs)
+        np.testing.assert_allclose(
+            np.asarray(batched[0][i]), np.asarray(single[0]), rtol=1e-6, err_msg=n
+        )
+    assert len({float(r) for r in np.asarray(batched[0])}) > 2  # the variants do differ here
+    assert jnp.asarray(stacked.gate).shape[0] == len(names)

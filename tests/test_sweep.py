@@ -2,7 +2,8 @@
 
 One variant only: each (task, variant) compiles its own training and evaluation programs (~130 s
 on 2 cores), and reports comparing variants are tested on synthetic cells (test_stats_report.py).
-Every test below reuses the programs that smoke_run compiled, except the relocate cell's (once).
+Every test below reuses the programs that smoke_run compiled, except the relocate cell's (once);
+the joint-program tests train two variants in smoke_run's training program.
 """
 
 from __future__ import annotations
@@ -54,6 +55,73 @@ def smoke_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "run"
     code = sweep.main(ARGS + ["--out", str(out)])
     return out, code
+
+
+# ---------------------------------------------------------------- the joint program
+# Several reward variants in one compiled program give what each variant gives alone. The
+# smoke sweep's envs, TD3 config and member count (2 variants x 1 seed against its 1 x 2): the
+# same program as smoke_run's, found in the compile cache.
+JOINT_VARIANTS = ("pghrl", "task_only")
+
+
+def _joint_run(variants):
+    from pghrl_jax.envs.registry import make_env
+    from pghrl_jax.rewards import variant_params
+    from pghrl_jax.td3 import MemberGroup, train
+
+    config = resolve(ARGS + ["--out", "unused"])
+    env = make_env("lift", episode_length=config.episode_length, **config.train_env_overrides())
+    groups = [MemberGroup((0,), variant_params(v)) for v in variants]
+    return train(env, config.td3(), num_envs=config.num_envs, total_env_steps=256, groups=groups)
+
+
+@pytest.fixture(scope="module")
+def joint(smoke_run):  # after smoke_run: its compiled training program is reused
+    return _joint_run(JOINT_VARIANTS)
+
+
+def test_each_member_trains_as_its_own_variant_whatever_the_others_run(joint):
+    """A member of the joint program learns exactly what it learns when every other member runs
+    its variant too: nothing of one variant reaches another. The same compiled program, so bit
+    for bit: parameters, physics and logged metrics. Programs of other member counts may
+    vectorise the env batch differently (float32 rounding); test_td3 checks those."""
+    import jax
+    import numpy as np
+
+    for v, (a, b) in zip(JOINT_VARIANTS, joint.group_slices):
+        same = _joint_run((v,) * len(JOINT_VARIANTS))
+        assert same.group_slices == joint.group_slices
+        pick = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[a:b], tree)  # noqa: E731
+        for x, y in zip(
+            jax.tree_util.tree_leaves(pick(joint.policy_params)),
+            jax.tree_util.tree_leaves(pick(same.policy_params)),
+        ):
+            np.testing.assert_array_equal(x, y, err_msg=v)
+        np.testing.assert_array_equal(
+            pick(joint.state.collect.env_state.obs),
+            pick(same.state.collect.env_state.obs),
+            err_msg=v,
+        )
+        g = joint.group_slices.index((a, b))
+        rows = [r for r in joint.history if r["group"] == g]
+        same_rows = [r for r in same.history if r["group"] == g]
+        assert rows and len(rows) == len(same_rows)
+        for r, s in zip(rows, same_rows):
+            for key in ("seed", "env_steps", "train/episode_return", "critic_loss", "q_mean"):
+                assert r.get(key) == s.get(key) or (
+                    np.isnan(r.get(key)) and np.isnan(s.get(key))
+                ), (v, key)
+    assert joint.history[-1]["critic_updates"] > 0  # the epoch did learn
+
+
+def test_variants_differ_in_the_joint_program(joint):
+    # Same seeds, different rewards: the task-only members must not be copies of pghrl's.
+    import jax
+    import numpy as np
+
+    (a0, b0), (a1, b1) = joint.group_slices[:2]
+    x = jax.tree_util.tree_leaves(joint.critic_params)[0]
+    assert not np.allclose(np.asarray(x)[a0:b0], np.asarray(x)[a1:b1])
 
 
 def _finite_numbers(obj):

@@ -5,10 +5,13 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(REPO, "tests", "multidevice_td3_check.py")
 
 
+@pytest.mark.slow  # 51 s of a cold 2-core suite (its own process compiles everything again)
 def test_four_devices_match_one_and_resume_exactly():
     env = dict(os.environ, PYTHONPATH=REPO, JAX_PLATFORMS="cpu")
     env.pop("XLA_FLAGS", None)
