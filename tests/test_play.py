@@ -85,7 +85,9 @@ def test_the_film_is_captioned_frames_of_its_episodes(tmp_path):
     qpos = np.tile(env.mj_model.qpos0, (4, 1))
     qpos[1:, 2] += np.linspace(0.0, 0.1, 3)  # a joint turns: every step's frame differs
     films = [
-        Trajectory(0.0325, qpos, np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), np.r_[0, 0, 1], 3)
+        Trajectory(
+            0.0325, qpos, np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), np.r_[0, 0, 1], 3
+        )
     ]
     setup = types.SimpleNamespace(env=env, seed_labels=["seed 0"], film_index=0)
     args = types.SimpleNamespace(video_episodes=[0], video=str(tmp_path / "f.gif"), camera="front")
