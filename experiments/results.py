@@ -83,11 +83,10 @@ def write_cell(
         write_atomically(cell / "trace.json", compact_json(traces))
     success0 = [_mean_or_nan(evals[s]["0%"]["success"]) for s in evals]
     earlier = plan.previous or {}
-    reached_budget = result.env_steps >= config.budget(task)
     done = {
         "env_steps": result.env_steps,
         "budget_env_steps": config.budget(task),
-        "capped": not reached_budget and not result.stopped_early,
+        "capped": capped(config, task, result),
         "stopped_on_plateau": bool(result.stopped_early),
         # Summed over the training calls this cell took (resumes lose the replay buffer), from
         # the checkpoints: a call killed by a hard time limit after one left no done.json.
@@ -133,6 +132,11 @@ def write_cell(
         f"[{task}/{variant}] done in {train_seconds:.0f} s, {reached}; success at 0% per seed: "
         + ", ".join(f"{x:.2f}" for x in success0)
     )
+
+
+def capped(config: SweepConfig, task: str, result) -> bool:
+    """Training ended by the time cap: neither the budget reached nor a plateau stop."""
+    return result.env_steps < config.budget(task) and not result.stopped_early
 
 
 def load_policy(path: Path, template_actor, template_normalizer, seed_index: int):

@@ -23,7 +23,7 @@ from experiments.checks import (
 )
 from experiments.common import log
 from experiments.config import SweepConfig
-from experiments.results import write_cell
+from experiments.results import capped, write_cell
 from pghrl_jax.files import write_atomically
 
 
@@ -163,11 +163,6 @@ def train_cells(
         )
     physics_checks(config, task, plans, out, result)
     return True
-
-
-def capped(config: SweepConfig, task: str, result) -> bool:
-    """Training ended by the time cap: neither the budget reached nor a plateau stop."""
-    return result.env_steps < config.budget(task) and not result.stopped_early
 
 
 def _train_td3(config: SweepConfig, task: str, env, td3_config, groups, records_fn):
