@@ -45,8 +45,5 @@ if _COMPILE_LOG:
 
     jax.monitoring.register_event_duration_secs_listener(_log_compile)
 
-    def pytest_runtest_setup(item):
-        _current["test"] = item.nodeid
-
-    def pytest_runtest_call(item):
+    def pytest_runtest_setup(item):  # before the test's fixtures: their compiles count too
         _current["test"] = item.nodeid

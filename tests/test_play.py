@@ -71,7 +71,7 @@ def test_plays_the_committed_lift_cell_with_a_gif(tmp_path, capsys):
         assert gif.size == (64, 48) and gif.n_frames > 1
 
 
-def test_the_film_is_captioned_frames_of_its_episodes(tmp_path):
+def test_the_film_shows_every_step_then_holds_the_outcome(tmp_path):
     """play's video of the episodes it was handed (no program compiles): every step's frame, then
     half a second on the outcome, at the env's control rate."""
     import types

@@ -30,17 +30,34 @@ def _pct(x) -> str:
     return f"{float(x):.1f}"
 
 
-def lift_table(folder: Path) -> list[str]:
-    """The table's markdown lines (then a blank line); ValueError for a folder without lift."""
-    summary = json.loads((folder / "summary.json").read_text())
-    lift = summary.get("tasks", {}).get("lift")
-    if lift is None:
-        raise ValueError(f"{folder}/summary.json has no lift task")
-    physics = json.loads((folder / "physics_summary.json").read_text())
+def _cells(summary: dict, task: str) -> dict:
+    """``task``'s part of a summary; ValueError when the folder has none."""
+    cells = summary.get("tasks", {}).get(task)
+    if cells is None:
+        raise ValueError(f"summary.json has no {task} task")
+    return cells
+
+
+def _engine_row(physics: dict, task: str, variants: list[str]) -> list[str]:
+    """The C engine's success beside MJX's on the same episodes, per variant."""
+    engine = {r["variant"]: r for r in physics["engine"] if r["task"] == task}
+    return [
+        f"MuJoCo's C engine (MJX), same {engine[variants[0]]['episodes']} episodes",
+        *[f"{_pct(100 * engine[v]['mujoco'])} ({_pct(100 * engine[v]['mjx'])})" for v in variants],
+        DASH,
+    ]
+
+
+def _labels(variants: list[str]) -> list[str]:
+    return [SHORT_LABELS.get(v, variant_label(v)) for v in variants]
+
+
+def lift_table(summary: dict, physics: dict) -> list[str]:
+    """The lift table's markdown lines (then a blank line); ValueError for a folder without lift."""
+    lift = _cells(summary, "lift")
     variants = ordered(lift["variants"])
     success = lift["success"]
     sizes = lambda names, v: " / ".join(_pct(success[s][v]["mean"]) for s in names)  # noqa: E731
-    engine = {r["variant"]: r for r in physics["engine"] if r["task"] == "lift"}
     robust = {
         (r["variant"], r["physics"]): r["success"]
         for r in physics["robustness"]
@@ -58,14 +75,7 @@ def lift_table(folder: Path) -> list[str]:
             *[sizes(("-15%", "+15%"), v) for v in variants],
             DASH,
         ],
-        [
-            f"MuJoCo's C engine (MJX), same {engine[variants[0]]['episodes']} episodes",
-            *[
-                f"{_pct(100 * engine[v]['mujoco'])} ({_pct(100 * engine[v]['mjx'])})"
-                for v in variants
-            ],
-            DASH,
-        ],
+        _engine_row(physics, "lift", variants),
         [
             "friction 0.5x / 2x, mass 3x (MJX)",
             *[" / ".join(_pct(100 * robust[(v, c)]) for c in ROBUSTNESS) for v in variants],
@@ -77,20 +87,14 @@ def lift_table(folder: Path) -> list[str]:
             DASH,
         ],
     ]
-    labels = [SHORT_LABELS.get(v, variant_label(v)) for v in variants]
-    return table(["lift", *labels, PAPER_HEADER], rows)
+    return table(["lift", *_labels(variants), PAPER_HEADER], rows)
 
 
-def finetune_table(folder: Path, task: str) -> list[str]:
+def finetune_table(summary: dict, physics: dict, task: str) -> list[str]:
     """``task``'s (relocate, align) table lines (then a blank line); ValueError without it."""
-    summary = json.loads((folder / "summary.json").read_text())
-    cells = summary.get("tasks", {}).get(task)
-    if cells is None:
-        raise ValueError(f"{folder}/summary.json has no {task} task")
-    physics = json.loads((folder / "physics_summary.json").read_text())
+    cells = _cells(summary, task)
     variants = ordered(cells["variants"])
     success = cells["success"]["0%"]
-    engine = {r["variant"]: r for r in physics["engine"] if r["task"] == task}
     runs = cells["training_runs"]
     name, unit = TASK_ERROR_LABELS[task]
     scale, unit = (100.0, "cm") if unit == "m" else (1.0, unit)
@@ -116,27 +120,20 @@ def finetune_table(folder: Path, task: str) -> list[str]:
             DASH,
         ],
         [f"{name}, {unit}", *[f"{scale * error[v]['mean']:.1f}" for v in variants], DASH],
-        [
-            f"MuJoCo's C engine (MJX), same {engine[variants[0]]['episodes']} episodes",
-            *[
-                f"{_pct(100 * engine[v]['mujoco'])} ({_pct(100 * engine[v]['mjx'])})"
-                for v in variants
-            ],
-            DASH,
-        ],
+        _engine_row(physics, task, variants),
         ["env steps per seed", *[trained(v) for v in variants], DASH],
     ]
-    labels = [SHORT_LABELS.get(v, variant_label(v)) for v in variants]
-    return table([task, *labels, PAPER_BEST_HEADER], rows)
+    return table([task, *_labels(variants), PAPER_BEST_HEADER], rows)
 
 
 def readme_tables(folder: Path) -> list[str]:
     """Lift's table, then those of the fine-tuned tasks the folder's summary holds."""
-    lines = lift_table(folder)
-    tasks = json.loads((folder / "summary.json").read_text()).get("tasks", {})
+    summary = json.loads((folder / "summary.json").read_text())
+    physics = json.loads((folder / "physics_summary.json").read_text())
+    lines = lift_table(summary, physics)
     for task in ("relocate", "align"):
-        if task in tasks:
-            lines += finetune_table(folder, task)
+        if task in summary.get("tasks", {}):
+            lines += finetune_table(summary, physics, task)
     return lines
 
 
